@@ -1,0 +1,25 @@
+# make setup : create .venv/ and build the workspace into install/ (idempotent)
+# make demo  : set up if needed, run the default virtual RTHS, print where its report is
+# make test  : set up if needed, run the whole test suite
+# make bench : lock-step loop rate against a bare rclpy ring
+SHELL := /bin/bash
+SOURCES := $(shell find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.txt' -o -name '*.json' \)) requirements.txt colcon.meta
+
+.PHONY: setup demo test bench clean
+setup: install/.built
+
+install/.built: $(SOURCES) scripts/setup.sh
+	bash scripts/setup.sh
+	touch $@
+
+demo: setup
+	source env.sh && rths run two_story_el_centro
+
+test: setup
+	source env.sh && python -m pytest -q test
+
+bench: setup
+	source env.sh && python benchmarks/loop_rate.py
+
+clean:
+	rm -rf build install log runs

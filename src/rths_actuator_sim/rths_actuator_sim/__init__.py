@@ -1,0 +1,1 @@
+"""Simulated servo-hydraulic actuator (RTHS benchmark plant), specimens, sensors, limits, node."""

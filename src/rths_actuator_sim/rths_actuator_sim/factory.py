@@ -1,0 +1,59 @@
+"""Build the simulated actuators from flat parameters (the actuator node's ROS parameters).
+
+The node and the offline backend both call :func:`actuators_from_parameters`. Every
+actuator gets the same plant description; actuator i uses noise seed ``noise_seed + i``
+and, if perturbed, perturbation seed ``perturbation_seed + i``.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from rths_actuator_sim.actuator import ActuatorConfig, SimulatedActuator
+from rths_actuator_sim.limits import ActuatorLimits
+from rths_actuator_sim.sensors import Converter, SensorNoise
+from rths_actuator_sim.specimens import SPECIMENS
+
+DEFAULTS: dict[str, object] = {
+    'plant.specimen': 'spring_mass_damper',
+    'plant.perturbation_seed': -1,        # < 0: nominal plant
+    'plant.noise': True,
+    'plant.noise_seed': 0,
+    'plant.displacement_noise': 1.6e-5,   # m, sigma
+    'plant.force_noise': 2.18,            # N, sigma
+    'plant.converter_full_scale': 3.8,
+    'plant.converter_step': 2.0 ** -18,
+    'plant.transport_delay': 0.0,         # s
+    'plant.valve_supply_force': 0.0,      # N; 0: linear servo-valve
+    'limits.stroke': 0.007,               # m
+    'limits.velocity': 0.3,               # m/s
+    'limits.force': 8900.0,               # N
+}
+SPECIMEN_PREFIX = 'plant.specimen_properties.'
+
+
+def actuators_from_parameters(params: Mapping[str, object], names: Sequence[str],
+                              dt: float) -> list[SimulatedActuator]:
+    p = {**DEFAULTS, **params}
+    specimen = str(p['plant.specimen'])
+    if specimen not in SPECIMENS:
+        raise ValueError(f'plant.specimen must be one of {sorted(SPECIMENS)}, got {specimen!r}')
+    props = {k[len(SPECIMEN_PREFIX):]: float(v) for k, v in p.items()
+             if k.startswith(SPECIMEN_PREFIX)}
+    limits = ActuatorLimits(float(p['limits.stroke']), float(p['limits.velocity']),
+                            float(p['limits.force']))
+    seed = int(p['plant.perturbation_seed'])
+    supply = float(p['plant.valve_supply_force'])
+    actuators = []
+    for i, _ in enumerate(names):
+        config = ActuatorConfig(
+            specimen=specimen, specimen_properties=props,
+            perturbation_seed=seed + i if seed >= 0 else None,
+            noise=bool(p['plant.noise']), noise_seed=int(p['plant.noise_seed']) + i,
+            sensor_noise=SensorNoise(float(p['plant.displacement_noise']),
+                                     float(p['plant.force_noise'])),
+            converter=Converter(float(p['plant.converter_full_scale']),
+                                float(p['plant.converter_step'])),
+            transport_delay=float(p['plant.transport_delay']),
+            valve_supply_force=supply if supply > 0 else None, limits=limits)
+        actuators.append(SimulatedActuator(config, dt))
+    return actuators

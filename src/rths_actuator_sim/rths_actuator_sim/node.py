@@ -1,0 +1,109 @@
+"""ROS 2 node of the simulated actuator: command in, measured displacement and force out.
+
+Lock-step: each command of step n is applied over [t_{n-1}, t_n) and answered with the
+measurement at t_n. Real-time: a timer at dt applies the latest command (holding the last one
+when none is new). Commands beyond the limits are clipped before they reach the plant and
+reported on diagnostics.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from rths_msgs_py import conversions as cv
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+                                       read_parameters, run_node)
+from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
+from rths_msgs_py.signals import Measurement
+from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT
+
+from rths_actuator_sim.factory import DEFAULTS, actuators_from_parameters
+
+NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, **DEFAULTS}
+
+
+class ActuatorNode(Node):
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('actuator', **NODE_OPTIONS, **kwargs)
+        params = read_parameters(self, NODE_DEFAULTS)
+        self.loop = LoopSettings.from_parameters(params)
+        self.actuators = actuators_from_parameters(params, self.loop.names, self.loop.dt)
+        self.done = Future()
+        qos = control_loop_qos()
+        self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
+        self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
+                                          diagnostics_qos())
+        self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
+                                            self._on_command, qos)
+        self.next_step = 0
+        self._latest: tuple[int, np.ndarray] | None = None
+        self._reported_limits = 0
+        if self.loop.mode == 'realtime':
+            self.stats = RealtimeStats(self.loop.dt)
+            self._held: tuple[int, np.ndarray] = (0, np.zeros(len(self.loop.names)))
+            self.create_timer(self.loop.dt, self._tick)
+        self.create_timer(1.0, self._report)
+        self.get_logger().info(f'{len(self.actuators)} actuator(s), specimen '
+                               f'{self.actuators[0].config.specimen}, {self.loop.mode}')
+
+    def _apply(self, step: int, command: np.ndarray) -> None:
+        results = [a.step(step, float(u)) for a, u in zip(self.actuators, command)]
+        self.pub.publish(cv.measurement_to_msg(
+            Measurement(step, np.array([r.displacement for r in results]),
+                        np.array([r.force for r in results])), self.loop.names, self.loop.dt))
+
+    def _on_command(self, msg: cv.JointState) -> None:
+        step, command = cv.msg_to_command(msg, self.loop.names, self.loop.dt)
+        if self.loop.mode == 'realtime':
+            self._latest = (step, command)
+            return
+        if step != self.next_step:
+            return
+        self.next_step += 1
+        self._apply(step, command)
+
+    def _tick(self) -> None:
+        self.stats.tick()
+        if self._latest is not None:
+            self._held = self._latest  # the newest command, or the last one held
+        self._apply(*self._held)
+
+    def limit_events(self) -> dict[str, object]:
+        values: dict[str, object] = {}
+        for name, a in zip(self.loop.names, self.actuators):
+            ev = a.limiter.events
+            for kind, count in ev.counts.items():
+                values[f'{name}.{kind}_limited_steps'] = count
+                if kind in ev.first_step:
+                    values[f'{name}.{kind}_first_step'] = ev.first_step[kind]
+        return values
+
+    def _report(self) -> None:
+        total = sum(a.limiter.events.total for a in self.actuators)
+        values = self.limit_events()
+        if self.loop.mode == 'realtime':
+            values.update(self.stats.as_dict())
+        level = cv.WARN if total else cv.OK
+        if total > self._reported_limits:
+            self.get_logger().warning(f'commands clipped by the safety limits on {total} steps '
+                                      f'so far: {values}')
+            self._reported_limits = total
+        self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), level,
+                                              'limits acted' if total else 'running', values,
+                                              self.next_step, self.loop.dt))
+
+    def close(self) -> None:
+        self._report()
+        for pub in (self.pub, self.diag):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(ActuatorNode, args))
+
+
+if __name__ == '__main__':
+    main()

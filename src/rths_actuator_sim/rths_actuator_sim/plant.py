@@ -1,0 +1,154 @@
+"""The servo-hydraulic actuator of the RTHS benchmark (Silva et al. 2020) with its specimen.
+
+Blocks of the benchmark (method.md section 4), as time-domain equations. States
+z = [q, q', F, x, x', (specimen internal DOFs: positions, then velocities)]:
+
+    e     = gain u - x                         (inner displacement loop, unit feedback)
+    q''   = a1 beta0 e - beta1 q' - beta2 q    (servo-valve, G_s)
+    F'    = phi(q, F) q - a3 F - a2 x'         (actuator chamber with CSI, G_a and a2 s)
+    m_r x'' = F - f_spec                       (specimen DOF the rod drives, G_x)
+
+phi = 1 in the linear benchmark; the optional servo-valve nonlinearity uses the orifice law
+phi = sqrt(max(0, 1 - sign(q) F / F_supply)). In the linear case command -> displacement is
+
+    G = gain G_s G_0 / (1 + G_s G_0),   G_0 = G_a G_x / (1 + G_a G_x a2 s)
+
+(fifth order for the spring-mass-damper specimen, seventh for the base-excited story), a
+model richer than the third-order one a compensator identifies. The linear plant is
+discretized exactly (zero-order hold on u); the nonlinear one by RK4 sub-steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from rths_actuator_sim.specimens import Specimen
+
+
+@dataclass(frozen=True)
+class ServoHydraulicParameters:
+    """Benchmark servo-hydraulic parameters, SI (Silva et al. 2020, table of method.md)."""
+
+    a1_beta0: float = 2.1283e13
+    a2: float = 4.2297e6
+    a3: float = 3.3
+    beta1: float = 425.0
+    beta2: float = 9.9976e4
+    gain: float = 1.0261
+
+    #: Standard deviations of the benchmark's perturbed plants.
+    STD = {'a3': 1.3, 'beta1': 3.3, 'beta2': 3.3e3}
+
+    def perturbed(self, rng: np.random.Generator) -> ServoHydraulicParameters:
+        """Draw a3, beta1, beta2 independently from normals around these values."""
+        return replace(self, **{k: float(rng.normal(getattr(self, k), s))
+                                for k, s in self.STD.items()})
+
+
+class ServoHydraulicPlant:
+    """Command u (m) -> rod displacement x (m) and measured specimen force (N), one loop step
+    at a time. ``step(u)`` holds u for ``dt`` and returns the state at the end."""
+
+    def __init__(self, params: ServoHydraulicParameters, specimen: Specimen, dt: float,
+                 valve_supply_force: float | None = None, substeps: int = 4) -> None:
+        if not dt > 0:
+            raise ValueError(f'dt must be positive, got {dt}')
+        self.params = params
+        self.specimen = specimen
+        self.dt = dt
+        self.valve_supply_force = valve_supply_force
+        self.substeps = substeps
+        self.A, self.B = self._continuous()
+        n = self.A.shape[0]
+        # Exact ZOH discretization: expm([[A, B], [0, 0]] dt).
+        aug = np.zeros((n + 1, n + 1))
+        aug[:n, :n], aug[:n, n] = self.A, self.B
+        phi = scipy.linalg.expm(aug * dt)
+        self.Ad, self.Bd = phi[:n, :n], phi[:n, n]
+        self.state = np.zeros(n)
+
+    # state layout
+    Q, QD, F, X = 0, 1, 2, 3
+
+    def _continuous(self) -> tuple[np.ndarray, np.ndarray]:
+        p, sp = self.params, self.specimen
+        nd = sp.n_dofs  # specimen DOFs, the rod first
+        n = 3 + 2 * nd
+        A = np.zeros((n, n))
+        B = np.zeros(n)
+        pos, vel = slice(3, 3 + nd), slice(3 + nd, 3 + 2 * nd)
+        X, V = 3, 3 + nd
+        A[0, 1] = 1.0
+        A[1, 0], A[1, 1], A[1, X] = -p.beta2, -p.beta1, -p.a1_beta0
+        B[1] = p.a1_beta0 * p.gain
+        A[2, 0], A[2, 2], A[2, V] = 1.0, -p.a3, -p.a2
+        Minv = np.linalg.inv(sp.M)
+        A[pos, vel] = np.eye(nd)
+        A[vel, pos] = -Minv @ sp.K
+        A[vel, vel] = -Minv @ sp.C
+        A[vel, 2] = Minv[:, 0]  # actuator force drives the rod DOF
+        return A, B
+
+    def _force_row(self) -> np.ndarray:
+        """Measured force as a linear function of the state."""
+        nd = self.specimen.n_dofs
+        row = np.zeros(3 + 2 * nd)
+        if self.specimen.force_is_actuator_force:
+            row[2] = 1.0
+        else:
+            row[3:3 + nd] = self.specimen.force_stiffness
+            row[3 + nd:] = self.specimen.force_damping
+        return row
+
+    @property
+    def displacement(self) -> float:
+        return float(self.state[self.X])
+
+    @property
+    def velocity(self) -> float:
+        return float(self.state[3 + self.specimen.n_dofs])
+
+    @property
+    def actuator_force(self) -> float:
+        return float(self.state[self.F])
+
+    @property
+    def specimen_force(self) -> float:
+        """What the load cell reads (noise-free), N."""
+        return float(self._force_row() @ self.state)
+
+    def reset(self) -> None:
+        self.state = np.zeros_like(self.state)
+
+    def _derivative(self, z: np.ndarray, u: float) -> np.ndarray:
+        dz = self.A @ z + self.B * u
+        if self.valve_supply_force:
+            q, force = z[self.Q], z[self.F]
+            phi = np.sqrt(max(0.0, 1.0 - np.sign(q) * force / self.valve_supply_force))
+            dz[self.F] += (phi - 1.0) * q
+        return dz
+
+    def step(self, u: float) -> None:
+        """Hold command u (m) for one dt."""
+        if self.valve_supply_force is None:
+            self.state = self.Ad @ self.state + self.Bd * u
+            return
+        h = self.dt / self.substeps
+        z = self.state
+        for _ in range(self.substeps):
+            k1 = self._derivative(z, u)
+            k2 = self._derivative(z + 0.5 * h * k1, u)
+            k3 = self._derivative(z + 0.5 * h * k2, u)
+            k4 = self._derivative(z + h * k3, u)
+            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.state = z
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) in s of the linear plant, command u -> displacement x."""
+        C = np.zeros((1, len(self.B)))
+        C[0, self.X] = 1.0
+        num, den = scipy.signal.ss2tf(self.A, self.B[:, None], C, np.zeros((1, 1)))
+        return num[0], den

@@ -1,0 +1,237 @@
+"""Run configurations: one YAML file describes one virtual RTHS.
+
+Every key, its type and default is in :data:`SCHEMA`; a file names only what differs.
+Errors name the file, the key and what is wrong. :func:`node_parameters` turns a validated
+configuration into the flat parameters of each node, the single translation both backends
+(ROS and offline) use.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import yaml
+from rths_compensator.parameters import ParameterFileError, read_parameter_file, \
+    resolve_parameter_file
+
+#: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
+SCHEMA: dict[str, object] = {
+    'name': (str, 'rths_run'),
+    'description': (str, ''),
+    'dt': (float, 1.0 / 1024.0),
+    'duration': (float, 20.0),
+    'mode': (str, 'lockstep'),
+    'actuators': (list, ['actuator_1']),
+    'numerical': {
+        'structure': (str, 'two_story_frame'),
+        'integrator': (str, 'cr'),
+    },
+    'ground_motion': {
+        'source': (str, 'el_centro'),
+        'scale': (float, 1.0),
+        'highpass': (float, 0.0),
+        'f_min': (float, 0.0),
+        'f_max': (float, 10.0),
+        'rms': (float, 1.0),
+        'amplitude': (float, 1.0),
+        'seed': (int, 0),
+    },
+    'plant': {
+        'specimen': (str, 'spring_mass_damper'),
+        'specimen_properties': (dict, {}),
+        'perturbation_seed': (int, None),
+        'noise': (bool, True),
+        'noise_seed': (int, 0),
+        'transport_delay': (float, 0.0),
+        'valve_supply_force': (float, None),
+    },
+    'limits': {
+        'stroke': (float, 0.007),
+        'velocity': (float, 0.3),
+        'force': (float, 8900.0),
+    },
+    'compensator': {
+        'algorithm': (str, 'none'),
+        'parameters': (str, None),
+    },
+    'watchdog': {
+        'stall_timeout': (float, 5.0),
+        'max_missed_steps': (int, 10),
+        'startup_timeout': (float, 30.0),
+    },
+    'recording': {
+        'storage': (str, 'sqlite3'),
+        'segment_messages': (int, 30000),
+    },
+}
+
+CHOICES = {
+    'mode': ('lockstep', 'realtime'),
+    'numerical.integrator': ('cr', 'newmark'),
+    'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
+    'compensator.algorithm': ('none', 'feedforward'),
+    'recording.storage': ('sqlite3', 'mcap'),
+}
+POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
+            'watchdog.stall_timeout', 'watchdog.startup_timeout', 'recording.segment_messages',
+            'watchdog.max_missed_steps')
+
+
+class ConfigError(ValueError):
+    """A run configuration is invalid; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A validated run configuration: ``values`` has every key of :data:`SCHEMA`."""
+
+    source: str
+    values: dict
+
+    def __getitem__(self, dotted: str) -> object:
+        node: object = self.values
+        for part in dotted.split('.'):
+            node = node[part]  # type: ignore[index]
+        return node
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self['duration'] / self['dt']))
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.values, sort_keys=False)
+
+
+def _coerce(source: str, key: str, kind: type, value: object) -> object:
+    if value is None:
+        return None
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if kind is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if kind in (str, bool, list, dict) and isinstance(value, kind):
+        return value
+    raise ConfigError(f'{source}: {key} must be {kind.__name__}, got {value!r}')
+
+
+def _merge(source: str, schema: dict, given: object, prefix: str = '') -> dict:
+    if not isinstance(given, dict):
+        raise ConfigError(f'{source}: {prefix.rstrip(".") or "the file"} must be a mapping, '
+                          f'got {given!r}')
+    unknown = sorted(set(given) - set(schema))
+    if unknown:
+        raise ConfigError(f'{source}: unknown key {prefix}{unknown[0]!s}; known keys here: '
+                          f'{", ".join(sorted(schema))}')
+    out = {}
+    for key, spec in schema.items():
+        if isinstance(spec, dict):
+            out[key] = _merge(source, spec, given.get(key) or {}, f'{prefix}{key}.')
+        else:
+            kind, default = spec
+            out[key] = _coerce(source, prefix + key, kind, given.get(key, copy.deepcopy(default)))
+    return out
+
+
+def validate(values: dict, source: str = '<config>') -> RunConfig:
+    """Check a configuration mapping against the schema and its rules."""
+    cfg = RunConfig(source, _merge(source, SCHEMA, values))
+    for key, choices in CHOICES.items():
+        if cfg[key] not in choices:
+            raise ConfigError(f'{source}: {key} must be one of {", ".join(choices)}, '
+                              f'got {cfg[key]!r}')
+    for key in POSITIVE:
+        if not cfg[key] > 0:
+            raise ConfigError(f'{source}: {key} must be positive, got {cfg[key]}')
+    if cfg['dt'] > 0.01:
+        raise ConfigError(f'{source}: dt = {cfg["dt"]} s is too coarse for RTHS (at most 0.01 s)')
+    names = cfg['actuators']
+    if not names or not all(isinstance(n, str) and n.isidentifier() for n in names) or \
+            len(set(names)) != len(names):
+        raise ConfigError(f'{source}: actuators must be a non-empty list of unique identifiers, '
+                          f'got {names!r}')
+    if cfg['compensator.algorithm'] != 'none':
+        if not cfg['compensator.parameters']:
+            raise ConfigError(f'{source}: compensator.parameters must name a parameter file for '
+                              f'algorithm {cfg["compensator.algorithm"]}')
+        try:
+            resolve_parameter_file(cfg['compensator.parameters'])
+        except ParameterFileError as exc:
+            raise ConfigError(f'{source}: compensator.parameters: {exc}') from None
+    for key, value in cfg['plant.specimen_properties'].items():
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a number, '
+                              f'got {value!r}')
+    return cfg
+
+
+BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro')
+
+
+def builtin_config_path(name: str) -> Path:
+    return Path(str(resources.files('rths_bringup') / 'config' / f'{name}.yaml'))
+
+
+def load_config(name_or_path: str) -> RunConfig:
+    """Read a run configuration from a file, or a built-in one by name."""
+    path = Path(name_or_path)
+    if not path.is_file():
+        if name_or_path in BUILTIN_CONFIGS:
+            path = builtin_config_path(name_or_path)
+        else:
+            raise ConfigError(f'{name_or_path}: no such file, and not a built-in configuration '
+                              f'({", ".join(BUILTIN_CONFIGS)})')
+    try:
+        values = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'{path}: not valid YAML: {exc}') from None
+    return validate(values or {}, str(path))
+
+
+def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
+    """Flat parameters of each node (numerical, compensator, actuator, recorder)."""
+    common = {'dt': cfg['dt'], 'actuator_names': list(cfg['actuators']), 'mode': cfg['mode'],
+              'stall_timeout': cfg['watchdog.stall_timeout'],
+              'max_missed_steps': cfg['watchdog.max_missed_steps']}
+    numerical = {**common, 'structure': cfg['numerical.structure'],
+                 'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
+                 'startup_timeout': cfg['watchdog.startup_timeout'],
+                 **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()}}
+    plant = cfg['plant']
+    actuator = {**common, 'plant.specimen': plant['specimen'],
+                'plant.perturbation_seed': plant['perturbation_seed']
+                if plant['perturbation_seed'] is not None else -1,
+                'plant.noise': plant['noise'], 'plant.noise_seed': plant['noise_seed'],
+                'plant.transport_delay': plant['transport_delay'],
+                'plant.valve_supply_force': plant['valve_supply_force'] or 0.0,
+                **{f'plant.specimen_properties.{k}': float(v)
+                   for k, v in plant['specimen_properties'].items()},
+                **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
+    compensator = {**common, 'algorithm': cfg['compensator.algorithm']}
+    if cfg['compensator.parameters']:
+        file_params = read_parameter_file(resolve_parameter_file(cfg['compensator.parameters']))
+        file_params.pop('algorithm', None)  # the run configuration chooses the algorithm
+        compensator.update(file_params)
+    recorder = {**common, 'storage': cfg['recording.storage'],
+                'segment_messages': cfg['recording.segment_messages']}
+    return {'numerical_substructure': numerical, 'compensator': compensator,
+            'actuator': actuator, 'recorder': recorder}
+
+
+def nest(flat: dict[str, object]) -> dict:
+    """Flat dotted names -> nested mapping, as ROS 2 parameter files write them."""
+    tree: dict = {}
+    for key, value in flat.items():
+        node = tree
+        *parents, leaf = key.split('.')
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
+def write_parameter_file(path: Path, node: str, flat: dict[str, object]) -> None:
+    """A ROS 2 parameter file for ``node`` (any namespace)."""
+    path.write_text(yaml.safe_dump({f'/**/{node}': {'ros__parameters': nest(flat)}},
+                                   sort_keys=False))

@@ -1,0 +1,27 @@
+# Default virtual RTHS: the paper's two-story frame (Zhou et al., section 5), lower story
+# numerical, upper story physical on the simulated benchmark servo-hydraulic actuator.
+# Feedforward compensation from a fixed nominal model (identification replaces it).
+name: two_story_el_centro
+description: Two-story frame, El Centro 1940 NS x0.2, feedforward (nominal model)
+dt: 0.0009765625          # s, 1024 Hz
+duration: 20.0            # s
+mode: lockstep
+actuators: [actuator_1]
+numerical:
+  structure: two_story_frame
+  integrator: cr
+ground_motion:
+  source: el_centro
+  scale: 0.2
+  highpass: 0.3           # Hz: the actuator imposes absolute displacement, so remove drift
+plant:
+  specimen: base_excited_story
+  noise: true
+  noise_seed: 1
+limits:
+  stroke: 0.025           # m, the two-story rig's actuator
+  velocity: 0.3           # m/s
+  force: 8900.0           # N
+compensator:
+  algorithm: feedforward
+  parameters: feedforward_two_story_nominal.yaml

@@ -1,0 +1,147 @@
+"""Start the RTHS nodes as separate processes, the way a launch file would, and stop them.
+
+Each executable is found through the ament index exactly as ``ros2 run PACKAGE EXECUTABLE``
+finds it: ``<prefix of PACKAGE>/lib/PACKAGE/EXECUTABLE``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ament_index_python.packages import get_package_prefix
+
+from rths_bringup.config import RunConfig, node_parameters, write_parameter_file
+
+#: node name -> (package, executable), in start order (the recorder first, the NS last).
+NODES = {
+    'recorder': ('rths_bringup', 'recorder'),
+    'actuator': ('rths_actuator_sim', 'actuator'),
+    'compensator': ('rths_compensator', 'compensator'),
+    'numerical_substructure': ('rths_numerical', 'numerical_substructure'),
+}
+
+
+class GraphError(RuntimeError):
+    """A node could not be started or failed; the message says which and shows its log."""
+
+
+def executable(package: str, name: str) -> Path:
+    """Path of ``ros2 run package name``."""
+    path = Path(get_package_prefix(package)) / 'lib' / package / name
+    if not os.access(path, os.X_OK):
+        raise GraphError(f'{package} has no executable {name} at {path}')
+    return path
+
+
+@dataclass
+class GraphResult:
+    exit_codes: dict[str, int | None]
+    recording: Path
+    logs: dict[str, Path] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+
+def ros_run_lines(run_dir: Path) -> list[str]:
+    """The equivalent ``ros2 run`` commands of a run, for the README and the run folder."""
+    return [f'ros2 run {pkg} {exe} --ros-args -r __ns:=/rths --params-file '
+            f'{run_dir / "params" / (node + ".yaml")}' for node, (pkg, exe) in NODES.items()]
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
+    except OSError:
+        return ''
+
+
+def _follow(proc: subprocess.Popen, log: Path, echo_prefix: str | None) -> threading.Thread:
+    def pump() -> None:
+        with log.open('w') as fh:
+            for line in proc.stdout:  # type: ignore[union-attr]
+                fh.write(line)
+                fh.flush()
+                if echo_prefix is not None and ('%' in line or 'ERROR' in line):
+                    print(f'{echo_prefix}{line.rstrip()}', file=sys.stderr, flush=True)
+    thread = threading.Thread(target=pump, daemon=True)
+    thread.start()
+    return thread
+
+
+def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
+              quiet: bool = False) -> GraphResult:
+    """Run ``cfg`` as four processes; returns exit codes and where the recording is."""
+    params = node_parameters(cfg)
+    recording = run_dir / 'recording'
+    params['recorder']['output'] = str(recording)
+    params['numerical_substructure']['expected_subscribers'] = 2  # compensator + recorder
+    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
+    (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
+               ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                                            'LOCALHOST'))
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    procs: dict[str, subprocess.Popen] = {}
+    threads: list[threading.Thread] = []
+    logs: dict[str, Path] = {}
+    t0 = time.monotonic()
+
+    def start(node: str) -> None:
+        pkg, exe = NODES[node]
+        pfile = run_dir / 'params' / f'{node}.yaml'
+        write_parameter_file(pfile, node, params[node])
+        cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
+               '--params-file', str(pfile)]
+        procs[node] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                       stderr=subprocess.STDOUT, text=True)
+        logs[node] = run_dir / 'logs' / f'{node}.log'
+        echo = None if quiet or node != 'numerical_substructure' else '  '
+        threads.append(_follow(procs[node], logs[node], echo))
+
+    def stop(nodes: list[str], timeout: float = 5.0) -> None:
+        for node in nodes:
+            if procs[node].poll() is None:
+                procs[node].send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        for node in nodes:
+            try:
+                procs[node].wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                procs[node].kill()
+                procs[node].wait()
+
+    try:
+        start('recorder')
+        while not (logs['recorder'].exists() and 'recording' in logs['recorder'].read_text()):
+            if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
+                raise GraphError('the recorder did not start:\n' + _tail(logs['recorder']))
+            time.sleep(0.05)
+        for node in ('actuator', 'compensator', 'numerical_substructure'):
+            start(node)
+        # The NS ends the run (finished, stalled or failed); a loop node dying ends it too,
+        # and the NS then reports the stall.
+        while procs['numerical_substructure'].poll() is None:
+            for node in ('actuator', 'compensator', 'recorder'):
+                code = procs[node].poll()
+                if code is not None and code != 0:
+                    print(f'[rths] {node} exited with code {code}:\n{_tail(logs[node])}',
+                          file=sys.stderr)
+            time.sleep(0.05)
+        try:
+            procs['recorder'].wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            pass
+        stop(['recorder', 'compensator', 'actuator'])
+    finally:
+        stop(list(procs))
+        for thread in threads:
+            thread.join(timeout=2.0)
+    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir)) + '\n')
+    return GraphResult({n: p.returncode for n, p in procs.items()}, recording, logs,
+                       time.monotonic() - t0)

@@ -1,0 +1,50 @@
+"""The offline backend: the same algorithm objects and the same step order as the ROS graph,
+in one Python loop with no ROS at all."""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from rths_actuator_sim.factory import actuators_from_parameters
+from rths_compensator.registry import make_compensator
+from rths_msgs_py.bag import Recording
+from rths_numerical.factory import substructure_from_parameters
+
+from rths_bringup.config import RunConfig, node_parameters
+
+
+def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
+    """Run ``cfg`` to its end; rows of the result are steps 0..n_steps."""
+    params = node_parameters(cfg)
+    dt, names = cfg['dt'], list(cfg['actuators'])
+    ns = substructure_from_parameters(params['numerical_substructure'], dt)
+    compensator = make_compensator(cfg['compensator.algorithm'], params['compensator'], names, dt)
+    actuators = actuators_from_parameters(params['actuator'], names, dt)
+    n, m = ns.n_steps + 1, len(names)
+    out = {key: np.empty((n, m)) for key in ('xd', 'vd', 'ad', 'u', 'xm', 'fm')}
+    motion = ns.start()
+    every = max(1, n // 10)
+    t0 = time.monotonic()
+    for k in range(n):
+        u = compensator.step(motion)
+        results = [a.step(k, float(c)) for a, c in zip(actuators, u)]
+        force = np.array([r.force for r in results])
+        for key, value in (('xd', motion.position), ('vd', motion.velocity),
+                           ('ad', motion.acceleration), ('u', u),
+                           ('xm', [r.displacement for r in results]), ('fm', force)):
+            out[key][k] = value
+        if progress and k % every == 0 and k:
+            print(f'  offline step {k}/{n - 1} ({100 * k // (n - 1)} %), '
+                  f'{k / (time.monotonic() - t0):.0f} steps/s', file=sys.stderr, flush=True)
+        if k < n - 1:
+            motion = ns.advance(force)
+    limits = {}
+    for name, a in zip(names, actuators):
+        for kind, count in a.limiter.events.counts.items():
+            limits[f'{name}.{kind}_limited_steps'] = str(count)
+    return Recording(dt=dt, names=names, steps=np.arange(n), desired_position=out['xd'],
+                     desired_velocity=out['vd'], desired_acceleration=out['ad'],
+                     command=out['u'], measured_position=out['xm'], measured_force=out['fm'],
+                     diagnostics=[{'name': 'offline/actuator', 'level': 0, 'message': 'limits',
+                                   'values': limits}])

@@ -1,0 +1,128 @@
+"""Recorder node: writes the loop topics to rosbag2 segments with ``rosbags``.
+
+The serialized CDR that rclpy receives (``raw=True``) is written as is. A segment is closed
+every ``segment_messages`` messages, so a crash loses at most the open one; SIGINT and
+SIGTERM close the open segment cleanly. The recorder ends by itself shortly after the
+numerical substructure reports the end of the run on diagnostics.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.task import Future
+from rths_msgs_py.bag import open_segment
+from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, read_parameters, \
+    run_node
+from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
+from rths_msgs_py.topics import DIAGNOSTICS, RECORDED_TOPICS
+
+NODE_DEFAULTS: dict[str, object] = {
+    **LOOP_DEFAULTS,
+    'output': 'recording',      # folder of the recording (segments inside)
+    'storage': 'sqlite3',       # sqlite3 | mcap
+    'segment_messages': 30000,  # messages per segment
+    'end_grace': 0.5,           # s of silence after the run's end before closing
+}
+
+END_STATES = ('finished', 'failed')
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('recorder', **NODE_OPTIONS, **kwargs)
+        params = read_parameters(self, NODE_DEFAULTS)
+        self.loop = LoopSettings.from_parameters(params)
+        self.output = Path(str(params['output']))
+        self.storage = str(params['storage'])
+        self.segment_messages = int(params['segment_messages'])
+        self.end_grace = float(params['end_grace'])
+        if self.segment_messages < 1:
+            raise ValueError(f'segment_messages must be >= 1, got {self.segment_messages}')
+        if self.output.exists() and any(self.output.iterdir()):
+            raise ValueError(f'output {self.output} exists and is not empty; '
+                             'a recording never overwrites another')
+        self.output.mkdir(parents=True, exist_ok=True)
+        self.topics = [(self.resolve_topic_name(t.relative_name), t.msgtype)
+                       for t in RECORDED_TOPICS]
+        self.diagnostics_topic = self.resolve_topic_name(DIAGNOSTICS.relative_name)
+        self.done = Future()
+        self.writer = None
+        self.segment = -1
+        self.in_segment = 0
+        self.written = 0
+        self.failed_writes = 0
+        self.ended_at: float | None = None
+        self.last_message = time.monotonic()
+        self._open_next_segment()
+        for topic, (name, _) in zip(RECORDED_TOPICS, self.topics):
+            qos = diagnostics_qos() if topic is DIAGNOSTICS else control_loop_qos()
+            self.create_subscription(_message_class(topic.msgtype), name, self._callback(name),
+                                     qos, raw=True)
+        self.create_timer(0.1, self._check_end)
+        self.get_logger().info(f'recording {[n for n, _ in self.topics]} to {self.output} '
+                               f'({self.storage})')
+
+    def _open_next_segment(self) -> None:
+        self._close_segment()
+        self.segment += 1
+        path = self.output / f'segment_{self.segment:04d}'
+        self.writer, self.connections = open_segment(path, self.storage, self.loop.dt,
+                                                     self.loop.names, self.topics)
+        self.in_segment = 0
+
+    def _close_segment(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+    def _callback(self, topic: str):
+        def write(raw: bytes) -> None:
+            self.last_message = time.monotonic()
+            try:
+                self.writer.write(self.connections[topic], time.time_ns(), raw)
+            except Exception as exc:  # one bad message must not abort the bag
+                self.failed_writes += 1
+                self.get_logger().error(f'could not write a message of {topic}: {exc}')
+                return
+            self.written += 1
+            self.in_segment += 1
+            if topic == self.diagnostics_topic:
+                self._check_run_status(raw)
+            if self.in_segment >= self.segment_messages:
+                self._open_next_segment()
+        return write
+
+    def _check_run_status(self, raw: bytes) -> None:
+        for status in deserialize_message(raw, DiagnosticArray).status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name.endswith('numerical_substructure') and values.get('state') in END_STATES:
+                self.ended_at = time.monotonic()
+
+    def _check_end(self) -> None:
+        if self.ended_at is not None and not self.done.done() and \
+                time.monotonic() - self.last_message > self.end_grace:
+            self.done.set_result(0)
+
+    def close(self) -> None:
+        self._close_segment()
+        self.get_logger().info(f'closed {self.output}: {self.written} messages in '
+                               f'{self.segment + 1} segment(s), {self.failed_writes} failed')
+
+
+def _message_class(msgtype: str):
+    import importlib
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(RecorderNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,84 @@
+"""Model-based feedforward compensation (Phillips & Spencer 2012; method.md section 2).
+
+The plant from command u to measured displacement x_m is modelled as the all-pole
+
+    G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a1 s + a0),
+
+whose inverse is a polynomial in s, so
+
+    u = (x_d^(n) + a_{n-1} x_d^(n-1) + ... + a1 x_d' + a0 x_d) / b0.
+
+x_d, v_d and a_d come from the numerical substructure; derivatives of order 3 and above are
+backward differences of a_d (the jerk: (a_n - a_{n-1}) / dt).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion
+
+
+@dataclass(frozen=True)
+class AllPoleModel:
+    """G_m(s) = b0 / (s^n + a[n-1] s^(n-1) + ... + a[0]); ``a`` lowest order first."""
+
+    b0: float
+    a: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.b0) or self.b0 == 0:
+            raise ValueError(f'b0 must be finite and non-zero, got {self.b0}')
+        if len(self.a) < 1 or not np.all(np.isfinite(self.a)):
+            raise ValueError(f'a must hold at least one finite coefficient, got {self.a}')
+        if np.max(np.roots(self.denominator).real) >= 0:
+            raise ValueError(f'the model with a = {list(self.a)} is unstable (a pole with '
+                             'non-negative real part); its inverse is not a valid compensator')
+
+    @property
+    def order(self) -> int:
+        return len(self.a)
+
+    @property
+    def denominator(self) -> np.ndarray:
+        """Denominator coefficients, highest power first (scipy.signal convention)."""
+        return np.concatenate(([1.0], np.asarray(self.a, dtype=float)[::-1]))
+
+
+class ModelFeedforward:
+    """Inverse of one :class:`AllPoleModel` per actuator."""
+
+    def __init__(self, models: Sequence[AllPoleModel], dt: float) -> None:
+        if not models:
+            raise ValueError('feedforward needs one model per actuator')
+        self.models = list(models)
+        self.dt = dt
+        order = max(m.order for m in self.models)
+        # Backward differences of a_d give the derivatives of order 3..n:
+        # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k.
+        self._weights = [np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
+                         for k in range(1, order - 1)]
+        self.reset()
+
+    def reset(self) -> None:
+        # The run starts from rest: past accelerations are zero.
+        depth = len(self._weights) + 1
+        self._acc = np.zeros((depth, len(self.models)))
+
+    def _derivatives(self, desired: InterfaceMotion) -> list[np.ndarray]:
+        acc = np.asarray(desired.acceleration, dtype=float)
+        self._acc = np.roll(self._acc, 1, axis=0)
+        self._acc[0] = acc  # newest first
+        derivs = [np.asarray(desired.position, float), np.asarray(desired.velocity, float), acc]
+        derivs += [w @ self._acc[:len(w)] for w in self._weights]
+        return derivs
+
+    def step(self, desired: InterfaceMotion) -> np.ndarray:
+        derivs = self._derivatives(desired)
+        u = np.empty(len(self.models))
+        for i, m in enumerate(self.models):
+            coeffs = list(m.a) + [1.0]  # a0 .. a_{n-1}, 1 for the n-th derivative
+            u[i] = sum(c * derivs[k][i] for k, c in enumerate(coeffs)) / m.b0
+        return u

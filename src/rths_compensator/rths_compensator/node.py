@@ -1,0 +1,95 @@
+"""ROS 2 node of the compensator: desired interface motion in, displacement command out.
+
+``algorithm`` (none | feedforward) and the algorithm's parameters come from a ROS 2
+parameter file (see :mod:`rths_compensator.registry`). Lock-step: one command per desired
+step, in order. Real-time: a timer at dt compensates the latest desired motion; without a
+new one it holds the last command.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from rths_msgs_py import conversions as cv
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+                                       read_parameters, run_node)
+from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
+from rths_msgs_py.signals import InterfaceMotion
+from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS
+
+from rths_compensator.registry import make_compensator
+
+NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, 'algorithm': 'none'}
+
+
+class CompensatorNode(Node):
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('compensator', **NODE_OPTIONS, **kwargs)
+        params = read_parameters(self, NODE_DEFAULTS)
+        self.loop = LoopSettings.from_parameters(params)
+        self.compensator = make_compensator(str(params['algorithm']), params, self.loop.names,
+                                            self.loop.dt)
+        self.done = Future()  # completes only on shutdown: the compensator serves until stopped
+        qos = control_loop_qos()
+        self.pub = self.create_publisher(cv.JointState, COMMAND.relative_name, qos)
+        self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
+                                          diagnostics_qos())
+        self.sub = self.create_subscription(cv.JointTrajectory, DESIRED.relative_name,
+                                            self._on_desired, qos)
+        self.next_step = 0
+        self._latest: InterfaceMotion | None = None
+        self._last_command = np.zeros(len(self.loop.names))
+        self._last_step = 0
+        if self.loop.mode == 'realtime':
+            self.stats = RealtimeStats(self.loop.dt)
+            self.create_timer(self.loop.dt, self._tick)
+            self.create_timer(1.0, self._report_stats)
+        self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
+
+    def _compensate(self, desired: InterfaceMotion) -> None:
+        self._last_command = self.compensator.step(desired)
+        self._last_step = desired.step
+        self.pub.publish(cv.command_to_msg(desired.step, self._last_command, self.loop.names,
+                                           self.loop.dt))
+
+    def _on_desired(self, msg: cv.JointTrajectory) -> None:
+        desired = cv.msg_to_desired(msg, self.loop.names, self.loop.dt)
+        if self.loop.mode == 'realtime':
+            self._latest = desired
+            return
+        if desired.step != self.next_step:
+            if desired.step > self.next_step:
+                self.get_logger().error(f'desired step {desired.step} arrived before step '
+                                        f'{self.next_step}; ignoring it')
+            return
+        self.next_step += 1
+        self._compensate(desired)
+
+    def _tick(self) -> None:
+        self.stats.tick()
+        latest = self._latest
+        if latest is not None and latest.step >= self.next_step:
+            self.next_step = latest.step + 1
+            self._compensate(latest)
+        elif latest is not None:  # no new desired motion: hold the last command
+            self.pub.publish(cv.command_to_msg(self._last_step, self._last_command,
+                                               self.loop.names, self.loop.dt))
+
+    def _report_stats(self) -> None:
+        self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), cv.OK, 'running',
+                                              self.stats.as_dict(), self._last_step,
+                                              self.loop.dt))
+
+    def close(self) -> None:
+        self.pub.wait_for_all_acked(Duration(seconds=2.0))
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(CompensatorNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,182 @@
+"""The recording schema of a run and a reader that returns aligned arrays per step.
+
+A *recording* is a folder of rosbag2 bags (``segment_0000``, ``segment_0001``, ...), each a
+complete bag that ``ros2 bag`` and ``rosbags`` open on their own. The recorder closes a
+segment every few thousand steps, so a crash loses at most the open segment (rosbags writes a
+sqlite3 bag in one transaction and an MCAP file's footer last; see ros-and-tools.md). A
+single plain bag, recorded by anyone, reads the same way.
+
+Every segment stores the loop ``dt`` and the actuator names as rosbag2 ``custom_data`` so the
+reader can turn stamps back into steps. This module needs ``rosbags`` only, no ROS.
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from rths_msgs_py.stamps import nanoseconds_to_step
+from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
+                                 RECORDED_TOPICS, Topic)
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+BAG_VERSION = 9
+STORAGE_PLUGINS = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
+CUSTOM_DT = 'rths.dt'
+CUSTOM_NAMES = 'rths.actuator_names'
+
+
+class RecordingError(RuntimeError):
+    """A recording is missing, unreadable or does not hold what a run needs."""
+
+
+def open_segment(path: Path, storage: str, dt: float, names: Sequence[str],
+                 topics: Iterable[tuple[str, str]]) -> tuple[Writer, dict[str, object]]:
+    """Open a new bag at ``path`` with one connection per (topic name, msgtype).
+
+    Returns the open writer and the connections by topic name.
+    """
+    if storage not in STORAGE_PLUGINS:
+        raise ValueError(f'storage {storage!r} is not one of {sorted(STORAGE_PLUGINS)}')
+    writer = Writer(path, version=BAG_VERSION, storage_plugin=STORAGE_PLUGINS[storage])
+    writer.set_custom_data(CUSTOM_DT, repr(float(dt)))
+    writer.set_custom_data(CUSTOM_NAMES, json.dumps(list(names)))
+    writer.open()
+    connections = {name: writer.add_connection(name, msgtype, typestore=TYPESTORE)
+                   for name, msgtype in topics}
+    return writer, connections
+
+
+def bag_paths(path: Path | str) -> list[Path]:
+    """The bag folders of a recording: the folder itself if it is a bag, else its segments."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(f'recording {path} does not exist')
+    if (path / 'metadata.yaml').is_file() or path.suffix == '.mcap' or path.suffix == '.db3':
+        return [path]
+    segments = sorted(p for p in path.iterdir() if (p / 'metadata.yaml').is_file())
+    if not segments:
+        raise RecordingError(f'{path} is neither a rosbag2 bag nor a folder of bags '
+                             '(no metadata.yaml found)')
+    return segments
+
+
+def _custom_data(bag: Path) -> dict[str, str]:
+    meta = bag / 'metadata.yaml'
+    if not meta.is_file():
+        return {}
+    info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+    return info.get('custom_data') or {}
+
+
+@dataclass
+class Recording:
+    """Loop signals of one run, aligned by step: row i is step ``steps[i]``.
+
+    Missing samples are NaN. Units: m, m/s, m/s^2, N; columns ordered as ``names``.
+    """
+
+    dt: float
+    names: list[str]
+    steps: np.ndarray
+    desired_position: np.ndarray
+    desired_velocity: np.ndarray
+    desired_acceleration: np.ndarray
+    command: np.ndarray
+    measured_position: np.ndarray
+    measured_force: np.ndarray
+    diagnostics: list[dict] = field(default_factory=list)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Time of each row, s."""
+        return self.steps * self.dt
+
+    def complete_rows(self) -> np.ndarray:
+        """Boolean mask of rows where desired, command and measurement are all present."""
+        return ~(np.isnan(self.desired_position).any(axis=1) | np.isnan(self.command).any(axis=1)
+                 | np.isnan(self.measured_position).any(axis=1))
+
+
+def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
+                   topic_names: dict[str, str] | None = None, dt: float | None = None) -> Recording:
+    """Read a recording (or any bag with the contract's message types) into aligned arrays.
+
+    ``topic_names`` maps the contract keys ('desired', 'command', 'measurement',
+    'diagnostics') to the names used in that bag, for bags recorded elsewhere. ``dt`` is
+    needed only if the bag does not carry it as custom data.
+    """
+    paths = bag_paths(path)
+    custom = _custom_data(paths[0])
+    if dt is None:
+        if CUSTOM_DT not in custom:
+            raise RecordingError(f'{paths[0]}: no {CUSTOM_DT} in the bag metadata; pass dt')
+        dt = float(custom[CUSTOM_DT])
+    names = json.loads(custom[CUSTOM_NAMES]) if CUSTOM_NAMES in custom else None
+    wanted: dict[str, Topic] = {}
+    for topic in RECORDED_TOPICS:
+        name = (topic_names or {}).get(topic.key) or topic.name(namespace)
+        wanted[name] = topic
+    rows: dict[str, dict[int, tuple]] = {t.key: {} for t in RECORDED_TOPICS}
+    diagnostics: list[dict] = []
+    try:
+        with AnyReader(paths, default_typestore=TYPESTORE) as reader:
+            conns = [c for c in reader.connections if c.topic in wanted]
+            missing = {t.key for t in (DESIRED, COMMAND, MEASUREMENT)} - {
+                wanted[c.topic].key for c in conns}
+            if missing:
+                raise RecordingError(f'{path}: no messages on {sorted(missing)} (topics in the bag: '
+                                     f'{sorted({c.topic for c in reader.connections})})')
+            for conn, _, raw in reader.messages(connections=conns):
+                topic = wanted[conn.topic]
+                msg = reader.deserialize(raw, conn.msgtype)
+                if topic is DIAGNOSTICS:
+                    for st in msg.status:
+                        diagnostics.append({'name': st.name, 'level': int(st.level),
+                                            'message': st.message,
+                                            'values': {kv.key: kv.value for kv in st.values}})
+                    continue
+                step = nanoseconds_to_step(msg.header.stamp.sec * 1_000_000_000
+                                           + msg.header.stamp.nanosec, dt)
+                msg_names = list(msg.joint_names if topic is DESIRED else msg.name)
+                if names is None:
+                    names = msg_names
+                elif msg_names != names:
+                    raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
+                                         f'{names}')
+                if topic is DESIRED:
+                    p = msg.points[0]
+                    rows['desired'][step] = (p.positions, p.velocities, p.accelerations)
+                elif topic is COMMAND:
+                    rows['command'][step] = (msg.position,)
+                else:
+                    rows['measurement'][step] = (msg.position, msg.effort)
+    except RecordingError:
+        raise
+    except Exception as exc:  # rosbags raises several unrelated types for damaged bags
+        raise RecordingError(f'cannot read {path}: {exc}') from exc
+    all_steps = sorted(set().union(*(rows[k].keys() for k in ('desired', 'command',
+                                                               'measurement'))))
+    if not all_steps:
+        raise RecordingError(f'{path}: the bag holds no loop messages')
+    steps = np.arange(all_steps[0], all_steps[-1] + 1)
+    n, m = len(steps), len(names)
+
+    def table(key: str, index: int) -> np.ndarray:
+        out = np.full((n, m), np.nan)
+        for step, values in rows[key].items():
+            if len(values[index]):
+                out[step - steps[0]] = values[index]
+        return out
+
+    return Recording(dt=dt, names=names, steps=steps, desired_position=table('desired', 0),
+                     desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
+                     command=table('command', 0), measured_position=table('measurement', 0),
+                     measured_force=table('measurement', 1), diagnostics=diagnostics)

@@ -1,0 +1,136 @@
+"""What every loop node shares: its common parameters, reading parameters into a flat dict,
+the stall watchdog and real-time loop statistics."""
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from rclpy.node import Node
+
+from rths_msgs_py.topics import DEFAULT_NAMESPACE
+
+MODES = ('lockstep', 'realtime')
+
+#: Parameters of every loop node, with defaults.
+LOOP_DEFAULTS: dict[str, object] = {
+    'dt': 1.0 / 1024.0,                 # s, loop period
+    'actuator_names': ['actuator_1'],
+    'mode': 'lockstep',                 # lockstep | realtime
+    'stall_timeout': 5.0,               # s without progress before a lockstep run is stalled
+    'max_missed_steps': 10,             # realtime: steps without a new input before holding
+}
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    dt: float
+    names: list[str]
+    mode: str
+    stall_timeout: float
+    max_missed_steps: int
+
+    @classmethod
+    def from_parameters(cls, p: Mapping[str, object]) -> LoopSettings:
+        dt = float(p['dt'])
+        if not 0 < dt <= 0.1:
+            raise ValueError(f'dt must be in (0, 0.1] s, got {dt}')
+        names = [str(n) for n in p['actuator_names']]
+        if not names or len(set(names)) != len(names):
+            raise ValueError(f'actuator_names must be non-empty and unique, got {names}')
+        if p['mode'] not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {p["mode"]!r}')
+        if not float(p['stall_timeout']) > 0:
+            raise ValueError(f'stall_timeout must be positive, got {p["stall_timeout"]}')
+        if not int(p['max_missed_steps']) >= 1:
+            raise ValueError(f'max_missed_steps must be >= 1, got {p["max_missed_steps"]}')
+        return cls(dt, names, str(p['mode']), float(p['stall_timeout']),
+                   int(p['max_missed_steps']))
+
+
+#: Node options of every RTHS node: it accepts every parameter its params file sets.
+NODE_OPTIONS: dict[str, object] = {
+    'namespace': DEFAULT_NAMESPACE,
+    'allow_undeclared_parameters': True,
+    'automatically_declare_parameters_from_overrides': True,
+}
+
+
+def run_node(node_factory, args: list[str] | None = None) -> int:
+    """Entry point body shared by the node executables: init, build, spin until the node's
+    ``done`` future completes or a signal arrives, shut down. Returns the exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.done)
+        code = node.done.result() if node.done.done() else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except ValueError as exc:  # configuration errors: say what is wrong, no traceback
+        print(f'[ERROR] {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def read_parameters(node: Node, defaults: Mapping[str, object]) -> dict[str, object]:
+    """Declare ``defaults`` not given as overrides, and return every parameter as a flat dict
+    (``a.b.c`` names)."""
+    for key, value in defaults.items():
+        if not node.has_parameter(key):
+            node.declare_parameter(key, value)
+    return {name: node.get_parameter(name).value for name in node._parameters  # noqa: SLF001
+            if name != 'use_sim_time'}
+
+
+class Watchdog:
+    """Wall-clock time since the loop last made progress."""
+
+    def __init__(self) -> None:
+        self.last_progress = time.monotonic()
+
+    def progress(self) -> None:
+        self.last_progress = time.monotonic()
+
+    def idle_for(self) -> float:
+        return time.monotonic() - self.last_progress
+
+
+class RealtimeStats:
+    """Deadline misses and callback lateness of a timer-driven loop (s)."""
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self.start: float | None = None
+        self.ticks = 0
+        self.misses = 0
+        self.max_lateness = 0.0
+        self.sum_lateness = 0.0
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self.start is None:
+            self.start = now
+        lateness = now - (self.start + self.ticks * self.dt)
+        self.ticks += 1
+        if lateness > self.dt:
+            self.misses += 1
+        self.max_lateness = max(self.max_lateness, lateness)
+        self.sum_lateness += max(lateness, 0.0)
+
+    def as_dict(self) -> dict[str, object]:
+        mean = self.sum_lateness / self.ticks if self.ticks else 0.0
+        return {'ticks': self.ticks, 'deadline_misses': self.misses,
+                'mean_lateness_s': f'{mean:.6f}', 'max_lateness_s': f'{self.max_lateness:.6f}'}

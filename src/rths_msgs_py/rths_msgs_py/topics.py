@@ -1,0 +1,62 @@
+"""Topic names and message types of the RTHS control loop.
+
+All topics live under one namespace, ``/rths`` by default. One message per topic per step.
+
+Message choices (all from ROS 2 ``common_interfaces``, so any ROS tool can read them):
+
+``desired`` -- ``trajectory_msgs/msg/JointTrajectory`` with exactly one point.
+    The numerical substructure's target interface motion. A trajectory point is the standard
+    carrier of position, velocity *and* acceleration (the feedforward compensator needs all
+    three), and ``JointTrajectory`` adds the header stamp and ``joint_names`` that
+    ``JointTrajectoryPoint`` alone lacks. Units: m, m/s, m/s^2.
+``command`` -- ``sensor_msgs/msg/JointState``, ``position`` only.
+    The compensated displacement command sent to the actuator controller, m.
+``measurement`` -- ``sensor_msgs/msg/JointState``, ``position`` and ``effort``.
+    Measured actuator displacement (m) and load-cell force (N): exactly what the
+    ``JointState`` fields mean for a prismatic joint.
+``diagnostics`` -- ``diagnostic_msgs/msg/DiagnosticArray``.
+    Per-node status: progress, limit events, deadline misses, loop latency, run end.
+
+Arrays are indexed by actuator name (``joint_names`` / ``name``), so a second actuator is a
+configuration change. Every loop message of step n carries the stamp n*dt (simulation time,
+see :mod:`rths_msgs_py.stamps`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_NAMESPACE = '/rths'
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract: its name relative to the namespace and its message type."""
+
+    key: str
+    relative_name: str
+    msgtype: str  # ROS 2 type name as rosbag2 stores it, e.g. 'sensor_msgs/msg/JointState'
+
+    def name(self, namespace: str = DEFAULT_NAMESPACE) -> str:
+        """Fully qualified topic name under ``namespace``."""
+        return join_namespace(namespace, self.relative_name)
+
+
+DESIRED = Topic('desired', 'desired', 'trajectory_msgs/msg/JointTrajectory')
+COMMAND = Topic('command', 'command', 'sensor_msgs/msg/JointState')
+MEASUREMENT = Topic('measurement', 'measurement', 'sensor_msgs/msg/JointState')
+DIAGNOSTICS = Topic('diagnostics', 'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+
+LOOP_TOPICS: tuple[Topic, ...] = (DESIRED, COMMAND, MEASUREMENT)
+#: What a recording of a run holds.
+RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + (DIAGNOSTICS,)
+
+
+def join_namespace(namespace: str, relative: str) -> str:
+    """'/rths' + 'desired' -> '/rths/desired'; validates the namespace."""
+    ns = namespace.strip()
+    if not ns.startswith('/'):
+        ns = '/' + ns
+    ns = ns.rstrip('/')
+    if any(not part or not (part[0].isalpha() or part[0] == '_') for part in ns.split('/')[1:]):
+        raise ValueError(f'namespace {namespace!r} is not a valid ROS namespace')
+    return f'{ns}/{relative}'

@@ -1,0 +1,1 @@
+"""Numerical substructure of an RTHS: structures, integrators, ground motions, the node."""

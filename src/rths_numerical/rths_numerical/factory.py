@@ -1,0 +1,60 @@
+"""Build the numerical substructure from flat parameters (the node's ROS parameters).
+
+The node and the offline backend both call :func:`substructure_from_parameters`, so the
+same parameters give the same object and the same numbers.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import scipy.signal
+
+from rths_numerical.ground_motion import load_ground_motion
+from rths_numerical.integrators import INTEGRATORS
+from rths_numerical.structure import builtin_structure
+from rths_numerical.substructure import GroundInput, NumericalSubstructure
+
+#: Every parameter of the numerical substructure with its default (the default fixes the type).
+DEFAULTS: dict[str, object] = {
+    'structure': 'two_story_frame',
+    'integrator': 'cr',
+    'duration': 10.0,                     # s of simulated time
+    'ground_motion.source': 'el_centro',  # built-in record, file path, blwn, chirp or none
+    'ground_motion.scale': 1.0,
+    'ground_motion.highpass': 0.0,        # Hz, zero-phase Butterworth before use; 0: off
+    'ground_motion.f_min': 0.0,           # Hz, generated signals
+    'ground_motion.f_max': 10.0,          # Hz, generated signals
+    'ground_motion.rms': 1.0,             # m/s^2, blwn
+    'ground_motion.amplitude': 1.0,       # m/s^2, chirp
+    'ground_motion.seed': 0,              # blwn
+}
+
+
+def ground_acceleration(params: Mapping[str, object], dt: float, n_steps: int) -> np.ndarray:
+    """Ground acceleration at steps 0..n_steps (m/s^2), zero if the source is none."""
+    g = {k.split('.', 1)[1]: params[k] for k in DEFAULTS if k.startswith('ground_motion.')}
+    gm = load_ground_motion(str(g['source']), scale=float(g['scale']), dt=dt,
+                            duration=n_steps * dt, f_min=float(g['f_min']),
+                            f_max=float(g['f_max']), rms=float(g['rms']),
+                            amplitude=float(g['amplitude']), seed=int(g['seed']))
+    if gm is None:
+        return np.zeros(n_steps + 1)
+    ag = gm.sample(dt, n_steps + 1)
+    if float(g['highpass']) > 0:
+        sos = scipy.signal.butter(2, float(g['highpass']), 'highpass', fs=1.0 / dt, output='sos')
+        ag = scipy.signal.sosfiltfilt(sos, ag)
+    return ag
+
+
+def substructure_from_parameters(params: Mapping[str, object], dt: float) -> NumericalSubstructure:
+    p = {**DEFAULTS, **params}
+    duration = float(p['duration'])
+    if not duration > 0:
+        raise ValueError(f'duration must be positive, got {duration}')
+    if p['integrator'] not in INTEGRATORS:
+        raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {p["integrator"]!r}')
+    n_steps = int(round(duration / dt))
+    structure = builtin_structure(str(p['structure']))
+    ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
+    return NumericalSubstructure(structure, str(p['integrator']), dt, ground)

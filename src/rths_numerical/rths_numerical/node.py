@@ -1,0 +1,172 @@
+"""ROS 2 node of the numerical substructure: publishes the desired interface motion each step
+and consumes the measured force.
+
+Lock-step: step n+1 is computed when the measurement of step n arrives. Real-time: a timer
+at dt advances the NS with the latest measured force. Either way a measurement missing too
+long ends the run with a clear message (exit code 3); the recorder keeps what it has.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from rths_msgs_py import conversions as cv
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+                                       Watchdog, read_parameters, run_node)
+from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
+from rths_msgs_py.signals import InterfaceMotion
+from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
+
+from rths_numerical.factory import DEFAULTS, substructure_from_parameters
+
+NODE_DEFAULTS: dict[str, object] = {
+    **LOOP_DEFAULTS, **DEFAULTS,
+    'expected_subscribers': 1,  # subscribers of desired to wait for (the recorder counts)
+    'startup_timeout': 30.0,    # s to wait for the rest of the graph
+}
+
+EXIT_STALLED = 3
+
+
+class NumericalSubstructureNode(Node):
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('numerical_substructure', **NODE_OPTIONS, **kwargs)
+        params = read_parameters(self, NODE_DEFAULTS)
+        self.loop = LoopSettings.from_parameters(params)
+        self.expected_subscribers = int(params['expected_subscribers'])
+        self.startup_timeout = float(params['startup_timeout'])
+        self.ns = substructure_from_parameters(params, self.loop.dt)
+        self.done = Future()
+        qos = control_loop_qos()
+        self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
+        self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
+                                          diagnostics_qos())
+        self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
+                                            self._on_measurement, qos)
+        self._command_topic = self.resolve_topic_name(COMMAND.relative_name)
+        self._measurement_topic = self.resolve_topic_name(MEASUREMENT.relative_name)
+        self.watchdog = Watchdog()
+        self.started = False
+        self._progress_every = max(1, self.ns.n_steps // 10)
+        self._latest_force = np.zeros(len(self.loop.names))
+        self._latest_step = -1
+        self._missed = 0
+        self.stats = RealtimeStats(self.loop.dt)
+        self._startup_timer = self.create_timer(0.02, self._check_startup)
+        self.get_logger().info(
+            f'{self.ns.structure.name}, {self.ns.n_steps} steps of {self.loop.dt:g} s, '
+            f'{self.loop.mode}; waiting for the graph')
+
+    # -- startup -------------------------------------------------------------------------
+    def _missing_peers(self) -> list[str]:
+        missing = []
+        if self.pub.get_subscription_count() < self.expected_subscribers:
+            missing.append(f'{self.expected_subscribers} subscriber(s) of '
+                           f'{self.pub.topic_name} (have {self.pub.get_subscription_count()})')
+        if self.count_publishers(self._command_topic) < 1 or \
+                self.count_subscribers(self._command_topic) < 1:
+            missing.append(f'a publisher and a subscriber of {self._command_topic}')
+        if self.count_publishers(self._measurement_topic) < 1:
+            missing.append(f'a publisher of {self._measurement_topic}')
+        return missing
+
+    def _check_startup(self) -> None:
+        missing = self._missing_peers()
+        if missing:
+            if self.watchdog.idle_for() > self.startup_timeout:
+                self.finish(EXIT_STALLED, cv.ERROR, 'startup timed out after '
+                            f'{self.startup_timeout:g} s; missing: {"; ".join(missing)}')
+            return
+        self._startup_timer.cancel()
+        self.started = True
+        self.watchdog.progress()
+        self._publish(self.ns.start())
+        if self.loop.mode == 'lockstep':
+            self.create_timer(0.05, self._check_stall)
+        else:
+            self.create_timer(self.loop.dt, self._tick)
+            self.create_timer(1.0, self._report_stats)
+
+    # -- loop ------------------------------------------------------------------------------
+    def _publish(self, motion: InterfaceMotion) -> None:
+        self.pub.publish(cv.desired_to_msg(motion, self.loop.names, self.loop.dt))
+        n = motion.step
+        if n % self._progress_every == 0 and n > 0:
+            self.get_logger().info(f'step {n}/{self.ns.n_steps} ({100 * n // self.ns.n_steps} %)')
+            self._diagnose(cv.OK, 'running', {'step': n, 'n_steps': self.ns.n_steps})
+
+    def _on_measurement(self, msg: cv.JointState) -> None:
+        if self.done.done():
+            return
+        m = cv.msg_to_measurement(msg, self.loop.names, self.loop.dt)
+        if self.loop.mode == 'realtime':
+            if m.step > self._latest_step:
+                self._latest_step, self._latest_force = m.step, m.force
+            return
+        if m.step != self.ns.step:
+            return  # a late duplicate of a step already taken
+        self.watchdog.progress()
+        if self.ns.finished:
+            self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
+            return
+        self._publish(self.ns.advance(m.force))
+
+    def _check_stall(self) -> None:
+        if not self.done.done() and self.watchdog.idle_for() > self.loop.stall_timeout:
+            self.finish(EXIT_STALLED, cv.ERROR,
+                        f'stalled: no measurement of step {self.ns.step} within '
+                        f'{self.loop.stall_timeout:g} s; the actuator holds its last command')
+
+    def _tick(self) -> None:
+        if self.done.done():
+            return
+        self.stats.tick()
+        if self._latest_step >= self.ns.step:
+            self._missed = 0
+        else:
+            self._missed += 1
+            if self._missed > self.loop.max_missed_steps:
+                self.finish(EXIT_STALLED, cv.ERROR,
+                            f'measurement missing for {self._missed} steps at step '
+                            f'{self.ns.step}; the actuator holds its last command')
+                return
+        if self.ns.finished:
+            self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
+            return
+        self._publish(self.ns.advance(self._latest_force))
+
+    def _report_stats(self) -> None:
+        self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self.stats.as_dict()})
+
+    # -- end -------------------------------------------------------------------------------
+    def _diagnose(self, level: bytes, message: str, values: dict) -> None:
+        self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), level, message,
+                                              values, self.ns.step, self.loop.dt))
+
+    def finish(self, code: int, level: bytes, message: str) -> None:
+        """End the run: tell the graph (the recorder stops on it) and complete ``done``."""
+        if self.done.done():
+            return
+        values = {'state': 'finished' if code == 0 else 'failed', 'last_step': self.ns.step,
+                  'exit_code': code}
+        if self.loop.mode == 'realtime':
+            values.update(self.stats.as_dict())
+        self._diagnose(level, message, values)
+        log = self.get_logger().info if code == 0 else self.get_logger().error
+        log(message)
+        self.done.set_result(code)
+
+    def close(self) -> None:
+        for pub in (self.pub, self.diag):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node(NumericalSubstructureNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,138 @@
+"""The numerical substructure of a partitioned structure, and the built-in partitions.
+
+Equation of motion of the numerical substructure (NS), relative to the ground:
+
+    M a + C v + K x + T^T r = -M_g iota a_g
+
+with r the measured restoring forces of the physical substructure (PS), one per actuator,
+acting on the interface DOFs selected by T. ``M_g`` is the mass that the ground accelerates;
+it differs from M when PS mass is accelerated numerically (the benchmark loads the whole
+structure's mass, M_g = M, because its PS sits on the lab floor).
+
+The actuator imposes on the PS either the relative interface displacement T x (a specimen
+between the interface and the ground, the benchmark) or the absolute one T x + x_g (a PS
+standing on the interface, the upper story of the paper's two-story frame).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+INTERFACE_MOTIONS = ('relative', 'absolute')
+
+
+@dataclass(frozen=True)
+class Substructure:
+    """Matrices in kg, N s/m, N/m; ``interface_dofs`` one DOF index per actuator."""
+
+    name: str
+    M: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    iota: np.ndarray
+    ground_mass: np.ndarray
+    interface_dofs: tuple[int, ...]
+    interface_motion: str = 'relative'
+    dof_names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        n = self.M.shape[0]
+        for label, mat in (('M', self.M), ('C', self.C), ('K', self.K),
+                           ('ground_mass', self.ground_mass)):
+            if mat.shape != (n, n):
+                raise ValueError(f'structure {self.name!r}: {label} must be {n}x{n}, got '
+                                 f'{mat.shape}')
+            if not np.allclose(mat, mat.T):
+                raise ValueError(f'structure {self.name!r}: {label} must be symmetric')
+        if np.any(np.linalg.eigvalsh(self.M) <= 0):
+            raise ValueError(f'structure {self.name!r}: M must be positive definite')
+        if self.iota.shape != (n,):
+            raise ValueError(f'structure {self.name!r}: iota must have {n} entries')
+        if not self.interface_dofs or any(not 0 <= d < n for d in self.interface_dofs):
+            raise ValueError(f'structure {self.name!r}: interface_dofs {self.interface_dofs} must '
+                             f'be DOF indices in 0..{n - 1}')
+        if self.interface_motion not in INTERFACE_MOTIONS:
+            raise ValueError(f'structure {self.name!r}: interface_motion must be one of '
+                             f'{INTERFACE_MOTIONS}, got {self.interface_motion!r}')
+
+    @property
+    def n_dofs(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def selection(self) -> np.ndarray:
+        """T: (n_actuators x n_dofs) selection of the interface DOFs."""
+        T = np.zeros((len(self.interface_dofs), self.n_dofs))
+        T[np.arange(len(self.interface_dofs)), list(self.interface_dofs)] = 1.0
+        return T
+
+
+def modal_damping(M: np.ndarray, K: np.ndarray, zetas: np.ndarray) -> np.ndarray:
+    """Classical damping matrix with modal damping ratios ``zetas``:
+    C = M Phi diag(2 zeta_i omega_i) Phi^T M, Phi mass-normalized."""
+    import scipy.linalg
+    w2, phi = scipy.linalg.eigh(K, M)
+    return M @ phi @ np.diag(2 * np.asarray(zetas) * np.sqrt(w2)) @ phi.T @ M
+
+
+# The paper's two-story frame (Zhou et al.): its section 5 values did not survive text
+# extraction. Representative lab-scale values, chosen so the lower story is close to the
+# upper story in frequency (strong NS-PS coupling) and the base shear stays well inside a
+# 8.9 kN actuator: lower story m1 = 300 kg, k1 = 2.0e6 N/m, 2 % damping (f ~ 13 Hz alone);
+# the PS upper story is described with the plant (rths_actuator_sim.specimens).
+TWO_STORY_LOWER = {'mass': 300.0, 'stiffness': 2.0e6, 'damping_ratio': 0.02}
+
+# The benchmark's PS (Silva et al. 2020): part of the first story.
+BENCHMARK_SPECIMEN = {'mass': 29.13, 'stiffness': 1.19e6, 'damping_ratio': 0.0097}
+
+
+def two_story_frame() -> Substructure:
+    """NS of the paper's section 5: the lower story; the PS (upper story) stands on floor 1,
+    so the actuator imposes the absolute floor-1 displacement and the ground accelerates
+    only the NS mass numerically."""
+    m, k, z = (TWO_STORY_LOWER[key] for key in ('mass', 'stiffness', 'damping_ratio'))
+    c = 2 * z * np.sqrt(k * m)
+    M = np.array([[m]])
+    return Substructure('two_story_frame', M, np.array([[c]]), np.array([[k]]), np.ones(1), M,
+                        (0,), 'absolute', ('floor_1',))
+
+
+def benchmark_reference(case: int) -> dict[str, np.ndarray]:
+    """The benchmark's reference three-story structure of partition case 1-4 (M, C, K)."""
+    if case not in (1, 2, 3, 4):
+        raise ValueError(f'benchmark partition case must be 1, 2, 3 or 4, got {case}')
+    ref = resources.files('rths_numerical') / 'data' / 'benchmark_reference_structure.json'
+    data = json.loads(ref.read_text())[f'case_{case}']
+    return {key: np.array(data[key], dtype=float) for key in ('M', 'C', 'K')}
+
+
+def benchmark_three_story(case: int = 1) -> Substructure:
+    """NS of the RTHS benchmark: the reference structure minus the specimen on floor 1
+    (M - M_e, C - C_e, K - K_e), ground loading with the full M, relative interface motion."""
+    ref = benchmark_reference(case)
+    me, ke, ze = (BENCHMARK_SPECIMEN[key] for key in ('mass', 'stiffness', 'damping_ratio'))
+    E = np.zeros((3, 3))
+    E[0, 0] = 1.0
+    ce = 2 * ze * np.sqrt(ke * me)
+    return Substructure(f'benchmark_case_{case}', ref['M'] - me * E, ref['C'] - ce * E,
+                        ref['K'] - ke * E, np.ones(3), ref['M'], (0,), 'relative',
+                        ('floor_1', 'floor_2', 'floor_3'))
+
+
+BUILTIN_STRUCTURES = {
+    'two_story_frame': two_story_frame,
+    'benchmark_case_1': lambda: benchmark_three_story(1),
+    'benchmark_case_2': lambda: benchmark_three_story(2),
+    'benchmark_case_3': lambda: benchmark_three_story(3),
+    'benchmark_case_4': lambda: benchmark_three_story(4),
+}
+
+
+def builtin_structure(name: str) -> Substructure:
+    if name not in BUILTIN_STRUCTURES:
+        raise ValueError(f'unknown structure {name!r}; built-in ones are '
+                         f'{sorted(BUILTIN_STRUCTURES)}')
+    return BUILTIN_STRUCTURES[name]()

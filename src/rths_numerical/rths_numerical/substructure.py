@@ -1,0 +1,83 @@
+"""The numerical substructure stepped once per RTHS step: integrator + structure + ground motion.
+
+Loop of step n (see rths_msgs_py.stamps for the timing): the measured force r_n arrives,
+the integrator computes x_{n+1}, v_{n+1} explicitly (CR), and the interface motion of step
+n+1 is published before r_{n+1} exists. Its acceleration is the prediction
+M a_{n+1} = p_{n+1} - C v_{n+1} - K x_{n+1} - T^T r_n, corrected once r_{n+1} is measured.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion
+
+from rths_numerical.ground_motion import integrate_ground_motion
+from rths_numerical.integrators import INTEGRATORS, State
+from rths_numerical.structure import Substructure
+
+
+@dataclass(frozen=True)
+class GroundInput:
+    """Ground acceleration, velocity and displacement at every step (m/s^2, m/s, m)."""
+
+    acceleration: np.ndarray
+    velocity: np.ndarray
+    displacement: np.ndarray
+
+    @classmethod
+    def from_acceleration(cls, ag: np.ndarray, dt: float) -> GroundInput:
+        vg, xg = integrate_ground_motion(ag, dt)
+        return cls(ag, vg, xg)
+
+
+class NumericalSubstructure:
+    """Steps the NS of an RTHS. ``ground`` has one sample per step 0..n_steps."""
+
+    def __init__(self, structure: Substructure, integrator: str, dt: float,
+                 ground: GroundInput) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}')
+        self.structure = structure
+        self.dt = dt
+        self.ground = ground
+        self.n_steps = len(ground.acceleration) - 1
+        self._T = structure.selection
+        self._p = -(structure.ground_mass @ structure.iota)  # load per unit ground acceleration
+        self.integrator = INTEGRATORS[integrator](structure.M, structure.C, structure.K, dt)
+        self.step = 0
+        self.history: list[State] = []
+
+    def _load(self, step: int, force: np.ndarray) -> np.ndarray:
+        return self._p * self.ground.acceleration[step] - self._T.T @ force
+
+    def _interface(self, step: int, state: State) -> InterfaceMotion:
+        x, v, a = self._T @ state.x, self._T @ state.v, self._T @ state.a
+        if self.structure.interface_motion == 'absolute':
+            g = self.ground
+            x, v, a = x + g.displacement[step], v + g.velocity[step], a + g.acceleration[step]
+        return InterfaceMotion(step, x, v, a)
+
+    def start(self) -> InterfaceMotion:
+        """Rest at step 0 with no restoring force; returns the motion of step 0."""
+        n_act = len(self.structure.interface_dofs)
+        zeros = np.zeros(self.structure.n_dofs)
+        state = self.integrator.initialize(zeros, zeros, self._load(0, np.zeros(n_act)))
+        self.step = 0
+        self.history = [state]
+        return self._interface(0, state)
+
+    @property
+    def finished(self) -> bool:
+        return self.step >= self.n_steps
+
+    def advance(self, force: np.ndarray) -> InterfaceMotion:
+        """Take the measured force of the current step (N, per actuator); return the
+        interface motion of the next step."""
+        if self.finished:
+            raise RuntimeError(f'the numerical substructure has finished its {self.n_steps} steps')
+        n = self.step
+        state = self.integrator.step(self._load(n, force), self._load(n + 1, force))
+        self.step = n + 1
+        self.history.append(state)
+        return self._interface(n + 1, state)
