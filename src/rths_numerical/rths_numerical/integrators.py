@@ -51,6 +51,10 @@ class CRIntegrator(_Integrator):
     alpha = 4 (4M + 2 dt C + dt^2 K)^-1 M,
     v_{n+1} = v_n + dt alpha a_n,   x_{n+1} = x_n + dt v_n + dt^2 alpha a_n,
     M a_{n+1} = p_{n+1} - C v_{n+1} - K x_{n+1}.
+
+    Its poles equal the trapezoidal rule's (second order from rest), but its first step
+    differs from it by dt^2 a_0 / 2: from a non-rest initial state the response carries an
+    O(dt) error (test_integrators measures both). An RTHS starts from rest.
     """
 
     def __init__(self, M: np.ndarray, C: np.ndarray, K: np.ndarray, dt: float) -> None:

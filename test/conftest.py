@@ -1,0 +1,44 @@
+"""Shared fixtures: a short run configuration and a fresh ROS domain per graph test."""
+from __future__ import annotations
+
+import itertools
+import os
+
+import pytest
+from rths_bringup.config import load_config, validate
+
+_domains = itertools.count(40 + (os.getpid() % 40))
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A ROS_DOMAIN_ID no other graph of this test session uses."""
+    return next(_domains) % 100 + 1
+
+
+def short_config(**overrides) -> object:
+    """The default two-story run, shortened to 0.5 s of El Centro's strong part."""
+    values = yaml_values('two_story_el_centro')
+    values.update({'duration': 0.5, 'name': 'short'})
+    values['ground_motion'] = {**values['ground_motion'], 'scale': 1.0}
+    for key, value in overrides.items():
+        section, _, leaf = key.partition('__')
+        if leaf:
+            values.setdefault(section, {})[leaf] = value
+        else:
+            values[key] = value
+    return validate(values, 'short test config')
+
+
+def yaml_values(name: str) -> dict:
+    import yaml
+    from rths_bringup.config import builtin_config_path
+    return yaml.safe_load(builtin_config_path(name).read_text())
+
+
+@pytest.fixture
+def short() -> object:
+    return short_config()
+
+
+__all__ = ['short_config', 'load_config']

@@ -1,0 +1,115 @@
+"""The node graph: in one process under a SingleThreadedExecutor, and as separate processes
+over DDS; both must equal the offline run of the same algorithm objects."""
+import subprocess
+import threading
+import time
+
+import numpy as np
+import rclpy
+from conftest import short_config
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rths_actuator_sim.node import ActuatorNode
+from rths_bringup.config import node_parameters
+from rths_bringup.graph import run_graph
+from rths_bringup.offline import run_offline
+from rths_bringup.recorder_node import RecorderNode
+from rths_compensator.node import CompensatorNode
+from rths_msgs_py.bag import read_recording
+from rths_numerical.node import NumericalSubstructureNode
+
+SIGNALS = ('desired_position', 'desired_velocity', 'desired_acceleration', 'command',
+           'measured_position', 'measured_force')
+
+
+def assert_same_run(recorded, offline, tol=1e-9):
+    assert recorded.complete_rows().all()
+    np.testing.assert_array_equal(recorded.steps, offline.steps)
+    for name in SIGNALS:
+        a, b = getattr(recorded, name), getattr(offline, name)
+        scale = max(np.max(np.abs(b)), 1e-12)
+        assert np.max(np.abs(a - b)) <= tol * scale, name
+
+
+def overrides(flat):
+    return [Parameter(k, value=v) for k, v in flat.items()]
+
+
+def test_nodes_in_one_process_equal_offline(tmp_path, domain_id):
+    cfg = short_config()
+    params = node_parameters(cfg)
+    params['recorder']['output'] = str(tmp_path / 'recording')
+    params['numerical_substructure']['expected_subscribers'] = 2
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        nodes = [RecorderNode(context=ctx, parameter_overrides=overrides(params['recorder'])),
+                 ActuatorNode(context=ctx, parameter_overrides=overrides(params['actuator'])),
+                 CompensatorNode(context=ctx,
+                                 parameter_overrides=overrides(params['compensator'])),
+                 NumericalSubstructureNode(
+                     context=ctx, parameter_overrides=overrides(params['numerical_substructure']))]
+        recorder, ns = nodes[0], nodes[-1]
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin_until_future_complete(ns.done, timeout_sec=120)
+        assert ns.done.done() and ns.done.result() == 0
+        executor.spin_until_future_complete(recorder.done, timeout_sec=10)
+        assert recorder.done.done()
+        for node in nodes:
+            node.close()
+            node.destroy_node()
+        executor.shutdown()
+    finally:
+        rclpy.shutdown(context=ctx)
+    assert_same_run(read_recording(tmp_path / 'recording'), run_offline(cfg, progress=False))
+
+
+def test_processes_over_dds_equal_offline(tmp_path, domain_id):
+    cfg = short_config()
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0, \
+        result.logs['numerical_substructure'].read_text()
+    assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
+    assert 'ros2 run rths_numerical numerical_substructure' in \
+        (tmp_path / 'ros2_run.txt').read_text()
+
+
+def test_mcap_recording_reads_the_same(tmp_path, domain_id):
+    cfg = short_config(duration=0.2, recording__storage='mcap')
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0
+    assert list(result.recording.glob('*/*.mcap'))
+    assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
+
+
+def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, domain_id):
+    """The actuator dies mid-run: the NS detects the missing measurement within the stall
+    timeout, ends with exit code 3 and a message, and the recording up to then survives."""
+    cfg = short_config(duration=20.0, watchdog__stall_timeout=1.0)
+    log = tmp_path / 'logs' / 'numerical_substructure.log'
+
+    def kill_actuator_once_running():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and '(10 %)' in log.read_text():
+                subprocess.run(['pkill', '-KILL', '-f', str(tmp_path / 'params' / 'actuator.yaml')],
+                               check=False)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_actuator_once_running)
+    killer.start()
+    t0 = time.monotonic()
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    killer.join()
+    assert result.exit_codes['numerical_substructure'] == 3
+    assert 'stalled: no measurement of step' in log.read_text()
+    assert time.monotonic() - t0 < 60
+    rec = read_recording(result.recording)
+    last = rec.steps[rec.complete_rows()][-1]
+    assert cfg.n_steps // 10 <= last < cfg.n_steps
+    ends = [d for d in rec.diagnostics if d['values'].get('state') == 'failed']
+    assert ends and 'stalled' in ends[0]['message']

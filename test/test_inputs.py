@@ -1,0 +1,65 @@
+"""Bad run configurations and bad ground-motion files get errors that name what is wrong."""
+import numpy as np
+import pytest
+from rths_bringup.config import ConfigError, load_config, validate
+from rths_numerical.ground_motion import GroundMotionError, read_at2, read_two_column
+
+AT2_HEADER = ('PEER NGA STRONG MOTION DATABASE RECORD\nTEST, 1/1/2000, STATION, 0\n'
+              'ACCELERATION TIME SERIES IN UNITS OF G\n')
+
+
+def test_at2_file_is_read_in_si_units(tmp_path):
+    path = tmp_path / 'rec.AT2'
+    path.write_text(AT2_HEADER + 'NPTS=    5, DT=   .0100 SEC\n 0.1 0.2 -0.1\n 0.0 .05\n')
+    gm = read_at2(path)
+    np.testing.assert_allclose(gm.acceleration, np.array([0.1, 0.2, -0.1, 0.0, 0.05]) * 9.80665)
+    np.testing.assert_allclose(gm.time, [0, 0.01, 0.02, 0.03, 0.04])
+
+
+@pytest.mark.parametrize('body, message', [
+    ('NPTS=    6, DT=   .0100 SEC\n 0.1 0.2 -0.1\n', 'NPTS=6 but the file has 3'),
+    ('NPTS=    3, DT=   .0100 SEC\n 0.1 zz -0.1\n', "line 5: 'zz' is not a number"),
+    ('NPTS=3\n 0.1 0.2 -0.1\n', 'line 4 must give NPTS= and DT='),
+])
+def test_bad_at2_files_are_refused_with_the_reason(tmp_path, body, message):
+    path = tmp_path / 'bad.AT2'
+    path.write_text(AT2_HEADER + body)
+    with pytest.raises(GroundMotionError, match=message) as info:
+        read_at2(path)
+    assert 'bad.AT2' in str(info.value)
+
+
+def test_two_column_file_with_decreasing_time_is_refused(tmp_path):
+    path = tmp_path / 'rec.txt'
+    path.write_text('0 0\n0.02 1\n0.01 2\n')
+    with pytest.raises(GroundMotionError, match='time'):
+        read_two_column(path)
+
+
+@pytest.mark.parametrize('values, message', [
+    ({'dt': 'fast'}, 'dt must be float'),
+    ({'plant': {'specimn': 'x'}}, 'unknown key plant.specimn'),
+    ({'mode': 'sometimes'}, 'mode must be one of lockstep, realtime'),
+    ({'limits': {'stroke': -1.0}}, 'limits.stroke must be positive'),
+    ({'compensator': {'algorithm': 'feedforward'}}, 'compensator.parameters must name'),
+    ({'compensator': {'algorithm': 'feedforward', 'parameters': 'nope.yaml'}},
+     "no built-in compensator parameter file 'nope.yaml'"),
+    ({'actuators': []}, 'actuators must be a non-empty list'),
+    ({'plant': 3}, 'plant must be a mapping'),
+])
+def test_bad_config_names_the_key(values, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(values, 'user.yaml')
+
+
+def test_bad_yaml_file_is_named(tmp_path):
+    path = tmp_path / 'broken.yaml'
+    path.write_text('dt: [1,\n')
+    with pytest.raises(ConfigError, match='broken.yaml: not valid YAML'):
+        load_config(str(path))
+
+
+def test_builtin_configs_are_valid():
+    for name in ('two_story_el_centro', 'benchmark_el_centro'):
+        cfg = load_config(name)
+        assert cfg.n_steps > 0
