@@ -1,0 +1,156 @@
+"""Lock-step steps per second of the three-process RTHS graph, against the raw round rate of a
+bare three-node rclpy publisher/subscriber ring measured in the same run.
+
+    source env.sh && python benchmarks/loop_rate.py [--steps 6000]
+
+The ring passes one sensor_msgs/JointState around three processes (same QoS, same
+executor as the RTHS nodes); the graph is numerical_substructure -> compensator -> actuator
+in lock-step, without the recorder (and once more with it, for information). Rates exclude
+start-up: they are taken between 10 % and 100 % of the rounds.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RING = ['ring_a', 'ring_b', 'ring_c']
+
+
+def ring_node(index: int, rounds: int) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.task import Future
+    from rths_msgs_py.qos import control_loop_qos
+    from sensor_msgs.msg import JointState
+
+    rclpy.init()
+    node = Node(RING[index])
+    qos = control_loop_qos()
+    pub = node.create_publisher(JointState, f'/bench/{RING[(index + 1) % 3]}', qos)
+    done = Future()
+    msg = JointState(name=['actuator_1'], position=[0.0], effort=[0.0])
+    state = {'n': 0, 't10': None}
+
+    def on_message(m: JointState) -> None:
+        if index != 0:
+            pub.publish(m)
+            return
+        state['n'] += 1
+        if state['n'] == rounds // 10:
+            state['t10'] = time.perf_counter()
+        if state['n'] >= rounds:
+            rate = (rounds - rounds // 10) / (time.perf_counter() - state['t10'])
+            print(f'RING_RATE {rate:.1f}', flush=True)
+            done.set_result(True)
+            return
+        pub.publish(m)
+
+    node.create_subscription(JointState, f'/bench/{RING[index]}', on_message, qos)
+
+    def start() -> None:
+        if pub.get_subscription_count() and node.count_publishers(f'/bench/{RING[0]}') and \
+                node.count_subscribers(f'/bench/{RING[2]}'):
+            timer.cancel()
+            pub.publish(msg)
+    timer = node.create_timer(0.05, start) if index == 0 else None
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        if index == 0:
+            executor.spin_until_future_complete(done, timeout_sec=300)
+        else:
+            executor.spin()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        rclpy.try_shutdown()
+
+
+def measure_ring(rounds: int, env: dict) -> float:
+    procs = [subprocess.Popen([sys.executable, __file__, '--ring-node', str(i), '--steps',
+                               str(rounds)], env=env, stdout=subprocess.PIPE, text=True)
+             for i in (2, 1, 0)]
+    out, _ = procs[-1].communicate(timeout=600)
+    for p in procs[:-1]:
+        p.terminate()
+        p.wait()
+    return float(re.search(r'RING_RATE ([0-9.]+)', out).group(1))
+
+
+def graph_rate(log: Path) -> float:
+    """Steps per second between the NS's 10 % and 100 % progress lines."""
+    stamps = {}
+    for line in log.read_text().splitlines():
+        m = re.search(r'\[(\d+\.\d+)\].*step (\d+)/(\d+) \((\d+) %\)', line)
+        if m:
+            stamps[int(m.group(4))] = (float(m.group(1)), int(m.group(2)))
+    (t10, s10), (t100, s100) = stamps[10], stamps[100]
+    return (s100 - s10) / (t100 - t10)
+
+
+def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
+    from rths_bringup import graph
+    from rths_bringup.config import load_config, validate
+
+    cfg = load_config('two_story_el_centro')
+    values = dict(cfg.values, duration=steps * cfg['dt'])
+    cfg = validate(values, 'benchmark')
+    with tempfile.TemporaryDirectory() as tmp:
+        if with_recorder:
+            result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True)
+            return graph_rate(result.logs['numerical_substructure'])
+        return graph_rate(_run_without_recorder(cfg, Path(tmp), domain))
+
+
+def _run_without_recorder(cfg, run_dir: Path, domain: int) -> Path:
+    from rths_bringup.config import node_parameters, write_parameter_file
+    from rths_bringup.graph import NODES, executable
+
+    params = node_parameters(cfg)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RCUTILS_COLORIZED_OUTPUT='0')
+    procs = {}
+    for node in ('actuator', 'compensator', 'numerical_substructure'):
+        pfile = run_dir / f'{node}.yaml'
+        write_parameter_file(pfile, node, params[node])
+        pkg, exe = NODES[node]
+        procs[node] = subprocess.Popen([str(executable(pkg, exe)), '--ros-args', '-r',
+                                        '__ns:=/rths', '--params-file', str(pfile)], env=env,
+                                       stdout=(run_dir / f'{node}.log').open('w'),
+                                       stderr=subprocess.STDOUT)
+    procs['numerical_substructure'].wait(timeout=600)
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(2)
+            p.wait(timeout=10)
+    return run_dir / 'numerical_substructure.log'
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument('--steps', type=int, default=6000)
+    parser.add_argument('--ring-node', type=int)
+    args = parser.parse_args()
+    if args.ring_node is not None:
+        ring_node(args.ring_node, args.steps)
+        return
+    domain = 90 + os.getpid() % 9
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    ring = measure_ring(args.steps, env)
+    graph_no_rec = measure_graph(args.steps, domain, with_recorder=False)
+    graph_rec = measure_graph(args.steps, domain, with_recorder=True)
+    print(f'bare 3-process rclpy ring:             {ring:8.1f} rounds/s')
+    print(f'RTHS lock-step graph (3 processes):    {graph_no_rec:8.1f} steps/s  '
+          f'ratio {graph_no_rec / ring:.2f} (target >= 0.80)')
+    print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
+          f'ratio {graph_rec / ring:.2f}')
+
+
+if __name__ == '__main__':
+    main()
