@@ -113,3 +113,19 @@ def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, doma
     assert cfg.n_steps // 10 <= last < cfg.n_steps
     ends = [d for d in rec.diagnostics if d['values'].get('state') == 'failed']
     assert ends and 'stalled' in ends[0]['message']
+
+
+def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
+    """Wall-clock timers at dt with the latest inputs; loop statistics on diagnostics. The
+    missed-step bound is wide: this checks the mode works, not the machine's jitter."""
+    cfg = short_config(mode='realtime', duration=1.0, watchdog__max_missed_steps=2000)
+    t0 = time.monotonic()
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0, \
+        result.logs['numerical_substructure'].read_text()
+    rec = read_recording(result.recording)
+    assert rec.complete_rows().sum() > 0.5 * cfg.n_steps
+    end = [d for d in rec.diagnostics if d['values'].get('state') == 'finished']
+    assert end and int(end[0]['values']['ticks']) >= cfg.n_steps
+    assert 'deadline_misses' in end[0]['values']
+    assert time.monotonic() - t0 < 60

@@ -104,8 +104,13 @@ class RecorderNode(Node):
                 self.ended_at = time.monotonic()
 
     def _check_end(self) -> None:
-        if self.ended_at is not None and not self.done.done() and \
-                time.monotonic() - self.last_message > self.end_grace:
+        if self.ended_at is None or self.done.done():
+            return
+        now = time.monotonic()
+        # Lock-step topics fall silent at the end; in real-time mode the actuator and the
+        # compensator keep publishing held values, so the wait after the end is bounded too.
+        if now - self.ended_at > self.end_grace and (
+                now - self.last_message > self.end_grace or now - self.ended_at > 4 * self.end_grace):
             self.done.set_result(0)
 
     def close(self) -> None:
