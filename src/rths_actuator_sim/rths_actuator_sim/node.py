@@ -96,6 +96,8 @@ class ActuatorNode(Node):
                                               self.next_step, self.loop.dt))
 
     def close(self) -> None:
+        if not self.context.ok():  # stopped by a signal: the graph is gone
+            return
         self._report()
         for pub in (self.pub, self.diag):
             pub.wait_for_all_acked(Duration(seconds=2.0))

@@ -84,7 +84,8 @@ class CompensatorNode(Node):
                                               self.loop.dt))
 
     def close(self) -> None:
-        self.pub.wait_for_all_acked(Duration(seconds=2.0))
+        if self.context.ok():
+            self.pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -160,6 +160,8 @@ class NumericalSubstructureNode(Node):
         self.done.set_result(code)
 
     def close(self) -> None:
+        if not self.context.ok():
+            return
         for pub in (self.pub, self.diag):
             pub.wait_for_all_acked(Duration(seconds=2.0))
 
