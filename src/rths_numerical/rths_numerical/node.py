@@ -115,10 +115,13 @@ class NumericalSubstructureNode(Node):
         self._publish(self.ns.advance(m.force))
 
     def _check_stall(self) -> None:
-        if not self.done.done() and self.watchdog.idle_for() > self.loop.stall_timeout:
+        # Until the first measurement, DDS matching may still be under way: allow the
+        # start-up timeout for step 0, the stall timeout for every later step.
+        timeout = self.loop.stall_timeout if self.ns.step > 0 else self.startup_timeout
+        if not self.done.done() and self.watchdog.idle_for() > timeout:
             self.finish(EXIT_STALLED, cv.ERROR,
                         f'stalled: no measurement of step {self.ns.step} within '
-                        f'{self.loop.stall_timeout:g} s; the actuator holds its last command')
+                        f'{timeout:g} s; the actuator holds its last command')
 
     def _tick(self) -> None:
         if self.done.done():
