@@ -24,7 +24,7 @@ RING = ['ring_a', 'ring_b', 'ring_c']
 
 def ring_node(index: int, rounds: int) -> None:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.task import Future
     from rths_msgs_py.qos import control_loop_qos
@@ -67,7 +67,7 @@ def ring_node(index: int, rounds: int) -> None:
             executor.spin_until_future_complete(done, timeout_sec=300)
         else:
             executor.spin()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # terminated by the parent
         pass
     finally:
         rclpy.try_shutdown()
@@ -103,33 +103,9 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
     values = dict(cfg.values, duration=steps * cfg['dt'])
     cfg = validate(values, 'benchmark')
     with tempfile.TemporaryDirectory() as tmp:
-        if with_recorder:
-            result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True)
-            return graph_rate(result.logs['numerical_substructure'])
-        return graph_rate(_run_without_recorder(cfg, Path(tmp), domain))
-
-
-def _run_without_recorder(cfg, run_dir: Path, domain: int) -> Path:
-    from rths_bringup.config import node_parameters, write_parameter_file
-    from rths_bringup.graph import NODES, executable
-
-    params = node_parameters(cfg)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RCUTILS_COLORIZED_OUTPUT='0')
-    procs = {}
-    for node in ('actuator', 'compensator', 'numerical_substructure'):
-        pfile = run_dir / f'{node}.yaml'
-        write_parameter_file(pfile, node, params[node])
-        pkg, exe = NODES[node]
-        procs[node] = subprocess.Popen([str(executable(pkg, exe)), '--ros-args', '-r',
-                                        '__ns:=/rths', '--params-file', str(pfile)], env=env,
-                                       stdout=(run_dir / f'{node}.log').open('w'),
-                                       stderr=subprocess.STDOUT)
-    procs['numerical_substructure'].wait(timeout=600)
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(2)
-            p.wait(timeout=10)
-    return run_dir / 'numerical_substructure.log'
+        result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True,
+                                 record=with_recorder)
+        return graph_rate(result.logs['numerical_substructure'])
 
 
 def main() -> None:

@@ -5,7 +5,7 @@ import itertools
 import os
 
 import pytest
-from rths_bringup.config import load_config, validate
+from rths_bringup.config import validate
 
 _domains = itertools.count(40 + (os.getpid() % 40))
 
@@ -35,10 +35,3 @@ def yaml_values(name: str) -> dict:
     from rths_bringup.config import builtin_config_path
     return yaml.safe_load(builtin_config_path(name).read_text())
 
-
-@pytest.fixture
-def short() -> object:
-    return short_config()
-
-
-__all__ = ['short_config', 'load_config']

@@ -74,12 +74,14 @@ def _follow(proc: subprocess.Popen, log: Path, echo_prefix: str | None) -> threa
 
 
 def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
-              quiet: bool = False) -> GraphResult:
-    """Run ``cfg`` as four processes; returns exit codes and where the recording is."""
+              quiet: bool = False, record: bool = True) -> GraphResult:
+    """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks); returns
+    exit codes and where the recording is."""
     params = node_parameters(cfg)
     recording = run_dir / 'recording'
     params['recorder']['output'] = str(recording)
-    params['numerical_substructure']['expected_subscribers'] = 2  # compensator + recorder
+    # subscribers of desired: the compensator, and the recorder
+    params['numerical_substructure']['expected_subscribers'] = 2 if record else 1
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
@@ -117,27 +119,29 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                 procs[node].wait()
 
     try:
-        start('recorder')
-        while not (logs['recorder'].exists() and 'recording' in logs['recorder'].read_text()):
-            if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
-                raise GraphError('the recorder did not start:\n' + _tail(logs['recorder']))
-            time.sleep(0.05)
+        if record:
+            start('recorder')
+            while not (logs['recorder'].exists() and 'recording' in logs['recorder'].read_text()):
+                if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
+                    raise GraphError('the recorder did not start:\n' + _tail(logs['recorder']))
+                time.sleep(0.05)
         for node in ('actuator', 'compensator', 'numerical_substructure'):
             start(node)
         # The NS ends the run (finished, stalled or failed); a loop node dying ends it too,
         # and the NS then reports the stall.
         while procs['numerical_substructure'].poll() is None:
-            for node in ('actuator', 'compensator', 'recorder'):
+            for node in procs.keys() - {'numerical_substructure'}:
                 code = procs[node].poll()
                 if code is not None and code != 0:
                     print(f'[rths] {node} exited with code {code}:\n{_tail(logs[node])}',
                           file=sys.stderr)
             time.sleep(0.05)
         try:
-            procs['recorder'].wait(timeout=10.0)
+            if record:
+                procs['recorder'].wait(timeout=10.0)
         except subprocess.TimeoutExpired:
             pass
-        stop(['recorder', 'compensator', 'actuator'])
+        stop([n for n in ('recorder', 'compensator', 'actuator') if n in procs])
     finally:
         stop(list(procs))
         for thread in threads:
