@@ -111,3 +111,22 @@ def test_benchmark_partition_removes_specimen_from_floor_1():
     assert ns.K[0, 0] == pytest.approx(ref['K'][0, 0] - 1.19e6)
     np.testing.assert_array_equal(ns.ground_mass, ref['M'])
     np.testing.assert_array_equal(ns.K[1:, 1:], ref['K'][1:, 1:])
+
+
+def test_force_delay_uses_the_force_measured_steps_earlier():
+    from rths_numerical.structure import two_story_frame
+    from rths_numerical.substructure import GroundInput, NumericalSubstructure
+    dt, n = 1e-3, 50
+    ground = GroundInput.from_acceleration(np.zeros(n + 1), dt)
+    forces = [np.array([100.0 * k]) for k in range(n)]
+    runs = {}
+    for delay in (0, 2):
+        ns = NumericalSubstructure(two_story_frame(), 'cr', dt, ground, force_delay_steps=delay)
+        ns.start()
+        runs[delay] = np.array([ns.advance(f).position[0] for f in forces])
+    undelayed = NumericalSubstructure(two_story_frame(), 'cr', dt, ground)
+    undelayed.start()
+    shifted = [np.zeros(1), np.zeros(1)] + forces[:-2]
+    expected = np.array([undelayed.advance(f).position[0] for f in shifted])
+    np.testing.assert_array_equal(runs[2], expected)
+    assert not np.allclose(runs[0], runs[2])

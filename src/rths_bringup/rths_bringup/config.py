@@ -27,6 +27,7 @@ SCHEMA: dict[str, object] = {
     'numerical': {
         'structure': (str, 'two_story_frame'),
         'integrator': (str, 'cr'),
+        'force_delay_steps': (int, 0),
     },
     'ground_motion': {
         'source': (str, 'el_centro'),
@@ -144,6 +145,9 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
     for key in POSITIVE:
         if not cfg[key] > 0:
             raise ConfigError(f'{source}: {key} must be positive, got {cfg[key]}')
+    if cfg['numerical.force_delay_steps'] < 0:
+        raise ConfigError(f'{source}: numerical.force_delay_steps must be >= 0, got '
+                          f'{cfg["numerical.force_delay_steps"]}')
     if cfg['dt'] > 0.01:
         raise ConfigError(f'{source}: dt = {cfg["dt"]} s is too coarse for RTHS (at most 0.01 s)')
     names = cfg['actuators']
@@ -196,6 +200,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
               'max_missed_steps': cfg['watchdog.max_missed_steps']}
     numerical = {**common, 'structure': cfg['numerical.structure'],
                  'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
+                 'force_delay_steps': cfg['numerical.force_delay_steps'],
                  'startup_timeout': cfg['watchdog.startup_timeout'],
                  **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()}}
     plant = cfg['plant']

@@ -20,6 +20,7 @@ DEFAULTS: dict[str, object] = {
     'structure': 'two_story_frame',
     'integrator': 'cr',
     'duration': 10.0,                     # s of simulated time
+    'force_delay_steps': 0,               # extra steps before a measured force is used
     'ground_motion.source': 'el_centro',  # built-in record, file path, blwn, chirp or none
     'ground_motion.scale': 1.0,
     'ground_motion.highpass': 0.0,        # Hz, zero-phase Butterworth before use; 0: off
@@ -57,4 +58,5 @@ def substructure_from_parameters(params: Mapping[str, object], dt: float) -> Num
     n_steps = int(round(duration / dt))
     structure = builtin_structure(str(p['structure']))
     ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
-    return NumericalSubstructure(structure, str(p['integrator']), dt, ground)
+    return NumericalSubstructure(structure, str(p['integrator']), dt, ground,
+                                 int(p['force_delay_steps']))

@@ -4,9 +4,13 @@ Loop of step n (see rths_msgs_py.stamps for the timing): the measured force r_n 
 the integrator computes x_{n+1}, v_{n+1} explicitly (CR), and the interface motion of step
 n+1 is published before r_{n+1} exists. Its acceleration is the prediction
 M a_{n+1} = p_{n+1} - C v_{n+1} - K x_{n+1} - T^T r_n, corrected once r_{n+1} is measured.
+
+``force_delay_steps`` delays the measured force further, by whole steps: the RTHS benchmark
+(Silva et al. 2020) feeds the force back one sample late (1).
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +39,7 @@ class NumericalSubstructure:
     """Steps the NS of an RTHS. ``ground`` has one sample per step 0..n_steps."""
 
     def __init__(self, structure: Substructure, integrator: str, dt: float,
-                 ground: GroundInput) -> None:
+                 ground: GroundInput, force_delay_steps: int = 0) -> None:
         if integrator not in INTEGRATORS:
             raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}')
         self.structure = structure
@@ -45,8 +49,12 @@ class NumericalSubstructure:
         self._T = structure.selection
         self._p = -(structure.ground_mass @ structure.iota)  # load per unit ground acceleration
         self.integrator = INTEGRATORS[integrator](structure.M, structure.C, structure.K, dt)
+        if force_delay_steps < 0:
+            raise ValueError(f'force_delay_steps must be >= 0, got {force_delay_steps}')
+        self.force_delay_steps = force_delay_steps
         self.step = 0
         self.history: list[State] = []
+        self._forces: deque[np.ndarray] = deque()
 
     def _load(self, step: int, force: np.ndarray) -> np.ndarray:
         return self._p * self.ground.acceleration[step] - self._T.T @ force
@@ -65,6 +73,7 @@ class NumericalSubstructure:
         state = self.integrator.initialize(zeros, zeros, self._load(0, np.zeros(n_act)))
         self.step = 0
         self.history = [state]
+        self._forces = deque([np.zeros(n_act)] * self.force_delay_steps)
         return self._interface(0, state)
 
     @property
@@ -76,6 +85,9 @@ class NumericalSubstructure:
         interface motion of the next step."""
         if self.finished:
             raise RuntimeError(f'the numerical substructure has finished its {self.n_steps} steps')
+        if self.force_delay_steps:
+            self._forces.append(np.asarray(force, dtype=float))
+            force = self._forces.popleft()
         n = self.step
         state = self.integrator.step(self._load(n, force), self._load(n + 1, force))
         self.step = n + 1

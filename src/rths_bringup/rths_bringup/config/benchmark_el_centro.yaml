@@ -9,6 +9,7 @@ actuators: [actuator_1]
 numerical:
   structure: benchmark_case_1
   integrator: cr
+  force_delay_steps: 1     # the benchmark feeds the measured force back one sample late
 ground_motion:
   source: el_centro
   scale: 0.4
