@@ -16,9 +16,10 @@ def domain_id() -> int:
     return next(_domains) % 100 + 1
 
 
-def short_config(**overrides) -> object:
-    """The default two-story run, shortened to 0.5 s of El Centro's strong part."""
-    values = yaml_values('two_story_el_centro')
+def short_config(base: str = 'two_story_el_centro', **overrides) -> object:
+    """A built-in run (default: the two-story frame) shortened to 0.5 s; ``section__key``
+    overrides a key of a section."""
+    values = yaml_values(base)
     values.update({'duration': 0.5, 'name': 'short'})
     values['ground_motion'] = {**values['ground_motion'], 'scale': 1.0}
     for key, value in overrides.items():

@@ -29,6 +29,16 @@ SCHEMA: dict[str, object] = {
         'integrator': (str, 'cr'),
         'force_delay_steps': (int, 0),
     },
+    'trajectory': {             # actuator test: a prescribed motion instead of the NS
+        'kind': (str, 'none'),  # none | blwn | chirp | file
+        'f_min': (float, 0.0),
+        'f_max': (float, 20.0),
+        'rms': (float, 1.0e-3),
+        'amplitude': (float, 1.0e-3),
+        'seed': (int, 0),
+        'ramp': (float, 1.0),
+        'path': (str, ''),
+    },
     'ground_motion': {
         'source': (str, 'el_centro'),
         'scale': (float, 1.0),
@@ -71,6 +81,7 @@ SCHEMA: dict[str, object] = {
 CHOICES = {
     'mode': ('lockstep', 'realtime'),
     'numerical.integrator': ('cr', 'newmark'),
+    'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
     'compensator.algorithm': ('none', 'feedforward'),
     'recording.storage': ('sqlite3', 'mcap'),
@@ -163,6 +174,8 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
             resolve_parameter_file(cfg['compensator.parameters'])
         except ParameterFileError as exc:
             raise ConfigError(f'{source}: compensator.parameters: {exc}') from None
+    if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
+        raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a file')
     for key, value in cfg['plant.specimen_properties'].items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a number, '
@@ -202,7 +215,8 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                  'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
                  'force_delay_steps': cfg['numerical.force_delay_steps'],
                  'startup_timeout': cfg['watchdog.startup_timeout'],
-                 **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()}}
+                 **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()},
+                 **{f'trajectory.{k}': v for k, v in cfg['trajectory'].items()}}
     plant = cfg['plant']
     actuator = {**common, 'plant.specimen': plant['specimen'],
                 'plant.perturbation_seed': plant['perturbation_seed']

@@ -14,6 +14,8 @@ from rths_numerical.ground_motion import load_ground_motion
 from rths_numerical.integrators import INTEGRATORS
 from rths_numerical.structure import builtin_structure
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
+from rths_numerical.trajectory import (TRAJECTORY_KINDS, TrajectorySource, band_limited_motion,
+                                      chirp_motion, file_motion)
 
 #: Every parameter of the numerical substructure with its default (the default fixes the type).
 DEFAULTS: dict[str, object] = {
@@ -29,6 +31,15 @@ DEFAULTS: dict[str, object] = {
     'ground_motion.rms': 1.0,             # m/s^2, blwn
     'ground_motion.amplitude': 1.0,       # m/s^2, chirp
     'ground_motion.seed': 0,              # blwn
+    # Actuator tests: a prescribed desired motion instead of the structure (kind none: off)
+    'trajectory.kind': 'none',            # none | blwn | chirp | file
+    'trajectory.f_min': 0.0,              # Hz
+    'trajectory.f_max': 20.0,             # Hz
+    'trajectory.rms': 1.0e-3,             # m, blwn
+    'trajectory.amplitude': 1.0e-3,       # m, chirp
+    'trajectory.seed': 0,
+    'trajectory.ramp': 1.0,               # s of smooth ramp in and out
+    'trajectory.path': '',                # file
 }
 
 
@@ -48,11 +59,37 @@ def ground_acceleration(params: Mapping[str, object], dt: float, n_steps: int) -
     return ag
 
 
-def substructure_from_parameters(params: Mapping[str, object], dt: float) -> NumericalSubstructure:
+def trajectory_from_parameters(p: Mapping[str, object], dt: float,
+                               n_steps: int) -> TrajectorySource:
+    kind = str(p['trajectory.kind'])
+    f_min, f_max = float(p['trajectory.f_min']), float(p['trajectory.f_max'])
+    ramp = float(p['trajectory.ramp'])
+    if kind == 'blwn':
+        motion = band_limited_motion(n_steps, dt, f_min, f_max, float(p['trajectory.rms']),
+                                     int(p['trajectory.seed']), ramp)
+        name = f'blwn {f_min:g}-{f_max:g} Hz'
+    elif kind == 'chirp':
+        motion = chirp_motion(n_steps, dt, f_min, f_max, float(p['trajectory.amplitude']), ramp)
+        name = f'chirp {f_min:g}-{f_max:g} Hz'
+    elif kind == 'file':
+        motion = file_motion(str(p['trajectory.path']), n_steps, dt)
+        name = f'trajectory {p["trajectory.path"]}'
+    else:
+        raise ValueError(f'trajectory.kind must be one of none, {", ".join(TRAJECTORY_KINDS)}; '
+                         f'got {kind!r}')
+    return TrajectorySource(name, motion, len(p.get('actuator_names') or ['actuator_1']))
+
+
+def substructure_from_parameters(params: Mapping[str, object],
+                                 dt: float) -> NumericalSubstructure | TrajectorySource:
+    """The numerical substructure, or the prescribed trajectory if ``trajectory.kind`` is
+    not none (an actuator test)."""
     p = {**DEFAULTS, **params}
     duration = float(p['duration'])
     if not duration > 0:
         raise ValueError(f'duration must be positive, got {duration}')
+    if p['trajectory.kind'] != 'none':
+        return trajectory_from_parameters(p, dt, int(round(duration / dt)))
     if p['integrator'] not in INTEGRATORS:
         raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {p["integrator"]!r}')
     n_steps = int(round(duration / dt))

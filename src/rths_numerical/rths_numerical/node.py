@@ -57,7 +57,7 @@ class NumericalSubstructureNode(Node):
         self.stats = RealtimeStats(self.loop.dt)
         self._startup_timer = self.create_timer(0.02, self._check_startup)
         self.get_logger().info(
-            f'{self.ns.structure.name}, {self.ns.n_steps} steps of {self.loop.dt:g} s, '
+            f'{self.ns.name}, {self.ns.n_steps} steps of {self.loop.dt:g} s, '
             f'{self.loop.mode}; waiting for the graph')
 
     # -- startup -------------------------------------------------------------------------

@@ -56,6 +56,10 @@ class NumericalSubstructure:
         self.history: list[State] = []
         self._forces: deque[np.ndarray] = deque()
 
+    @property
+    def name(self) -> str:
+        return self.structure.name
+
     def _load(self, step: int, force: np.ndarray) -> np.ndarray:
         return self._p * self.ground.acceleration[step] - self._T.T @ force
 
