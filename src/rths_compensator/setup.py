@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'compensator=rths_compensator.node:main',
+            'identify=rths_compensator.identify_node:main',
         ],
     },
 )

@@ -2,6 +2,7 @@
 
     rths run [CONFIG] [--backend ros|offline] [--output DIR] [--domain-id N]
     rths report RECORDING [--output DIR]
+    rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
     rths configs
 
 CONFIG is a YAML file or a built-in configuration name (default: two_story_el_centro).
@@ -42,8 +43,12 @@ def cmd_run(args: argparse.Namespace) -> int:
           f'backend {args.backend}; output in {run_dir}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
     if args.backend == 'offline':
+        from rths_msgs_py.bag import write_recording
+
         from rths_bringup.offline import run_offline
         rec = run_offline(cfg)
+        extra['recording'] = str(write_recording(rec, run_dir / 'recording',
+                                                 cfg['recording.storage']))
         code = 0
     else:
         from rths_msgs_py.bag import RecordingError, read_recording
@@ -64,8 +69,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             print(f'[rths] no report: {exc}', file=sys.stderr)
             return code or 1
-        extra['limits'] = [d['values'] for d in rec.diagnostics
-                           if d['name'].endswith('actuator')][-1:] or {}
+    extra['limits'] = next((d['values'] for d in reversed(rec.diagnostics)
+                            if d['name'].endswith('actuator')), {})
     metrics = write_report(rec, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error {m["normalized_rms_error_percent"]:.3f} %, '
@@ -85,6 +90,24 @@ def cmd_report(args: argparse.Namespace) -> int:
     metrics = write_report(rec, out, Path(args.recording).name)
     print(json.dumps(metrics['actuators'], indent=2))
     print(out)
+    return 0
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from rths_compensator.identification import IdentificationSettings, identify_bag
+
+    settings = IdentificationSettings(args.order, args.f_min, args.f_max, args.segment,
+                                      args.window, args.overlap, args.min_coherence)
+    topics = {k: v for k, v in (('command', args.command_topic),
+                                ('measurement', args.measurement_topic)) if v}
+    plants = identify_bag(args.recording, args.output, settings, topics or None, args.dt)
+    for p in plants:
+        print(f'{p.name}: G_m = {p.model.b0:.6g} / (s^{p.model.order} + ...), '
+              f'a = {[float(f"{a:.6g}") for a in p.model.a]}', file=sys.stderr)
+        for e in p.errors:
+            print(f'  {e.f_min:4g}-{e.f_max:<4g} Hz: magnitude error {e.magnitude_percent:6.2f} %,'
+                  f' phase error {e.phase_deg:6.2f} deg', file=sys.stderr)
+    print(args.output)
     return 0
 
 
@@ -109,6 +132,21 @@ def main(argv: list[str] | None = None) -> None:
     rep.add_argument('recording')
     rep.add_argument('--output')
     rep.set_defaults(func=cmd_report)
+    ident = sub.add_parser('identify', help='identify G_m from a recording and write the '
+                           'compensator parameter file and a Bode plot')
+    ident.add_argument('recording')
+    ident.add_argument('--output', default='compensator_params.yaml')
+    ident.add_argument('--order', type=int, default=3)
+    ident.add_argument('--f-min', type=float, default=0.5, help='Hz')
+    ident.add_argument('--f-max', type=float, default=50.0, help='Hz')
+    ident.add_argument('--segment', type=float, default=4.0, help='Welch segment, s')
+    ident.add_argument('--window', default='hann')
+    ident.add_argument('--overlap', type=float, default=0.5)
+    ident.add_argument('--min-coherence', type=float, default=0.8)
+    ident.add_argument('--dt', type=float, help='s, for bags that do not record it')
+    ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere')
+    ident.add_argument('--measurement-topic', help='measurement topic in such a bag')
+    ident.set_defaults(func=cmd_identify)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)

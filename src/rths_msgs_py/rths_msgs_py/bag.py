@@ -12,7 +12,7 @@ reader can turn stamps back into steps. This module needs ``rosbags`` only, no R
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +22,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from rths_msgs_py.stamps import nanoseconds_to_step
+from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
                                  RECORDED_TOPICS, Topic)
 
@@ -106,12 +106,16 @@ class Recording:
 
 
 def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
-                   topic_names: dict[str, str] | None = None, dt: float | None = None) -> Recording:
+                   topic_names: dict[str, str] | None = None, dt: float | None = None,
+                   progress: Callable[[float], None] | None = None,
+                   required: Sequence[str] = ('desired', 'command', 'measurement')) -> Recording:
     """Read a recording (or any bag with the contract's message types) into aligned arrays.
 
     ``topic_names`` maps the contract keys ('desired', 'command', 'measurement',
     'diagnostics') to the names used in that bag, for bags recorded elsewhere. ``dt`` is
-    needed only if the bag does not carry it as custom data.
+    needed only if the bag does not carry it as custom data. ``progress`` is called with the
+    fraction of messages read so far (for a progress bar on long bags). ``required`` are the
+    contract keys that must have messages (identification needs only command and measurement).
     """
     paths = bag_paths(path)
     custom = _custom_data(paths[0])
@@ -129,12 +133,15 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     try:
         with AnyReader(paths, default_typestore=TYPESTORE) as reader:
             conns = [c for c in reader.connections if c.topic in wanted]
-            missing = {t.key for t in (DESIRED, COMMAND, MEASUREMENT)} - {
-                wanted[c.topic].key for c in conns}
+            missing = set(required) - {wanted[c.topic].key for c in conns}
             if missing:
                 raise RecordingError(f'{path}: no messages on {sorted(missing)} (topics in the bag: '
                                      f'{sorted({c.topic for c in reader.connections})})')
-            for conn, _, raw in reader.messages(connections=conns):
+            total = max(1, sum(c.msgcount for c in conns))
+            every = max(1, total // 100)
+            for count, (conn, _, raw) in enumerate(reader.messages(connections=conns), 1):
+                if progress is not None and (count % every == 0 or count == total):
+                    progress(count / total)
                 topic = wanted[conn.topic]
                 msg = reader.deserialize(raw, conn.msgtype)
                 if topic is DIAGNOSTICS:
@@ -180,3 +187,54 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                      desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
                      command=table('command', 0), measured_position=table('measurement', 0),
                      measured_force=table('measurement', 1), diagnostics=diagnostics)
+
+
+def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
+                    namespace: str = DEFAULT_NAMESPACE) -> Path:
+    """Write ``rec`` as a one-segment recording of the contract's schema (what the recorder
+    writes), so offline runs are read, reported and identified like ROS ones. Bag times are
+    the step stamps."""
+    path = Path(path)
+    if path.exists() and any(path.iterdir()):
+        raise RecordingError(f'{path} exists and is not empty; a recording never overwrites '
+                             'another')
+    path.mkdir(parents=True, exist_ok=True)
+    t = TYPESTORE.types
+    Header, Time = t['std_msgs/msg/Header'], t['builtin_interfaces/msg/Time']
+    Duration = t['builtin_interfaces/msg/Duration']
+    JointState, JointTrajectory = t['sensor_msgs/msg/JointState'], \
+        t['trajectory_msgs/msg/JointTrajectory']
+    Point = t['trajectory_msgs/msg/JointTrajectoryPoint']
+    empty = np.zeros(0)
+    loop = (DESIRED, COMMAND, MEASUREMENT)
+    writer, conns = open_segment(path / 'segment_0000', storage, rec.dt, rec.names,
+                                 [(tp.name(namespace), tp.msgtype) for tp in RECORDED_TOPICS])
+    try:
+        for i, step in enumerate(rec.steps):
+            ns = step_to_nanoseconds(int(step), rec.dt)
+            header = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+                            frame_id='')
+            msgs = (
+                JointTrajectory(header=header, joint_names=list(rec.names), points=[Point(
+                    positions=rec.desired_position[i], velocities=rec.desired_velocity[i],
+                    accelerations=rec.desired_acceleration[i], effort=empty,
+                    time_from_start=Duration(sec=0, nanosec=0))]),
+                JointState(header=header, name=list(rec.names), position=rec.command[i],
+                           velocity=empty, effort=empty),
+                JointState(header=header, name=list(rec.names), position=rec.measured_position[i],
+                           velocity=empty, effort=rec.measured_force[i]))
+            for topic, msg in zip(loop, msgs):
+                writer.write(conns[topic.name(namespace)], ns,
+                             TYPESTORE.serialize_cdr(msg, topic.msgtype))
+        Status, KeyValue = t['diagnostic_msgs/msg/DiagnosticStatus'], \
+            t['diagnostic_msgs/msg/KeyValue']
+        for d in rec.diagnostics:  # after the loop, stamped with the last step
+            status = Status(level=d['level'], name=d['name'], message=d['message'],
+                            hardware_id='rths',
+                            values=[KeyValue(key=k, value=str(v)) for k, v in d['values'].items()])
+            writer.write(conns[DIAGNOSTICS.name(namespace)], ns, TYPESTORE.serialize_cdr(
+                t['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=[status]),
+                DIAGNOSTICS.msgtype))
+    finally:
+        writer.close()
+    return path

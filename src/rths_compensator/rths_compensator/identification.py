@@ -1,0 +1,185 @@
+"""Identify the plant G_m from a recording and write the compensator's parameter file.
+
+From the recording's command u (what the actuator was told) to its measured displacement
+x_m, per actuator: H1 estimate with coherence, all-pole fit, fit error per band. The
+result is a ROS 2 parameter file for the compensator node (``algorithm: feedforward``)
+and a Bode plot of data against fit. Nothing here reads the simulated plant: only the bag.
+
+Timing: x_m[n] is sampled at t_n after u[n] was held over [t_{n-1}, t_n) (rths_msgs_py
+stamps), so the estimate includes that half-sample hold, exactly what the compensator,
+which uses the same step indexing, must invert.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from rths_msgs_py.bag import Recording
+
+from rths_compensator.feedforward import AllPoleModel
+from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
+from rths_compensator.model_fit import BandError, FitError, all_pole_response, band_errors, \
+    fit_all_pole, low_frequency_gain
+
+
+@dataclass(frozen=True)
+class IdentificationSettings:
+    """Model order, fit band (Hz), Welch segment (s), window, overlap, coherence floor."""
+
+    order: int = 3
+    f_min: float = 0.5
+    f_max: float = 50.0
+    segment: float = 4.0
+    window: str = 'hann'
+    overlap: float = 0.5
+    min_coherence: float = 0.8
+    #: Hz; G_m(0) is fixed to the measured mean gain over (0, static_gain_band]. 0: free.
+    static_gain_band: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.f_min < self.f_max:
+            raise ValueError(f'f_min must be >= 0 and below f_max, got {self.f_min}, {self.f_max}')
+        if not 0 < self.min_coherence <= 1:
+            raise ValueError(f'min_coherence must be in (0, 1], got {self.min_coherence}')
+
+
+@dataclass
+class IdentifiedPlant:
+    name: str
+    model: AllPoleModel
+    frf: FrequencyResponse
+    errors: list[BandError] = field(default_factory=list)
+
+
+def limited_steps(rec: Recording) -> dict[str, int]:
+    """Non-zero ``*_limited_steps`` counts the actuator reported, last report per key."""
+    counts: dict[str, int] = {}
+    for d in rec.diagnostics:
+        for key, value in d['values'].items():
+            if key.endswith('_limited_steps'):
+                counts[key] = int(value)
+    return {k: v for k, v in counts.items() if v}
+
+
+def identify_recording(rec: Recording, settings: IdentificationSettings) -> list[IdentifiedPlant]:
+    """One identified model per actuator of ``rec``."""
+    rows = ~(np.isnan(rec.command).any(axis=1) | np.isnan(rec.measured_position).any(axis=1))
+    if rows.sum() < 4 * int(round(settings.segment / rec.dt)):
+        raise FitError(f'the recording has {rows.sum()} complete steps ({rows.sum() * rec.dt:.1f} '
+                       f's); identification with {settings.segment:g} s segments needs at least '
+                       f'4 segments')
+    clipped = limited_steps(rec)
+    if clipped:
+        raise FitError(f'the safety limits clipped commands during this recording ({clipped}); '
+                       'the response from command to measurement is then not the plant\'s. '
+                       'Record again with a smaller amplitude or a narrower band')
+    out = []
+    for i, name in enumerate(rec.names):
+        frf = estimate_frf(rec.command[rows, i], rec.measured_position[rows, i], rec.dt,
+                           settings.segment, settings.window, settings.overlap)
+        band = frf.band(settings.f_min, settings.f_max)
+        low = band.coherence < settings.min_coherence
+        if np.median(band.coherence) < settings.min_coherence:
+            worst = band.frequency[np.argmin(band.coherence)]
+            raise FitError(f'{name}: coherence too low for identification: median '
+                           f'{np.median(band.coherence):.2f} < {settings.min_coherence} over '
+                           f'{settings.f_min:g}-{settings.f_max:g} Hz ({low.sum()} of '
+                           f'{len(low)} points below, worst at {worst:.1f} Hz); excite the band '
+                           'harder or narrow it')
+        gain = low_frequency_gain(frf, settings.static_gain_band) \
+            if settings.static_gain_band > 0 else None
+        model = fit_all_pole(band, settings.order, static_gain=gain)
+        out.append(IdentifiedPlant(name, model, frf, band_errors(model, band)))
+    return out
+
+
+def parameter_file_text(plants: list[IdentifiedPlant], source: str,
+                        settings: IdentificationSettings) -> str:
+    """ROS 2 parameter file of the feedforward compensator, with the fit report as comments."""
+    lines = [f'# Identified by rths identify from {source}',
+             f'# settings: {asdict(settings)}',
+             '# G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a0), a listed a0 first']
+    for p in plants:
+        for e in p.errors:
+            lines.append(f'# {p.name} {e.f_min:g}-{e.f_max:g} Hz: magnitude error '
+                         f'{e.magnitude_percent:.2f} %, phase error {e.phase_deg:.2f} deg')
+    params = {'algorithm': 'feedforward',
+              'model': {p.name: {'b0': p.model.b0, 'a': list(p.model.a)} for p in plants}}
+    return '\n'.join(lines) + '\n' + yaml.safe_dump({'/**': {'ros__parameters': params}},
+                                                    sort_keys=False)
+
+
+def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: IdentificationSettings) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, len(plants), figsize=(7 * len(plants), 9), sharex=True,
+                             squeeze=False)
+    for j, p in enumerate(plants):
+        data = p.frf.band(max(settings.f_min, 1e-3), settings.f_max * 1.5)
+        fit = all_pole_response(p.model, data.frequency)
+        ax = axes[0, j]
+        ax.plot(data.frequency, data.magnitude, '.', ms=3, label='data (H1)')
+        ax.plot(data.frequency, np.abs(fit), '-', label=f'fit, order {p.model.order}')
+        ax.set_ylabel('|X_m / U|')
+        ax.set_title(f'{p.name}: plant identification')
+        ax.legend()
+        ax = axes[1, j]
+        ax.plot(data.frequency, data.phase_deg, '.', ms=3)
+        ax.plot(data.frequency, np.degrees(np.unwrap(np.angle(fit))), '-')
+        ax.set_ylabel('phase (deg)')
+        ax = axes[2, j]
+        ax.plot(data.frequency, data.coherence, color='C2')
+        ax.axhline(settings.min_coherence, color='k', ls='--', lw=0.8)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel('coherence')
+        ax.set_xlabel('frequency (Hz)')
+        for ax in axes[:, j]:
+            ax.axvspan(settings.f_min, settings.f_max, color='0.9', zorder=0)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def progress_bar(label: str):
+    """A progress bar on stderr for long bags: redrawn in place on a terminal, one line per
+    10 % in a log."""
+    import sys
+    tty = sys.stderr.isatty()
+    shown = {'last': -1}
+
+    def show(fraction: float) -> None:
+        percent = int(100 * fraction)
+        step = 1 if tty else 10
+        if percent // step == shown['last']:
+            return
+        shown['last'] = percent // step
+        filled = int(30 * fraction)
+        bar = f'{label} [{"#" * filled}{"." * (30 - filled)}] {percent:3d} %'
+        sys.stderr.write(f'\r{bar}' if tty else f'{bar}\n')
+        if tty and percent >= 100:
+            sys.stderr.write('\n')
+        sys.stderr.flush()
+    return show
+
+
+def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSettings,
+                 topic_names: dict[str, str] | None = None, dt: float | None = None,
+                 plot: Path | str | None = None, progress: bool = True) -> list[IdentifiedPlant]:
+    """Read ``bag``, identify every actuator, write the parameter file ``output`` and the Bode
+    plot (default: next to ``output``, ``<stem>_bode.png``)."""
+    from rths_msgs_py.bag import read_recording
+
+    rec = read_recording(bag, topic_names=topic_names, dt=dt,
+                         progress=progress_bar(f'reading {bag}') if progress else None,
+                         required=('command', 'measurement'))
+    plants = identify_recording(rec, settings)
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(parameter_file_text(plants, str(bag), settings))
+    bode_plot(plants, Path(plot) if plot else output.with_name(f'{output.stem}_bode.png'),
+              settings)
+    return plants

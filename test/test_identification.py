@@ -1,0 +1,110 @@
+"""Plant identification from recordings: the FRF estimate, the all-pole fit, the refusals,
+and bags written by the project's recorder and by others."""
+import numpy as np
+import pytest
+import scipy.signal
+from conftest import short_config
+from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
+from rths_actuator_sim.specimens import spring_mass_damper
+from rths_bringup.graph import run_graph
+from rths_bringup.offline import run_offline
+from rths_compensator.feedforward import AllPoleModel
+from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
+from rths_compensator.identification import IdentificationSettings, identify_bag, \
+    identify_recording
+from rths_compensator.model_fit import FitError, all_pole_response, fit_all_pole
+from rths_compensator.parameters import read_parameter_file
+from rths_compensator.registry import make_compensator
+from rths_msgs_py.bag import read_recording, write_recording
+
+KNOWN = AllPoleModel(b0=2.9e6, a=(2.9e6, 7.5e4, 300.0))
+
+
+def actuator_test(duration=20.0, rms=3e-4, f_max=50.0, **overrides):
+    """A BLWN actuator test on the benchmark rig, no compensation (u = x_d)."""
+    return short_config('benchmark_el_centro', duration=duration, trajectory__kind='blwn',
+                        trajectory__f_max=f_max, trajectory__rms=rms, trajectory__seed=3,
+                        trajectory__ramp=1.0, compensator__algorithm='none', **overrides)
+
+
+def test_frf_of_the_simulated_plant_within_2_percent_and_2_degrees():
+    """High signal-to-noise BLWN through the actuator simulator (noise, A/D on): the H1
+    estimate matches the plant's transfer function over 0-30 Hz. The step convention holds
+    u[n] over the interval before x_m[n] is sampled: a half-sample lead on G(j w)."""
+    rec = run_offline(actuator_test(), progress=False)
+    frf = estimate_frf(rec.command[:, 0], rec.measured_position[:, 0], rec.dt, segment=2.0)
+    band = frf.band(0.5, 30.0)
+    plant = ServoHydraulicPlant(ServoHydraulicParameters(), spring_mass_damper(), rec.dt)
+    num, den = plant.transfer_function()
+    _, g = scipy.signal.freqs(num, den, 2 * np.pi * band.frequency)
+    ratio = band.response / (g * np.exp(1j * np.pi * band.frequency * rec.dt))
+    assert np.max(np.abs(np.abs(ratio) - 1)) < 0.02
+    assert np.max(np.abs(np.degrees(np.angle(ratio)))) < 2.0
+
+
+def synthetic(model, f, noise=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    h = all_pole_response(model, f) * (1 + noise * (rng.standard_normal(len(f))
+                                                    + 1j * rng.standard_normal(len(f))))
+    return FrequencyResponse(f, h, np.ones_like(f))
+
+
+@pytest.mark.parametrize('static_gain', [None, 1.0])
+def test_fit_recovers_a_known_third_order_model(static_gain):
+    frf = synthetic(KNOWN, np.linspace(0.25, 50, 200), noise=0.005)
+    model = fit_all_pole(frf, 3, static_gain=static_gain)
+    np.testing.assert_allclose(model.a, KNOWN.a, rtol=0.02)
+    assert model.b0 == pytest.approx(KNOWN.b0, rel=0.02)
+
+
+def test_unstable_fit_is_refused():
+    # data of a plant with a right-half-plane pole pair: the best all-pole fit is unstable
+    f = np.linspace(0.25, 50, 200)
+    s = 2j * np.pi * f
+    h = 1e6 / ((s + 100) * (s ** 2 - 20 * s + 1e4))
+    with pytest.raises(FitError, match='unstable'):
+        fit_all_pole(FrequencyResponse(f, h, np.ones_like(f)), 3)
+
+
+def test_low_coherence_is_refused_with_where():
+    rec = run_offline(actuator_test(duration=10.0), progress=False)
+    rec.measured_position[:] = np.random.default_rng(1).standard_normal(
+        rec.measured_position.shape) * 1e-3
+    with pytest.raises(FitError, match='coherence too low.*worst at'):
+        identify_recording(rec, IdentificationSettings(segment=1.0))
+
+
+def test_recording_with_clipped_commands_is_refused():
+    rec = run_offline(actuator_test(duration=6.0, rms=2e-3), progress=False)
+    with pytest.raises(FitError, match='velocity_limited_steps'):
+        identify_recording(rec, IdentificationSettings(segment=1.0))
+
+
+def test_identify_a_bag_written_with_other_topic_names(tmp_path):
+    rec = run_offline(actuator_test(duration=12.0), progress=False)
+    bag = write_recording(rec, tmp_path / 'lab_bag', storage='mcap', namespace='/lab/act0')
+    out = tmp_path / 'params.yaml'
+    with pytest.raises(Exception, match='no messages on'):
+        identify_bag(bag, out, IdentificationSettings(segment=2.0), progress=False)
+    plants = identify_bag(bag, out, IdentificationSettings(segment=2.0),
+                          topic_names={'command': '/lab/act0/command',
+                                       'measurement': '/lab/act0/measurement'}, progress=False)
+    assert plants[0].errors[0].magnitude_percent < 5.0  # 0-10 Hz
+    assert (tmp_path / 'params_bode.png').stat().st_size > 10_000
+
+
+def test_identify_the_recorders_bag_and_load_the_parameter_file(tmp_path, domain_id):
+    """ROS lock-step actuator test -> recorder bag -> identification -> parameter file that
+    the compensator builds from; the identified static gain is the plant's (about 1.0075)."""
+    cfg = actuator_test(duration=8.0, dt=1 / 1024)
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0
+    out = tmp_path / 'identified.yaml'
+    plants = identify_bag(result.recording, out, IdentificationSettings(segment=1.0, f_min=1.0),
+                          progress=False)
+    model = plants[0].model
+    assert model.b0 / model.a[0] == pytest.approx(1.0075, abs=0.02)
+    params = read_parameter_file(out)
+    assert params['algorithm'] == 'feedforward'
+    ff = make_compensator('feedforward', params, ['actuator_1'], cfg['dt'])
+    assert ff.models[0] == model
