@@ -3,6 +3,7 @@
     rths run [CONFIG] [--backend ros|offline] [--output DIR] [--domain-id N]
     rths report RECORDING [--output DIR]
     rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
+    rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
     rths configs
 
 CONFIG is a YAML file or a built-in configuration name (default: two_story_el_centro).
@@ -111,6 +112,22 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_identify_error(args: argparse.Namespace) -> int:
+    from rths_compensator.identification import ErrorModelSettings, identify_error_bag
+
+    settings = ErrorModelSettings(args.f_min, args.f_max, args.segment, args.window,
+                                  args.overlap, args.min_coherence, args.magnitude_envelope,
+                                  args.phase_envelope, args.sections, args.min_damping,
+                                  args.max_inverse_gain)
+    models = identify_error_bag(args.recording, args.first_stage, args.output, settings)
+    for m in models:
+        peak, where = m.model.inverse_peak_gain()
+        print(f'{m.name}: G_e with {len(m.model.sections)} section(s); inverse peak gain '
+              f'{peak:.3f} at {where:.1f} Hz', file=sys.stderr)
+    print(args.output)
+    return 0
+
+
 def cmd_configs(_: argparse.Namespace) -> int:
     for name in BUILTIN_CONFIGS:
         print(f'{name}: {builtin_config_path(name)}')
@@ -147,6 +164,23 @@ def main(argv: list[str] | None = None) -> None:
     ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere')
     ident.add_argument('--measurement-topic', help='measurement topic in such a bag')
     ident.set_defaults(func=cmd_identify)
+    err = sub.add_parser('identify-error', help='identify the error model G_e from a test run '
+                         'with the first stage and write a two_stage parameter file')
+    err.add_argument('recording')
+    err.add_argument('--first-stage', required=True, help='the feedforward parameter file used')
+    err.add_argument('--output', default='two_stage_params.yaml')
+    err.add_argument('--f-min', type=float, default=0.5, help='Hz')
+    err.add_argument('--f-max', type=float, default=40.0, help='Hz')
+    err.add_argument('--segment', type=float, default=4.0, help='Welch segment, s')
+    err.add_argument('--window', default='hann')
+    err.add_argument('--overlap', type=float, default=0.5)
+    err.add_argument('--min-coherence', type=float, default=0.8)
+    err.add_argument('--magnitude-envelope', choices=('lower', 'upper', 'none'), default='lower')
+    err.add_argument('--phase-envelope', choices=('lower', 'upper', 'none'), default='upper')
+    err.add_argument('--sections', type=int, default=1)
+    err.add_argument('--min-damping', type=float, default=0.3)
+    err.add_argument('--max-inverse-gain', type=float, default=3.0)
+    err.set_defaults(func=cmd_identify_error)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)

@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 
 import yaml
-from rths_compensator.parameters import ParameterFileError, read_parameter_file, \
+from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -83,7 +83,7 @@ CHOICES = {
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
-    'compensator.algorithm': ('none', 'feedforward'),
+    'compensator.algorithm': ('none', 'feedforward', 'two_stage'),
     'recording.storage': ('sqlite3', 'mcap'),
 }
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
@@ -236,18 +236,6 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                 'segment_messages': cfg['recording.segment_messages']}
     return {'numerical_substructure': numerical, 'compensator': compensator,
             'actuator': actuator, 'recorder': recorder}
-
-
-def nest(flat: dict[str, object]) -> dict:
-    """Flat dotted names -> nested mapping, as ROS 2 parameter files write them."""
-    tree: dict = {}
-    for key, value in flat.items():
-        node = tree
-        *parents, leaf = key.split('.')
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return tree
 
 
 def write_parameter_file(path: Path, node: str, flat: dict[str, object]) -> None:

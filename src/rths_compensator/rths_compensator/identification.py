@@ -18,10 +18,13 @@ import numpy as np
 import yaml
 from rths_msgs_py.bag import Recording
 
+from rths_compensator.error_model import EnvelopeTarget, ErrorModel, envelope_target, \
+    fit_error_model
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
 from rths_compensator.model_fit import BandError, FitError, all_pole_response, band_errors, \
     fit_all_pole, low_frequency_gain
+from rths_compensator.parameters import nest
 
 
 @dataclass(frozen=True)
@@ -183,3 +186,121 @@ def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSe
     bode_plot(plants, Path(plot) if plot else output.with_name(f'{output.stem}_bode.png'),
               settings)
     return plants
+
+
+@dataclass(frozen=True)
+class ErrorModelSettings:
+    """Band (Hz), Welch segment (s), envelopes, sections, damping floor and inverse-gain
+    bound of the error-model identification (method.md section 3)."""
+
+    f_min: float = 0.5
+    f_max: float = 40.0
+    segment: float = 4.0
+    window: str = 'hann'
+    overlap: float = 0.5
+    min_coherence: float = 0.8
+    magnitude_envelope: str = 'lower'
+    phase_envelope: str = 'upper'
+    sections: int = 1
+    min_damping: float = 0.3
+    max_inverse_gain: float = 3.0
+
+
+@dataclass
+class IdentifiedErrorModel:
+    name: str
+    model: ErrorModel
+    target: EnvelopeTarget
+    frf: FrequencyResponse
+
+
+def identify_error_recording(rec: Recording,
+                             settings: ErrorModelSettings) -> list[IdentifiedErrorModel]:
+    """G_e per actuator from a test run with the first stage: H_e = X_m / X_d."""
+    clipped = limited_steps(rec)
+    if clipped:
+        raise FitError(f'the safety limits clipped commands during this recording ({clipped}); '
+                       'X_m / X_d is then not the error model. Record again with a smaller '
+                       'amplitude or a narrower band')
+    rows = rec.complete_rows()
+    out = []
+    for i, name in enumerate(rec.names):
+        frf = estimate_frf(rec.desired_position[rows, i], rec.measured_position[rows, i], rec.dt,
+                           settings.segment, settings.window, settings.overlap)
+        band = frf.band(settings.f_min, settings.f_max)
+        if np.median(band.coherence) < settings.min_coherence:
+            worst = band.frequency[np.argmin(band.coherence)]
+            raise FitError(f'{name}: coherence of X_m / X_d too low: median '
+                           f'{np.median(band.coherence):.2f} < {settings.min_coherence} over '
+                           f'{settings.f_min:g}-{settings.f_max:g} Hz, worst at {worst:.1f} Hz')
+        target = envelope_target(band, settings.magnitude_envelope, settings.phase_envelope)
+        model = fit_error_model(target, rec.dt, settings.sections, settings.min_damping,
+                                settings.max_inverse_gain, weights=band.coherence)
+        out.append(IdentifiedErrorModel(name, model, target, frf))
+    return out
+
+
+def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],
+                             source: str, settings: ErrorModelSettings) -> str:
+    """The first stage's flat parameters plus the second stages, as a two_stage file."""
+    params = {k: v for k, v in first_stage.items() if k.startswith('model.')}
+    params['algorithm'] = 'two_stage'
+    lines = [f'# Error model identified by rths identify-error from {source}',
+             f'# settings: {asdict(settings)}']
+    for m in models:
+        peak, where = m.model.inverse_peak_gain()
+        params[f'second_stage.{m.name}.sos'] = [float(v) for v in m.model.inverse_sos().ravel()]
+        lines.append(f'# {m.name}: G_e sections (w_z, z_z, w_p, z_p) = '
+                     f'{[tuple(round(x, 4) for x in asdict(s).values()) for s in m.model.sections]}'
+                     f'; inverse peak gain {peak:.3f} at {where:.1f} Hz')
+    return '\n'.join(lines) + '\n' + yaml.safe_dump(
+        {'/**': {'ros__parameters': nest(params)}}, sort_keys=False)
+
+
+def error_model_plot(models: list[IdentifiedErrorModel], path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(models), figsize=(7 * len(models), 7), sharex=True,
+                             squeeze=False)
+    for j, m in enumerate(models):
+        f = m.target.frequency
+        data = m.frf.band(f.min(), f.max())
+        fit = m.model.response(f)
+        ax = axes[0, j]
+        ax.plot(data.frequency, data.magnitude, '.', ms=3, color='0.6', label='H_e = X_m / X_d')
+        ax.plot(*m.target.magnitude_points, 'o', ms=5, label='envelope points')
+        ax.plot(f, np.abs(m.target.response), '-', label='target curve')
+        ax.plot(f, np.abs(fit), 'k-', label='G_e fit')
+        ax.set_ylabel('magnitude')
+        ax.set_title(f'{m.name}: error model')
+        ax.legend()
+        ax = axes[1, j]
+        ax.plot(data.frequency, data.phase_deg, '.', ms=3, color='0.6')
+        ax.plot(m.target.phase_points[0], np.degrees(m.target.phase_points[1]), 'o', ms=5)
+        ax.plot(f, np.degrees(np.unwrap(np.angle(m.target.response))), '-')
+        ax.plot(f, np.degrees(np.unwrap(np.angle(fit))), 'k-')
+        ax.set_ylabel('phase (deg)')
+        ax.set_xlabel('frequency (Hz)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def identify_error_bag(bag: Path | str, first_stage: Path | str, output: Path | str,
+                       settings: ErrorModelSettings, progress: bool = True
+                       ) -> list[IdentifiedErrorModel]:
+    """Read a first-stage test recording, identify G_e, write the two_stage parameter file
+    (first stage copied from ``first_stage``) and the envelope/fit plot."""
+    from rths_msgs_py.bag import read_recording
+
+    from rths_compensator.parameters import read_parameter_file
+    first = read_parameter_file(first_stage)
+    rec = read_recording(bag, progress=progress_bar(f'reading {bag}') if progress else None)
+    models = identify_error_recording(rec, settings)
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(two_stage_parameter_text(first, models, str(bag), settings))
+    error_model_plot(models, output.with_name(f'{output.stem}_error_model.png'))
+    return models

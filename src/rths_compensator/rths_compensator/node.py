@@ -1,6 +1,6 @@
 """ROS 2 node of the compensator: desired interface motion in, displacement command out.
 
-``algorithm`` (none | feedforward) and the algorithm's parameters come from a ROS 2
+``algorithm`` (none | feedforward | two_stage) and the algorithm's parameters come from a ROS 2
 parameter file (see :mod:`rths_compensator.registry`). Lock-step: one command per desired
 step, in order. Real-time: a timer at dt compensates the latest desired motion; without a
 new one it holds the last command.

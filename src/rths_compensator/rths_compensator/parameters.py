@@ -31,6 +31,19 @@ def flatten(tree: dict, prefix: str = '') -> dict[str, object]:
     return out
 
 
+def nest(flat: dict[str, object]) -> dict:
+    """Flat dotted names -> nested mapping, as ROS 2 parameter files write them (the inverse
+    of :func:`flatten`)."""
+    tree: dict = {}
+    for key, value in flat.items():
+        node = tree
+        *parents, leaf = key.split('.')
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
 def builtin_parameter_file(name: str) -> Path:
     """Path of a parameter file shipped in rths_compensator/config."""
     ref = resources.files('rths_compensator') / 'config' / name

@@ -1,0 +1,67 @@
+"""Two-stage compensation (Zhou et al.; method.md section 3):
+
+    u = G_e^{-1} * G_m^{-1} * x_d
+
+the model-based feedforward (first stage, :class:`ModelFeedforward`) followed by the inverse
+error model as digital second-order sections (second stage, from
+:mod:`rths_compensator.error_model`), so that x_m = G G_m^{-1} G_e^{-1} x_d ~ x_d.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion
+
+from rths_compensator.feedforward import ModelFeedforward
+
+
+class SosFilter:
+    """Per-sample cascade of digital second-order sections (transposed direct form II),
+    rows [b0 b1 b2 a0 a1 a2] with a0 = 1 (scipy's sos layout)."""
+
+    def __init__(self, sos: np.ndarray) -> None:
+        sos = np.atleast_2d(np.asarray(sos, dtype=float))
+        if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] < 1:
+            raise ValueError(f'second-order sections must be rows of 6 coefficients, got shape '
+                             f'{sos.shape}')
+        if not np.allclose(sos[:, 3], 1.0):
+            raise ValueError('second-order sections must be normalized (a0 = 1)')
+        poles = np.concatenate([np.roots(row[3:]) for row in sos])
+        if np.any(np.abs(poles) >= 1.0):
+            raise ValueError(f'the second-stage filter is unstable: pole at '
+                             f'{poles[np.argmax(np.abs(poles))]:.4g} (|z| >= 1)')
+        self.sos = sos
+        self.reset()
+
+    def reset(self) -> None:
+        self._z = np.zeros((self.sos.shape[0], 2))
+
+    def step(self, x: float) -> float:
+        for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):
+            z = self._z[i]
+            y = b0 * x + z[0]
+            z[0] = b1 * x - a1 * y + z[1]
+            z[1] = b2 * x - a2 * y
+            x = y
+        return x
+
+
+class TwoStageCompensator:
+    """Feedforward, then one inverse-error-model filter per actuator."""
+
+    def __init__(self, feedforward: ModelFeedforward, filters: Sequence[SosFilter]) -> None:
+        if len(filters) != len(feedforward.models):
+            raise ValueError(f'two_stage needs one second stage per actuator: '
+                             f'{len(feedforward.models)} models, {len(filters)} filters')
+        self.feedforward = feedforward
+        self.filters = list(filters)
+
+    def reset(self) -> None:
+        self.feedforward.reset()
+        for f in self.filters:
+            f.reset()
+
+    def step(self, desired: InterfaceMotion) -> np.ndarray:
+        first = self.feedforward.step(desired)
+        return np.array([flt.step(float(u)) for flt, u in zip(self.filters, first)])
