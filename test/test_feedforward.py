@@ -39,5 +39,5 @@ def test_missing_model_parameter_is_named():
 
 
 def test_unknown_algorithm_is_named():
-    with pytest.raises(CompensatorConfigError, match='two_stage'):
-        make_compensator('two_stage', {}, ['actuator_1'], 1e-3)
+    with pytest.raises(CompensatorConfigError, match="'smith_predictor'"):
+        make_compensator('smith_predictor', {}, ['actuator_1'], 1e-3)
