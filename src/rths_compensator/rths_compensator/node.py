@@ -4,12 +4,22 @@
 parameter file (see :mod:`rths_compensator.registry`). Lock-step: one command per desired
 step, in order. Real-time: a timer at dt compensates the latest desired motion; without a
 new one it holds the last command.
+
+New parameters can be set on the running node (``ros2 param set``, or a whole file with
+``AsyncParameterClient.load_parameter_file_atomically``). Every set request is validated by
+building the compensator it describes; if anything is wrong the request is rejected whole
+and the running compensator is untouched. An accepted one takes effect at the next step,
+after the new compensator has been primed with the last ``PRIME_STEPS`` desired motions so
+its derivative history and filter states continue smoothly. dt, actuator_names and mode
+cannot change while running.
 """
 from __future__ import annotations
 
 import sys
+from collections import deque
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
@@ -23,6 +33,8 @@ from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS
 from rths_compensator.registry import make_compensator
 
 NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, 'algorithm': 'none'}
+PRIME_STEPS = 256
+FIXED_WHILE_RUNNING = ('dt', 'actuator_names', 'mode')
 
 
 class CompensatorNode(Node):
@@ -32,6 +44,10 @@ class CompensatorNode(Node):
         self.loop = LoopSettings.from_parameters(params)
         self.compensator = make_compensator(str(params['algorithm']), params, self.loop.names,
                                             self.loop.dt)
+        self._params = params
+        self._pending = None
+        self._recent: deque[InterfaceMotion] = deque(maxlen=PRIME_STEPS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.done = Future()  # completes only on shutdown: the compensator serves until stopped
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointState, COMMAND.relative_name, qos)
@@ -49,7 +65,35 @@ class CompensatorNode(Node):
             self.create_timer(1.0, self._report_stats)
         self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
 
+    def _on_set_parameters(self, parameters: list) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters}
+        fixed = [k for k in FIXED_WHILE_RUNNING if k in changes and changes[k] != self._params[k]]
+        if fixed:
+            return SetParametersResult(successful=False,
+                                       reason=f'{fixed} cannot change while the node runs')
+        candidate = {**self._params, **changes}
+        try:
+            new = make_compensator(str(candidate['algorithm']), candidate, self.loop.names,
+                                   self.loop.dt)
+        except (ValueError, TypeError) as exc:
+            self.get_logger().error(f'rejected new compensator parameters: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._params = candidate
+        self._pending = new
+        self.get_logger().info(f'accepted new compensator parameters (algorithm '
+                               f'{candidate["algorithm"]}); active from step {self.next_step}')
+        return SetParametersResult(successful=True)
+
+    def _swap_in_pending(self) -> None:
+        new, self._pending = self._pending, None
+        for motion in self._recent:  # prime derivative history and filter states
+            new.step(motion)
+        self.compensator = new
+
     def _compensate(self, desired: InterfaceMotion) -> None:
+        if self._pending is not None:
+            self._swap_in_pending()
+        self._recent.append(desired)
         self._last_command = self.compensator.step(desired)
         self._last_step = desired.step
         self.pub.publish(cv.command_to_msg(desired.step, self._last_command, self.loop.names,

@@ -1,0 +1,70 @@
+"""A running compensator node takes a new parameter file whole, or rejects it whole."""
+import numpy as np
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rths_compensator.feedforward import ModelFeedforward
+from rths_compensator.node import CompensatorNode
+from rths_compensator.parameters import builtin_parameter_file, read_parameter_file
+from rths_compensator.two_stage import TwoStageCompensator
+from rths_msgs_py.signals import InterfaceMotion
+
+
+def write_params(path, params):
+    from rths_compensator.parameters import nest
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': nest(params)}}))
+    return str(path)
+
+
+def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id):
+    ff = read_parameter_file(builtin_parameter_file('feedforward_benchmark_nominal.yaml'))
+    good = write_params(tmp_path / 'good.yaml', {**ff, 'algorithm': 'two_stage',
+                                                 'second_stage.actuator_1.sos':
+                                                 [1.0, 0.0, 0.0, 1.0, -0.5, 0.0]})
+    # valid algorithm and model, but an unstable second stage: the whole file must bounce
+    bad = write_params(tmp_path / 'bad.yaml', {**ff, 'algorithm': 'two_stage',
+                                               'model.actuator_1.b0': 1.0,
+                                               'second_stage.actuator_1.sos':
+                                               [1.0, 0.0, 0.0, 1.0, -2.5, 1.5]})
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        overrides = [Parameter(k, value=v) for k, v in
+                     {**ff, 'dt': 1 / 4096, 'actuator_names': ['actuator_1']}.items()]
+        node = CompensatorNode(context=ctx, parameter_overrides=overrides)
+        client_node = Node('reloader', context=ctx)
+        client = AsyncParameterClient(client_node, '/rths/compensator')
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        executor.add_node(client_node)
+        assert client.wait_for_services(timeout_sec=10.0)
+        original = node.compensator
+        assert isinstance(original, ModelFeedforward)
+
+        future = client.load_parameter_file_atomically(bad, use_wildcard=True)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        result = future.result().result
+        assert not result.successful and 'unstable' in result.reason
+        assert node._pending is None and node.compensator is original
+        assert node.get_parameter('model.actuator_1.b0').value == ff['model.actuator_1.b0']
+
+        future = client.load_parameter_file_atomically(good, use_wildcard=True)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.result().result.successful
+        assert node.get_parameter('algorithm').value == 'two_stage'
+        assert node.compensator is original  # not mid-step: from the next step on
+        node._compensate(InterfaceMotion(0, np.zeros(1), np.zeros(1), np.zeros(1)))
+        assert isinstance(node.compensator, TwoStageCompensator)
+
+        future = client.set_parameters([Parameter('dt', value=1 / 1024)])
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert not future.result().results[0].successful
+        node.destroy_node()
+        client_node.destroy_node()
+        executor.shutdown()
+    finally:
+        rclpy.shutdown(context=ctx)
