@@ -124,7 +124,10 @@ def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id)
     assert result.exit_codes['numerical_substructure'] == 0, \
         result.logs['numerical_substructure'].read_text()
     rec = read_recording(result.recording)
-    assert rec.complete_rows().sum() > 0.5 * cfg.n_steps
+    # the NS publishes every step; the other nodes sample the latest value on their own
+    # timers, so they skip or repeat steps as the machine's timing dictates
+    assert not np.isnan(rec.desired_position).any() and len(rec.steps) == cfg.n_steps + 1
+    assert rec.complete_rows().sum() > 0.1 * cfg.n_steps
     end = [d for d in rec.diagnostics if d['values'].get('state') == 'finished']
     assert end and int(end[0]['values']['ticks']) >= cfg.n_steps
     assert 'deadline_misses' in end[0]['values']
