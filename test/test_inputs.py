@@ -60,6 +60,8 @@ def test_bad_yaml_file_is_named(tmp_path):
 
 
 def test_builtin_configs_are_valid():
-    for name in ('two_story_el_centro', 'benchmark_el_centro'):
+    from rths_bringup.config import BUILTIN_CONFIGS
+    assert len(BUILTIN_CONFIGS) >= 3
+    for name in BUILTIN_CONFIGS:
         cfg = load_config(name)
         assert cfg.n_steps > 0

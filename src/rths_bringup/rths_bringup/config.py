@@ -183,7 +183,7 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
     return cfg
 
 
-BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro')
+BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_w50_identification')
 
 
 def builtin_config_path(name: str) -> Path:
