@@ -4,6 +4,7 @@
     rths report RECORDING [--output DIR]
     rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
     rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
+    rths validate [SETTINGS.yaml] [--output DIR]
     rths configs
 
 CONFIG is a YAML file or a built-in configuration name (default: two_story_el_centro).
@@ -128,6 +129,16 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    from rths_bringup.validate import ValidationSettings, run_validation
+
+    settings = ValidationSettings.from_yaml(args.config)
+    out = Path(args.output) if args.output else _run_dir(None, 'validate')
+    run_validation(settings, out)
+    print(out / 'index.html')
+    return 0
+
+
 def cmd_configs(_: argparse.Namespace) -> int:
     for name in BUILTIN_CONFIGS:
         print(f'{name}: {builtin_config_path(name)}')
@@ -181,6 +192,11 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--min-damping', type=float, default=0.3)
     err.add_argument('--max-inverse-gain', type=float, default=3.0)
     err.set_defaults(func=cmd_identify_error)
+    val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
+                         'identify, build both stages, run the eight cases and a closed-loop check')
+    val.add_argument('config', nargs='?', help='YAML with ValidationSettings keys (optional)')
+    val.add_argument('--output', help='report folder (default runs/validate_<time>)')
+    val.set_defaults(func=cmd_validate)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)

@@ -1,0 +1,243 @@
+"""``rths validate``: the paper's workflow on the simulated plant, in one command.
+
+1. identification test: BLWN 0-50 Hz, uncompensated -> G_m (rths identify);
+2. error-model test: BLWN with the first stage -> G_e (rths identify-error);
+3. the paper's eight tracking cases, W10-W40 (BLWN 0-f Hz) and C10-C40 (chirps up to f Hz),
+   each with feedforward and with two-stage;
+4. the closed-loop check tracking tests cannot give: a short RTHS of the benchmark
+   structure (partition case 1, El Centro at 40 %) with each compensator.
+
+Every test is recorded as a rosbag2 recording in the report folder and everything the
+compensators know comes from those recordings. Runs use the offline backend (the same
+algorithm objects as the ROS graph, bit for bit). Amplitudes are chosen so the compensated
+command stays inside the actuator's 300 mm/s velocity limit.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from rths_compensator.frequency_response import estimate_frf
+from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
+    bode_plot, error_model_plot, identify_bag, identify_error_bag
+from rths_msgs_py.bag import Recording, write_recording
+
+from rths_bringup.config import RunConfig, builtin_config_path, validate
+from rths_bringup.metrics import tracking_metrics
+from rths_bringup.offline import run_offline
+
+#: case -> (kind, top frequency Hz, RMS (blwn) or amplitude (chirp) m)
+CASES = {
+    'W10': ('blwn', 10.0, 1.0e-3), 'W20': ('blwn', 20.0, 4.0e-4),
+    'W30': ('blwn', 30.0, 2.5e-4), 'W40': ('blwn', 40.0, 1.2e-4),
+    'C10': ('chirp', 10.0, 1.0e-3), 'C20': ('chirp', 20.0, 4.0e-4),
+    'C30': ('chirp', 30.0, 2.5e-4), 'C40': ('chirp', 40.0, 1.2e-4),
+}
+METHODS = ('feedforward', 'two_stage')
+
+
+@dataclass
+class ValidationSettings:
+    """Durations (s), the plant (a run-config ``plant`` section), envelopes, and seeds."""
+
+    dt: float = 1.0 / 4096.0
+    plant: dict = field(default_factory=lambda: {'specimen': 'spring_mass_damper',
+                                                 'noise': True, 'noise_seed': 2})
+    identification_duration: float = 20.0
+    error_model_duration: float = 20.0
+    case_duration: float = 10.0
+    closed_loop_duration: float = 30.0
+    identification: dict = field(default_factory=dict)   # IdentificationSettings fields
+    error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
+    cases: tuple[str, ...] = tuple(CASES)
+
+    @classmethod
+    def from_yaml(cls, path: Path | str | None) -> ValidationSettings:
+        if path is None:
+            return cls()
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        unknown = set(values) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
+                             f'{sorted(cls.__dataclass_fields__)}')
+        if 'cases' in values:
+            bad = set(values['cases']) - set(CASES)
+            if bad:
+                raise ValueError(f'{path}: unknown case(s) {sorted(bad)}; known: {list(CASES)}')
+            values['cases'] = tuple(values['cases'])
+        return cls(**values)
+
+
+def _test_config(s: ValidationSettings, name: str, duration: float, kind: str, f_max: float,
+                 size: float, algorithm: str, params: Path | None, seed: int) -> RunConfig:
+    values = {'name': name, 'dt': s.dt, 'duration': duration, 'plant': dict(s.plant),
+              'trajectory': {'kind': kind, 'f_min': 0.0 if kind == 'blwn' else 0.5,
+                             'f_max': f_max, 'rms': size, 'amplitude': size, 'seed': seed,
+                             'ramp': 1.0},
+              'compensator': {'algorithm': algorithm,
+                              'parameters': str(params) if params else None}}
+    return validate(values, f'validate/{name}')
+
+
+def _closed_loop_config(s: ValidationSettings, algorithm: str, params: Path) -> RunConfig:
+    values = yaml.safe_load(builtin_config_path('benchmark_el_centro').read_text())
+    values.update({'name': f'closed_loop_{algorithm}', 'dt': s.dt,
+                   'duration': s.closed_loop_duration, 'plant': dict(s.plant),
+                   'compensator': {'algorithm': algorithm, 'parameters': str(params)}})
+    return validate(values, f'validate/closed_loop_{algorithm}')
+
+
+def _record(cfg: RunConfig, folder: Path) -> tuple[Recording, Path]:
+    rec = run_offline(cfg, progress=False)
+    return rec, write_recording(rec, folder / cfg['name'] / 'recording')
+
+
+def _log(message: str) -> None:
+    print(f'[validate] {message}', file=sys.stderr, flush=True)
+
+
+def run_validation(settings: ValidationSettings, out: Path) -> dict:
+    """Run the whole workflow into ``out``; returns the results written to results.json."""
+    t0 = time.monotonic()
+    out.mkdir(parents=True, exist_ok=True)
+    tests = out / 'tests'
+    ident = IdentificationSettings(**settings.identification)
+    err = ErrorModelSettings(**settings.error_model)
+
+    _log('1/4 identification test (W50, uncompensated)')
+    _, bag = _record(_test_config(settings, 'identification_w50', settings.identification_duration,
+                                  'blwn', 50.0, 3.0e-4, 'none', None, 3), tests)
+    ff_file = out / 'feedforward.yaml'
+    plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
+
+    _log('2/4 error-model test (W40 with the first stage)')
+    _, bag = _record(_test_config(settings, 'error_model_w40', settings.error_model_duration,
+                                  'blwn', 40.0, 1.2e-4, 'feedforward', ff_file, 5), tests)
+    ts_file = out / 'two_stage.yaml'
+    errors = identify_error_bag(bag, ff_file, ts_file, err, progress=False)
+    (out / 'two_stage_error_model.png').replace(out / 'error_model.png')
+
+    files = {'feedforward': ff_file, 'two_stage': ts_file}
+    cases: dict[str, dict] = {}
+    frfs: dict[tuple[str, str], object] = {}
+    records: dict[tuple[str, str], Recording] = {}
+    for i, case in enumerate(settings.cases):
+        kind, f_top, size = CASES[case]
+        _log(f'3/4 case {case} ({i + 1}/{len(settings.cases)})')
+        cases[case] = {}
+        for method in METHODS:
+            cfg = _test_config(settings, f'{case}_{method}', settings.case_duration, kind, f_top,
+                               size, method, files[method], 11 + i)
+            rec, _ = _record(cfg, tests)
+            xd, xm = rec.desired_position[:, 0], rec.measured_position[:, 0]
+            frf = estimate_frf(xd, xm, rec.dt, segment=2.0).band(1.0, f_top)
+            frfs[(case, method)], records[(case, method)] = frf, rec
+            m = tracking_metrics(xd, xm, rec.dt)
+            m.update({'max_magnitude': float(frf.magnitude.max()),
+                      'max_abs_phase_deg': float(np.max(np.abs(frf.phase_deg))),
+                      'max_abs_phase_deg_to_30hz': float(np.max(np.abs(
+                          frf.band(1.0, 30.0).phase_deg)))})
+            m['limited_steps'] = sum(int(v) for d in rec.diagnostics
+                                     for k, v in d['values'].items()
+                                     if k.endswith('_limited_steps'))
+            cases[case][method] = m
+
+    _log('4/4 closed-loop check (benchmark case 1, El Centro x0.4)')
+    closed = {}
+    for method in METHODS:
+        cfg = _closed_loop_config(settings, method, files[method])
+        rec, _ = _record(cfg, tests)
+        closed[method] = tracking_metrics(rec.desired_position[:, 0],
+                                          rec.measured_position[:, 0], rec.dt)
+        closed[method]['limits'] = rec.diagnostics[-1]['values'] if rec.diagnostics else {}
+
+    results = {
+        'settings': asdict(settings), 'plant_model': {p.name: {'b0': p.model.b0,
+                                                                'a': list(p.model.a)}
+                                                      for p in plants},
+        'plant_fit_errors': {p.name: [asdict(e) for e in p.errors] for p in plants},
+        'error_model': {m.name: [asdict(s) for s in m.model.sections] for m in errors},
+        'cases': cases, 'closed_loop': closed, 'wall_time_s': time.monotonic() - t0,
+    }
+    (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
+    _case_figures(frfs, records, settings.cases, out)
+    _index_page(results, out)
+    _log(f'done in {results["wall_time_s"]:.0f} s: {out / "index.html"}')
+    return results
+
+
+def _case_figures(frfs, records, case_names, out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    n = len(case_names)
+    fig, axes = plt.subplots(2, n, figsize=(3.2 * n, 6), squeeze=False)
+    sync, saxes = plt.subplots(2, n // 2 if n > 1 else 1, figsize=(3.2 * max(1, n // 2), 6.4),
+                               squeeze=False)
+    for j, case in enumerate(case_names):
+        for method, color in zip(METHODS, ('C0', 'C3')):
+            frf = frfs[(case, method)]
+            axes[0, j].plot(frf.frequency, frf.magnitude, color=color, lw=0.9, label=method)
+            axes[1, j].plot(frf.frequency, frf.phase_deg, color=color, lw=0.9)
+            rec = records[(case, method)]
+            ax = saxes.flat[j]
+            ax.plot(1e3 * rec.desired_position[:, 0], 1e3 * rec.measured_position[:, 0],
+                    color=color, lw=0.4, alpha=0.7, label=method)
+        axes[0, j].set_title(case)
+        axes[0, j].axhline(1.0, color='k', lw=0.5)
+        axes[1, j].axhspan(-5, 5, color='0.9', zorder=0)
+        axes[1, j].set_xlabel('Hz')
+        saxes.flat[j].set_title(case)
+        saxes.flat[j].set_xlabel('x_d (mm)')
+        saxes.flat[j].set_ylabel('x_m (mm)')
+    axes[0, 0].set_ylabel('|X_m / X_d|')
+    axes[1, 0].set_ylabel('phase (deg), +-5 deg band')
+    axes[0, 0].legend(fontsize=7)
+    saxes.flat[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / 'cases_frequency_response.png', dpi=100)
+    sync.tight_layout()
+    sync.savefig(out / 'cases_synchronization.png', dpi=100)
+    plt.close(fig)
+    plt.close(sync)
+
+
+def _index_page(results: dict, out: Path) -> None:
+    rows = []
+    for case, by_method in results['cases'].items():
+        ff, ts = by_method['feedforward'], by_method['two_stage']
+        rows.append(f'<tr><td>{case}</td>'
+                    f'<td>{ff["normalized_rms_error_percent"]:.2f}</td>'
+                    f'<td>{ts["normalized_rms_error_percent"]:.2f}</td>'
+                    f'<td>{ff["max_magnitude"]:.3f}</td><td>{ts["max_magnitude"]:.3f}</td>'
+                    f'<td>{ff["max_abs_phase_deg_to_30hz"]:.1f}</td>'
+                    f'<td>{ts["max_abs_phase_deg_to_30hz"]:.1f}</td></tr>')
+    closed = results['closed_loop']
+    closed_rows = ''.join(
+        f'<tr><td>{m}</td><td>{v["normalized_rms_error_percent"]:.2f}</td>'
+        f'<td>{v["normalized_peak_error_percent"]:.2f}</td>'
+        f'<td>{1e3 * v["delay_s"]:.2f}</td></tr>' for m, v in closed.items())
+    html = f"""<!doctype html><html><head><meta charset="utf-8"><title>rths validate</title>
+<style>body{{font-family:sans-serif;max-width:1200px;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style>
+</head><body><h1>Two-stage compensation on the simulated benchmark plant</h1>
+<p>Plant: {results['settings']['plant']}. Every model below was identified from the
+recordings in <code>tests/</code>.</p>
+<h2>Tracking tests: normalized RMS error (%), peak |X_m/X_d|, max |phase| up to 30 Hz (deg)</h2>
+<table><tr><th>case</th><th>RMSE FF</th><th>RMSE two-stage</th><th>|H| FF</th>
+<th>|H| two-stage</th><th>phase FF</th><th>phase two-stage</th></tr>{''.join(rows)}</table>
+<h2>Closed-loop check: RTHS benchmark case 1, El Centro x0.4</h2>
+<table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>delay ms</th></tr>
+{closed_rows}</table>
+<h2>X_m / X_d per case</h2><img src="cases_frequency_response.png">
+<h2>Synchronization</h2><img src="cases_synchronization.png">
+<h2>Plant identification (G_m)</h2><img src="plant_bode.png">
+<h2>Error model (G_e): envelope points and fit</h2><img src="error_model.png">
+<p>All numbers: <a href="results.json">results.json</a>.</p></body></html>"""
+    (out / 'index.html').write_text(html)

@@ -1,0 +1,30 @@
+"""A reduced `rths validate`: every stage runs from recordings and the report is complete."""
+import json
+
+import numpy as np
+from rths_bringup.validate import ValidationSettings, run_validation
+from rths_compensator.parameters import read_parameter_file
+
+
+def test_reduced_validation_writes_the_report(tmp_path):
+    settings = ValidationSettings(identification_duration=12.0, error_model_duration=12.0,
+                                  case_duration=4.0, closed_loop_duration=8.0,
+                                  identification={'segment': 2.0}, error_model={'segment': 2.0},
+                                  cases=('W10', 'W30'))
+    results = run_validation(settings, tmp_path)
+    for name in ('index.html', 'results.json', 'plant_bode.png', 'error_model.png',
+                 'cases_frequency_response.png', 'cases_synchronization.png',
+                 'feedforward.yaml', 'two_stage.yaml'):
+        assert (tmp_path / name).is_file(), name
+    assert read_parameter_file(tmp_path / 'two_stage.yaml')['algorithm'] == 'two_stage'
+    assert json.loads((tmp_path / 'results.json').read_text())['cases'].keys() == {'W10', 'W30'}
+    # every test left its recording behind
+    assert len(list((tmp_path / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 8
+    for case in results['cases'].values():
+        for m in case.values():
+            assert np.isfinite(m['normalized_rms_error_percent'])
+            assert m['limited_steps'] == 0
+    closed = results['closed_loop']
+    assert set(closed) == {'feedforward', 'two_stage'}
+    assert all(v['normalized_rms_error_percent'] < 20 for v in closed.values())
+    assert 'W30' in (tmp_path / 'index.html').read_text()
