@@ -145,7 +145,22 @@ def cmd_configs(_: argparse.Namespace) -> int:
     return 0
 
 
+def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> None:
+    """Band and Welch options shared by identify and identify-error; defaults from the
+    settings dataclass so there is one place for them."""
+    parser.add_argument('--f-min', type=float, default=defaults.f_min, help='Hz')
+    parser.add_argument('--f-max', type=float, default=defaults.f_max, help='Hz')
+    parser.add_argument('--segment', type=float, default=defaults.segment,
+                        help='Welch segment, s')
+    parser.add_argument('--window', default=defaults.window)
+    parser.add_argument('--overlap', type=float, default=defaults.overlap)
+    parser.add_argument('--min-coherence', type=float, default=defaults.min_coherence)
+
+
 def main(argv: list[str] | None = None) -> None:
+    from rths_compensator.error_model import TARGET_ENVELOPES
+    from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
+
     parser = argparse.ArgumentParser(prog='rths', description='Virtual real-time hybrid '
                                      'simulation with ROS 2.')
     sub = parser.add_subparsers(dest='command', required=True)
@@ -164,13 +179,8 @@ def main(argv: list[str] | None = None) -> None:
                            'compensator parameter file and a Bode plot')
     ident.add_argument('recording')
     ident.add_argument('--output', default='compensator_params.yaml')
-    ident.add_argument('--order', type=int, default=3)
-    ident.add_argument('--f-min', type=float, default=0.5, help='Hz')
-    ident.add_argument('--f-max', type=float, default=50.0, help='Hz')
-    ident.add_argument('--segment', type=float, default=4.0, help='Welch segment, s')
-    ident.add_argument('--window', default='hann')
-    ident.add_argument('--overlap', type=float, default=0.5)
-    ident.add_argument('--min-coherence', type=float, default=0.8)
+    ident.add_argument('--order', type=int, default=IdentificationSettings.order)
+    _add_spectral_options(ident, IdentificationSettings)
     ident.add_argument('--dt', type=float, help='s, for bags that do not record it')
     ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere')
     ident.add_argument('--measurement-topic', help='measurement topic in such a bag')
@@ -180,17 +190,15 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('recording')
     err.add_argument('--first-stage', required=True, help='the feedforward parameter file used')
     err.add_argument('--output', default='two_stage_params.yaml')
-    err.add_argument('--f-min', type=float, default=0.5, help='Hz')
-    err.add_argument('--f-max', type=float, default=40.0, help='Hz')
-    err.add_argument('--segment', type=float, default=4.0, help='Welch segment, s')
-    err.add_argument('--window', default='hann')
-    err.add_argument('--overlap', type=float, default=0.5)
-    err.add_argument('--min-coherence', type=float, default=0.8)
-    err.add_argument('--magnitude-envelope', choices=('lower', 'upper', 'none'), default='lower')
-    err.add_argument('--phase-envelope', choices=('lower', 'upper', 'none'), default='upper')
-    err.add_argument('--sections', type=int, default=1)
-    err.add_argument('--min-damping', type=float, default=0.3)
-    err.add_argument('--max-inverse-gain', type=float, default=3.0)
+    _add_spectral_options(err, ErrorModelSettings)
+    err.add_argument('--magnitude-envelope', choices=TARGET_ENVELOPES,
+                     default=ErrorModelSettings.magnitude_envelope)
+    err.add_argument('--phase-envelope', choices=TARGET_ENVELOPES,
+                     default=ErrorModelSettings.phase_envelope)
+    err.add_argument('--sections', type=int, default=ErrorModelSettings.sections)
+    err.add_argument('--min-damping', type=float, default=ErrorModelSettings.min_damping)
+    err.add_argument('--max-inverse-gain', type=float,
+                     default=ErrorModelSettings.max_inverse_gain)
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
                          'identify, build both stages, run the eight cases and a closed-loop check')

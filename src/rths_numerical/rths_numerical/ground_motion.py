@@ -127,18 +127,26 @@ def _ramp(n: int, n_ramp: int) -> np.ndarray:
     return w
 
 
+def band_limited_spectrum(n: int, dt: float, f_min: float, f_max: float, seed: int,
+                          label: str = 'band') -> tuple[np.ndarray, np.ndarray]:
+    """(frequencies Hz, rfft spectrum) of n samples of Gaussian white noise with everything
+    outside [f_min, f_max] Hz zeroed."""
+    if not 0 <= f_min < f_max <= 0.5 / dt:
+        raise GroundMotionError(f'{label} [{f_min}, {f_max}] Hz must satisfy 0 <= f_min < '
+                                f'f_max <= Nyquist = {0.5 / dt:g} Hz')
+    rng = np.random.default_rng(seed)
+    spectrum = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, dt)
+    spectrum[(f < f_min) | (f > f_max)] = 0.0
+    return f, spectrum
+
+
 def band_limited_white_noise(duration: float, dt: float, f_max: float, rms: float, seed: int,
                              f_min: float = 0.0, ramp: float = 1.0) -> GroundMotion:
     """Gaussian white noise band-limited to [f_min, f_max] Hz by zeroing its spectrum,
     scaled to ``rms`` (before the raised-cosine ramps of ``ramp`` s at each end)."""
     n = int(round(duration / dt)) + 1
-    if not 0 <= f_min < f_max <= 0.5 / dt:
-        raise GroundMotionError(f'band [{f_min}, {f_max}] Hz must satisfy 0 <= f_min < f_max <= '
-                                f'Nyquist = {0.5 / dt} Hz')
-    rng = np.random.default_rng(seed)
-    spectrum = np.fft.rfft(rng.standard_normal(n))
-    f = np.fft.rfftfreq(n, dt)
-    spectrum[(f < f_min) | (f > f_max)] = 0.0
+    _, spectrum = band_limited_spectrum(n, dt, f_min, f_max, seed)
     signal = np.fft.irfft(spectrum, n)
     signal *= rms / np.sqrt(np.mean(signal ** 2))
     return GroundMotion(f'blwn {f_min:g}-{f_max:g} Hz', np.arange(n) * dt,

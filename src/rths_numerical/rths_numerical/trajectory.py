@@ -19,6 +19,8 @@ import numpy as np
 import scipy.interpolate
 from rths_msgs_py.signals import InterfaceMotion
 
+from rths_numerical.ground_motion import band_limited_spectrum
+
 TRAJECTORY_KINDS = ('blwn', 'chirp', 'file')
 
 
@@ -40,13 +42,7 @@ def band_limited_motion(n_steps: int, dt: float, f_min: float, f_max: float, rms
                         seed: int, ramp: float) -> np.ndarray:
     """Rows (x, v, a) at steps 0..n_steps of windowed band-limited white noise."""
     n = n_steps + 1
-    if not 0 <= f_min < f_max <= 0.5 / dt:
-        raise ValueError(f'trajectory band [{f_min}, {f_max}] Hz must satisfy 0 <= f_min < '
-                         f'f_max <= Nyquist = {0.5 / dt:g} Hz')
-    rng = np.random.default_rng(seed)
-    spectrum = np.fft.rfft(rng.standard_normal(n))
-    f = np.fft.rfftfreq(n, dt)
-    spectrum[(f < f_min) | (f > f_max)] = 0.0
+    f, spectrum = band_limited_spectrum(n, dt, f_min, f_max, seed, label='trajectory band')
     jw = 2j * np.pi * f
     s = np.fft.irfft(spectrum, n)
     scale = rms / np.sqrt(np.mean(s ** 2))
