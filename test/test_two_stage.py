@@ -136,3 +136,10 @@ def test_two_stage_brings_xm_over_xd_closer_to_one_than_feedforward(tmp_path):
     assert results['two_stage'][0] < 0.8 * results['feedforward'][0]
     assert results['two_stage'][1] < results['feedforward'][1]
     assert results['two_stage'][1] < 5.5  # degrees up to 30 Hz
+
+
+def test_non_minimum_phase_or_unstable_sections_are_refused():
+    with pytest.raises(FitError, match='not minimum phase'):
+        SecondOrderSection(500.0, -0.2, 400.0, 0.4)
+    with pytest.raises(FitError, match='unstable'):
+        SecondOrderSection(500.0, 0.4, 400.0, -0.1)

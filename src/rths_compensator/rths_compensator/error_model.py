@@ -95,6 +95,15 @@ class SecondOrderSection:
     w_pole: float
     z_pole: float
 
+    def __post_init__(self) -> None:
+        # Positive frequencies and damping put zeros and poles in the open left half plane.
+        if not (self.w_zero > 0 and self.z_zero > 0):
+            raise FitError(f'error-model section with zero pair (w = {self.w_zero:g} rad/s, '
+                           f'z = {self.z_zero:g}) is not minimum phase: its inverse is unstable')
+        if not (self.w_pole > 0 and self.z_pole > 0):
+            raise FitError(f'error-model section with pole pair (w = {self.w_pole:g} rad/s, '
+                           f'z = {self.z_pole:g}) is unstable')
+
     def response(self, s: np.ndarray) -> np.ndarray:
         num = s ** 2 + 2 * self.z_zero * self.w_zero * s + self.w_zero ** 2
         den = s ** 2 + 2 * self.z_pole * self.w_pole * s + self.w_pole ** 2

@@ -201,7 +201,8 @@ class ErrorModelSettings:
     min_coherence: float = 0.8
     magnitude_envelope: str = 'lower'
     phase_envelope: str = 'upper'
-    sections: int = 1
+    #: two sections bring X_m/X_d within +-5 deg to 30 Hz on the benchmark rig; one does not
+    sections: int = 2
     min_damping: float = 0.3
     max_inverse_gain: float = 3.0
 
