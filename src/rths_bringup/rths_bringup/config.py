@@ -15,6 +15,7 @@ from pathlib import Path
 import yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
+from rths_compensator.registry import ALGORITHMS
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
 SCHEMA: dict[str, object] = {
@@ -83,7 +84,7 @@ CHOICES = {
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
-    'compensator.algorithm': ('none', 'feedforward', 'two_stage'),
+    'compensator.algorithm': ALGORITHMS,
     'recording.storage': ('sqlite3', 'mcap'),
 }
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',

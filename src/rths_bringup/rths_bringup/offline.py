@@ -9,6 +9,7 @@ import numpy as np
 from rths_actuator_sim.factory import actuators_from_parameters
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.bag import Recording
+from rths_msgs_py.signals import Measurement
 from rths_numerical.factory import substructure_from_parameters
 
 from rths_bringup.config import RunConfig, node_parameters
@@ -30,6 +31,7 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
         u = compensator.step(motion)
         results = [a.step(k, float(c)) for a, c in zip(actuators, u)]
         force = np.array([r.force for r in results])
+        compensator.observe(Measurement(k, np.array([r.displacement for r in results]), force))
         for key, value in (('xd', motion.position), ('vd', motion.velocity),
                            ('ad', motion.acceleration), ('u', u),
                            ('xm', [r.displacement for r in results]), ('fm', force)):

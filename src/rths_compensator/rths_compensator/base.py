@@ -1,18 +1,29 @@
 """The one small interface every compensator implements."""
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
-from rths_msgs_py.signals import InterfaceMotion
+from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 
-class Compensator(Protocol):
+class Compensator:
     """Turns the desired interface motion of one step into the displacement command (m),
-    one value per actuator. Called once per step, in step order."""
+    one value per actuator. ``step`` is called once per step, in step order.
+
+    Adaptive compensators also learn from the measured response: they set
+    ``uses_measurement`` and receive, through :meth:`observe`, the measurement of each
+    commanded step before the command of the next step is asked for. The lock-step node
+    therefore waits for measurement n before it computes command n + 1.
+    """
+
+    uses_measurement: bool = False
 
     def reset(self) -> None:
         """Forget all history (start of a run)."""
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         """Command for the step of ``desired``."""
+        raise NotImplementedError
+
+    def observe(self, measured: Measurement) -> None:
+        """The measurement of the step last commanded (the command it answers is the one
+        this compensator returned). Non-adaptive compensators ignore it."""

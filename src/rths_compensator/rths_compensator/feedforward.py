@@ -20,6 +20,8 @@ from math import comb
 import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
 
+from rths_compensator.base import Compensator
+
 
 @dataclass(frozen=True)
 class AllPoleModel:
@@ -47,7 +49,7 @@ class AllPoleModel:
         return np.concatenate(([1.0], np.asarray(self.a, dtype=float)[::-1]))
 
 
-class ModelFeedforward:
+class ModelFeedforward(Compensator):
     """Inverse of one :class:`AllPoleModel` per actuator."""
 
     def __init__(self, models: Sequence[AllPoleModel], dt: float) -> None:

@@ -11,6 +11,7 @@ which uses the same step indexing, must invert.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -98,6 +99,20 @@ def identify_recording(rec: Recording, settings: IdentificationSettings) -> list
     return out
 
 
+def peer_parameters(models: Iterable[tuple[str, AllPoleModel]]) -> dict[str, dict]:
+    """The nested parameters every single-model compensator needs, from one identified G_m
+    per actuator (in actuator order): the model itself (feedforward); the delay estimate
+    tau = a1 / a0, G_m's phase slope at zero frequency (polynomial, inverse); and the ATS's
+    initial coefficients, G_m^-1 without its s^3 term: [a0, a1, a2] / b0."""
+    out: dict[str, dict] = {'model': {}, 'delay': {}, 'ats': {}}
+    for name, model in models:
+        a = list(model.a) + [0.0] * 3
+        out['model'][name] = {'b0': model.b0, 'a': list(model.a)}
+        out['delay'][name] = a[1] / a[0]
+        out['ats'][name] = {'initial': [v / model.b0 for v in a[:3]]}
+    return out
+
+
 def parameter_file_text(plants: list[IdentifiedPlant], source: str,
                         settings: IdentificationSettings) -> str:
     """ROS 2 parameter file of the feedforward compensator, with the fit report as comments."""
@@ -108,8 +123,9 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
         for e in p.errors:
             lines.append(f'# {p.name} {e.f_min:g}-{e.f_max:g} Hz: magnitude error '
                          f'{e.magnitude_percent:.2f} %, phase error {e.phase_deg:.2f} deg')
-    params = {'algorithm': 'feedforward',
-              'model': {p.name: {'b0': p.model.b0, 'a': list(p.model.a)} for p in plants}}
+    params = {'algorithm': 'feedforward', **peer_parameters((p.name, p.model) for p in plants)}
+    for p in plants:
+        lines.append(f'# {p.name}: delay {1e3 * params["delay"][p.name]:.2f} ms (a1 / a0)')
     return '\n'.join(lines) + '\n' + yaml.safe_dump({'/**': {'ros__parameters': params}},
                                                     sort_keys=False)
 
@@ -244,7 +260,7 @@ def identify_error_recording(rec: Recording,
 def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],
                              source: str, settings: ErrorModelSettings) -> str:
     """The first stage's flat parameters plus the second stages, as a two_stage file."""
-    params = {k: v for k, v in first_stage.items() if k.startswith('model.')}
+    params = {k: v for k, v in first_stage.items() if k != 'algorithm'}
     params['algorithm'] = 'two_stage'
     lines = [f'# Error model identified by rths identify-error from {source}',
              f'# settings: {asdict(settings)}']

@@ -1,9 +1,12 @@
 """ROS 2 node of the compensator: desired interface motion in, displacement command out.
 
-``algorithm`` (none | feedforward | two_stage) and the algorithm's parameters come from a ROS 2
-parameter file (see :mod:`rths_compensator.registry`). Lock-step: one command per desired
-step, in order. Real-time: a timer at dt compensates the latest desired motion; without a
-new one it holds the last command.
+``algorithm`` (see :data:`rths_compensator.registry.ALGORITHMS`) and the algorithm's
+parameters come from a ROS 2 parameter file (see :mod:`rths_compensator.registry`). Lock-step:
+one command per desired step, in order; an adaptive algorithm (one that learns from the
+measurement) computes command n + 1 only once measurement n has been observed, so the result
+does not depend on which message DDS delivers first. Real-time: a timer at dt compensates the
+latest desired motion; without a new one it holds the last command; an adaptive algorithm
+observes the latest measurement.
 
 New parameters can be set on the running node (``ros2 param set``, or a whole file with
 ``AsyncParameterClient.load_parameter_file_atomically``). Every set request is validated by
@@ -28,7 +31,7 @@ from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings
                                        read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
-from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS
+from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
 
 from rths_compensator.registry import make_compensator
 
@@ -57,6 +60,10 @@ class CompensatorNode(Node):
                                             self._on_desired, qos)
         self.next_step = 0
         self._latest: InterfaceMotion | None = None
+        self._waiting: InterfaceMotion | None = None  # desired motion awaiting a measurement
+        self._observed = -1  # last measurement step the compensator has seen
+        self._measurement_sub = None
+        self._subscribe_measurement_if_needed(self.compensator)
         self._last_command = np.zeros(len(self.loop.names))
         self._last_step = 0
         if self.loop.mode == 'realtime':
@@ -84,10 +91,19 @@ class CompensatorNode(Node):
                                f'{candidate["algorithm"]}); active from step {self.next_step}')
         return SetParametersResult(successful=True)
 
+    def _subscribe_measurement_if_needed(self, compensator: object) -> None:
+        if getattr(compensator, 'uses_measurement', False) and self._measurement_sub is None:
+            self._measurement_sub = self.create_subscription(
+                cv.JointState, MEASUREMENT.relative_name, self._on_measurement,
+                control_loop_qos())
+
     def _swap_in_pending(self) -> None:
         new, self._pending = self._pending, None
         for motion in self._recent:  # prime derivative history and filter states
             new.step(motion)
+        self._subscribe_measurement_if_needed(new)
+        if new.uses_measurement and not self.compensator.uses_measurement:
+            self._observed = self._last_step  # its measurement was not awaited: go on from here
         self.compensator = new
 
     def _compensate(self, desired: InterfaceMotion) -> None:
@@ -110,7 +126,25 @@ class CompensatorNode(Node):
                                         f'{self.next_step}; ignoring it')
             return
         self.next_step += 1
+        if self.compensator.uses_measurement and self._observed < desired.step - 1:
+            self._waiting = desired
+            return
         self._compensate(desired)
+
+    def _on_measurement(self, msg: cv.JointState) -> None:
+        measured = cv.msg_to_measurement(msg, self.loop.names, self.loop.dt)
+        if self.loop.mode == 'realtime':
+            if measured.step > self._observed:
+                self._observed = measured.step
+                self.compensator.observe(measured)
+            return
+        if measured.step != self._observed + 1 or measured.step > self._last_step:
+            return  # not the measurement of the step last commanded
+        self._observed = measured.step
+        self.compensator.observe(measured)
+        waiting, self._waiting = self._waiting, None
+        if waiting is not None:
+            self._compensate(waiting)
 
     def _tick(self) -> None:
         self.stats.tick()

@@ -1,67 +1,141 @@
 """Build a compensator by name from its parameters (the ROS parameters of the node).
 
-Parameters, per algorithm (``actuator`` is each actuator's name):
+Parameters, per algorithm (``<actuator>`` is each actuator's name):
 
 ``none``
     nothing.
-``feedforward``
+``feedforward`` (:mod:`rths_compensator.feedforward`, Phillips & Spencer 2012)
     ``model.<actuator>.b0`` (float) and ``model.<actuator>.a`` (list of float, a0 first):
-    G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a0). See :mod:`rths_compensator.feedforward`.
-``two_stage``
+    G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a0).
+``two_stage`` (:mod:`rths_compensator.two_stage`, Zhou et al.)
     the feedforward parameters, and ``second_stage.<actuator>.sos``: the inverse error model
     as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened.
-    See :mod:`rths_compensator.two_stage`.
+``polynomial`` (:mod:`rths_compensator.polynomial_extrapolation`, Horiuchi et al. 1999)
+    ``delay.<actuator>`` (s); optional ``extrapolation.order`` (1-3, default 3) and
+    ``extrapolation.spacing_steps`` (default 0: automatic).
+``inverse`` (:mod:`rths_compensator.inverse_compensation`, Chen & Ricles 2009)
+    ``delay.<actuator>`` (s).
+``ats`` (:mod:`rths_compensator.adaptive_time_series`, Chae et al. 2013)
+    ``ats.<actuator>.initial`` [a0, a1, a2] (-, s, s^2); optional ``ats.<actuator>.lower``,
+    ``.upper`` (default half and twice the initial values), ``.window`` (s), ``.cutoff``
+    (Hz), ``.min_rms`` (m).
+
+``rths identify`` writes the parameters of every algorithm but two_stage into one file;
+``rths identify-error`` adds the second stage.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from rths_compensator.adaptive_time_series import AdaptiveTimeSeriesCompensator, AtsSettings
 from rths_compensator.base import Compensator
 from rths_compensator.feedforward import AllPoleModel, ModelFeedforward
+from rths_compensator.inverse_compensation import InverseCompensation
 from rths_compensator.passthrough import Passthrough
+from rths_compensator.polynomial_extrapolation import PolynomialExtrapolation
 from rths_compensator.two_stage import SosFilter, TwoStageCompensator
-
-ALGORITHMS = ('none', 'feedforward', 'two_stage')
 
 
 class CompensatorConfigError(ValueError):
     """A compensator parameter is missing or invalid; the message names it."""
 
 
-def make_compensator(algorithm: str, parameters: Mapping[str, object], names: Sequence[str],
+Parameters = Mapping[str, object]
+
+
+def _required(algorithm: str, parameters: Parameters, keys: Sequence[str]) -> None:
+    missing = [k for k in keys if k not in parameters]
+    if missing:
+        raise CompensatorConfigError(f'{algorithm}: missing parameter(s) {missing}')
+
+
+def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
+                 algorithm: str = 'feedforward') -> ModelFeedforward:
+    models = []
+    for name in names:
+        keys = (f'model.{name}.b0', f'model.{name}.a')
+        _required(algorithm, parameters, keys)
+        try:
+            models.append(AllPoleModel(float(parameters[keys[0]]),
+                                       tuple(float(v) for v in parameters[keys[1]])))
+        except (TypeError, ValueError) as exc:
+            raise CompensatorConfigError(f'{algorithm}: model.{name}: {exc}') from None
+    return ModelFeedforward(models, dt)
+
+
+def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
+    feedforward = _feedforward(parameters, names, dt, 'two_stage')
+    filters = []
+    for name in names:
+        key = f'second_stage.{name}.sos'
+        _required('two_stage', parameters, [key])
+        values = np.asarray(parameters[key], dtype=float)
+        if values.size == 0 or values.size % 6:
+            raise CompensatorConfigError(f'two_stage: {key} must hold 6 coefficients per '
+                                         f'section, got {values.size}')
+        try:
+            filters.append(SosFilter(values.reshape(-1, 6)))
+        except ValueError as exc:
+            raise CompensatorConfigError(f'two_stage: {key}: {exc}') from None
+    return TwoStageCompensator(feedforward, filters)
+
+
+def _delays(algorithm: str, parameters: Parameters, names: Sequence[str]) -> list[float]:
+    keys = [f'delay.{name}' for name in names]
+    _required(algorithm, parameters, keys)
+    return [float(parameters[k]) for k in keys]  # type: ignore[arg-type]
+
+
+def _polynomial(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
+    return PolynomialExtrapolation(_delays('polynomial', parameters, names), dt,
+                                   int(parameters.get('extrapolation.order', 3)),
+                                   int(parameters.get('extrapolation.spacing_steps', 0)))
+
+
+def _inverse(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
+    return InverseCompensation(_delays('inverse', parameters, names), dt)
+
+
+def _ats(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
+    settings = []
+    for name in names:
+        prefix = f'ats.{name}.'
+        _required('ats', parameters, [prefix + 'initial'])
+        initial = tuple(float(v) for v in parameters[prefix + 'initial'])
+        options = {key: float(parameters[prefix + key]) for key in ('window', 'cutoff', 'min_rms')
+                   if prefix + key in parameters}
+        lower = parameters.get(prefix + 'lower', [v - 0.5 * abs(v) for v in initial])
+        upper = parameters.get(prefix + 'upper', [v + abs(v) for v in initial])
+        try:
+            settings.append(AtsSettings(initial, tuple(float(v) for v in lower),
+                                        tuple(float(v) for v in upper), **options))
+        except (TypeError, ValueError) as exc:
+            raise CompensatorConfigError(f'ats: {prefix.rstrip(".")}: {exc}') from None
+    return AdaptiveTimeSeriesCompensator(settings, dt)
+
+
+BUILDERS: dict[str, Callable[[Parameters, Sequence[str], float], Compensator]] = {
+    'none': lambda parameters, names, dt: Passthrough(),
+    'feedforward': _feedforward,
+    'two_stage': _two_stage,
+    'polynomial': _polynomial,
+    'inverse': _inverse,
+    'ats': _ats,
+}
+ALGORITHMS = tuple(BUILDERS)
+
+
+def make_compensator(algorithm: str, parameters: Parameters, names: Sequence[str],
                      dt: float) -> Compensator:
     """``parameters`` are flat ROS-style names (``model.actuator_1.b0``) to values."""
-    if algorithm == 'none':
-        return Passthrough()
-    if algorithm in ('feedforward', 'two_stage'):
-        models = []
-        for name in names:
-            keys = (f'model.{name}.b0', f'model.{name}.a')
-            missing = [k for k in keys if k not in parameters]
-            if missing:
-                raise CompensatorConfigError(f'feedforward: missing parameter(s) {missing}')
-            try:
-                models.append(AllPoleModel(float(parameters[keys[0]]),
-                                           tuple(float(v) for v in parameters[keys[1]])))
-            except (TypeError, ValueError) as exc:
-                raise CompensatorConfigError(f'feedforward: model.{name}: {exc}') from None
-        feedforward = ModelFeedforward(models, dt)
-        if algorithm == 'feedforward':
-            return feedforward
-        filters = []
-        for name in names:
-            key = f'second_stage.{name}.sos'
-            if key not in parameters:
-                raise CompensatorConfigError(f'two_stage: missing parameter {key}')
-            values = np.asarray(parameters[key], dtype=float)
-            if values.size == 0 or values.size % 6:
-                raise CompensatorConfigError(f'two_stage: {key} must hold 6 coefficients per '
-                                             f'section, got {values.size}')
-            try:
-                filters.append(SosFilter(values.reshape(-1, 6)))
-            except ValueError as exc:
-                raise CompensatorConfigError(f'two_stage: {key}: {exc}') from None
-        return TwoStageCompensator(feedforward, filters)
-    raise CompensatorConfigError(f'algorithm must be one of {list(ALGORITHMS)}, got {algorithm!r}')
+    if algorithm not in BUILDERS:
+        raise CompensatorConfigError(f'algorithm must be one of {list(ALGORITHMS)}, got '
+                                     f'{algorithm!r}')
+    try:
+        return BUILDERS[algorithm](parameters, names, dt)
+    except CompensatorConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise CompensatorConfigError(f'{algorithm}: {exc}') from None

@@ -13,14 +13,16 @@ from collections.abc import Sequence
 import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
 
+from rths_compensator.base import Compensator
 from rths_compensator.feedforward import ModelFeedforward
 
 
 class SosFilter:
     """Per-sample cascade of digital second-order sections (transposed direct form II),
-    rows [b0 b1 b2 a0 a1 a2] with a0 = 1 (scipy's sos layout)."""
+    rows [b0 b1 b2 a0 a1 a2] with a0 = 1 (scipy's sos layout). ``shape`` is the shape of
+    the samples: one filter applied to several signals at once (() for a scalar)."""
 
-    def __init__(self, sos: np.ndarray) -> None:
+    def __init__(self, sos: np.ndarray, shape: tuple[int, ...] = ()) -> None:
         sos = np.atleast_2d(np.asarray(sos, dtype=float))
         if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] < 1:
             raise ValueError(f'second-order sections must be rows of 6 coefficients, got shape '
@@ -32,12 +34,13 @@ class SosFilter:
             raise ValueError(f'the second-stage filter is unstable: pole at '
                              f'{poles[np.argmax(np.abs(poles))]:.4g} (|z| >= 1)')
         self.sos = sos
+        self.shape = tuple(shape)
         self.reset()
 
     def reset(self) -> None:
-        self._z = np.zeros((self.sos.shape[0], 2))
+        self._z = np.zeros((self.sos.shape[0], 2, *self.shape))
 
-    def step(self, x: float) -> float:
+    def step(self, x: float | np.ndarray) -> float | np.ndarray:
         for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):
             z = self._z[i]
             y = b0 * x + z[0]
@@ -47,7 +50,7 @@ class SosFilter:
         return x
 
 
-class TwoStageCompensator:
+class TwoStageCompensator(Compensator):
     """Feedforward, then one inverse-error-model filter per actuator."""
 
     def __init__(self, feedforward: ModelFeedforward, filters: Sequence[SosFilter]) -> None:

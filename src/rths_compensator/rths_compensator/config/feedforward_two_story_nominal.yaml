@@ -2,6 +2,8 @@
 # G_m(s) = b0 / (s^3 + a2 s^2 + a1 s + a0), a listed a0 first. Obtained once by a
 # low-frequency-weighted least-squares fit (0.1-30 Hz) of the nominal rig's frequency
 # response; an identified model from a recording replaces it (rths identify, issue 3).
+# delay (polynomial, inverse) = a1 / a0; ats initial = [a0, a1, a2] / b0 (see
+# rths_compensator.identification.peer_parameters).
 /**:
   ros__parameters:
     algorithm: feedforward
@@ -9,3 +11,8 @@
       actuator_1:
         b0: 2907250.37
         a: [2885566.88, 75109.695, 299.66235]
+    delay:
+      actuator_1: 0.0260294
+    ats:
+      actuator_1:
+        initial: [0.992542, 0.0258353, 0.000103074]

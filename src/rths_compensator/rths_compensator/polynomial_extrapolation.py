@@ -1,0 +1,65 @@
+"""Polynomial extrapolation over a fixed delay estimate (Horiuchi, Inoue, Konno & Namita 1999,
+"Real-time hybrid experimental system with actuator delay compensation and its application
+to a piping system with energy absorber", Earthquake Engng Struct Dyn 28:1121-1141).
+
+The actuator is taken as a pure delay tau (s). The command is the n-th order Lagrange
+polynomial through the last n + 1 desired displacements, spaced h apart, evaluated tau ahead:
+
+    u_k = sum_{j=0..n} c_j x_d(t_k - j h),    c_j = prod_{m=0..n, m != j} (alpha + m) / (m - j),
+    alpha = tau / h
+
+which for n = 3 and h = dt is Horiuchi's form: c_0 = (a+1)(a+2)(a+3)/6,
+c_1 = -a(a+2)(a+3)/2, c_2 = a(a+1)(a+3)/2, c_3 = -a(a+1)(a+2)/6.
+
+Spacing: Horiuchi's nodes are one integration step apart, with the delay a few steps. At a
+loop rate far above 1/tau (4096 Hz and tau ~ 20 ms give alpha ~ 80) the third-order
+coefficients reach ~1e5 and the extrapolation amplifies every ripple of x_d, so by default
+(``spacing_steps`` 0) the nodes are the whole number of steps nearest tau apart (alpha ~ 1).
+The delay does not adapt; amplitude errors are not compensated.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion
+
+from rths_compensator.base import Compensator
+
+
+def extrapolation_coefficients(alpha: float, order: int) -> np.ndarray:
+    """Lagrange weights c_0..c_n of the values at 0, -1, ..., -n for the value at +alpha."""
+    nodes = range(order + 1)
+    return np.array([np.prod([(alpha + m) / (m - j) for m in nodes if m != j]) for j in nodes])
+
+
+class PolynomialExtrapolation(Compensator):
+    """One delay estimate (s) per actuator; ``order`` 1 to 3."""
+
+    def __init__(self, delays: Sequence[float], dt: float, order: int = 3,
+                 spacing_steps: int = 0) -> None:
+        delays = [float(d) for d in delays]
+        if not delays or not all(np.isfinite(d) and d >= 0 for d in delays):
+            raise ValueError(f'polynomial extrapolation needs one delay >= 0 s per actuator, '
+                             f'got {delays}')
+        if order not in (1, 2, 3):
+            raise ValueError(f'extrapolation order must be 1, 2 or 3, got {order}')
+        if spacing_steps < 0:
+            raise ValueError(f'extrapolation spacing_steps must be >= 0 (0: automatic), got '
+                             f'{spacing_steps}')
+        self.delays, self.dt, self.order = delays, dt, order
+        self.spacing = [spacing_steps or max(1, round(d / dt)) for d in delays]
+        self.coefficients = [extrapolation_coefficients(d / (h * dt), order)
+                             for d, h in zip(delays, self.spacing)]
+        self._rows = [h * np.arange(order + 1) for h in self.spacing]
+        self.reset()
+
+    def reset(self) -> None:
+        # From rest: past desired displacements are zero.
+        self._history = np.zeros((max(self.spacing) * self.order + 1, len(self.delays)))
+
+    def step(self, desired: InterfaceMotion) -> np.ndarray:
+        self._history = np.roll(self._history, 1, axis=0)
+        self._history[0] = desired.position  # newest first
+        return np.array([c @ self._history[rows, i] for i, (c, rows) in
+                         enumerate(zip(self.coefficients, self._rows))])
