@@ -30,6 +30,12 @@ def assert_same_run(recorded, offline, tol=1e-9):
         a, b = getattr(recorded, name), getattr(offline, name)
         scale = max(np.max(np.abs(b)), 1e-12)
         assert np.max(np.abs(a - b)) <= tol * scale, name
+    assert recorded.structure_names == offline.structure_names
+    if offline.structure_position is not None:  # the NS state per DOF, for J4-J9
+        for name in ('structure_position', 'structure_velocity'):
+            a, b = getattr(recorded, name), getattr(offline, name)
+            assert np.max(np.abs(a - b)) <= tol * max(np.max(np.abs(b)), 1e-12), name
+    assert recorded.metadata.get('rths.run_config') == offline.metadata['rths.run_config']
 
 
 def overrides(flat):
@@ -40,7 +46,7 @@ def test_nodes_in_one_process_equal_offline(tmp_path, domain_id):
     cfg = short_config()
     params = node_parameters(cfg)
     params['recorder']['output'] = str(tmp_path / 'recording')
-    params['numerical_substructure']['expected_subscribers'] = 2
+    params['numerical_substructure']['recorders'] = 1
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     try:

@@ -234,7 +234,8 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
         file_params.pop('algorithm', None)  # the run configuration chooses the algorithm
         compensator.update(file_params)
     recorder = {**common, 'storage': cfg['recording.storage'],
-                'segment_messages': cfg['recording.segment_messages']}
+                'segment_messages': cfg['recording.segment_messages'],
+                'run_config': cfg.to_yaml()}
     return {'numerical_substructure': numerical, 'compensator': compensator,
             'actuator': actuator, 'recorder': recorder}
 

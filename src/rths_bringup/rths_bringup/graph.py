@@ -80,8 +80,7 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     params = node_parameters(cfg)
     recording = run_dir / 'recording'
     params['recorder']['output'] = str(recording)
-    # subscribers of desired: the compensator, and the recorder
-    params['numerical_substructure']['expected_subscribers'] = 2 if record else 1
+    params['numerical_substructure']['recorders'] = 1 if record else 0
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
@@ -138,7 +137,7 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
             time.sleep(0.05)
         try:
             if record:
-                procs['recorder'].wait(timeout=10.0)
+                procs['recorder'].wait(timeout=20.0)  # > the recorder's end_timeout
         except subprocess.TimeoutExpired:
             pass
         stop([n for n in ('recorder', 'compensator', 'actuator') if n in procs])

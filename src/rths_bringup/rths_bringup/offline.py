@@ -8,9 +8,10 @@ import time
 import numpy as np
 from rths_actuator_sim.factory import actuators_from_parameters
 from rths_compensator.registry import make_compensator
-from rths_msgs_py.bag import Recording
+from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.signals import Measurement
 from rths_numerical.factory import substructure_from_parameters
+from rths_numerical.substructure import NumericalSubstructure
 
 from rths_bringup.config import RunConfig, node_parameters
 
@@ -45,8 +46,14 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     for name, a in zip(names, actuators):
         for kind, count in a.limiter.events.counts.items():
             limits[f'{name}.{kind}_limited_steps'] = str(count)
+    structure = {}
+    if isinstance(ns, NumericalSubstructure):
+        structure = {'structure_names': list(ns.structure.dof_names),
+                     'structure_position': np.array([s.x for s in ns.history]),
+                     'structure_velocity': np.array([s.v for s in ns.history])}
     return Recording(dt=dt, names=names, steps=np.arange(n), desired_position=out['xd'],
                      desired_velocity=out['vd'], desired_acceleration=out['ad'],
                      command=out['u'], measured_position=out['xm'], measured_force=out['fm'],
                      diagnostics=[{'name': 'offline/actuator', 'level': 0, 'message': 'limits',
-                                   'values': limits}])
+                                   'values': limits}],
+                     metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml()}, **structure)

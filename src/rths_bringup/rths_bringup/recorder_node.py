@@ -3,7 +3,9 @@
 The serialized CDR that rclpy receives (``raw=True``) is written as is. A segment is closed
 every ``segment_messages`` messages, so a crash loses at most the open one; SIGINT and
 SIGTERM close the open segment cleanly. The recorder ends by itself shortly after the
-numerical substructure reports the end of the run on diagnostics.
+numerical substructure reports the end of the run on diagnostics; in lock-step it first
+waits (at most ``end_timeout``) until it holds every step of every loop topic, because DDS
+may deliver a late-matched topic's history (transient local) after the run has ended.
 """
 from __future__ import annotations
 
@@ -15,11 +17,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
-from rths_msgs_py.bag import open_segment
+from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
 from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, read_parameters, \
     run_node
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
-from rths_msgs_py.topics import DIAGNOSTICS, RECORDED_TOPICS
+from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, STRUCTURE
 
 NODE_DEFAULTS: dict[str, object] = {
     **LOOP_DEFAULTS,
@@ -27,6 +29,8 @@ NODE_DEFAULTS: dict[str, object] = {
     'storage': 'sqlite3',       # sqlite3 | mcap
     'segment_messages': 30000,  # messages per segment
     'end_grace': 0.5,           # s of silence after the run's end before closing
+    'end_timeout': 15.0,        # s after the run's end to wait for missing loop messages
+    'run_config': '',           # the run configuration (YAML), stored in every segment
 }
 
 END_STATES = ('finished', 'failed')
@@ -41,6 +45,10 @@ class RecorderNode(Node):
         self.storage = str(params['storage'])
         self.segment_messages = int(params['segment_messages'])
         self.end_grace = float(params['end_grace'])
+        self.end_timeout = float(params['end_timeout'])
+        self.last_step: int | None = None
+        self.custom = {CUSTOM_RUN_CONFIG: str(params['run_config'])} if params['run_config'] \
+            else {}
         if self.segment_messages < 1:
             raise ValueError(f'segment_messages must be >= 1, got {self.segment_messages}')
         if self.output.exists() and any(self.output.iterdir()):
@@ -55,6 +63,7 @@ class RecorderNode(Node):
         self.segment = -1
         self.in_segment = 0
         self.written = 0
+        self.per_topic = {name: 0 for name, _ in self.topics}
         self.failed_writes = 0
         self.ended_at: float | None = None
         self.last_message = time.monotonic()
@@ -72,7 +81,8 @@ class RecorderNode(Node):
         self.segment += 1
         path = self.output / f'segment_{self.segment:04d}'
         self.writer, self.connections = open_segment(path, self.storage, self.loop.dt,
-                                                     self.loop.names, self.topics)
+                                                     self.loop.names, self.topics,
+                                                     self.custom)
         self.in_segment = 0
 
     def _close_segment(self) -> None:
@@ -90,6 +100,7 @@ class RecorderNode(Node):
                 self.get_logger().error(f'could not write a message of {topic}: {exc}')
                 return
             self.written += 1
+            self.per_topic[topic] += 1
             self.in_segment += 1
             if topic == self.diagnostics_topic:
                 self._check_run_status(raw)
@@ -102,6 +113,18 @@ class RecorderNode(Node):
             values = {kv.key: kv.value for kv in status.values}
             if status.name.endswith('numerical_substructure') and values.get('state') in END_STATES:
                 self.ended_at = time.monotonic()
+                if values['state'] == 'finished':  # a failed run's last step is incomplete
+                    self.last_step = int(values.get('last_step', -1))
+
+    def missing_messages(self) -> dict[str, int]:
+        """Loop messages not yet received of the steps the run took (lock-step: one per step
+        on each loop topic, the structure's only if it has any)."""
+        if self.last_step is None:
+            return {}
+        loop = {name for (name, _), t in zip(self.topics, RECORDED_TOPICS)
+                if t in LOOP_TOPICS or (t is STRUCTURE and self.per_topic[name])}
+        return {name: self.last_step + 1 - self.per_topic[name] for name in loop
+                if self.per_topic[name] < self.last_step + 1}
 
     def _check_end(self) -> None:
         if self.ended_at is None or self.done.done():
@@ -109,13 +132,21 @@ class RecorderNode(Node):
         now = time.monotonic()
         # Lock-step topics fall silent at the end; in real-time mode the actuator and the
         # compensator keep publishing held values, so the wait after the end is bounded too.
+        if self.loop.mode == 'lockstep' and now - self.ended_at < self.end_timeout:
+            if self.missing_messages():
+                return
         if now - self.ended_at > self.end_grace and (
                 now - self.last_message > self.end_grace or now - self.ended_at > 4 * self.end_grace):
+            missing = self.missing_messages() if self.loop.mode == 'lockstep' else {}
+            if missing:
+                self.get_logger().error(f'closing without every step: missing {missing} '
+                                        f'{self.end_timeout:g} s after the end of the run')
             self.done.set_result(0)
 
     def close(self) -> None:
         self._close_segment()
-        self.get_logger().info(f'closed {self.output}: {self.written} messages in '
+        counts = ', '.join(f'{name} {count}' for name, count in self.per_topic.items())
+        self.get_logger().info(f'closed {self.output}: {self.written} messages ({counts}) in '
                                f'{self.segment + 1} segment(s), {self.failed_writes} failed')
 
 

@@ -12,10 +12,13 @@ which for n = 3 and h = dt is Horiuchi's form: c_0 = (a+1)(a+2)(a+3)/6,
 c_1 = -a(a+2)(a+3)/2, c_2 = a(a+1)(a+3)/2, c_3 = -a(a+1)(a+2)/6.
 
 Spacing: Horiuchi's nodes are one integration step apart, with the delay a few steps. At a
-loop rate far above 1/tau (4096 Hz and tau ~ 20 ms give alpha ~ 80) the third-order
-coefficients reach ~1e5 and the extrapolation amplifies every ripple of x_d, so by default
-(``spacing_steps`` 0) the nodes are the whole number of steps nearest tau apart (alpha ~ 1).
-The delay does not adapt; amplitude errors are not compensated.
+loop rate far above 1/tau (4096 Hz and tau ~ 25 ms give alpha ~ 100) the third-order
+coefficients reach ~1e5 and amplify every ripple of x_d into the loop. By default
+(``spacing_steps`` 0) the nodes are h ~ tau / 2.5 apart (alpha ~ 2.5): on the benchmark rig
+(El Centro x0.4, nominal plant) third order went unstable with the nodes 5-20 steps apart
+(alpha 5-20) and stable at 40-60 (RMS error ~10 %); first order is stable at any spacing and
+best one step apart, where it is inverse compensation. The delay does not adapt; amplitude
+errors are not compensated.
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
+
+AUTO_ALPHA = 2.5  # tau / h of the automatic node spacing
 
 
 def extrapolation_coefficients(alpha: float, order: int) -> np.ndarray:
@@ -48,7 +53,7 @@ class PolynomialExtrapolation(Compensator):
             raise ValueError(f'extrapolation spacing_steps must be >= 0 (0: automatic), got '
                              f'{spacing_steps}')
         self.delays, self.dt, self.order = delays, dt, order
-        self.spacing = [spacing_steps or max(1, round(d / dt)) for d in delays]
+        self.spacing = [spacing_steps or max(1, round(d / (AUTO_ALPHA * dt))) for d in delays]
         self.coefficients = [extrapolation_coefficients(d / (h * dt), order)
                              for d, h in zip(delays, self.spacing)]
         self._rows = [h * np.arange(order + 1) for h in self.spacing]

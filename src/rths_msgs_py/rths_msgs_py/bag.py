@@ -7,7 +7,9 @@ sqlite3 bag in one transaction and an MCAP file's footer last; see ros-and-tools
 single plain bag, recorded by anyone, reads the same way.
 
 Every segment stores the loop ``dt`` and the actuator names as rosbag2 ``custom_data`` so the
-reader can turn stamps back into steps. This module needs ``rosbags`` only, no ROS.
+reader can turn stamps back into steps, and a run's recording also stores its run
+configuration (``rths.run_config``, YAML) so it can be evaluated from the bag alone. This
+module needs ``rosbags`` only, no ROS.
 """
 from __future__ import annotations
 
@@ -24,13 +26,14 @@ from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
-                                 RECORDED_TOPICS, Topic)
+                                 RECORDED_TOPICS, STRUCTURE, Topic)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
 STORAGE_PLUGINS = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 CUSTOM_DT = 'rths.dt'
 CUSTOM_NAMES = 'rths.actuator_names'
+CUSTOM_RUN_CONFIG = 'rths.run_config'
 
 
 class RecordingError(RuntimeError):
@@ -38,8 +41,10 @@ class RecordingError(RuntimeError):
 
 
 def open_segment(path: Path, storage: str, dt: float, names: Sequence[str],
-                 topics: Iterable[tuple[str, str]]) -> tuple[Writer, dict[str, object]]:
-    """Open a new bag at ``path`` with one connection per (topic name, msgtype).
+                 topics: Iterable[tuple[str, str]],
+                 custom: dict[str, str] | None = None) -> tuple[Writer, dict[str, object]]:
+    """Open a new bag at ``path`` with one connection per (topic name, msgtype) and
+    ``custom`` as extra custom data.
 
     Returns the open writer and the connections by topic name.
     """
@@ -48,6 +53,8 @@ def open_segment(path: Path, storage: str, dt: float, names: Sequence[str],
     writer = Writer(path, version=BAG_VERSION, storage_plugin=STORAGE_PLUGINS[storage])
     writer.set_custom_data(CUSTOM_DT, repr(float(dt)))
     writer.set_custom_data(CUSTOM_NAMES, json.dumps(list(names)))
+    for key, value in (custom or {}).items():
+        writer.set_custom_data(key, value)
     writer.open()
     connections = {name: writer.add_connection(name, msgtype, typestore=TYPESTORE)
                    for name, msgtype in topics}
@@ -81,6 +88,8 @@ class Recording:
     """Loop signals of one run, aligned by step: row i is step ``steps[i]``.
 
     Missing samples are NaN. Units: m, m/s, m/s^2, N; columns ordered as ``names``.
+    ``structure_*`` hold the NS state per DOF (``structure_names``), relative to the ground,
+    or None if the run had no structure; ``metadata`` is the bag's custom data.
     """
 
     dt: float
@@ -93,6 +102,10 @@ class Recording:
     measured_position: np.ndarray
     measured_force: np.ndarray
     diagnostics: list[dict] = field(default_factory=list)
+    structure_names: list[str] = field(default_factory=list)
+    structure_position: np.ndarray | None = None
+    structure_velocity: np.ndarray | None = None
+    metadata: dict[str, str] = field(default_factory=dict)
 
     @property
     def time(self) -> np.ndarray:
@@ -129,6 +142,7 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
         name = (topic_names or {}).get(topic.key) or topic.name(namespace)
         wanted[name] = topic
     rows: dict[str, dict[int, tuple]] = {t.key: {} for t in RECORDED_TOPICS}
+    structure_names: list[str] = []
     diagnostics: list[dict] = []
     try:
         with AnyReader(paths, default_typestore=TYPESTORE) as reader:
@@ -152,6 +166,10 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                     continue
                 step = nanoseconds_to_step(msg.header.stamp.sec * 1_000_000_000
                                            + msg.header.stamp.nanosec, dt)
+                if topic is STRUCTURE:
+                    structure_names = structure_names or list(msg.name)
+                    rows['structure'][step] = (msg.position, msg.velocity)
+                    continue
                 msg_names = list(msg.joint_names if topic is DESIRED else msg.name)
                 if names is None:
                     names = msg_names
@@ -176,17 +194,25 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     steps = np.arange(all_steps[0], all_steps[-1] + 1)
     n, m = len(steps), len(names)
 
-    def table(key: str, index: int) -> np.ndarray:
-        out = np.full((n, m), np.nan)
+    def table(key: str, index: int, width: int = m) -> np.ndarray:
+        out = np.full((n, width), np.nan)
         for step, values in rows[key].items():
-            if len(values[index]):
+            if len(values[index]) and steps[0] <= step <= steps[-1]:
                 out[step - steps[0]] = values[index]
         return out
 
+    has_structure = bool(rows['structure'])
     return Recording(dt=dt, names=names, steps=steps, desired_position=table('desired', 0),
                      desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
                      command=table('command', 0), measured_position=table('measurement', 0),
-                     measured_force=table('measurement', 1), diagnostics=diagnostics)
+                     measured_force=table('measurement', 1), diagnostics=diagnostics,
+                     structure_names=structure_names,
+                     structure_position=table('structure', 0, len(structure_names))
+                     if has_structure else None,
+                     structure_velocity=table('structure', 1, len(structure_names))
+                     if has_structure else None,
+                     metadata={k: v for k, v in custom.items()
+                               if k not in (CUSTOM_DT, CUSTOM_NAMES)})
 
 
 def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
@@ -208,7 +234,8 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
     empty = np.zeros(0)
     loop = (DESIRED, COMMAND, MEASUREMENT)
     writer, conns = open_segment(path / 'segment_0000', storage, rec.dt, rec.names,
-                                 [(tp.name(namespace), tp.msgtype) for tp in RECORDED_TOPICS])
+                                 [(tp.name(namespace), tp.msgtype) for tp in RECORDED_TOPICS],
+                                 rec.metadata)
     try:
         for i, step in enumerate(rec.steps):
             ns = step_to_nanoseconds(int(step), rec.dt)
@@ -223,7 +250,11 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                            velocity=empty, effort=empty),
                 JointState(header=header, name=list(rec.names), position=rec.measured_position[i],
                            velocity=empty, effort=rec.measured_force[i]))
-            for topic, msg in zip(loop, msgs):
+            if rec.structure_position is not None:
+                msgs += (JointState(header=header, name=list(rec.structure_names),
+                                    position=rec.structure_position[i],
+                                    velocity=rec.structure_velocity[i], effort=empty),)
+            for topic, msg in zip(loop + (STRUCTURE,), msgs):
                 writer.write(conns[topic.name(namespace)], ns,
                              TYPESTORE.serialize_cdr(msg, topic.msgtype))
         Status, KeyValue = t['diagnostic_msgs/msg/DiagnosticStatus'], \

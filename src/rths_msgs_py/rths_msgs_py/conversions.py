@@ -90,6 +90,17 @@ def msg_to_measurement(msg: JointState, names: Sequence[str], dt: float) -> Meas
                        np.array(msg.effort, dtype=float))
 
 
+def structure_to_msg(step: int, dof_names: Sequence[str], displacement: np.ndarray,
+                     velocity: np.ndarray, dt: float) -> JointState:
+    """The NS state of ``step``: displacement (m) and velocity (m/s) relative to the ground."""
+    msg = JointState()
+    msg.header.stamp = stamp(step, dt)
+    msg.name = list(dof_names)
+    msg.position = displacement.tolist()
+    msg.velocity = velocity.tolist()
+    return msg
+
+
 def diagnostic_array(node_name: str, level: bytes, message: str, values: Mapping[str, object],
                      step: int, dt: float) -> DiagnosticArray:
     """One-status DiagnosticArray named after the node, values as strings."""

@@ -14,6 +14,11 @@ Message choices (all from ROS 2 ``common_interfaces``, so any ROS tool can read 
 ``measurement`` -- ``sensor_msgs/msg/JointState``, ``position`` and ``effort``.
     Measured actuator displacement (m) and load-cell force (N): exactly what the
     ``JointState`` fields mean for a prismatic joint.
+``structure`` -- ``sensor_msgs/msg/JointState``, ``position`` and ``velocity``, one entry per
+    DOF of the numerical substructure (``name`` = its DOF names, e.g. floor_1): the NS's
+    displacement (m) and velocity (m/s) relative to the ground, each step. Not part of the
+    loop (no node waits for it): it is what the benchmark's J4-J9 compare with the reference
+    structure. Absent in actuator tests (no structure).
 ``diagnostics`` -- ``diagnostic_msgs/msg/DiagnosticArray``.
     Per-node status: progress, limit events, deadline misses, loop latency, run end.
 
@@ -44,11 +49,12 @@ class Topic:
 DESIRED = Topic('desired', 'desired', 'trajectory_msgs/msg/JointTrajectory')
 COMMAND = Topic('command', 'command', 'sensor_msgs/msg/JointState')
 MEASUREMENT = Topic('measurement', 'measurement', 'sensor_msgs/msg/JointState')
+STRUCTURE = Topic('structure', 'structure', 'sensor_msgs/msg/JointState')
 DIAGNOSTICS = Topic('diagnostics', 'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
 
 LOOP_TOPICS: tuple[Topic, ...] = (DESIRED, COMMAND, MEASUREMENT)
 #: What a recording of a run holds.
-RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + (DIAGNOSTICS,)
+RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + (STRUCTURE, DIAGNOSTICS)
 
 
 def join_namespace(namespace: str, relative: str) -> str:

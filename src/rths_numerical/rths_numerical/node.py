@@ -18,13 +18,14 @@ from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings
                                        Watchdog, read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
-from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
+from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT, STRUCTURE
 
 from rths_numerical.factory import DEFAULTS, substructure_from_parameters
+from rths_numerical.substructure import NumericalSubstructure
 
 NODE_DEFAULTS: dict[str, object] = {
     **LOOP_DEFAULTS, **DEFAULTS,
-    'expected_subscribers': 1,  # subscribers of desired to wait for (the recorder counts)
+    'recorders': 0,             # recorders that must see every topic before step 0
     'startup_timeout': 30.0,    # s to wait for the rest of the graph
 }
 
@@ -36,7 +37,7 @@ class NumericalSubstructureNode(Node):
         super().__init__('numerical_substructure', **NODE_OPTIONS, **kwargs)
         params = read_parameters(self, NODE_DEFAULTS)
         self.loop = LoopSettings.from_parameters(params)
-        self.expected_subscribers = int(params['expected_subscribers'])
+        self.recorders = int(params['recorders'])
         self.startup_timeout = float(params['startup_timeout'])
         self.ns = substructure_from_parameters(params, self.loop.dt)
         self.done = Future()
@@ -44,6 +45,9 @@ class NumericalSubstructureNode(Node):
         self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
         self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
                                           diagnostics_qos())
+        # the NS state (J4-J9); an actuator test has no structure to publish
+        self.structure_pub = self.create_publisher(cv.JointState, STRUCTURE.relative_name, qos) \
+            if isinstance(self.ns, NumericalSubstructure) else None
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
                                             self._on_measurement, qos)
         self._command_topic = self.resolve_topic_name(COMMAND.relative_name)
@@ -62,15 +66,23 @@ class NumericalSubstructureNode(Node):
 
     # -- startup -------------------------------------------------------------------------
     def _missing_peers(self) -> list[str]:
+        """What the graph still lacks: the compensator and the actuator, and each recorder
+        on every topic (a recorder discovered late would miss the first steps)."""
         missing = []
-        if self.pub.get_subscription_count() < self.expected_subscribers:
-            missing.append(f'{self.expected_subscribers} subscriber(s) of '
-                           f'{self.pub.topic_name} (have {self.pub.get_subscription_count()})')
+        wanted = 1 + self.recorders
+        if self.pub.get_subscription_count() < wanted:
+            missing.append(f'{wanted} subscriber(s) of {self.pub.topic_name} (have '
+                           f'{self.pub.get_subscription_count()})')
+        if self.structure_pub is not None and \
+                self.structure_pub.get_subscription_count() < self.recorders:
+            missing.append(f'{self.recorders} subscriber(s) of {self.structure_pub.topic_name}')
         if self.count_publishers(self._command_topic) < 1 or \
-                self.count_subscribers(self._command_topic) < 1:
-            missing.append(f'a publisher and a subscriber of {self._command_topic}')
-        if self.count_publishers(self._measurement_topic) < 1:
-            missing.append(f'a publisher of {self._measurement_topic}')
+                self.count_subscribers(self._command_topic) < wanted:
+            missing.append(f'a publisher and {wanted} subscriber(s) of {self._command_topic}')
+        if self.count_publishers(self._measurement_topic) < 1 or \
+                self.count_subscribers(self._measurement_topic) < wanted:
+            missing.append(f'a publisher and {wanted} subscriber(s) of '
+                           f'{self._measurement_topic}')
         return missing
 
     def _check_startup(self) -> None:
@@ -94,6 +106,10 @@ class NumericalSubstructureNode(Node):
     def _publish(self, motion: InterfaceMotion) -> None:
         self.pub.publish(cv.desired_to_msg(motion, self.loop.names, self.loop.dt))
         n = motion.step
+        if self.structure_pub is not None:  # after desired: off the loop's critical path
+            state = self.ns.history[-1]
+            self.structure_pub.publish(cv.structure_to_msg(
+                n, self.ns.structure.dof_names, state.x, state.v, self.loop.dt))
         if n % self._progress_every == 0 and n > 0:
             self.get_logger().info(f'step {n}/{self.ns.n_steps} ({100 * n // self.ns.n_steps} %)')
             self._diagnose(cv.OK, 'running', {'step': n, 'n_steps': self.ns.n_steps})
@@ -165,7 +181,9 @@ class NumericalSubstructureNode(Node):
     def close(self) -> None:
         if not self.context.ok():
             return
-        for pub in (self.pub, self.diag):
+        for pub in (self.pub, self.diag, self.structure_pub):
+            if pub is None:
+                continue
             pub.wait_for_all_acked(Duration(seconds=2.0))
 
 

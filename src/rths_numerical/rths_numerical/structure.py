@@ -40,6 +40,11 @@ class Substructure:
 
     def __post_init__(self) -> None:
         n = self.M.shape[0]
+        if not self.dof_names:
+            object.__setattr__(self, 'dof_names', tuple(f'dof_{i + 1}' for i in range(n)))
+        if len(self.dof_names) != n:
+            raise ValueError(f'structure {self.name!r}: {len(self.dof_names)} dof_names for {n} '
+                             'DOFs')
         for label, mat in (('M', self.M), ('C', self.C), ('K', self.K),
                            ('ground_mass', self.ground_mass)):
             if mat.shape != (n, n):
