@@ -19,6 +19,12 @@ class Specimen:
     force_is_actuator_force: bool
     force_stiffness: np.ndarray
     force_damping: np.ndarray
+    #: The specimen as a part of the tested structure, DOF 0 at the interface, without the
+    #: rig's own parts (a base plate and its flexures): what a reference (all-numerical)
+    #: model of the structure adds to the numerical substructure. (M, C, K), and the names
+    #: of DOFs 1.. (DOF 0 is the interface DOF of the NS).
+    structural: tuple[np.ndarray, np.ndarray, np.ndarray] = ()
+    structural_dof_names: tuple[str, ...] = ()
 
     @property
     def n_dofs(self) -> int:
@@ -32,10 +38,10 @@ def spring_mass_damper(mass: float = 29.13, stiffness: float = 1.19e6,
     c = 2 * damping_ratio * np.sqrt(stiffness * mass)
     one = np.ones((1, 1))
     return Specimen('spring_mass_damper', mass * one, c * one, stiffness * one, True,
-                    np.zeros(1), np.zeros(1))
+                    np.zeros(1), np.zeros(1), (mass * one, c * one, stiffness * one))
 
 
-def base_excited_story(mass: float = 100.0, stiffness: float = 3.0e5, damping_ratio: float = 0.03,
+def base_excited_story(mass: float = 150.0, stiffness: float = 9.47e4, damping_ratio: float = 0.03,
                        base_mass: float = 29.13, base_stiffness: float = 1.19e6,
                        base_damping_ratio: float = 0.0097) -> Specimen:
     """The paper's section-5 PS: one story (mass, stiffness, damping ratio) standing on a base
@@ -44,14 +50,18 @@ def base_excited_story(mass: float = 100.0, stiffness: float = 3.0e5, damping_ra
     together). The load cell (strain gauges at the column bases) reads the story's base shear
     k (x_b - x_s) + c (v_b - v_s), the PS restoring force acting on the NS; the flexures'
     force is the lab's, not the structure's, and is not measured. Representative lab-scale
-    values (story alone 8.7 Hz); the paper's own did not survive text extraction."""
+    values (story alone 4.0 Hz, the NS's lower story 3.0 Hz: see
+    rths_numerical.structure.TWO_STORY_LOWER); the paper's own did not survive text
+    extraction."""
     c = 2 * damping_ratio * np.sqrt(stiffness * mass)
     cb = 2 * base_damping_ratio * np.sqrt(base_stiffness * base_mass)
     M = np.diag([base_mass, mass])
     C = np.array([[c + cb, -c], [-c, c]])
     K = np.array([[stiffness + base_stiffness, -stiffness], [-stiffness, stiffness]])
+    story = np.array([[1.0, -1.0], [-1.0, 1.0]])
     return Specimen('base_excited_story', M, C, K, False, np.array([stiffness, -stiffness]),
-                    np.array([c, -c]))
+                    np.array([c, -c]), (np.diag([0.0, mass]), c * story, stiffness * story),
+                    ('floor_2',))
 
 
 SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story}

@@ -1,7 +1,7 @@
 """The ``rths`` command line.
 
     rths run [CONFIG] [--backend ros|offline] [--output DIR] [--domain-id N]
-    rths report RECORDING [--output DIR]
+    rths evaluate RECORDING [--config CONFIG] [--output DIR]   (alias: rths report)
     rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
     rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
     rths validate [SETTINGS.yaml] [--output DIR]
@@ -73,24 +73,51 @@ def cmd_run(args: argparse.Namespace) -> int:
             return code or 1
     extra['limits'] = next((d['values'] for d in reversed(rec.diagnostics)
                             if d['name'].endswith('actuator')), {})
-    metrics = write_report(rec, run_dir / 'report', cfg['description'] or cfg['name'], extra)
-    for name, m in metrics['actuators'].items():
-        print(f'[rths] {name}: normalized RMS error {m["normalized_rms_error_percent"]:.3f} %, '
-              f'peak error {1e3 * m["peak_error_m"]:.3f} mm, delay {1e3 * m["delay_s"]:.2f} ms',
-              file=sys.stderr)
+    metrics = _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')
     return code
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    from rths_msgs_py.bag import read_recording
-
+def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> dict:
+    """Report with J1-J9 against the reference structure (when the run has one), and the
+    figures printed."""
+    from rths_bringup.evaluation import reference_response
+    from rths_bringup.metrics import show
     from rths_bringup.report import write_report
-    rec = read_recording(args.recording)
+
+    reference = reference_response(cfg) if cfg is not None and \
+        cfg['trajectory.kind'] == 'none' else None
+    metrics = write_report(rec, folder, title, extra, reference)
+    for name, m in metrics['actuators'].items():
+        print(f'[rths] {name}: normalized RMS error '
+              f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '
+              f'{show(m["peak_error_m"], 1e3, ".3f")} mm, delay {show(m["delay_s"], 1e3)} ms',
+              file=sys.stderr)
+        j = metrics['criteria'][name]
+        print('[rths]   ' + '  '.join(f'{k} {show(v, 1e3)} ms' if k == 'J1' else
+                                      f'{k} {show(v)} %' for k, v in j.items()), file=sys.stderr)
+    return metrics
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from rths_msgs_py.bag import read_recording
+    from rths_msgs_py.progress import progress_bar
+
+    from rths_bringup.evaluation import recorded_config
+    rec = read_recording(args.recording, progress=progress_bar(f'reading {args.recording}'))
+    if args.config:
+        cfg = load_config(args.config)
+    else:
+        try:
+            cfg = recorded_config(rec, str(args.recording))
+        except ConfigError as exc:  # still report the tracking, without J4-J9
+            print(f'[rths] {exc}; no reference structure', file=sys.stderr)
+            cfg = None
     out = Path(args.output) if args.output else Path(args.recording).parent / 'report'
-    metrics = write_report(rec, out, Path(args.recording).name)
-    print(json.dumps(metrics['actuators'], indent=2))
+    metrics = _evaluate(rec, cfg, out, Path(args.recording).name)
+    print(json.dumps({'tracking': metrics['actuators'], 'criteria': metrics['criteria']},
+                     indent=2))
     print(out)
     return 0
 
@@ -171,10 +198,15 @@ def main(argv: list[str] | None = None) -> None:
     run.add_argument('--output', help='run folder (default runs/<name>_<time>)')
     run.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph')
     run.set_defaults(func=cmd_run)
-    rep = sub.add_parser('report', help='report on a recording')
-    rep.add_argument('recording')
-    rep.add_argument('--output')
-    rep.set_defaults(func=cmd_report)
+    for name in ('evaluate', 'report'):
+        ev = sub.add_parser(name, help='tracking metrics and J1-J9 of a recording against the '
+                            'reference structure, with plots' + (' (= evaluate)' if
+                                                               name == 'report' else ''))
+        ev.add_argument('recording')
+        ev.add_argument('--config', help='run configuration (default: the one the recording '
+                        'carries)')
+        ev.add_argument('--output', help='report folder (default: next to the recording)')
+        ev.set_defaults(func=cmd_evaluate)
     ident = sub.add_parser('identify', help='identify G_m from a recording and write the '
                            'compensator parameter file and a Bode plot')
     ident.add_argument('recording')

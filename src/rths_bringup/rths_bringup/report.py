@@ -1,4 +1,5 @@
-"""The report of one run: time history and synchronization plots (PNG) and metrics.json."""
+"""The report of one run: time history, synchronization and (with a reference structure)
+floor-response plots (PNG), and metrics.json with the tracking metrics and J1-J9."""
 from __future__ import annotations
 
 import json
@@ -11,11 +12,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
 
-from rths_bringup.metrics import tracking_metrics  # noqa: E402
+from rths_bringup.evaluation import ReferenceResponse, run_criteria  # noqa: E402
+from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 
-def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None) -> dict:
-    """Write plots and metrics.json into ``folder``; returns the metrics."""
+def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None,
+                 reference: ReferenceResponse | None = None) -> dict:
+    """Write plots and metrics.json into ``folder``; returns the metrics. With the run's
+    reference response, also the benchmark criteria J1-J9 and the floors plot."""
     folder.mkdir(parents=True, exist_ok=True)
     rows = rec.complete_rows()
     t = rec.time[rows]
@@ -34,8 +38,8 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
         ax.plot(t, 1e3 * xm, label='measured $x_m$', lw=0.8, alpha=0.8)
         ax.set_ylabel(f'{name}\ndisplacement (mm)')
         ax.legend(loc='upper right')
-        ax.set_title(f'{title}: RMSE {m["normalized_rms_error_percent"]:.2f} %, '
-                     f'delay {1e3 * m["delay_s"]:.2f} ms')
+        ax.set_title(f'{title}: RMSE {show(m["normalized_rms_error_percent"])} %, '
+                     f'delay {show(m["delay_s"], 1e3)} ms')
         ax = axes[2 * i + 1, 0]
         ax.plot(t, 1e3 * (xm - xd), color='C3', lw=0.8)
         ax.set_ylabel('error $x_m - x_d$ (mm)')
@@ -55,6 +59,30 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     fig_sync.savefig(folder / 'synchronization.png', dpi=110)
     plt.close(fig)
     plt.close(fig_sync)
+    metrics['criteria'] = run_criteria(rec, reference)
+    metrics['criteria_units'] = {'J1': 's', **{f'J{i}': '%' for i in range(2, 10)}}
+    if reference is not None and rec.structure_position is not None:
+        _floors_plot(rec, reference, folder / 'floors.png', title)
     metrics.update(extra or {})
     (folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     return metrics
+
+
+def _floors_plot(rec: Recording, reference: ReferenceResponse, path: Path, title: str) -> None:
+    """Each NS floor of the hybrid test over the reference structure's (the paper's fig. 15)."""
+    shared = [n for n in rec.structure_names if n in reference.dof_names]
+    fig, axes = plt.subplots(len(shared), 1, figsize=(11, 2.8 * len(shared) + 0.6),
+                             sharex=True, squeeze=False)
+    t = rec.time
+    for ax, name in zip(axes[:, 0], shared):
+        x = rec.structure_position[:, rec.structure_names.index(name)]
+        ref = reference.floor(name)[rec.steps]
+        ax.plot(t, 1e3 * ref, 'k', lw=1.2, label='reference structure')
+        ax.plot(t, 1e3 * x, 'C1', lw=0.8, alpha=0.9, label='hybrid test')
+        ax.set_ylabel(f'{name}\nrelative disp. (mm)')
+        ax.legend(loc='upper right')
+    axes[0, 0].set_title(f'{title}: floor displacements against the reference structure')
+    axes[-1, 0].set_xlabel('time (s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from rths_msgs_py.bag import Recording
+from rths_msgs_py.progress import progress_bar
 
 from rths_compensator.error_model import EnvelopeTarget, ErrorModel, envelope_target, \
     fit_error_model
@@ -161,28 +162,6 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def progress_bar(label: str):
-    """A progress bar on stderr for long bags: redrawn in place on a terminal, one line per
-    10 % in a log."""
-    import sys
-    tty = sys.stderr.isatty()
-    shown = {'last': -1}
-
-    def show(fraction: float) -> None:
-        percent = int(100 * fraction)
-        step = 1 if tty else 10
-        if percent // step == shown['last']:
-            return
-        shown['last'] = percent // step
-        filled = int(30 * fraction)
-        bar = f'{label} [{"#" * filled}{"." * (30 - filled)}] {percent:3d} %'
-        sys.stderr.write(f'\r{bar}' if tty else f'{bar}\n')
-        if tty and percent >= 100:
-            sys.stderr.write('\n')
-        sys.stderr.flush()
-    return show
 
 
 def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSettings,

@@ -84,11 +84,14 @@ def modal_damping(M: np.ndarray, K: np.ndarray, zetas: np.ndarray) -> np.ndarray
 
 
 # The paper's two-story frame (Zhou et al.): its section 5 values did not survive text
-# extraction. Representative lab-scale values, chosen so the lower story is close to the
-# upper story in frequency (strong NS-PS coupling) and the base shear stays well inside a
-# 8.9 kN actuator: lower story m1 = 300 kg, k1 = 2.0e6 N/m, 2 % damping (f ~ 13 Hz alone);
-# the PS upper story is described with the plant (rths_actuator_sim.specimens).
-TWO_STORY_LOWER = {'mass': 300.0, 'stiffness': 2.0e6, 'damping_ratio': 0.02}
+# extraction. Representative lab-scale values: lower story m1 = 600 kg, k1 = 2.13e5 N/m, 2 %
+# damping (3.0 Hz alone), upper story (the PS, rths_actuator_sim.specimens) 150 kg at
+# 4.0 Hz, so the two are close in frequency (strong NS-PS coupling), both within El Centro's
+# band (the floor's motion relative to the ground is ~40 % of its absolute motion, so
+# tracking errors in the absolute motion the actuator imposes do not swamp the structure's
+# response, as they did with a 13 Hz lower story), and the base shear (~0.5 kN) and stroke
+# (~19 mm at El Centro x0.2) stay inside the rig's limits.
+TWO_STORY_LOWER = {'mass': 600.0, 'stiffness': 2.13e5, 'damping_ratio': 0.02}
 
 # The benchmark's PS (Silva et al. 2020): part of the first story.
 BENCHMARK_SPECIMEN = {'mass': 29.13, 'stiffness': 1.19e6, 'damping_ratio': 0.0097}

@@ -2,7 +2,7 @@
 # numerical, upper story physical on the simulated benchmark servo-hydraulic actuator.
 # Feedforward compensation from a fixed nominal model (identification replaces it).
 name: two_story_el_centro
-description: Two-story frame, El Centro 1940 NS x0.2, feedforward (nominal model)
+description: Two-story frame (3.0 Hz NS lower story, 4.0 Hz PS upper story), El Centro 1940 NS x0.2, feedforward (nominal model)
 dt: 0.0009765625          # s, 1024 Hz
 duration: 20.0            # s
 mode: lockstep

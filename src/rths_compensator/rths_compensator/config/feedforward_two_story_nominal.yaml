@@ -1,7 +1,8 @@
-# Fixed nominal feedforward model for the two-story frame rig (base-excited story specimen).
-# G_m(s) = b0 / (s^3 + a2 s^2 + a1 s + a0), a listed a0 first. Obtained once by a
-# low-frequency-weighted least-squares fit (0.1-30 Hz) of the nominal rig's frequency
-# response; an identified model from a recording replaces it (rths identify, issue 3).
+# Fixed nominal compensator parameters for the two-story frame rig (base-excited story
+# specimen, 150 kg at 4.0 Hz, on the benchmark actuator). G_m(s) = b0 / (s^3 + a2 s^2 + a1 s
+# + a0), a listed a0 first: rths_compensator.model_fit.fit_all_pole of the nominal rig's
+# exact transfer function at 300 points over 0.1-30 Hz, static gain fixed. An identified
+# model from a recording replaces it (rths identify).
 # delay (polynomial, inverse) = a1 / a0; ats initial = [a0, a1, a2] / b0 (see
 # rths_compensator.identification.peer_parameters).
 /**:
@@ -9,10 +10,10 @@
     algorithm: feedforward
     model:
       actuator_1:
-        b0: 2907250.37
-        a: [2885566.88, 75109.695, 299.66235]
+        b0: 2828347.50
+        a: [2807479.36, 71322.929, 274.91449]
     delay:
-      actuator_1: 0.0260294
+      actuator_1: 0.0254046
     ats:
       actuator_1:
-        initial: [0.992542, 0.0258353, 0.000103074]
+        initial: [0.992622, 0.0252172, 9.71997e-05]

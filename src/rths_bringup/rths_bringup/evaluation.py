@@ -1,0 +1,74 @@
+"""Score a hybrid run against the reference structure: the run's configuration rebuilds the
+NS, the physical parts as the simulated rig really has them (a perturbed specimen included:
+the reference is the structure this particular test reproduces) and the ground motion.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+from rths_actuator_sim.factory import actuators_from_parameters
+from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
+from rths_numerical.factory import ground_acceleration
+from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_reference
+from rths_numerical.structure import builtin_structure
+
+from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
+from rths_bringup.metrics import benchmark_criteria
+
+
+@dataclass(frozen=True)
+class ReferenceResponse:
+    """The reference structure's displacement relative to the ground per DOF (m), steps 0..n."""
+
+    dof_names: tuple[str, ...]
+    displacement: np.ndarray
+
+    def floor(self, name: str) -> np.ndarray:
+        return self.displacement[:, self.dof_names.index(name)]
+
+
+def recorded_config(rec: Recording, source: str) -> RunConfig:
+    """The run configuration a recording carries (``rths.run_config`` custom data)."""
+    text = rec.metadata.get(CUSTOM_RUN_CONFIG)
+    if not text:
+        raise ConfigError(f'{source}: the recording does not carry its run configuration '
+                          '(recorded elsewhere or by an older version); pass --config')
+    return validate(yaml.safe_load(text), f'{source} ({CUSTOM_RUN_CONFIG})')
+
+
+def reference_response(cfg: RunConfig) -> ReferenceResponse:
+    """Exact response of the whole structure of ``cfg`` to its ground motion."""
+    if cfg['trajectory.kind'] != 'none':
+        raise ConfigError(f'{cfg.source}: an actuator test (trajectory.kind '
+                          f'{cfg["trajectory.kind"]}) has no structure to compare with')
+    params = node_parameters(cfg)
+    ns = builtin_structure(cfg['numerical.structure'])
+    names = list(cfg['actuators'])
+    actuators = actuators_from_parameters(params['actuator'], names, cfg['dt'])
+    parts = []
+    for dof, actuator in zip(ns.interface_dofs, actuators):
+        specimen = actuator.plant.specimen
+        if not specimen.structural:
+            raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural model '
+                              'for the reference structure')
+        parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names))
+    ref = assemble_reference(ns, parts)
+    ag = ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps)
+    x, _ = simulate_reference(ref, ag, cfg['dt'])
+    return ReferenceResponse(ref.dof_names, x)
+
+
+def run_criteria(rec: Recording, reference: ReferenceResponse | None) -> dict[str, dict]:
+    """J1-J9 per actuator (J4-J9 shared: they concern the structure) over the complete rows."""
+    rows = rec.complete_rows()
+    floors, ref = {}, {}
+    if rec.structure_position is not None and reference is not None:
+        for j, name in enumerate(rec.structure_names):
+            if name in reference.dof_names:
+                floors[name] = rec.structure_position[rows, j]
+                ref[name] = reference.floor(name)[rec.steps[rows]]
+    return {name: benchmark_criteria(rec.desired_position[rows, i],
+                                     rec.measured_position[rows, i], rec.dt, floors, ref)
+            for i, name in enumerate(rec.names)}
