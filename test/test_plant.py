@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 import scipy.signal
-from rths_actuator_sim.actuator import ActuatorConfig, SimulatedActuator
+from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig, build_plant
 from rths_actuator_sim.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.specimens import base_excited_story, spring_mass_damper
@@ -80,40 +80,64 @@ def test_valve_nonlinearity_reduces_to_linear_plant_for_small_forces():
 
 
 def test_perturbed_plants_are_seeded_and_differ():
-    a = SimulatedActuator(ActuatorConfig(perturbation_seed=5), 1 / 4096)
-    b = SimulatedActuator(ActuatorConfig(perturbation_seed=5), 1 / 4096)
-    c = SimulatedActuator(ActuatorConfig(perturbation_seed=6), 1 / 4096)
-    assert a.plant.params == b.plant.params
-    assert a.plant.params != c.plant.params
-    assert a.plant.params != ServoHydraulicParameters()
+    a = build_plant(ActuatorConfig(perturbation_seed=5), 1 / 4096)
+    b = build_plant(ActuatorConfig(perturbation_seed=5), 1 / 4096)
+    c = build_plant(ActuatorConfig(perturbation_seed=6), 1 / 4096)
+    assert a.params == b.params
+    assert a.params != c.params
+    assert a.params != ServoHydraulicParameters()
+    # the stiffness spread is relative (4.2 %), so a soft specimen stays positive
+    story = build_plant(ActuatorConfig('base_excited_story', perturbation_seed=6), 1 / 4096)
+    nominal = build_plant(ActuatorConfig('base_excited_story'), 1 / 4096)
+    ratio = story.specimen.K[1, 1] / nominal.specimen.K[1, 1]
+    assert ratio != 1.0 and abs(ratio - 1) < 0.2
+
+
+def test_a_channel_does_not_depend_on_its_bank():
+    """Channel i of a bank of perturbed noisy plants equals that plant alone, step by step:
+    what lets the batch runner sweep plants in one bank."""
+    dt = 1 / 4096
+    configs = [ActuatorConfig(perturbation_seed=s, noise_seed=10 + s) for s in range(5)]
+    bank = ActuatorBank(configs, dt)
+    alone = ActuatorBank(configs[3:4], dt)
+    rng = np.random.default_rng(1)
+    for k, u in enumerate(1e-3 * np.cumsum(rng.normal(0, 0.01, 3 * 4096 + 7))):
+        together = bank.step(k, np.full(5, u))
+        single = alone.step(k, np.array([u]))
+        assert together.displacement[3] == single.displacement[0]
+        assert together.force[3] == single.force[0]
+    assert len(set(together.displacement)) == 5  # the plants do differ
 
 
 def test_transport_delay_shifts_the_response():
     dt = 1 / 1024
-    plain = SimulatedActuator(ActuatorConfig(noise=False), dt)
-    delayed = SimulatedActuator(ActuatorConfig(noise=False, transport_delay=5 * dt), dt)
-    xs = [[a.step(k, 1e-3).displacement for k in range(40)] for a in (plain, delayed)]
+    plain = ActuatorBank([ActuatorConfig(noise=False)], dt)
+    delayed = ActuatorBank([ActuatorConfig(noise=False, transport_delay=5 * dt)], dt)
+    xs = [[a.step(k, np.array([1e-3])).displacement[0] for k in range(40)]
+          for a in (plain, delayed)]
     np.testing.assert_allclose(xs[1][6:], xs[0][1:-5], atol=1e-12)
 
 
 def test_limits_clip_every_command_before_the_plant():
     dt = 1 / 1024
     limits = ActuatorLimits(stroke=0.005, velocity=0.1, force=8900.0)
-    limiter = CommandLimiter(limits, dt)
+    limiter = CommandLimiter(limits, dt, channels=3)
     rng = np.random.default_rng(0)
-    last = 0.0
-    for k, u in enumerate(rng.normal(0, 0.02, 2000)):
-        applied, acted = limiter.apply(k, float(u), 0.0)
-        assert abs(applied) <= limits.stroke + 1e-15
-        assert abs(applied - last) <= limits.velocity * dt + 1e-15
+    last = np.zeros(3)
+    for k, u in enumerate(rng.normal(0, 0.02, (2000, 3))):
+        applied, acted = limiter.apply(k, u, np.zeros(3))
+        assert np.all(np.abs(applied) <= limits.stroke + 1e-15)
+        assert np.all(np.abs(applied - last) <= limits.velocity * dt + 1e-15)
         last = applied
-    assert limiter.events.counts['stroke'] > 0 and limiter.events.counts['velocity'] > 0
+    assert np.all(limiter.events.counts['stroke'] > 0)
+    assert np.all(limiter.events.counts['velocity'] > 0)
+    assert np.all(limiter.events.first_step['velocity'] >= 0)
 
 
 def test_force_interlock_holds_commands_that_push_further():
     limiter = CommandLimiter(ActuatorLimits(force=100.0), 1 / 1024)
-    limiter.apply(0, 1e-4, 0.0)
-    held, acted = limiter.apply(1, 2e-4, 150.0)
-    assert held == pytest.approx(1e-4) and acted == ['force']
-    relieved, acted = limiter.apply(2, 0.5e-4, 150.0)
-    assert relieved == pytest.approx(0.5e-4) and acted == []
+    limiter.apply(0, np.array([1e-4]), np.zeros(1))
+    held, acted = limiter.apply(1, np.array([2e-4]), np.array([150.0]))
+    assert held[0] == pytest.approx(1e-4) and acted.tolist() == [[False, False, True]]
+    relieved, acted = limiter.apply(2, np.array([0.5e-4]), np.array([150.0]))
+    assert relieved[0] == pytest.approx(0.5e-4) and not acted.any()

@@ -84,7 +84,7 @@ def test_rths_with_a_perfect_actuator_reproduces_the_reference():
     for _ in range(n - 1):
         force = k * motion.position + c * motion.velocity + m * motion.acceleration
         motion = ns.advance(force)
-    hybrid = np.array([s.x for s in ns.history])
+    hybrid = ns.displacement
     ref = assemble_reference(benchmark_three_story(1), [specimen_part(BENCHMARK_SPECIMEN)])
     x, _ = simulate_reference(ref, ag, DT)
     j = benchmark_criteria(hybrid[:, 0], hybrid[:, 0], DT,

@@ -1,12 +1,17 @@
-"""One simulated actuator channel: limits -> D/A -> transport delay -> plant -> sensors -> A/D.
+"""Simulated actuator channels: limits -> D/A -> transport delay -> plant -> sensors -> A/D.
 
-This is the object both the actuator node and the offline backend step, so a ROS run and
-an offline run of the same configuration produce the same numbers.
+:class:`ActuatorBank` steps any number of channels at once, each with its own plant,
+noise stream and limit counters: the actuators of one rig (the actuator node), or the same
+rig on many perturbed plants (the offline batch runner). Both the node and the offline
+backends step this object, so a ROS run and an offline run of the same configuration
+produce the same numbers, and a channel's numbers do not depend on which others share its
+bank.
 """
 from __future__ import annotations
 
 import inspect
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +20,8 @@ from rths_actuator_sim.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness
+
+NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
 
 
 @dataclass(frozen=True)
@@ -37,63 +44,130 @@ class ActuatorConfig:
     limits: ActuatorLimits = field(default_factory=ActuatorLimits)
 
 
+def build_plant(config: ActuatorConfig, dt: float) -> ServoHydraulicPlant:
+    """The channel's plant, perturbed if the configuration says so; refuses unstable ones."""
+    servo = config.servo
+    props = dict(config.specimen_properties)
+    if config.perturbation_seed is not None:
+        rng = np.random.default_rng(config.perturbation_seed)
+        servo = servo.perturbed(rng)
+        props['stiffness'] = perturbed_stiffness(
+            props.get('stiffness', _default_stiffness(config.specimen)), rng)
+    plant = ServoHydraulicPlant(servo, make_specimen(config.specimen, **props), dt,
+                                valve_supply_force=config.valve_supply_force)
+    poles = np.linalg.eigvals(plant.A)
+    if np.max(poles.real) >= 0:
+        raise ValueError(f'the configured plant (specimen {config.specimen}) is unstable: '
+                         f'pole at {poles[np.argmax(poles.real)]:.3g} rad/s')
+    return plant
+
+
 @dataclass(frozen=True)
 class ActuatorStep:
-    """What one step produced: measured displacement m and force N, the command applied (m)
-    and the limits that acted."""
+    """What one step produced, per channel: measured displacement m and force N, the command
+    applied (m) and which limits acted ((channels, 3), see ``limits.LIMIT_KINDS``)."""
 
-    displacement: float
-    force: float
-    applied_command: float
-    limited: tuple[str, ...]
+    displacement: np.ndarray
+    force: np.ndarray
+    applied_command: np.ndarray
+    limited: np.ndarray
 
 
-class SimulatedActuator:
-    def __init__(self, config: ActuatorConfig, dt: float) -> None:
-        self.config = config
+class ActuatorBank:
+    """Channels sharing the specimen kind, converter, transport delay, valve law and limits
+    (one rig description); plants and noise streams are each channel's own."""
+
+    def __init__(self, configs: Sequence[ActuatorConfig], dt: float) -> None:
+        if not configs:
+            raise ValueError('an actuator bank needs at least one channel')
+        self.configs = list(configs)
         self.dt = dt
-        servo = config.servo
-        props = dict(config.specimen_properties)
-        if config.perturbation_seed is not None:
-            rng = np.random.default_rng(config.perturbation_seed)
-            servo = servo.perturbed(rng)
-            props['stiffness'] = perturbed_stiffness(
-                props.get('stiffness', _default_stiffness(config.specimen)), rng)
-        self.plant = ServoHydraulicPlant(servo, make_specimen(config.specimen, **props), dt,
-                                         valve_supply_force=config.valve_supply_force)
-        poles = np.linalg.eigvals(self.plant.A)
-        if np.max(poles.real) >= 0:
-            raise ValueError(f'the configured plant (specimen {config.specimen}) is unstable: '
-                             f'pole at {poles[np.argmax(poles.real)]:.3g} rad/s')
-        self.limiter = CommandLimiter(config.limits, dt)
-        self.delay_steps = int(round(config.transport_delay / dt))
-        self._delay = deque([0.0] * self.delay_steps)
-        self._rng = np.random.default_rng(config.noise_seed)
-        self._last_force = 0.0
+        first = self.configs[0]
+        for label in ('specimen', 'converter', 'transport_delay', 'valve_supply_force',
+                      'limits'):
+            if any(getattr(c, label) != getattr(first, label) for c in self.configs):
+                raise ValueError(f'the channels of one actuator bank must share {label}')
+        self.plants = [build_plant(c, dt) for c in self.configs]
+        self.Ad = np.array([p.Ad for p in self.plants])
+        self.Bd = np.array([p.Bd for p in self.plants])
+        self.A = np.array([p.A for p in self.plants])
+        self.B = np.array([p.B for p in self.plants])
+        self.force_row = np.array([p._force_row() for p in self.plants])
+        self.converter = first.converter
+        self.supply = first.valve_supply_force
+        self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
+        self.delay_steps = int(round(first.transport_delay / dt))
+        self._sigma = np.array([[c.sensor_noise.displacement, c.sensor_noise.force]
+                                if c.noise else [0.0, 0.0] for c in self.configs])
+        self._noisy = any(c.noise for c in self.configs)
+        self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
+        self.reset()
+
+    @property
+    def channels(self) -> int:
+        return len(self.configs)
+
+    def reset(self) -> None:
+        n = self.channels
+        self.state = np.zeros((n, self.A.shape[1]))
+        self._delay = deque([np.zeros(n)] * self.delay_steps)
+        self._last_force = np.zeros(n)
+        self._noise = np.zeros((0, n, 2))
+        self._noise_index = 0
         self.step_count = 0
 
-    def _sample(self) -> tuple[float, float]:
-        x, f = self.plant.displacement, self.plant.specimen_force
-        if self.config.noise:
-            nx, nf = self._rng.standard_normal(2)
-            x += self.config.sensor_noise.displacement * nx
-            f += self.config.sensor_noise.force * nf
-        return self.config.converter(x), f
+    def _derivative(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        dz = np.einsum('bij,bj->bi', self.A, z) + self.B * u[:, None]
+        q, force = z[:, ServoHydraulicPlant.Q], z[:, ServoHydraulicPlant.F]
+        phi = np.sqrt(np.maximum(0.0, 1.0 - np.sign(q) * force / self.supply))
+        dz[:, ServoHydraulicPlant.F] += (phi - 1.0) * q
+        return dz
 
-    def step(self, step: int, command: float) -> ActuatorStep:
-        """Apply the command of ``step`` (held over [t_{step-1}, t_step)) and return the
-        measurement sampled at t_step. Step 0 only samples the specimen at rest."""
-        applied, limited = self.limiter.apply(step, command, self._last_force)
-        u = self.config.converter(applied)
+    def _advance(self, u: np.ndarray) -> None:
+        """Hold the commands u (m) for one dt: exact ZOH, or RK4 sub-steps for the valve law."""
+        if self.supply is None:
+            self.state = np.einsum('bij,bj->bi', self.Ad, self.state) + self.Bd * u[:, None]
+            return
+        substeps = self.plants[0].substeps
+        h = self.dt / substeps
+        z = self.state
+        for _ in range(substeps):
+            k1 = self._derivative(z, u)
+            k2 = self._derivative(z + 0.5 * h * k1, u)
+            k3 = self._derivative(z + 0.5 * h * k2, u)
+            k4 = self._derivative(z + h * k3, u)
+            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.state = z
+
+    def _draw_noise(self) -> np.ndarray:
+        if self._noise_index >= len(self._noise):
+            self._noise = np.stack([rng.standard_normal((NOISE_BLOCK, 2)) for rng in self._rngs],
+                                   axis=1)
+            self._noise_index = 0
+        sample = self._noise[self._noise_index]
+        self._noise_index += 1
+        return sample
+
+    def step(self, step: int, command: np.ndarray) -> ActuatorStep:
+        """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
+        return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
+        applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float),
+                                              self._last_force)
+        u = self.converter(applied)
         if step > 0:
             if self.delay_steps:
                 self._delay.append(u)
                 u = self._delay.popleft()
-            self.plant.step(u)
-        x, f = self._sample()
+            self._advance(u)
+        x = self.state[:, ServoHydraulicPlant.X].copy()
+        f = np.einsum('bi,bi->b', self.force_row, self.state)
+        if self._noisy:
+            noise = self._draw_noise() * self._sigma
+            x, f = x + noise[:, 0], f + noise[:, 1]
+        x = self.converter(x)
         self._last_force = f
         self.step_count += 1
-        return ActuatorStep(x, f, applied, tuple(limited))
+        return ActuatorStep(x, f, applied, limited)
 
 
 def _default_stiffness(specimen: str) -> float:

@@ -2,13 +2,14 @@
 
 The node and the offline backend both call :func:`actuators_from_parameters`. Every
 actuator gets the same plant description; actuator i uses noise seed ``noise_seed + i``
-and, if perturbed, perturbation seed ``perturbation_seed + i``.
+and, if perturbed, perturbation seed ``perturbation_seed + i``. :func:`actuator_configs`
+gives the per-channel configurations, for banks the batch runner assembles itself.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from rths_actuator_sim.actuator import ActuatorConfig, SimulatedActuator
+from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
 from rths_actuator_sim.limits import ActuatorLimits
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS
@@ -32,7 +33,12 @@ SPECIMEN_PREFIX = 'plant.specimen_properties.'
 
 
 def actuators_from_parameters(params: Mapping[str, object], names: Sequence[str],
-                              dt: float) -> list[SimulatedActuator]:
+                              dt: float) -> ActuatorBank:
+    """One bank with a channel per actuator name."""
+    return ActuatorBank(actuator_configs(params, len(names)), dt)
+
+
+def actuator_configs(params: Mapping[str, object], channels: int) -> list[ActuatorConfig]:
     p = {**DEFAULTS, **params}
     specimen = str(p['plant.specimen'])
     if specimen not in SPECIMENS:
@@ -43,9 +49,9 @@ def actuators_from_parameters(params: Mapping[str, object], names: Sequence[str]
                             float(p['limits.force']))
     seed = int(p['plant.perturbation_seed'])
     supply = float(p['plant.valve_supply_force'])
-    actuators = []
-    for i, _ in enumerate(names):
-        config = ActuatorConfig(
+    configs = []
+    for i in range(channels):
+        configs.append(ActuatorConfig(
             specimen=specimen, specimen_properties=props,
             perturbation_seed=seed + i if seed >= 0 else None,
             noise=bool(p['plant.noise']), noise_seed=int(p['plant.noise_seed']) + i,
@@ -54,6 +60,17 @@ def actuators_from_parameters(params: Mapping[str, object], names: Sequence[str]
             converter=Converter(float(p['plant.converter_full_scale']),
                                 float(p['plant.converter_step'])),
             transport_delay=float(p['plant.transport_delay']),
-            valve_supply_force=supply if supply > 0 else None, limits=limits)
-        actuators.append(SimulatedActuator(config, dt))
-    return actuators
+            valve_supply_force=supply if supply > 0 else None, limits=limits))
+    return configs
+
+
+def limit_report(bank: ActuatorBank, names: Sequence[str]) -> dict[str, int]:
+    """``<name>.<kind>_limited_steps`` (and ``_first_step`` once it acted) per channel: what
+    the actuator reports on diagnostics."""
+    events, values = bank.limiter.events, {}
+    for i, name in enumerate(names):
+        for kind, counts in events.counts.items():
+            values[f'{name}.{kind}_limited_steps'] = int(counts[i])
+            if events.first_step[kind][i] >= 0:
+                values[f'{name}.{kind}_first_step'] = int(events.first_step[kind][i])
+    return values

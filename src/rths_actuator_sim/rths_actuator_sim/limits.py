@@ -4,10 +4,16 @@ Per step, in this order (the order UI-SimCor and OpenFresco control points apply
 stroke (|u| <= stroke), velocity (|u_n - u_{n-1}| <= v_max dt), and a force interlock: while
 the measured force is at or beyond the limit, a command that would push further in that
 direction is held at the last applied value. Every clip is counted and reported.
+
+Commands are arrays, one value per channel (actuator, or run of a batch).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+import numpy as np
+
+LIMIT_KINDS = ('stroke', 'velocity', 'force')
 
 
 @dataclass(frozen=True)
@@ -19,51 +25,49 @@ class ActuatorLimits:
     force: float = 8900.0
 
     def __post_init__(self) -> None:
-        for name in ('stroke', 'velocity', 'force'):
+        for name in LIMIT_KINDS:
             if not getattr(self, name) > 0:
                 raise ValueError(f'limits.{name} must be positive, got {getattr(self, name)}')
 
 
-@dataclass
 class LimitEvents:
-    """How often, and first at which step, each limit acted."""
+    """How often, and first at which step (-1: never), each limit acted on each channel."""
 
-    counts: dict[str, int] = field(default_factory=lambda: {'stroke': 0, 'velocity': 0,
-                                                             'force': 0})
-    first_step: dict[str, int] = field(default_factory=dict)
+    def __init__(self, channels: int) -> None:
+        self.counts = {kind: np.zeros(channels, dtype=int) for kind in LIMIT_KINDS}
+        self.first_step = {kind: np.full(channels, -1) for kind in LIMIT_KINDS}
 
-    def record(self, kind: str, step: int) -> None:
-        self.counts[kind] += 1
-        self.first_step.setdefault(kind, step)
+    def record(self, kind: str, step: int, acted: np.ndarray) -> None:
+        self.counts[kind] += acted
+        self.first_step[kind][acted & (self.first_step[kind] < 0)] = step
 
     @property
-    def total(self) -> int:
+    def total(self) -> np.ndarray:
         return sum(self.counts.values())
 
 
 class CommandLimiter:
-    """Clips one actuator's displacement command; ``apply`` returns the value to apply."""
+    """Clips each channel's displacement command; ``apply`` returns the values to apply and
+    which limits acted, (channels, 3) in the order of :data:`LIMIT_KINDS`."""
 
-    def __init__(self, limits: ActuatorLimits, dt: float) -> None:
+    def __init__(self, limits: ActuatorLimits, dt: float, channels: int = 1) -> None:
         self.limits = limits
         self.max_increment = limits.velocity * dt
-        self.last = 0.0
-        self.events = LimitEvents()
+        self.last = np.zeros(channels)
+        self.events = LimitEvents(channels)
 
-    def apply(self, step: int, command: float, measured_force: float) -> tuple[float, list[str]]:
-        acted: list[str] = []
-        u = command
-        if abs(u) > self.limits.stroke:
-            u = max(-self.limits.stroke, min(self.limits.stroke, u))
-            acted.append('stroke')
+    def apply(self, step: int, command: np.ndarray,
+              measured_force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lim = self.limits
+        u = np.clip(command, -lim.stroke, lim.stroke)
+        stroke = u != command
         du = u - self.last
-        if abs(du) > self.max_increment:
-            du = self.max_increment if du > 0 else -self.max_increment
-            acted.append('velocity')
-        if abs(measured_force) >= self.limits.force and du * measured_force > 0:
-            du = 0.0
-            acted.append('force')
-        self.last += du
-        for kind in acted:
-            self.events.record(kind, step)
-        return self.last, acted
+        velocity = np.abs(du) > self.max_increment
+        du = np.where(velocity, np.copysign(self.max_increment, du), du)
+        force = (np.abs(measured_force) >= lim.force) & (du * measured_force > 0)
+        du = np.where(force, 0.0, du)
+        self.last = self.last + du
+        acted = np.stack([stroke, velocity, force], axis=-1)
+        for i, kind in enumerate(LIMIT_KINDS):
+            self.events.record(kind, step, acted[:, i])
+        return self.last.copy(), acted

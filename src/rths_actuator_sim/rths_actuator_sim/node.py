@@ -20,7 +20,7 @@ from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
 from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT
 
-from rths_actuator_sim.factory import DEFAULTS, actuators_from_parameters
+from rths_actuator_sim.factory import DEFAULTS, actuators_from_parameters, limit_report
 
 NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, **DEFAULTS}
 
@@ -30,7 +30,7 @@ class ActuatorNode(Node):
         super().__init__('actuator', **NODE_OPTIONS, **kwargs)
         params = read_parameters(self, NODE_DEFAULTS)
         self.loop = LoopSettings.from_parameters(params)
-        self.actuators = actuators_from_parameters(params, self.loop.names, self.loop.dt)
+        self.bank = actuators_from_parameters(params, self.loop.names, self.loop.dt)
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
@@ -46,14 +46,13 @@ class ActuatorNode(Node):
             self._held: tuple[int, np.ndarray] = (0, np.zeros(len(self.loop.names)))
             self.create_timer(self.loop.dt, self._tick)
         self.create_timer(1.0, self._report)
-        self.get_logger().info(f'{len(self.actuators)} actuator(s), specimen '
-                               f'{self.actuators[0].config.specimen}, {self.loop.mode}')
+        self.get_logger().info(f'{self.bank.channels} actuator(s), specimen '
+                               f'{self.bank.configs[0].specimen}, {self.loop.mode}')
 
     def _apply(self, step: int, command: np.ndarray) -> None:
-        results = [a.step(step, float(u)) for a, u in zip(self.actuators, command)]
+        result = self.bank.step(step, command)
         self.pub.publish(cv.measurement_to_msg(
-            Measurement(step, np.array([r.displacement for r in results]),
-                        np.array([r.force for r in results])), self.loop.names, self.loop.dt))
+            Measurement(step, result.displacement, result.force), self.loop.names, self.loop.dt))
 
     def _on_command(self, msg: cv.JointState) -> None:
         step, command = cv.msg_to_command(msg, self.loop.names, self.loop.dt)
@@ -72,17 +71,10 @@ class ActuatorNode(Node):
         self._apply(*self._held)
 
     def limit_events(self) -> dict[str, object]:
-        values: dict[str, object] = {}
-        for name, a in zip(self.loop.names, self.actuators):
-            ev = a.limiter.events
-            for kind, count in ev.counts.items():
-                values[f'{name}.{kind}_limited_steps'] = count
-                if kind in ev.first_step:
-                    values[f'{name}.{kind}_first_step'] = ev.first_step[kind]
-        return values
+        return limit_report(self.bank, self.loop.names)
 
     def _report(self) -> None:
-        total = sum(a.limiter.events.total for a in self.actuators)
+        total = int(self.bank.limiter.events.total.sum())
         values = self.limit_events()
         if self.loop.mode == 'realtime':
             values.update(self.stats.as_dict())

@@ -14,9 +14,8 @@ class Converter:
     full_scale: float = 3.8
     step: float = 2.0 ** -18
 
-    def __call__(self, value: float) -> float:
-        clipped = min(self.full_scale, max(-self.full_scale, value))
-        return round(clipped / self.step) * self.step
+    def __call__(self, value: float | np.ndarray) -> np.ndarray:
+        return np.round(np.clip(value, -self.full_scale, self.full_scale) / self.step) * self.step
 
 
 @dataclass(frozen=True)

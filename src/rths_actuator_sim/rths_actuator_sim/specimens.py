@@ -66,8 +66,9 @@ def base_excited_story(mass: float = 150.0, stiffness: float = 9.47e4, damping_r
 
 SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story}
 
-#: Standard deviation of the benchmark specimen stiffness for perturbed plants, N/m.
-STIFFNESS_STD = 5.0e4
+#: Standard deviation of the specimen stiffness for perturbed plants, relative to its nominal
+#: value: the benchmark's 5.0e4 N/m on its 1.19e6 N/m specimen (4.2 %), applied to any specimen.
+STIFFNESS_RELATIVE_STD = 5.0e4 / 1.19e6
 
 
 def make_specimen(kind: str, **properties: float) -> Specimen:
@@ -80,6 +81,6 @@ def make_specimen(kind: str, **properties: float) -> Specimen:
 
 
 def perturbed_stiffness(stiffness: float, rng: np.random.Generator) -> float:
-    return float(rng.normal(stiffness, STIFFNESS_STD))
+    return float(rng.normal(stiffness, STIFFNESS_RELATIVE_STD * stiffness))
 
 

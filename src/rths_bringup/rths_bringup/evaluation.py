@@ -46,10 +46,10 @@ def reference_response(cfg: RunConfig) -> ReferenceResponse:
     params = node_parameters(cfg)
     ns = builtin_structure(cfg['numerical.structure'])
     names = list(cfg['actuators'])
-    actuators = actuators_from_parameters(params['actuator'], names, cfg['dt'])
+    bank = actuators_from_parameters(params['actuator'], names, cfg['dt'])
     parts = []
-    for dof, actuator in zip(ns.interface_dofs, actuators):
-        specimen = actuator.plant.specimen
+    for dof, plant in zip(ns.interface_dofs, bank.plants):
+        specimen = plant.specimen
         if not specimen.structural:
             raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural model '
                               'for the reference structure')

@@ -6,7 +6,7 @@ import sys
 import time
 
 import numpy as np
-from rths_actuator_sim.factory import actuators_from_parameters
+from rths_actuator_sim.factory import actuators_from_parameters, limit_report
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.signals import Measurement
@@ -22,7 +22,7 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     dt, names = cfg['dt'], list(cfg['actuators'])
     ns = substructure_from_parameters(params['numerical_substructure'], dt)
     compensator = make_compensator(cfg['compensator.algorithm'], params['compensator'], names, dt)
-    actuators = actuators_from_parameters(params['actuator'], names, dt)
+    bank = actuators_from_parameters(params['actuator'], names, dt)
     n, m = ns.n_steps + 1, len(names)
     out = {key: np.empty((n, m)) for key in ('xd', 'vd', 'ad', 'u', 'xm', 'fm')}
     motion = ns.start()
@@ -30,27 +30,24 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     t0 = time.monotonic()
     for k in range(n):
         u = compensator.step(motion)
-        results = [a.step(k, float(c)) for a, c in zip(actuators, u)]
-        force = np.array([r.force for r in results])
-        compensator.observe(Measurement(k, np.array([r.displacement for r in results]), force))
+        result = bank.step(k, u)
+        force = result.force
+        compensator.observe(Measurement(k, result.displacement, force))
         for key, value in (('xd', motion.position), ('vd', motion.velocity),
                            ('ad', motion.acceleration), ('u', u),
-                           ('xm', [r.displacement for r in results]), ('fm', force)):
+                           ('xm', result.displacement), ('fm', force)):
             out[key][k] = value
         if progress and k % every == 0 and k:
             print(f'  offline step {k}/{n - 1} ({100 * k // (n - 1)} %), '
                   f'{k / (time.monotonic() - t0):.0f} steps/s', file=sys.stderr, flush=True)
         if k < n - 1:
             motion = ns.advance(force)
-    limits = {}
-    for name, a in zip(names, actuators):
-        for kind, count in a.limiter.events.counts.items():
-            limits[f'{name}.{kind}_limited_steps'] = str(count)
+    limits = {key: str(value) for key, value in limit_report(bank, names).items()}
     structure = {}
     if isinstance(ns, NumericalSubstructure):
         structure = {'structure_names': list(ns.structure.dof_names),
-                     'structure_position': np.array([s.x for s in ns.history]),
-                     'structure_velocity': np.array([s.v for s in ns.history])}
+                     'structure_position': ns.displacement.copy(),
+                     'structure_velocity': ns.velocity.copy()}
     return Recording(dt=dt, names=names, steps=np.arange(n), desired_position=out['xd'],
                      desired_velocity=out['vd'], desired_acceleration=out['ad'],
                      command=out['u'], measured_position=out['xm'], measured_force=out['fm'],

@@ -50,7 +50,7 @@ class AllPoleModel:
 
 
 class ModelFeedforward(Compensator):
-    """Inverse of one :class:`AllPoleModel` per actuator."""
+    """Inverse of one :class:`AllPoleModel` per actuator (or per run of a batch)."""
 
     def __init__(self, models: Sequence[AllPoleModel], dt: float) -> None:
         if not models:
@@ -62,6 +62,11 @@ class ModelFeedforward(Compensator):
         # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k.
         self._weights = [np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
                          for k in range(1, order - 1)]
+        # row i: a0 .. a_{n-1}, 1 for the n-th derivative, zeros above the model's order
+        self._coefficients = np.zeros((order + 1, len(self.models)))
+        for i, m in enumerate(self.models):
+            self._coefficients[:m.order + 1, i] = list(m.a) + [1.0]
+        self._b0 = np.array([m.b0 for m in self.models])
         self.reset()
 
     def reset(self) -> None:
@@ -78,9 +83,5 @@ class ModelFeedforward(Compensator):
         return derivs
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
-        derivs = self._derivatives(desired)
-        u = np.empty(len(self.models))
-        for i, m in enumerate(self.models):
-            coeffs = list(m.a) + [1.0]  # a0 .. a_{n-1}, 1 for the n-th derivative
-            u[i] = sum(c * derivs[k][i] for k, c in enumerate(coeffs)) / m.b0
-        return u
+        derivs = np.array(self._derivatives(desired)[:len(self._coefficients)])
+        return (self._coefficients * derivs).sum(axis=0) / self._b0

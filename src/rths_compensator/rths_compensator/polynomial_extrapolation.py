@@ -54,9 +54,11 @@ class PolynomialExtrapolation(Compensator):
                              f'{spacing_steps}')
         self.delays, self.dt, self.order = delays, dt, order
         self.spacing = [spacing_steps or max(1, round(d / (AUTO_ALPHA * dt))) for d in delays]
-        self.coefficients = [extrapolation_coefficients(d / (h * dt), order)
-                             for d, h in zip(delays, self.spacing)]
-        self._rows = [h * np.arange(order + 1) for h in self.spacing]
+        # column i: actuator i's weights and the history rows they apply to
+        self.coefficients = np.array([extrapolation_coefficients(d / (h * dt), order)
+                                      for d, h in zip(delays, self.spacing)]).T
+        self._rows = np.array([h * np.arange(order + 1) for h in self.spacing]).T
+        self._columns = np.arange(len(delays))
         self.reset()
 
     def reset(self) -> None:
@@ -66,5 +68,4 @@ class PolynomialExtrapolation(Compensator):
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         self._history = np.roll(self._history, 1, axis=0)
         self._history[0] = desired.position  # newest first
-        return np.array([c @ self._history[rows, i] for i, (c, rows) in
-                         enumerate(zip(self.coefficients, self._rows))])
+        return (self.coefficients * self._history[self._rows, self._columns]).sum(axis=0)

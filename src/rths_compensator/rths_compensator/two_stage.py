@@ -17,31 +17,52 @@ from rths_compensator.base import Compensator
 from rths_compensator.feedforward import ModelFeedforward
 
 
+IDENTITY_SECTION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+
+
 class SosFilter:
     """Per-sample cascade of digital second-order sections (transposed direct form II),
     rows [b0 b1 b2 a0 a1 a2] with a0 = 1 (scipy's sos layout). ``shape`` is the shape of
-    the samples: one filter applied to several signals at once (() for a scalar)."""
+    the samples: one filter applied to several signals at once (() for a scalar). ``sos`` of
+    shape (signals, sections, 6) gives each of ``shape = (signals,)`` its own coefficients."""
 
     def __init__(self, sos: np.ndarray, shape: tuple[int, ...] = ()) -> None:
-        sos = np.atleast_2d(np.asarray(sos, dtype=float))
-        if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] < 1:
+        sos = np.asarray(sos, dtype=float)
+        sos = sos[None] if sos.ndim == 1 else sos
+        if sos.ndim not in (2, 3) or sos.shape[-1] != 6 or sos.shape[-2] < 1:
             raise ValueError(f'second-order sections must be rows of 6 coefficients, got shape '
                              f'{sos.shape}')
-        if not np.allclose(sos[:, 3], 1.0):
+        if sos.ndim == 3 and tuple(shape) != sos.shape[:1]:
+            raise ValueError(f'per-signal sections {sos.shape} need shape ({sos.shape[0]},), '
+                             f'got {shape}')
+        rows = sos.reshape(-1, 6)
+        if not np.allclose(rows[:, 3], 1.0):
             raise ValueError('second-order sections must be normalized (a0 = 1)')
-        poles = np.concatenate([np.roots(row[3:]) for row in sos])
+        poles = np.concatenate([np.roots(row[3:]) for row in rows])
         if np.any(np.abs(poles) >= 1.0):
             raise ValueError(f'the second-stage filter is unstable: pole at '
                              f'{poles[np.argmax(np.abs(poles))]:.4g} (|z| >= 1)')
         self.sos = sos
         self.shape = tuple(shape)
+        # per section: (b0, b1, b2, a1, a2), scalars or one per signal
+        self._sections = [tuple(sos[..., i, j] for j in (0, 1, 2, 4, 5))
+                          for i in range(sos.shape[-2])]
         self.reset()
 
+    @classmethod
+    def bank(cls, filters: Sequence[SosFilter]) -> SosFilter:
+        """One filter running each of ``filters`` on its own signal (padded with identity
+        sections to the longest cascade)."""
+        depth = max(f.sos.shape[-2] for f in filters)
+        stacked = np.array([np.vstack([f.sos] + [IDENTITY_SECTION] * (depth - f.sos.shape[-2]))
+                            for f in filters])
+        return cls(stacked, (len(filters),))
+
     def reset(self) -> None:
-        self._z = np.zeros((self.sos.shape[0], 2, *self.shape))
+        self._z = np.zeros((len(self._sections), 2, *self.shape))
 
     def step(self, x: float | np.ndarray) -> float | np.ndarray:
-        for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):
+        for i, (b0, b1, b2, a1, a2) in enumerate(self._sections):
             z = self._z[i]
             y = b0 * x + z[0]
             z[0] = b1 * x - a1 * y + z[1]
@@ -58,13 +79,11 @@ class TwoStageCompensator(Compensator):
             raise ValueError(f'two_stage needs one second stage per actuator: '
                              f'{len(feedforward.models)} models, {len(filters)} filters')
         self.feedforward = feedforward
-        self.filters = list(filters)
+        self.second_stage = SosFilter.bank(filters)
 
     def reset(self) -> None:
         self.feedforward.reset()
-        for f in self.filters:
-            f.reset()
+        self.second_stage.reset()
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
-        first = self.feedforward.step(desired)
-        return np.array([flt.step(float(u)) for flt, u in zip(self.filters, first)])
+        return np.array(self.second_stage.step(self.feedforward.step(desired)))

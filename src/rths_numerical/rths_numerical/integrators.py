@@ -4,6 +4,9 @@ Both integrators take per step the load *now* (p_n with the latest measured rest
 subtracted) and the load *next* (p_{n+1} with the same force), so one interface serves an
 all-numerical analysis (both loads exact) and an RTHS, where the force of step n+1 is only
 measured after x_{n+1} has been commanded.
+
+States and loads are arrays (..., n): one structure, or a batch of independent runs of it
+(rows), stepped together by the same arithmetic.
 """
 from __future__ import annotations
 
@@ -35,7 +38,7 @@ class _Integrator:
         self.state = State(np.zeros(n), np.zeros(n), np.zeros(n))
 
     def _acceleration(self, load: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return scipy.linalg.cho_solve(self._m_factor, load - self.C @ v - self.K @ x)
+        return scipy.linalg.cho_solve(self._m_factor, (load - v @ self.C.T - x @ self.K.T).T).T
 
     def initialize(self, x0: np.ndarray, v0: np.ndarray, load0: np.ndarray) -> State:
         """Set the initial state; a0 follows from the equation of motion."""
@@ -67,7 +70,7 @@ class CRIntegrator(_Integrator):
         # a_n from the load with the force measured at step n (in an RTHS it was only a
         # prediction when x_n was computed).
         a_n = self._acceleration(load_now, s.x, s.v)
-        alpha_a = self.alpha @ a_n
+        alpha_a = a_n @ self.alpha.T
         v = s.v + d * alpha_a
         x = s.x + d * s.v + d * d * alpha_a
         self.state = State(x, v, self._acceleration(load_next, x, v))
@@ -95,9 +98,10 @@ class NewmarkIntegrator(_Integrator):
         del load_now
         s, g, b, d = self.state, self.gamma, self.beta, self.dt
         rhs = (load_next
-               + self.M @ (s.x / (b * d * d) + s.v / (b * d) + (0.5 / b - 1.0) * s.a)
-               + self.C @ (g / (b * d) * s.x + (g / b - 1.0) * s.v + d * (0.5 * g / b - 1.0) * s.a))
-        x = scipy.linalg.lu_solve(self._k_factor, rhs)
+               + (s.x / (b * d * d) + s.v / (b * d) + (0.5 / b - 1.0) * s.a) @ self.M.T
+               + (g / (b * d) * s.x + (g / b - 1.0) * s.v + d * (0.5 * g / b - 1.0) * s.a)
+               @ self.C.T)
+        x = scipy.linalg.lu_solve(self._k_factor, rhs.T).T
         v = g / (b * d) * (x - s.x) + (1.0 - g / b) * s.v + d * (1.0 - 0.5 * g / b) * s.a
         a = (x - s.x) / (b * d * d) - s.v / (b * d) - (0.5 / b - 1.0) * s.a
         self.state = State(x, v, a)

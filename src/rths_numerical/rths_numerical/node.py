@@ -107,7 +107,7 @@ class NumericalSubstructureNode(Node):
         self.pub.publish(cv.desired_to_msg(motion, self.loop.names, self.loop.dt))
         n = motion.step
         if self.structure_pub is not None:  # after desired: off the loop's critical path
-            state = self.ns.history[-1]
+            state = self.ns.state
             self.structure_pub.publish(cv.structure_to_msg(
                 n, self.ns.structure.dof_names, state.x, state.v, self.loop.dt))
         if n % self._progress_every == 0 and n > 0:

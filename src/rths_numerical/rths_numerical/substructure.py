@@ -7,6 +7,9 @@ M a_{n+1} = p_{n+1} - C v_{n+1} - K x_{n+1} - T^T r_n, corrected once r_{n+1} is
 
 ``force_delay_steps`` delays the measured force further, by whole steps: the RTHS benchmark
 (Silva et al. 2020) feeds the force back one sample late (1).
+
+``batch`` runs B independent copies at once (forces (B, actuators), states (B, DOFs)), with
+the same arithmetic row by row: the offline batch runner's sweeps.
 """
 from __future__ import annotations
 
@@ -39,7 +42,8 @@ class NumericalSubstructure:
     """Steps the NS of an RTHS. ``ground`` has one sample per step 0..n_steps."""
 
     def __init__(self, structure: Substructure, integrator: str, dt: float,
-                 ground: GroundInput, force_delay_steps: int = 0) -> None:
+                 ground: GroundInput, force_delay_steps: int = 0, batch: int | None = None,
+                 store_velocity: bool = True) -> None:
         if integrator not in INTEGRATORS:
             raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}')
         self.structure = structure
@@ -52,8 +56,14 @@ class NumericalSubstructure:
         if force_delay_steps < 0:
             raise ValueError(f'force_delay_steps must be >= 0, got {force_delay_steps}')
         self.force_delay_steps = force_delay_steps
+        self.batch = batch
+        self._shape = (structure.n_dofs,) if batch is None else (batch, structure.n_dofs)
+        self._force_shape = self._shape[:-1] + (len(structure.interface_dofs),)
+        #: displacement and velocity relative to the ground at every step taken, (steps, *shape)
+        self.displacement = np.zeros((self.n_steps + 1, *self._shape))
+        self.velocity = np.zeros((self.n_steps + 1, *self._shape)) if store_velocity else None
         self.step = 0
-        self.history: list[State] = []
+        self.state: State | None = None
         self._forces: deque[np.ndarray] = deque()
 
     @property
@@ -61,10 +71,16 @@ class NumericalSubstructure:
         return self.structure.name
 
     def _load(self, step: int, force: np.ndarray) -> np.ndarray:
-        return self._p * self.ground.acceleration[step] - self._T.T @ force
+        return self._p * self.ground.acceleration[step] - force @ self._T
+
+    def _record(self, step: int, state: State) -> None:
+        self.state = state
+        self.displacement[step] = state.x
+        if self.velocity is not None:
+            self.velocity[step] = state.v
 
     def _interface(self, step: int, state: State) -> InterfaceMotion:
-        x, v, a = self._T @ state.x, self._T @ state.v, self._T @ state.a
+        x, v, a = state.x @ self._T.T, state.v @ self._T.T, state.a @ self._T.T
         if self.structure.interface_motion == 'absolute':
             g = self.ground
             x, v, a = x + g.displacement[step], v + g.velocity[step], a + g.acceleration[step]
@@ -72,12 +88,12 @@ class NumericalSubstructure:
 
     def start(self) -> InterfaceMotion:
         """Rest at step 0 with no restoring force; returns the motion of step 0."""
-        n_act = len(self.structure.interface_dofs)
-        zeros = np.zeros(self.structure.n_dofs)
-        state = self.integrator.initialize(zeros, zeros, self._load(0, np.zeros(n_act)))
+        zeros = np.zeros(self._shape)
+        state = self.integrator.initialize(zeros, zeros,
+                                           self._load(0, np.zeros(self._force_shape)))
         self.step = 0
-        self.history = [state]
-        self._forces = deque([np.zeros(n_act)] * self.force_delay_steps)
+        self._record(0, state)
+        self._forces = deque([np.zeros(self._force_shape)] * self.force_delay_steps)
         return self._interface(0, state)
 
     @property
@@ -95,5 +111,5 @@ class NumericalSubstructure:
         n = self.step
         state = self.integrator.step(self._load(n, force), self._load(n + 1, force))
         self.step = n + 1
-        self.history.append(state)
+        self._record(n + 1, state)
         return self._interface(n + 1, state)
