@@ -68,6 +68,7 @@ class CommandLimiter:
         du = np.where(force, 0.0, du)
         self.last = self.last + du
         acted = np.stack([stroke, velocity, force], axis=-1)
-        for i, kind in enumerate(LIMIT_KINDS):
-            self.events.record(kind, step, acted[:, i])
+        if acted.any():
+            for i, kind in enumerate(LIMIT_KINDS):
+                self.events.record(kind, step, acted[:, i])
         return self.last.copy(), acted

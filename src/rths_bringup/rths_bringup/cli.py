@@ -5,6 +5,7 @@
     rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
     rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
     rths validate [SETTINGS.yaml] [--output DIR]
+    rths compare [SETTINGS.yaml] [--output DIR]
     rths configs
 
 CONFIG is a YAML file or a built-in configuration name (default: two_story_el_centro).
@@ -166,6 +167,18 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from rths_bringup.compare import ComparisonSettings, run_comparison
+
+    settings = ComparisonSettings.from_yaml(args.config)
+    out = Path(args.output) if args.output else _run_dir(None, 'compare')
+    results = run_comparison(settings, out)
+    from rths_bringup.compare import results_table
+    print(results_table(results['summary'], 'mean'), file=sys.stderr)
+    print(out / 'results.md')
+    return 0
+
+
 def cmd_configs(_: argparse.Namespace) -> int:
     for name in BUILTIN_CONFIGS:
         print(f'{name}: {builtin_config_path(name)}')
@@ -237,6 +250,11 @@ def main(argv: list[str] | None = None) -> None:
     val.add_argument('config', nargs='?', help='YAML with ValidationSettings keys (optional)')
     val.add_argument('--output', help='report folder (default runs/validate_<time>)')
     val.set_defaults(func=cmd_validate)
+    cmp_ = sub.add_parser('compare', help='every compensator on the two-story and benchmark '
+                          'partitions, the benchmark records and perturbed plants: J1-J9 table')
+    cmp_.add_argument('config', nargs='?', help='YAML with ComparisonSettings keys (optional)')
+    cmp_.add_argument('--output', help='report folder (default runs/compare_<time>)')
+    cmp_.set_defaults(func=cmd_compare)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)

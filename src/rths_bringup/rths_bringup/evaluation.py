@@ -4,15 +4,18 @@ the reference is the structure this particular test reproduces) and the ground m
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import yaml
-from rths_actuator_sim.factory import actuators_from_parameters
+from rths_actuator_sim.actuator import build_plant
+from rths_actuator_sim.factory import actuator_configs
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_numerical.factory import ground_acceleration
-from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_reference
+from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
 from rths_numerical.structure import builtin_structure
+from rths_numerical.substructure import GroundInput
 
 from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
 from rths_bringup.metrics import benchmark_criteria
@@ -20,10 +23,13 @@ from rths_bringup.metrics import benchmark_criteria
 
 @dataclass(frozen=True)
 class ReferenceResponse:
-    """The reference structure's displacement relative to the ground per DOF (m), steps 0..n."""
+    """The reference structure's displacement relative to the ground per DOF (m), steps 0..n,
+    and the peak of the motion it asks of each actuator (m; absolute if the rig imposes
+    absolute motion)."""
 
     dof_names: tuple[str, ...]
     displacement: np.ndarray
+    interface_peak: np.ndarray
 
     def floor(self, name: str) -> np.ndarray:
         return self.displacement[:, self.dof_names.index(name)]
@@ -40,24 +46,42 @@ def recorded_config(rec: Recording, source: str) -> RunConfig:
 
 def reference_response(cfg: RunConfig) -> ReferenceResponse:
     """Exact response of the whole structure of ``cfg`` to its ground motion."""
+    seed = cfg['plant.perturbation_seed']
+    return reference_responses(cfg, [seed])[0]
+
+
+def reference_responses(cfg: RunConfig,
+                        perturbation_seeds: Sequence[int | None]) -> list[ReferenceResponse]:
+    """The reference response of ``cfg`` with each plant (perturbation seed, None: nominal),
+    simulated together."""
     if cfg['trajectory.kind'] != 'none':
         raise ConfigError(f'{cfg.source}: an actuator test (trajectory.kind '
                           f'{cfg["trajectory.kind"]}) has no structure to compare with')
     params = node_parameters(cfg)
     ns = builtin_structure(cfg['numerical.structure'])
     names = list(cfg['actuators'])
-    bank = actuators_from_parameters(params['actuator'], names, cfg['dt'])
-    parts = []
-    for dof, plant in zip(ns.interface_dofs, bank.plants):
-        specimen = plant.specimen
-        if not specimen.structural:
-            raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural model '
-                              'for the reference structure')
-        parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names))
-    ref = assemble_reference(ns, parts)
-    ag = ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps)
-    x, _ = simulate_reference(ref, ag, cfg['dt'])
-    return ReferenceResponse(ref.dof_names, x)
+    refs = []
+    for seed in perturbation_seeds:
+        configs = actuator_configs({**params['actuator'], 'plant.perturbation_seed':
+                                    -1 if seed is None else seed}, len(names))
+        parts = []
+        for dof, config in zip(ns.interface_dofs, configs):
+            specimen = build_plant(config, cfg['dt']).specimen
+            if not specimen.structural:
+                raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural '
+                                  'model for the reference structure')
+            parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names))
+        refs.append(assemble_reference(ns, parts))
+    ground = GroundInput.from_acceleration(
+        ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps), cfg['dt'])
+    x, _ = simulate_references(refs, ground.acceleration, cfg['dt'])
+    out = []
+    for ref, disp in zip(refs, x):
+        interface = disp[:, list(ns.interface_dofs)]
+        if ns.interface_motion == 'absolute':
+            interface = interface + ground.displacement[:, None]
+        out.append(ReferenceResponse(ref.dof_names, disp, np.max(np.abs(interface), axis=0)))
+    return out
 
 
 def run_criteria(rec: Recording, reference: ReferenceResponse | None) -> dict[str, dict]:

@@ -49,11 +49,27 @@ def delay_by_correlation(desired: np.ndarray, measured: np.ndarray, dt: float,
                          max_lag: int = 50, min_lag: int = 0) -> float | None:
     """Seconds: the lag from ``min_lag`` to ``max_lag`` samples at which x_m correlates best
     with x_d (None if either is constant)."""
-    lags = range(min_lag, min(max_lag, len(desired) - 2) + 1)
+    desired, measured = np.asarray(desired, float), np.asarray(measured, float)
+    n = len(desired)
+    lags = np.arange(min_lag, min(max_lag, n - 2) + 1)
     if not np.std(desired) > 0 or not np.std(measured) > 0:
         return None
-    r = [np.corrcoef(desired[:len(desired) - lag], measured[lag:])[0, 1] for lag in lags]
-    return lags[int(np.nanargmax(r))] * dt
+    # Pearson r of x_d[0:n-L] with x_m[L:n] for every lag L, from running sums: one dot
+    # product per lag instead of a correlation matrix per lag (long sweeps call this a lot)
+    cd, cm = np.concatenate([[0.0], np.cumsum(desired)]), np.concatenate([[0.0], np.cumsum(measured)])
+    cd2 = np.concatenate([[0.0], np.cumsum(desired ** 2)])
+    cm2 = np.concatenate([[0.0], np.cumsum(measured ** 2)])
+    count = n - lags
+    sd, sm = cd[count], cm[n] - cm[lags]
+    sdd, smm = cd2[count], cm2[n] - cm2[lags]
+    sdm = np.array([np.dot(desired[:n - lag], measured[lag:]) for lag in lags])
+    cov = sdm - sd * sm / count
+    var = (sdd - sd ** 2 / count) * (smm - sm ** 2 / count)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        r = cov / np.sqrt(var)
+    if not np.any(np.isfinite(r)):
+        return None
+    return int(lags[int(np.nanargmax(r))]) * dt
 
 
 def tracking_metrics(desired: np.ndarray, measured: np.ndarray,

@@ -75,13 +75,46 @@ class ValidationSettings:
 
 def _test_config(s: ValidationSettings, name: str, duration: float, kind: str, f_max: float,
                  size: float, algorithm: str, params: Path | None, seed: int) -> RunConfig:
-    values = {'name': name, 'dt': s.dt, 'duration': duration, 'plant': dict(s.plant),
+    return actuator_test_config(s.dt, s.plant, {}, name, duration, kind, f_max, size,
+                                algorithm, params, seed)
+
+
+def actuator_test_config(dt: float, plant: dict, limits: dict, name: str, duration: float,
+                         kind: str, f_max: float, size: float, algorithm: str,
+                         params: Path | None, seed: int) -> RunConfig:
+    """An actuator test (no structure) of the rig ``plant`` / ``limits``: BLWN 0-f_max Hz at
+    RMS ``size`` m, or a chirp 0.5-f_max Hz of amplitude ``size`` m."""
+    values = {'name': name, 'dt': dt, 'duration': duration, 'plant': dict(plant),
+              'limits': dict(limits),
               'trajectory': {'kind': kind, 'f_min': 0.0 if kind == 'blwn' else 0.5,
                              'f_max': f_max, 'rms': size, 'amplitude': size, 'seed': seed,
                              'ramp': 1.0},
               'compensator': {'algorithm': algorithm,
                               'parameters': str(params) if params else None}}
     return validate(values, f'validate/{name}')
+
+
+def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification_duration: float,
+                 error_model_duration: float, ident: IdentificationSettings,
+                 err: ErrorModelSettings, log=None) -> tuple[Path, Path, list, list]:
+    """Steps 1-2 on one rig: the W50 identification test and the W40 first-stage test, each
+    recorded in ``out/tests``; returns the feedforward and the two-stage parameter files (the
+    latter holds every algorithm's parameters), the identified plants and error models."""
+    tests = out / 'tests'
+    (log or _log)('identification test (W50, uncompensated)')
+    _, bag = _record(actuator_test_config(dt, plant, limits, 'identification_w50',
+                                          identification_duration, 'blwn', 50.0, 3.0e-4, 'none',
+                                          None, 3), tests)
+    ff_file = out / 'feedforward.yaml'
+    plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
+    (log or _log)('error-model test (W40 with the first stage)')
+    _, bag = _record(actuator_test_config(dt, plant, limits, 'error_model_w40',
+                                          error_model_duration, 'blwn', 40.0, 1.2e-4,
+                                          'feedforward', ff_file, 5), tests)
+    ts_file = out / 'two_stage.yaml'
+    errors = identify_error_bag(bag, ff_file, ts_file, err, progress=False)
+    (out / 'two_stage_error_model.png').replace(out / 'error_model.png')
+    return ff_file, ts_file, plants, errors
 
 
 def _closed_loop_config(s: ValidationSettings, algorithm: str, params: Path) -> RunConfig:
@@ -108,19 +141,10 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
     tests = out / 'tests'
     ident = IdentificationSettings(**settings.identification)
     err = ErrorModelSettings(**settings.error_model)
-
-    _log('1/4 identification test (W50, uncompensated)')
-    _, bag = _record(_test_config(settings, 'identification_w50', settings.identification_duration,
-                                  'blwn', 50.0, 3.0e-4, 'none', None, 3), tests)
-    ff_file = out / 'feedforward.yaml'
-    plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
-
-    _log('2/4 error-model test (W40 with the first stage)')
-    _, bag = _record(_test_config(settings, 'error_model_w40', settings.error_model_duration,
-                                  'blwn', 40.0, 1.2e-4, 'feedforward', ff_file, 5), tests)
-    ts_file = out / 'two_stage.yaml'
-    errors = identify_error_bag(bag, ff_file, ts_file, err, progress=False)
-    (out / 'two_stage_error_model.png').replace(out / 'error_model.png')
+    ff_file, ts_file, plants, errors = identify_rig(
+        settings.dt, settings.plant, {}, out, settings.identification_duration,
+        settings.error_model_duration, ident, err,
+        log=lambda message: _log(f'1-2/4 {message}'))
 
     files = {'feedforward': ff_file, 'two_stage': ts_file}
     cases: dict[str, dict] = {}

@@ -108,8 +108,8 @@ class AdaptiveTimeSeriesCompensator(Compensator):
         return self._command.copy()
 
     def observe(self, measured: Measurement) -> None:
-        self._uf = np.roll(self._uf, 1, axis=0)
-        self._xf = np.roll(self._xf, 1, axis=0)
+        self._uf[1:] = self._uf[:-1]  # newest first
+        self._xf[1:] = self._xf[:-1]
         self._uf[0] = self._filter_u.step(self._command)
         self._xf[0] = self._filter_x.step(np.asarray(measured.position, dtype=float))
         x_next, x, x_prev = self._xf

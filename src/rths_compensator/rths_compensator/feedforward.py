@@ -76,8 +76,8 @@ class ModelFeedforward(Compensator):
 
     def _derivatives(self, desired: InterfaceMotion) -> list[np.ndarray]:
         acc = np.asarray(desired.acceleration, dtype=float)
-        self._acc = np.roll(self._acc, 1, axis=0)
-        self._acc[0] = acc  # newest first
+        self._acc[1:] = self._acc[:-1]  # newest first
+        self._acc[0] = acc
         derivs = [np.asarray(desired.position, float), np.asarray(desired.velocity, float), acc]
         derivs += [w @ self._acc[:len(w)] for w in self._weights]
         return derivs

@@ -66,6 +66,6 @@ class PolynomialExtrapolation(Compensator):
         self._history = np.zeros((max(self.spacing) * self.order + 1, len(self.delays)))
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
-        self._history = np.roll(self._history, 1, axis=0)
-        self._history[0] = desired.position  # newest first
+        self._history[1:] = self._history[:-1]  # newest first
+        self._history[0] = desired.position
         return (self.coefficients * self._history[self._rows, self._columns]).sum(axis=0)

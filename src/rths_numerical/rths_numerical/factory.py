@@ -52,11 +52,13 @@ def ground_acceleration(params: Mapping[str, object], dt: float, n_steps: int) -
                             amplitude=float(g['amplitude']), seed=int(g['seed']))
     if gm is None:
         return np.zeros(n_steps + 1)
-    ag = gm.sample(dt, n_steps + 1)
-    if float(g['highpass']) > 0:
-        sos = scipy.signal.butter(2, float(g['highpass']), 'highpass', fs=1.0 / dt, output='sos')
-        ag = scipy.signal.sosfiltfilt(sos, ag)
-    return ag
+    if float(g['highpass']) <= 0:
+        return gm.sample(dt, n_steps + 1)
+    # filter the whole record, then cut it: a run shorter than the record must not see the
+    # filter's end effects (a drift of the ground displacement) at its last steps
+    whole = gm.sample(dt, max(n_steps + 1, int(np.ceil(gm.time[-1] / dt)) + 1))
+    sos = scipy.signal.butter(2, float(g['highpass']), 'highpass', fs=1.0 / dt, output='sos')
+    return scipy.signal.sosfiltfilt(sos, whole)[:n_steps + 1]
 
 
 def trajectory_from_parameters(p: Mapping[str, object], dt: float,
@@ -80,15 +82,18 @@ def trajectory_from_parameters(p: Mapping[str, object], dt: float,
     return TrajectorySource(name, motion, len(p.get('actuator_names') or ['actuator_1']))
 
 
-def substructure_from_parameters(params: Mapping[str, object],
-                                 dt: float) -> NumericalSubstructure | TrajectorySource:
+def substructure_from_parameters(params: Mapping[str, object], dt: float,
+                                 batch: int | None = None,
+                                 store_velocity: bool = True) -> NumericalSubstructure | TrajectorySource:
     """The numerical substructure, or the prescribed trajectory if ``trajectory.kind`` is
-    not none (an actuator test)."""
+    not none (an actuator test). ``batch``: B copies stepped together (no trajectories)."""
     p = {**DEFAULTS, **params}
     duration = float(p['duration'])
     if not duration > 0:
         raise ValueError(f'duration must be positive, got {duration}')
     if p['trajectory.kind'] != 'none':
+        if batch is not None:
+            raise ValueError('batch runs need a structure, not an actuator test trajectory')
         return trajectory_from_parameters(p, dt, int(round(duration / dt)))
     if p['integrator'] not in INTEGRATORS:
         raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {p["integrator"]!r}')
@@ -96,4 +101,4 @@ def substructure_from_parameters(params: Mapping[str, object],
     structure = builtin_structure(str(p['structure']))
     ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
     return NumericalSubstructure(structure, str(p['integrator']), dt, ground,
-                                 int(p['force_delay_steps']))
+                                 int(p['force_delay_steps']), batch, store_velocity)

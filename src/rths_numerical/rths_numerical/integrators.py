@@ -33,12 +33,15 @@ class _Integrator:
         if not dt > 0:
             raise ValueError(f'dt must be positive, got {dt}')
         self.dt = float(dt)
-        self._m_factor = scipy.linalg.cho_factor(self.M)
+        # M^-1 explicitly: one matrix product per step, for one run or a batch of them
+        # (M is symmetric positive definite and small; the NS's inverse is well conditioned)
+        self._m_inverse = scipy.linalg.cho_solve(scipy.linalg.cho_factor(self.M),
+                                                 np.eye(self.M.shape[0]))
         n = self.M.shape[0]
         self.state = State(np.zeros(n), np.zeros(n), np.zeros(n))
 
     def _acceleration(self, load: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return scipy.linalg.cho_solve(self._m_factor, (load - v @ self.C.T - x @ self.K.T).T).T
+        return (load - v @ self.C.T - x @ self.K.T) @ self._m_inverse.T
 
     def initialize(self, x0: np.ndarray, v0: np.ndarray, load0: np.ndarray) -> State:
         """Set the initial state; a0 follows from the equation of motion."""

@@ -68,17 +68,29 @@ def simulate_reference(ref: ReferenceStructure, ag: np.ndarray,
                        dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (m) and velocity (m/s) relative to the ground at every sample of ``ag``
     (m/s^2), from rest; arrays (n_samples, n_dofs)."""
-    n = ref.M.shape[0]
-    Minv = np.linalg.inv(ref.M)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ ref.K, -Minv @ ref.C]])
-    B = np.concatenate([np.zeros(n), -ref.iota])[:, None]
-    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, np.eye(2 * n), np.zeros((2 * n, 1))),
-                                                   dt, method='foh')
+    x, v = simulate_references([ref], ag, dt)
+    return x[0], v[0]
+
+
+def simulate_references(refs: Sequence[ReferenceStructure], ag: np.ndarray,
+                        dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simulate_reference` of several structures of equal size under one ground
+    motion, stepped together; arrays (structures, n_samples, n_dofs)."""
+    n = refs[0].M.shape[0]
+    systems = []
+    for ref in refs:
+        Minv = np.linalg.inv(ref.M)
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ ref.K, -Minv @ ref.C]])
+        B = np.concatenate([np.zeros(n), -ref.iota])[:, None]
+        systems.append(scipy.signal.cont2discrete((A, B, np.eye(2 * n), np.zeros((2 * n, 1))),
+                                                  dt, method='foh'))
+    Ad, Bd, Cd, Dd = (np.array([s[i] for s in systems]) for i in range(4))
+    Bd, Dd = Bd[..., 0], Dd[..., 0]
     ag = np.asarray(ag, dtype=float)
     # the FOH state xi relates to z by z = Cd xi + Dd a_g; from rest, z_0 = 0
-    xi = -np.linalg.lstsq(Cd, Dd[:, 0] * ag[0], rcond=None)[0]
-    out = np.empty((len(ag), 2 * n))
+    xi = -np.array([np.linalg.lstsq(c, d * ag[0], rcond=None)[0] for c, d in zip(Cd, Dd)])
+    out = np.empty((len(refs), len(ag), 2 * n))
     for k, a in enumerate(ag):
-        out[k] = Cd @ xi + Dd[:, 0] * a
-        xi = Ad @ xi + Bd[:, 0] * a
-    return out[:, :n], out[:, n:]
+        out[:, k] = np.einsum('bij,bj->bi', Cd, xi) + Dd * a
+        xi = np.einsum('bij,bj->bi', Ad, xi) + Bd * a
+    return out[..., :n], out[..., n:]

@@ -1,0 +1,280 @@
+"""``rths compare``: every compensator on the same rigs, records and criteria, on the nominal
+plant and on seeded perturbed plants (the RTHS benchmark's robustness study).
+
+Per rig (the two-story frame's, the benchmark's) the compensators' parameters are
+identified once, from recordings on the nominal plant, as ``rths validate`` does (W50 test
+-> G_m, delay, ATS start; W40 first-stage test -> G_e): designed on the nominal plant,
+then run unchanged on every perturbed one. Each (partition case, record) is one offline
+batch (:mod:`rths_bringup.batch`) of every compensator on every plant; batches run in
+parallel processes. Output: ``results.json`` (every run), ``results.md`` (the table:
+compensator x record x J1-J9, nominal, mean and worst over the perturbed plants), and one
+PNG per partition case.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
+from rths_compensator.parameters import read_parameter_file
+from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
+
+from rths_bringup.batch import run_batch
+from rths_bringup.config import RunConfig, builtin_config_path, validate
+from rths_bringup.metrics import CRITERIA
+from rths_bringup.validate import identify_rig
+
+#: partition case -> (base built-in configuration, structure, record scale relative to the
+#: benchmark's 0.4: the two-story rig's 25 mm stroke takes El Centro at 0.2)
+CASES = {
+    'two_story': ('two_story_el_centro', 'two_story_frame', 0.5),
+    **{f'benchmark_case_{i}': ('benchmark_el_centro', f'benchmark_case_{i}', 1.0)
+       for i in (1, 2, 3, 4)},
+}
+ALGORITHMS = ('none', 'feedforward', 'two_stage', 'polynomial', 'inverse', 'ats')
+
+
+@dataclass
+class ComparisonSettings:
+    """What ``rths compare`` sweeps. ``records``: built-in names, ``generated`` (band-limited
+    noise from ``generated``), or paths to AT2 / two-column files (each at ``scale``)."""
+
+    cases: tuple[str, ...] = tuple(CASES)
+    records: tuple[str, ...] = ('el_centro', 'kobe', 'morgan_hill', 'generated')
+    algorithms: tuple[str, ...] = ALGORITHMS
+    perturbed_plants: int = 20
+    first_seed: int = 1
+    scale: float = 0.4                       # the benchmark's record scaling
+    duration: float | None = None            # s; None: each record's own length
+    generated: dict = field(default_factory=lambda: {
+        'duration': 40.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7})
+    processes: int = 2
+    identification_duration: float = 20.0
+    error_model_duration: float = 20.0
+    identification: dict = field(default_factory=dict)   # IdentificationSettings fields
+    error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
+    #: rig name ('two_story', 'benchmark') -> a parameter file to use instead of identifying
+    parameters: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.cases, self.records = tuple(self.cases), tuple(self.records)
+        self.algorithms = tuple(self.algorithms)
+        for label, given, known in (('cases', self.cases, CASES),
+                                    ('algorithms', self.algorithms, ALGORITHMS)):
+            bad = [g for g in given if g not in known]
+            if bad or not given:
+                raise ValueError(f'compare: {label} must be a non-empty list of {list(known)}, '
+                                 f'got {list(given)}')
+        for record in self.records:
+            if record not in BUILTIN_RECORDS and record != 'generated' and \
+                    not Path(record).is_file():
+                raise ValueError(f'compare: record {record!r} is neither built-in '
+                                 f'({", ".join(BUILTIN_RECORDS)}), generated, nor a file')
+        if self.perturbed_plants < 0:
+            raise ValueError(f'compare: perturbed_plants must be >= 0, got '
+                             f'{self.perturbed_plants}')
+        if self.processes < 1:
+            raise ValueError(f'compare: processes must be >= 1, got {self.processes}')
+
+    @classmethod
+    def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
+        if path is None:
+            return cls()
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        unknown = set(values) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
+                             f'{sorted(cls.__dataclass_fields__)}')
+        return cls(**values)
+
+    @property
+    def seeds(self) -> list[int | None]:
+        return [None] + list(range(self.first_seed, self.first_seed + self.perturbed_plants))
+
+
+def rig_of(case: str) -> str:
+    return 'two_story' if case == 'two_story' else 'benchmark'
+
+
+def _log(message: str) -> None:
+    print(f'[compare] {message}', file=sys.stderr, flush=True)
+
+
+def case_config(settings: ComparisonSettings, case: str, record: str,
+                parameters: Path) -> RunConfig:
+    """The run configuration of one (partition case, record)."""
+    base, structure, relative_scale = CASES[case]
+    values = yaml.safe_load(builtin_config_path(base).read_text())
+    ground = dict(values.get('ground_motion') or {})
+    scale = settings.scale * relative_scale
+    if record == 'generated':
+        g = settings.generated
+        ground.update({'source': 'blwn', 'scale': scale, 'f_min': float(g['f_min']),
+                       'f_max': float(g['f_max']), 'rms': float(g['rms']), 'seed': int(g['seed'])})
+        duration = float(g['duration'])
+    else:
+        ground.update({'source': record, 'scale': scale})
+        duration = load_ground_motion(record).duration
+    values.update({'name': f'{case}_{Path(record).stem}', 'duration': settings.duration or duration,
+                   'ground_motion': ground,
+                   'compensator': {'algorithm': 'none', 'parameters': str(parameters)}})
+    values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
+    return validate(values, f'compare/{case}/{record}')
+
+
+def _identify(settings: ComparisonSettings, out: Path) -> dict[str, Path]:
+    files = {}
+    for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
+        if rig in settings.parameters:
+            files[rig] = Path(settings.parameters[rig])
+            continue
+        case = next(c for c in settings.cases if rig_of(c) == rig)
+        values = yaml.safe_load(builtin_config_path(CASES[case][0]).read_text())
+        plant = {k: v for k, v in values['plant'].items() if k != 'perturbation_seed'}
+        _log(f'identifying the {rig} rig on its nominal plant')
+        _, files[rig], _, _ = identify_rig(
+            float(values['dt']), plant, values.get('limits', {}), out / 'identification' / rig,
+            settings.identification_duration, settings.error_model_duration,
+            IdentificationSettings(**settings.identification),
+            ErrorModelSettings(**settings.error_model), log=lambda m: _log(f'  {rig}: {m}'))
+    return files
+
+
+def _run_job(job: tuple) -> list[dict]:
+    settings, case, record, parameters = job
+    cfg = case_config(settings, case, record, parameters)
+    params = read_parameter_file(parameters)
+    compensators = {alg: {**params, 'algorithm': alg} for alg in settings.algorithms}
+    t0 = time.monotonic()
+    results = run_batch(cfg, compensators, settings.seeds, label=f'{case}/{Path(record).stem}')
+    wall = time.monotonic() - t0
+    return [{'case': case, 'record': Path(record).stem, 'algorithm': r.algorithm,
+             'perturbation_seed': r.perturbation_seed, 'criteria': r.criteria['actuator_1'],
+             'limits': r.limits, 'unstable_step': r.unstable_step,
+             'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
+             'unstable_reason': r.unstable_reason, 'batch_wall_time_s': wall,
+             'steps': cfg.n_steps} for r in results]
+
+
+def summarize(runs: list[dict]) -> list[dict]:
+    """Per (case, record, algorithm): nominal, mean and worst over the perturbed plants of
+    J1-J9 (unstable runs excluded from mean and worst, and counted)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r['case'], r['record'], r['algorithm']), []).append(r)
+    rows = []
+    for (case, record, algorithm), group in groups.items():
+        nominal = next((r for r in group if r['perturbation_seed'] is None), None)
+        perturbed = [r for r in group if r['perturbation_seed'] is not None]
+        stable = [r for r in perturbed if r['unstable_step'] is None]
+        row = {'case': case, 'record': record, 'algorithm': algorithm,
+               'nominal': nominal['criteria'] if nominal else None,
+               'nominal_unstable': nominal is not None and nominal['unstable_step'] is not None,
+               'perturbed': len(perturbed), 'unstable': len(perturbed) - len(stable),
+               'first_unstable_time_s': min((r['unstable_time_s'] for r in group
+                                             if r['unstable_time_s'] is not None), default=None),
+               'limited_runs': sum(1 for r in group if any(v for v in r['limits'].values())),
+               'mean': {}, 'worst': {}}
+        for key in CRITERIA:
+            values = [r['criteria'][key] for r in stable if r['criteria'][key] is not None]
+            row['mean'][key] = float(np.mean(values)) if values else None
+            row['worst'][key] = float(np.max(values)) if values else None
+        rows.append(row)
+    return rows
+
+
+def _cell(value: float | None, key: str) -> str:
+    if value is None:
+        return 'n/a'
+    return f'{1e3 * value:.2f}' if key == 'J1' else f'{value:.2f}'
+
+
+def results_table(rows: list[dict], statistic: str = 'mean') -> str:
+    """Markdown: one line per (case, record, algorithm); J1 in ms, J2-J9 in %."""
+    head = '| case | record | compensator | ' + ' | '.join(CRITERIA) + ' | unstable |'
+    lines = [head, '|' + ' --- |' * (len(CRITERIA) + 4)]
+    for r in rows:
+        values = r[statistic] if statistic != 'nominal' else (r['nominal'] or {})
+        unstable = ('nominal' if r['nominal_unstable'] else '') if statistic == 'nominal' \
+            else (f'{r["unstable"]}/{r["perturbed"]}' if r['unstable'] else '')
+        lines.append(f'| {r["case"]} | {r["record"]} | {r["algorithm"]} | ' +
+                     ' | '.join(_cell(values.get(k), k) for k in CRITERIA) + f' | {unstable} |')
+    return '\n'.join(lines)
+
+
+def _figures(rows: list[dict], out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    for case in dict.fromkeys(r['case'] for r in rows):
+        mine = [r for r in rows if r['case'] == case]
+        records = list(dict.fromkeys(r['record'] for r in mine))
+        algorithms = list(dict.fromkeys(r['algorithm'] for r in mine))
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+        width = 0.8 / len(algorithms)
+        for ax, key, title in ((axes[0], 'J2', 'J2: tracking error, std-based (%)'),
+                               (axes[1], 'J4', 'J4: floor 1 against the reference (%)')):
+            for i, alg in enumerate(algorithms):
+                mean, worst = [], []
+                for rec in records:
+                    r = next(x for x in mine if x['record'] == rec and x['algorithm'] == alg)
+                    mean.append(r['mean'][key] if r['mean'][key] is not None else
+                                (r['nominal'] or {}).get(key) or np.nan)
+                    worst.append(r['worst'][key] if r['worst'][key] is not None else np.nan)
+                x = np.arange(len(records)) + (i - (len(algorithms) - 1) / 2) * width
+                ax.bar(x, mean, width, label=alg, color=f'C{i}')
+                ax.errorbar(x, mean, yerr=[np.zeros(len(x)), np.subtract(worst, mean)],
+                            fmt='none', ecolor='k', elinewidth=0.8, capsize=2)
+            ax.set_xticks(np.arange(len(records)), records)
+            ax.set_yscale('log')
+            ax.set_title(title)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f'{case}: mean over the perturbed plants (bars), worst (whiskers)')
+        fig.tight_layout()
+        fig.savefig(out / f'{case}.png', dpi=110)
+        plt.close(fig)
+
+
+def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
+    """The whole sweep into ``out``; returns what results.json holds."""
+    t0 = time.monotonic()
+    out.mkdir(parents=True, exist_ok=True)
+    files = _identify(settings, out)
+    t_ident = time.monotonic() - t0
+    jobs = [(settings, case, record, files[rig_of(case)])
+            for case in settings.cases for record in settings.records]
+    _log(f'{len(jobs)} batches of {len(settings.algorithms)} compensators x '
+         f'{len(settings.seeds)} plants, {settings.processes} process(es)')
+    runs: list[dict] = []
+    if settings.processes == 1:
+        for i, job in enumerate(jobs):
+            runs += _run_job(job)
+            _log(f'batch {i + 1}/{len(jobs)} done')
+    else:
+        with ProcessPoolExecutor(settings.processes) as pool:
+            for i, batch in enumerate(pool.map(_run_job, jobs)):
+                runs += batch
+                _log(f'batch {i + 1}/{len(jobs)} done ({batch[0]["case"]}, {batch[0]["record"]})')
+    rows = summarize(runs)
+    results = {'settings': asdict(settings), 'parameters': {k: str(v) for k, v in files.items()},
+               'identification_wall_time_s': t_ident,
+               'wall_time_s': time.monotonic() - t0, 'summary': rows, 'runs': runs}
+    (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
+    text = (f'# rths compare\n\n{len(settings.seeds) - 1} perturbed plants (seeds '
+            f'{settings.first_seed}..), records at {settings.scale} x their benchmark scaling '
+            f'(two-story: x0.5 more). J1 in ms, J2-J9 in %.\n\n'
+            f'## Nominal plant\n\n{results_table(rows, "nominal")}\n\n'
+            f'## Perturbed plants: mean\n\n{results_table(rows, "mean")}\n\n'
+            f'## Perturbed plants: worst\n\n{results_table(rows, "worst")}\n')
+    (out / 'results.md').write_text(text)
+    _figures(rows, out)
+    _log(f'done in {results["wall_time_s"]:.0f} s ({t_ident:.0f} s identification): '
+         f'{out / "results.md"}')
+    return results
