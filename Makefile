@@ -2,10 +2,11 @@
 # make demo  : set up if needed, run the default virtual RTHS, print where its report is
 # make test  : set up if needed, run the whole test suite
 # make bench : lock-step loop rate against a bare rclpy ring
+# make bench-sweep : wall time of the RTHS benchmark's robustness sweep
 SHELL := /bin/bash
 SOURCES := $(shell find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.txt' -o -name '*.json' \)) requirements.txt colcon.meta
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench bench-sweep clean
 setup: install/.built
 
 install/.built: $(SOURCES) scripts/setup.sh
@@ -20,6 +21,9 @@ test: setup
 
 bench: setup
 	source env.sh && python benchmarks/loop_rate.py
+
+bench-sweep: setup
+	source env.sh && python benchmarks/compare_sweep.py
 
 clean:
 	rm -rf build install log runs

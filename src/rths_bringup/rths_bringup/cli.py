@@ -173,8 +173,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     settings = ComparisonSettings.from_yaml(args.config)
     out = Path(args.output) if args.output else _run_dir(None, 'compare')
     results = run_comparison(settings, out)
-    from rths_bringup.compare import results_table
-    print(results_table(results['summary'], 'mean'), file=sys.stderr)
+    from rths_bringup.compare import overview_table
+    print(overview_table(results['summary'], 'J2'), file=sys.stderr)
     print(out / 'results.md')
     return 0
 

@@ -196,16 +196,58 @@ def _cell(value: float | None, key: str) -> str:
 
 
 def results_table(rows: list[dict], statistic: str = 'mean') -> str:
-    """Markdown: one line per (case, record, algorithm); J1 in ms, J2-J9 in %."""
-    head = '| case | record | compensator | ' + ' | '.join(CRITERIA) + ' | unstable |'
-    lines = [head, '|' + ' --- |' * (len(CRITERIA) + 4)]
+    """Markdown: one line per (case, record, algorithm); J1 in ms, J2-J9 in %. 'unstable':
+    runs stopped as unstable (excluded from mean and worst); 'limited': runs in which the
+    safety limits clipped commands (the rig could not do what the test asked)."""
+    head = '| case | record | compensator | ' + ' | '.join(CRITERIA) + ' | unstable | limited |'
+    lines = [head, '|' + ' --- |' * (len(CRITERIA) + 5)]
     for r in rows:
         values = r[statistic] if statistic != 'nominal' else (r['nominal'] or {})
-        unstable = ('nominal' if r['nominal_unstable'] else '') if statistic == 'nominal' \
-            else (f'{r["unstable"]}/{r["perturbed"]}' if r['unstable'] else '')
+        if statistic == 'nominal':
+            unstable = 'yes' if r['nominal_unstable'] else ''
+            if r['nominal_unstable']:
+                values = {}
+        else:
+            unstable = f'{r["unstable"]}/{r["perturbed"]}' if r['unstable'] else ''
+        limited = f'{r["limited_runs"]}/{r["perturbed"] + 1}' if r['limited_runs'] else ''
         lines.append(f'| {r["case"]} | {r["record"]} | {r["algorithm"]} | ' +
-                     ' | '.join(_cell(values.get(k), k) for k in CRITERIA) + f' | {unstable} |')
+                     ' | '.join(_cell(values.get(k), k) for k in CRITERIA) +
+                     f' | {unstable} | {limited} |')
     return '\n'.join(lines)
+
+
+def overview_table(rows: list[dict], key: str = 'J2') -> str:
+    """Markdown: compensator x partition case, ``key`` averaged over the records and the
+    perturbed plants (stable runs); '(k unstable)' when some runs were."""
+    cases = list(dict.fromkeys(r['case'] for r in rows))
+    algorithms = list(dict.fromkeys(r['algorithm'] for r in rows))
+    lines = ['| compensator | ' + ' | '.join(cases) + ' |', '|' + ' --- |' * (len(cases) + 1)]
+    for alg in algorithms:
+        cells = []
+        for case in cases:
+            mine = [r for r in rows if r['case'] == case and r['algorithm'] == alg]
+            values = [r['mean'][key] for r in mine if r['mean'][key] is not None]
+            unstable = sum(r['unstable'] for r in mine)
+            cell = _cell(float(np.mean(values)), key) if values else 'n/a'
+            cells.append(cell + (f' ({unstable} unstable)' if unstable else ''))
+        lines.append(f'| {alg} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def report_text(results: dict) -> str:
+    """results.md: the overview, then nominal, mean and worst tables."""
+    s, rows = results['settings'], results['summary']
+    return (f'# rths compare\n\nNominal plant and {s["perturbed_plants"]} perturbed plants '
+            f'(seeds {s["first_seed"]}..); records x{s["scale"]} (the benchmark\'s scaling; the '
+            f'two-story rig x0.5 more). J1 in ms, J2-J9 in %. Wall time '
+            f'{results["wall_time_s"]:.0f} s.\n\n'
+            f'## Overview: J2 (tracking), mean over records and perturbed plants\n\n'
+            f'{overview_table(rows, "J2")}\n\n'
+            f'## Overview: J4 (floor 1 against the reference structure)\n\n'
+            f'{overview_table(rows, "J4")}\n\n'
+            f'## Nominal plant\n\n{results_table(rows, "nominal")}\n\n'
+            f'## Perturbed plants: mean\n\n{results_table(rows, "mean")}\n\n'
+            f'## Perturbed plants: worst\n\n{results_table(rows, "worst")}\n')
 
 
 def _figures(rows: list[dict], out: Path) -> None:
@@ -225,13 +267,21 @@ def _figures(rows: list[dict], out: Path) -> None:
                 mean, worst = [], []
                 for rec in records:
                     r = next(x for x in mine if x['record'] == rec and x['algorithm'] == alg)
-                    mean.append(r['mean'][key] if r['mean'][key] is not None else
-                                (r['nominal'] or {}).get(key) or np.nan)
-                    worst.append(r['worst'][key] if r['worst'][key] is not None else np.nan)
+                    if r['perturbed'] == 0:  # nominal plant only
+                        value = None if r['nominal_unstable'] else (r['nominal'] or {}).get(key)
+                        mean.append(np.nan if value is None else value)
+                        worst.append(mean[-1])
+                    else:
+                        mean.append(np.nan if r['mean'][key] is None else r['mean'][key])
+                        worst.append(np.nan if r['worst'][key] is None else r['worst'][key])
                 x = np.arange(len(records)) + (i - (len(algorithms) - 1) / 2) * width
                 ax.bar(x, mean, width, label=alg, color=f'C{i}')
                 ax.errorbar(x, mean, yerr=[np.zeros(len(x)), np.subtract(worst, mean)],
                             fmt='none', ecolor='k', elinewidth=0.8, capsize=2)
+                for xi, value in zip(x, mean):  # every run of it unstable: no bar, say so
+                    if np.isnan(value):
+                        ax.text(xi, 0.02, 'unstable', rotation=90, ha='center', va='bottom',
+                                fontsize=7, color=f'C{i}', transform=ax.get_xaxis_transform())
             ax.set_xticks(np.arange(len(records)), records)
             ax.set_yscale('log')
             ax.set_title(title)
@@ -267,13 +317,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
                'identification_wall_time_s': t_ident,
                'wall_time_s': time.monotonic() - t0, 'summary': rows, 'runs': runs}
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
-    text = (f'# rths compare\n\n{len(settings.seeds) - 1} perturbed plants (seeds '
-            f'{settings.first_seed}..), records at {settings.scale} x their benchmark scaling '
-            f'(two-story: x0.5 more). J1 in ms, J2-J9 in %.\n\n'
-            f'## Nominal plant\n\n{results_table(rows, "nominal")}\n\n'
-            f'## Perturbed plants: mean\n\n{results_table(rows, "mean")}\n\n'
-            f'## Perturbed plants: worst\n\n{results_table(rows, "worst")}\n')
-    (out / 'results.md').write_text(text)
+    (out / 'results.md').write_text(report_text(results))
     _figures(rows, out)
     _log(f'done in {results["wall_time_s"]:.0f} s ({t_ident:.0f} s identification): '
          f'{out / "results.md"}')

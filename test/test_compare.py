@@ -1,0 +1,111 @@
+"""Offline batch runs (= single runs = ROS lock-step runs) and a reduced `rths compare`."""
+import json
+
+import numpy as np
+import pytest
+from conftest import short_config
+from rths_bringup.batch import replicate_parameters, run_batch
+from rths_bringup.compare import ComparisonSettings, run_comparison
+from rths_bringup.config import validate
+from rths_bringup.graph import run_graph
+from rths_bringup.offline import run_offline
+from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
+from rths_msgs_py.bag import read_recording
+
+
+def nominal(name='feedforward_benchmark_nominal.yaml'):
+    return read_parameter_file(resolve_parameter_file(name))
+
+
+def single(cfg, algorithm, seed):
+    values = dict(cfg.values)
+    values['compensator'] = dict(values['compensator'], algorithm=algorithm)
+    values['plant'] = dict(values['plant'], perturbation_seed=seed)
+    return validate(values, 'single run')
+
+
+def assert_row_is_run(row, rec, tol=1e-9):
+    for mine, theirs in ((row.desired, rec.desired_position), (row.measured, rec.measured_position),
+                         (row.command, rec.command), (row.structure, rec.structure_position)):
+        assert np.max(np.abs(mine - theirs)) <= tol * np.max(np.abs(theirs))
+
+
+def test_replicated_parameters_cover_every_channel():
+    params = {'model.actuator_1.b0': 2.0, 'model.actuator_1.a': [1.0], 'extrapolation.order': 2}
+    out = replicate_parameters(params, ['actuator_1'], ['run0_0', 'run1_0'])
+    assert out == {'model.run0_0.b0': 2.0, 'model.run0_0.a': [1.0], 'model.run1_0.b0': 2.0,
+                   'model.run1_0.a': [1.0], 'extrapolation.order': 2}
+
+
+def test_batch_rows_equal_single_offline_runs():
+    cfg = short_config('benchmark_el_centro', duration=6.0)  # the record starts after 5 s
+    params = nominal()
+    comps = {alg: {**params, 'algorithm': alg} for alg in ('feedforward', 'inverse', 'ats')}
+    rows = run_batch(cfg, comps, [None, 4, 9], keep_signals=True, progress=False)
+    assert [(r.algorithm, r.perturbation_seed) for r in rows] == \
+        [(a, s) for a in comps for s in (None, 4, 9)]
+    for row in rows[1::2]:  # a sample of the grid, every algorithm
+        assert_row_is_run(row, run_offline(single(cfg, row.algorithm, row.perturbation_seed),
+                                           progress=False))
+    assert all(r.stable for r in rows)
+    assert rows[0].criteria['actuator_1']['J4'] is not None
+
+
+def test_batch_row_equals_a_ros_lockstep_run(tmp_path, domain_id):
+    cfg = short_config()  # two-story frame over DDS, perturbed plant 3
+    params = nominal('feedforward_two_story_nominal.yaml')
+    rows = run_batch(cfg, {'feedforward': {**params, 'algorithm': 'feedforward'}}, [None, 3],
+                     keep_signals=True, progress=False)
+    result = run_graph(single(cfg, 'feedforward', 3), tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0
+    assert_row_is_run(rows[1], read_recording(result.recording))
+
+
+def test_an_unstable_run_is_stopped_and_the_others_go_on():
+    # the two-story frame uncompensated: its loop diverges after ~5 s of band-limited noise
+    cfg = short_config(duration=8.0, ground_motion__source='blwn', ground_motion__scale=0.1,
+                       ground_motion__f_min=0.3)
+    params = nominal('feedforward_two_story_nominal.yaml')
+    rows = run_batch(cfg, {alg: {**params, 'algorithm': alg} for alg in ('none', 'ats')},
+                     [None], keep_signals=True, progress=False)
+    none, ats = rows
+    assert not none.stable and 0 < none.unstable_step < cfg.n_steps
+    assert 'tracking error' in none.unstable_reason
+    assert np.all(none.command[none.unstable_step + 1:] == 0.0)  # stopped, not diverging
+    assert ats.stable and np.isfinite(ats.criteria['actuator_1']['J2'])
+
+
+def test_reduced_comparison_writes_the_table(tmp_path):
+    settings = ComparisonSettings(
+        cases=('two_story', 'benchmark_case_1'), records=('el_centro', 'generated'),
+        perturbed_plants=2, duration=8.0,
+        generated={'duration': 8.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7},
+        identification_duration=12.0, error_model_duration=12.0,
+        identification={'segment': 2.0}, error_model={'segment': 2.0})
+    results = run_comparison(settings, tmp_path)
+    rows = results['summary']
+    assert len(rows) == 2 * 2 * len(settings.algorithms)
+    assert len(results['runs']) == len(rows) * 3  # nominal + 2 perturbed each
+    for name in ('results.md', 'results.json', 'two_story.png', 'benchmark_case_1.png'):
+        assert (tmp_path / name).stat().st_size > 500, name
+    table = (tmp_path / 'results.md').read_text()
+    for alg in settings.algorithms:
+        assert f'| {alg} |' in table
+    by = {(r['case'], r['record'], r['algorithm']): r for r in rows}
+    uncompensated = by[('two_story', 'generated', 'none')]
+    assert uncompensated['unstable'] == 2 and uncompensated['first_unstable_time_s'] > 0
+    for key, row in by.items():
+        if key[2] in ('feedforward', 'two_stage', 'ats'):
+            assert row['unstable'] == 0, key
+            assert row['mean']['J2'] is not None and row['worst']['J2'] >= row['mean']['J2']
+    assert by[('benchmark_case_1', 'el_centro', 'feedforward')]['mean']['J9'] is not None
+    assert by[('two_story', 'el_centro', 'feedforward')]['mean']['J6'] is None
+    saved = json.loads((tmp_path / 'results.json').read_text())
+    assert saved['summary'] == json.loads(json.dumps(rows, default=str))
+
+
+def test_bad_comparison_settings_are_named():
+    with pytest.raises(ValueError, match='cases'):
+        ComparisonSettings(cases=('three_story',))
+    with pytest.raises(ValueError, match="record 'nowhere.at2'"):
+        ComparisonSettings(records=('nowhere.at2',))
