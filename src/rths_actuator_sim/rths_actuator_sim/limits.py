@@ -67,7 +67,8 @@ class CommandLimiter:
         force = (np.abs(measured_force) >= lim.force) & (du * measured_force > 0)
         du = np.where(force, 0.0, du)
         self.last = self.last + du
-        acted = np.stack([stroke, velocity, force], axis=-1)
+        acted = np.empty((len(u), 3), dtype=bool)
+        acted[:, 0], acted[:, 1], acted[:, 2] = stroke, velocity, force
         if acted.any():
             for i, kind in enumerate(LIMIT_KINDS):
                 self.events.record(kind, step, acted[:, i])

@@ -69,6 +69,9 @@ def replicate_parameters(params: Mapping[str, object], names: Sequence[str],
 
 #: m added to the reference interface peak: an error beyond both marks a run unstable
 DIVERGENCE_MARGIN = 1.0e-3
+#: steps between divergence checks (each checks every step since the last one); a row is
+#: stopped at most this many steps after it diverged
+CHECK_EVERY = 16
 
 
 def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
@@ -124,16 +127,18 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
             xd[k], xm[k] = motion.position, meas
             if cmd is not None:
                 cmd[k] = u
-            error = np.abs(meas - motion.position)
-            bad = ~np.isfinite(error).all(axis=1) | ~np.isfinite(motion.position).all(axis=1)
-            far = (error > bound).any(axis=1)
-            new = (bad | far) & ~stopped
-            if new.any():
-                for row in np.flatnonzero(new):
-                    unstable_step[row] = k
-                    reasons[row] = 'non-finite response' if bad[row] else \
+            if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
+                window = slice(k + 1 - ((k % CHECK_EVERY) + 1), k + 1)
+                error = np.abs(xm[window] - xd[window])           # (steps, rows, actuators)
+                bad = ~np.isfinite(error).all(axis=2)
+                far = (error > bound).any(axis=2)
+                hit = (bad | far) & ~stopped
+                for row in np.flatnonzero(hit.any(axis=0)):
+                    first = int(np.argmax(hit[:, row]))
+                    unstable_step[row] = window.start + first
+                    reasons[row] = 'non-finite response' if bad[first, row] else \
                         'tracking error beyond the reference interface peak'
-                stopped |= new
+                    stopped[row] = True
             if progress and k % every == 0 and k:
                 rate = k / (time.monotonic() - t0)
                 print(f'  {label} step {k}/{n - 1} ({100 * k // (n - 1)} %), {rate:.0f} steps/s '

@@ -78,8 +78,7 @@ class AdaptiveTimeSeriesCompensator(Compensator):
         self.window_steps = max(8, int(round(first.window / dt)))
         m = len(self.settings)
         sos = scipy.signal.butter(2, first.cutoff, fs=1.0 / dt, output='sos')
-        self._filter_u = SosFilter(sos, (m,))
-        self._filter_x = SosFilter(sos, (m,))
+        self._filter = SosFilter(sos, (2, m))  # row 0: commands, row 1: measurements
         self._initial = np.array([s.initial for s in self.settings])
         self._lower = np.array([s.lower for s in self.settings])
         self._upper = np.array([s.upper for s in self.settings])
@@ -88,8 +87,8 @@ class AdaptiveTimeSeriesCompensator(Compensator):
 
     def reset(self) -> None:
         m, n = len(self.settings), self.window_steps
-        self._filter_u.reset()
-        self._filter_x.reset()
+        self._filter.reset()
+        self._pair = np.zeros((2, m))
         self.coefficients = self._initial.copy()  # (m, 3)
         self._command = np.zeros(m)
         self._uf = np.zeros((3, m))  # filtered commands, newest first
@@ -110,11 +109,13 @@ class AdaptiveTimeSeriesCompensator(Compensator):
     def observe(self, measured: Measurement) -> None:
         self._uf[1:] = self._uf[:-1]  # newest first
         self._xf[1:] = self._xf[:-1]
-        self._uf[0] = self._filter_u.step(self._command)
-        self._xf[0] = self._filter_x.step(np.asarray(measured.position, dtype=float))
+        self._pair[0], self._pair[1] = self._command, measured.position
+        self._uf[0], self._xf[0] = self._filter.step(self._pair)
         x_next, x, x_prev = self._xf
-        row = np.stack([x, (x_next - x_prev) / (2 * self.dt),
-                        (x_next - 2 * x + x_prev) / self.dt ** 2], axis=-1)  # (m, 3)
+        row = np.empty((len(x), 3))
+        row[:, 0] = x
+        row[:, 1] = (x_next - x_prev) / (2 * self.dt)
+        row[:, 2] = (x_next - 2 * x + x_prev) / self.dt ** 2
         target = self._uf[1]
         slot = self._count % self.window_steps
         old_row, old_target = self._rows[slot], self._targets[slot]

@@ -70,8 +70,9 @@ class NumericalSubstructure:
     def name(self) -> str:
         return self.structure.name
 
-    def _load(self, step: int, force: np.ndarray) -> np.ndarray:
-        return self._p * self.ground.acceleration[step] - force @ self._T
+    def _load(self, step: int, reaction: np.ndarray) -> np.ndarray:
+        """p_step with the measured restoring forces on the DOFs (``force @ T``) subtracted."""
+        return self._p * self.ground.acceleration[step] - reaction
 
     def _record(self, step: int, state: State) -> None:
         self.state = state
@@ -90,7 +91,7 @@ class NumericalSubstructure:
         """Rest at step 0 with no restoring force; returns the motion of step 0."""
         zeros = np.zeros(self._shape)
         state = self.integrator.initialize(zeros, zeros,
-                                           self._load(0, np.zeros(self._force_shape)))
+                                           self._load(0, np.zeros(self._shape)))
         self.step = 0
         self._record(0, state)
         self._forces = deque([np.zeros(self._force_shape)] * self.force_delay_steps)
@@ -109,7 +110,8 @@ class NumericalSubstructure:
             self._forces.append(np.asarray(force, dtype=float))
             force = self._forces.popleft()
         n = self.step
-        state = self.integrator.step(self._load(n, force), self._load(n + 1, force))
+        reaction = force @ self._T
+        state = self.integrator.step(self._load(n, reaction), self._load(n + 1, reaction))
         self.step = n + 1
         self._record(n + 1, state)
         return self._interface(n + 1, state)
