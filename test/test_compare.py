@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 from conftest import short_config
-from rths_bringup.batch import replicate_parameters, run_batch
+from rths_bringup.batch import CHECK_EVERY, replicate_parameters, run_batch
 from rths_bringup.compare import ComparisonSettings, run_comparison
 from rths_bringup.config import validate
 from rths_bringup.graph import run_graph
@@ -71,7 +71,9 @@ def test_an_unstable_run_is_stopped_and_the_others_go_on():
     none, ats = rows
     assert not none.stable and 0 < none.unstable_step < cfg.n_steps
     assert 'tracking error' in none.unstable_reason
-    assert np.all(none.command[none.unstable_step + 1:] == 0.0)  # stopped, not diverging
+    stopped = none.unstable_step + CHECK_EVERY  # stopped at the next check, not diverging
+    assert np.all(none.command[stopped:] == 0.0)
+    assert np.any(none.command[:none.unstable_step] != 0.0)
     assert ats.stable and np.isfinite(ats.criteria['actuator_1']['J2'])
 
 
