@@ -5,6 +5,7 @@ import scipy.signal
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig, build_plant
 from rths_actuator_sim.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
+from rths_actuator_sim.sensors import Converter
 from rths_actuator_sim.specimens import base_excited_story, spring_mass_damper
 
 P = ServoHydraulicParameters()
@@ -22,6 +23,12 @@ def block_response(f):
     return P.gain * gs * g0 / (1 + gs * g0)
 
 
+def exact_bank(dt, **config):
+    """One noise-free channel without quantization or limits that act: the plant alone."""
+    return ActuatorBank([ActuatorConfig(noise=False, converter=Converter(3.8, 1e-15),
+                                        limits=ActuatorLimits(1.0, 100.0, 1e9), **config)], dt)
+
+
 def test_state_space_equals_block_transfer_function():
     plant = ServoHydraulicPlant(P, spring_mass_damper(), 1 / 4096)
     num, den = plant.transfer_function()
@@ -36,14 +43,13 @@ def test_discrete_plant_follows_frequency_response(freq):
     """Sine through the discretized plant: steady-state gain and phase match G(j w), with the
     half-sample delay of the zero-order hold."""
     dt = 1 / 4096
-    plant = ServoHydraulicPlant(P, spring_mass_damper(), dt)
+    bank = exact_bank(dt)
     n = int(3.0 / dt)
     t = np.arange(n) * dt
     u = 1e-3 * np.sin(2 * np.pi * freq * t)
     x = np.empty(n)
     for k in range(n):
-        plant.step(u[k])
-        x[k] = plant.displacement  # x at t_{k+1}
+        x[k] = bank.step(k + 1, u[k:k + 1]).displacement[0]  # u[k] held, x at t_{k+1}
     tail = slice(n // 2, n)
     t1 = t[tail] + dt
     basis = np.stack([np.sin(2 * np.pi * freq * t1), np.cos(2 * np.pi * freq * t1)], 1)
@@ -70,13 +76,14 @@ def test_base_excited_story_is_seventh_order_and_stable():
 
 def test_valve_nonlinearity_reduces_to_linear_plant_for_small_forces():
     dt = 1 / 1024
-    lin = ServoHydraulicPlant(P, spring_mass_damper(), dt)
-    nonlin = ServoHydraulicPlant(P, spring_mass_damper(), dt, valve_supply_force=1e9)
+    lin, nonlin = exact_bank(dt), exact_bank(dt, valve_supply_force=1e9)
+    strong = exact_bank(dt, valve_supply_force=2e3)
     for k in range(500):
-        u = 1e-3 * np.sin(2 * np.pi * 5 * k * dt)
-        lin.step(u)
-        nonlin.step(u)
-    assert nonlin.displacement == pytest.approx(lin.displacement, rel=1e-4, abs=1e-9)
+        u = np.array([1e-3 * np.sin(2 * np.pi * 5 * k * dt)])
+        x_lin, x_nonlin = lin.step(k, u).displacement[0], nonlin.step(k, u).displacement[0]
+        x_strong = strong.step(k, u).displacement[0]
+    assert x_nonlin == pytest.approx(x_lin, rel=1e-4, abs=1e-9)
+    assert abs(x_strong - x_lin) > 1e-3 * abs(x_lin)  # a low supply force does bite
 
 
 def test_perturbed_plants_are_seeded_and_differ():

@@ -92,7 +92,7 @@ class ActuatorBank:
         self.Bd = np.array([p.Bd for p in self.plants])
         self.A = np.array([p.A for p in self.plants])
         self.B = np.array([p.B for p in self.plants])
-        self.force_row = np.array([p._force_row() for p in self.plants])
+        self.force_row = np.array([p.force_row() for p in self.plants])
         self.converter = first.converter
         self.supply = first.valve_supply_force
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))

@@ -49,8 +49,10 @@ class ServoHydraulicParameters:
 
 
 class ServoHydraulicPlant:
-    """Command u (m) -> rod displacement x (m) and measured specimen force (N), one loop step
-    at a time. ``step(u)`` holds u for ``dt`` and returns the state at the end."""
+    """The model of one channel, command u (m) -> rod displacement x (m) and measured
+    specimen force (N): continuous (A, B), its exact ZOH discretization at dt (Ad, Bd) and the
+    load cell's row. :class:`rths_actuator_sim.actuator.ActuatorBank` steps it (RK4
+    sub-steps when the valve law is on)."""
 
     def __init__(self, params: ServoHydraulicParameters, specimen: Specimen, dt: float,
                  valve_supply_force: float | None = None, substeps: int = 4) -> None:
@@ -68,7 +70,6 @@ class ServoHydraulicPlant:
         aug[:n, :n], aug[:n, n] = self.A, self.B
         phi = scipy.linalg.expm(aug * dt)
         self.Ad, self.Bd = phi[:n, :n], phi[:n, n]
-        self.state = np.zeros(n)
 
     # state layout
     Q, QD, F, X = 0, 1, 2, 3
@@ -92,7 +93,7 @@ class ServoHydraulicPlant:
         A[vel, 2] = Minv[:, 0]  # actuator force drives the rod DOF
         return A, B
 
-    def _force_row(self) -> np.ndarray:
+    def force_row(self) -> np.ndarray:
         """Measured force as a linear function of the state."""
         nd = self.specimen.n_dofs
         row = np.zeros(3 + 2 * nd)
@@ -102,49 +103,6 @@ class ServoHydraulicPlant:
             row[3:3 + nd] = self.specimen.force_stiffness
             row[3 + nd:] = self.specimen.force_damping
         return row
-
-    @property
-    def displacement(self) -> float:
-        return float(self.state[self.X])
-
-    @property
-    def velocity(self) -> float:
-        return float(self.state[3 + self.specimen.n_dofs])
-
-    @property
-    def actuator_force(self) -> float:
-        return float(self.state[self.F])
-
-    @property
-    def specimen_force(self) -> float:
-        """What the load cell reads (noise-free), N."""
-        return float(self._force_row() @ self.state)
-
-    def reset(self) -> None:
-        self.state = np.zeros_like(self.state)
-
-    def _derivative(self, z: np.ndarray, u: float) -> np.ndarray:
-        dz = self.A @ z + self.B * u
-        if self.valve_supply_force:
-            q, force = z[self.Q], z[self.F]
-            phi = np.sqrt(max(0.0, 1.0 - np.sign(q) * force / self.valve_supply_force))
-            dz[self.F] += (phi - 1.0) * q
-        return dz
-
-    def step(self, u: float) -> None:
-        """Hold command u (m) for one dt."""
-        if self.valve_supply_force is None:
-            self.state = self.Ad @ self.state + self.Bd * u
-            return
-        h = self.dt / self.substeps
-        z = self.state
-        for _ in range(self.substeps):
-            k1 = self._derivative(z, u)
-            k2 = self._derivative(z + 0.5 * h * k1, u)
-            k3 = self._derivative(z + 0.5 * h * k2, u)
-            k4 = self._derivative(z + h * k3, u)
-            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.state = z
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
         """(num, den) in s of the linear plant, command u -> displacement x."""

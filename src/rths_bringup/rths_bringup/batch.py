@@ -26,7 +26,7 @@ from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_numerical.factory import substructure_from_parameters
 
 from rths_bringup.config import RunConfig, node_parameters
-from rths_bringup.evaluation import ReferenceResponse, reference_responses
+from rths_bringup.evaluation import reference_responses
 from rths_bringup.metrics import benchmark_criteria
 
 

@@ -26,7 +26,7 @@ from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import run_batch
-from rths_bringup.config import RunConfig, builtin_config_path, validate
+from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
 from rths_bringup.metrics import CRITERIA
 from rths_bringup.validate import identify_rig
 
@@ -86,12 +86,7 @@ class ComparisonSettings:
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
         if path is None:
             return cls()
-        values = yaml.safe_load(Path(path).read_text()) or {}
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
-                             f'{sorted(cls.__dataclass_fields__)}')
-        return cls(**values)
+        return cls(**settings_values(cls, path))
 
     @property
     def seeds(self) -> list[int | None]:

@@ -244,3 +244,19 @@ def write_parameter_file(path: Path, node: str, flat: dict[str, object]) -> None
     """A ROS 2 parameter file for ``node`` (any namespace)."""
     path.write_text(yaml.safe_dump({f'/**/{node}': {'ros__parameters': nest(flat)}},
                                    sort_keys=False))
+
+
+def settings_values(cls: type, path: Path | str) -> dict:
+    """The keys of a settings YAML file (``rths validate``, ``rths compare``), checked against
+    the fields of the dataclass ``cls``; unknown keys are named."""
+    try:
+        values = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f'{path}: cannot read settings: {exc}') from None
+    if not isinstance(values, dict):
+        raise ConfigError(f'{path}: settings must be a mapping of keys, got {values!r}')
+    unknown = set(values) - set(cls.__dataclass_fields__)
+    if unknown:
+        raise ConfigError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
+                          f'{sorted(cls.__dataclass_fields__)}')
+    return values

@@ -24,10 +24,10 @@ import numpy as np
 import yaml
 from rths_compensator.frequency_response import estimate_frf
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
-    bode_plot, error_model_plot, identify_bag, identify_error_bag
+    identify_bag, identify_error_bag
 from rths_msgs_py.bag import Recording, write_recording
 
-from rths_bringup.config import RunConfig, builtin_config_path, validate
+from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
 from rths_bringup.metrics import tracking_metrics
 from rths_bringup.offline import run_offline
 
@@ -60,11 +60,7 @@ class ValidationSettings:
     def from_yaml(cls, path: Path | str | None) -> ValidationSettings:
         if path is None:
             return cls()
-        values = yaml.safe_load(Path(path).read_text()) or {}
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
-                             f'{sorted(cls.__dataclass_fields__)}')
+        values = settings_values(cls, path)
         if 'cases' in values:
             bad = set(values['cases']) - set(CASES)
             if bad:
