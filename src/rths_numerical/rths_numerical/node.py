@@ -106,7 +106,8 @@ class NumericalSubstructureNode(Node):
     def _publish(self, motion: InterfaceMotion) -> None:
         self.pub.publish(cv.desired_to_msg(motion, self.loop.names, self.loop.dt))
         n = motion.step
-        if self.structure_pub is not None:  # after desired: off the loop's critical path
+        # after desired, off the loop's critical path, and only when someone listens
+        if self.structure_pub is not None and self.structure_pub.get_subscription_count():
             state = self.ns.state
             self.structure_pub.publish(cv.structure_to_msg(
                 n, self.ns.structure.dof_names, state.x, state.v, self.loop.dt))
