@@ -96,8 +96,9 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
               f'{show(m["peak_error_m"], 1e3, ".3f")} mm, delay {show(m["delay_s"], 1e3)} ms',
               file=sys.stderr)
         j = metrics['criteria'][name]
-        print('[rths]   ' + '  '.join(f'{k} {show(v, 1e3)} ms' if k == 'J1' else
-                                      f'{k} {show(v)} %' for k, v in j.items()), file=sys.stderr)
+        print('[rths]   ' + '  '.join(f'{k} n/a' if v is None else f'{k} {show(v, 1e3)} ms'
+                                      if k == 'J1' else f'{k} {show(v)} %'
+                                      for k, v in j.items()), file=sys.stderr)
     return metrics
 
 
@@ -116,7 +117,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             print(f'[rths] {exc}; no reference structure', file=sys.stderr)
             cfg = None
     out = Path(args.output) if args.output else Path(args.recording).parent / 'report'
-    metrics = _evaluate(rec, cfg, out, Path(args.recording).name)
+    title = (cfg['description'] or cfg['name']) if cfg is not None else str(args.recording)
+    metrics = _evaluate(rec, cfg, out, title)
     print(json.dumps({'tracking': metrics['actuators'], 'criteria': metrics['criteria']},
                      indent=2))
     print(out)

@@ -3,6 +3,7 @@ floor-response plots (PNG), and metrics.json with the tracking metrics and J1-J9
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -81,7 +82,8 @@ def _floors_plot(rec: Recording, reference: ReferenceResponse, path: Path, title
         ax.plot(t, 1e3 * x, 'C1', lw=0.8, alpha=0.9, label='hybrid test')
         ax.set_ylabel(f'{name}\nrelative disp. (mm)')
         ax.legend(loc='upper right')
-    axes[0, 0].set_title(f'{title}: floor displacements against the reference structure')
+    axes[0, 0].set_title('\n'.join(textwrap.wrap(
+        f'{title}: floor displacements against the reference structure', 110)), fontsize=10)
     axes[-1, 0].set_xlabel('time (s)')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
