@@ -133,7 +133,7 @@ def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id)
     # the NS publishes every step; the other nodes sample the latest value on their own
     # timers, so they skip or repeat steps as the machine's timing dictates
     assert not np.isnan(rec.desired_position).any() and len(rec.steps) == cfg.n_steps + 1
-    assert rec.complete_rows().sum() > 0.1 * cfg.n_steps
+    assert rec.complete_rows().sum() > 0.1 * cfg.n_steps, result.logs['recorder'].read_text()
     end = [d for d in rec.diagnostics if d['values'].get('state') == 'finished']
     assert end and int(end[0]['values']['ticks']) >= cfg.n_steps
     assert 'deadline_misses' in end[0]['values']

@@ -103,7 +103,10 @@ def test_identify_the_recorders_bag_and_load_the_parameter_file(tmp_path, domain
     plants = identify_bag(result.recording, out, IdentificationSettings(segment=1.0, f_min=1.0),
                           progress=False)
     model = plants[0].model
-    assert model.b0 / model.a[0] == pytest.approx(1.0075, abs=0.02)
+    rec = read_recording(result.recording)
+    assert rec.complete_rows().all(), result.logs['recorder'].read_text()
+    assert model.b0 / model.a[0] == pytest.approx(1.0075, abs=0.02), \
+        result.logs['recorder'].read_text()
     params = read_parameter_file(out)
     assert params['algorithm'] == 'feedforward'
     ff = make_compensator('feedforward', params, ['actuator_1'], cfg['dt'])
