@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
+from rths_msgs_py.conversions import OK, diagnostic_array
 from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, read_parameters, \
     run_node
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
@@ -68,10 +69,16 @@ class RecorderNode(Node):
         self.ended_at: float | None = None
         self.last_message = time.monotonic()
         self._open_next_segment()
+        self._loop_subscriptions = []
         for topic, (name, _) in zip(RECORDED_TOPICS, self.topics):
             qos = diagnostics_qos() if topic is DIAGNOSTICS else control_loop_qos()
-            self.create_subscription(_message_class(topic.msgtype), name, self._callback(name),
-                                     qos, raw=True)
+            sub = self.create_subscription(_message_class(topic.msgtype), name,
+                                           self._callback(name), qos, raw=True)
+            if topic in LOOP_TOPICS:
+                self._loop_subscriptions.append(sub)
+        self.diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS.relative_name,
+                                          diagnostics_qos())
+        self._ready_timer = self.create_timer(0.1, self._announce_ready)
         self.create_timer(0.1, self._check_end)
         self.get_logger().info(f'recording {[n for n, _ in self.topics]} to {self.output} '
                                f'({self.storage})')
@@ -125,6 +132,19 @@ class RecorderNode(Node):
                 if t in LOOP_TOPICS or (t is STRUCTURE and self.per_topic[name])}
         return {name: self.last_step + 1 - self.per_topic[name] for name in loop
                 if self.per_topic[name] < self.last_step + 1}
+
+    def _announce_ready(self) -> None:
+        """Until the run starts, say on diagnostics whether this recorder is matched with a
+        publisher on every loop topic: the NS waits for it before step 0. (Graph discovery
+        seen from the NS does not mean the actuator's writer and this reader have matched;
+        Fast DDS may take one announcement period, seconds, to match a pair.)"""
+        if self.per_topic[self.topics[0][0]]:  # desired is flowing: the run has started
+            self._ready_timer.cancel()
+            return
+        ready = all(sub.get_publisher_count() > 0 for sub in self._loop_subscriptions)
+        self.diag.publish(diagnostic_array(self.get_fully_qualified_name(), OK,
+                                           'ready' if ready else 'waiting for publishers',
+                                           {'ready': str(ready).lower()}, 0, self.loop.dt))
 
     def _check_end(self) -> None:
         if self.ended_at is None or self.done.done():

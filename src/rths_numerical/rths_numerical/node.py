@@ -50,6 +50,10 @@ class NumericalSubstructureNode(Node):
             if isinstance(self.ns, NumericalSubstructure) else None
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
                                             self._on_measurement, qos)
+        self._ready_recorders: set[str] = set()
+        if self.recorders:
+            self.create_subscription(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
+                                     self._on_diagnostics, diagnostics_qos())
         self._command_topic = self.resolve_topic_name(COMMAND.relative_name)
         self._measurement_topic = self.resolve_topic_name(MEASUREMENT.relative_name)
         self.watchdog = Watchdog()
@@ -83,7 +87,16 @@ class NumericalSubstructureNode(Node):
                 self.count_subscribers(self._measurement_topic) < wanted:
             missing.append(f'a publisher and {wanted} subscriber(s) of '
                            f'{self._measurement_topic}')
+        if len(self._ready_recorders) < self.recorders:
+            missing.append(f'{self.recorders} recorder(s) matched on every loop topic (have '
+                           f'{len(self._ready_recorders)})')
         return missing
+
+    def _on_diagnostics(self, msg: cv.DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith('recorder') and \
+                    any(kv.key == 'ready' and kv.value == 'true' for kv in status.values):
+                self._ready_recorders.add(status.name)
 
     def _check_startup(self) -> None:
         missing = self._missing_peers()
