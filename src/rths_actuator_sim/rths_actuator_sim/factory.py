@@ -38,6 +38,11 @@ def actuators_from_parameters(params: Mapping[str, object], names: Sequence[str]
     return ActuatorBank(actuator_configs(params, len(names)), dt)
 
 
+def with_perturbation_seed(params: Mapping[str, object], seed: int | None) -> dict[str, object]:
+    """``params`` for the plant drawn with ``seed`` (None: the nominal plant)."""
+    return {**params, 'plant.perturbation_seed': -1 if seed is None else seed}
+
+
 def actuator_configs(params: Mapping[str, object], channels: int) -> list[ActuatorConfig]:
     p = {**DEFAULTS, **params}
     specimen = str(p['plant.specimen'])

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from rths_actuator_sim.actuator import ActuatorBank
-from rths_actuator_sim.factory import actuator_configs, limit_report
+from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
+from rths_actuator_sim.limits import LIMIT_KINDS
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_numerical.factory import substructure_from_parameters
@@ -77,9 +78,9 @@ CHECK_EVERY = 16
 def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
               perturbation_seeds: Sequence[int | None], keep_signals: bool = False,
               progress: bool = True, label: str = '') -> list[RunResult]:
-    """Run ``cfg`` with every compensator (name -> (algorithm, flat parameters)) on every
-    plant (None: nominal). Returns one :class:`RunResult` per (compensator, plant), in that
-    order. ``compensators`` values hold 'algorithm' and the algorithm's parameters."""
+    """Run ``cfg`` with every compensator on every plant (perturbation seed, None: nominal).
+    ``compensators`` maps a name to flat parameters holding 'algorithm' and that algorithm's
+    parameters. Returns one :class:`RunResult` per (compensator, plant), in that order."""
     params = node_parameters(cfg)
     dt, names = cfg['dt'], list(cfg['actuators'])
     m, n_plants, n_comp = len(names), len(perturbation_seeds), len(compensators)
@@ -89,8 +90,7 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
     configs = []
     for _ in compensators:
         for seed in perturbation_seeds:
-            configs += actuator_configs({**params['actuator'], 'plant.perturbation_seed':
-                                         -1 if seed is None else seed}, m)
+            configs += actuator_configs(with_perturbation_seed(params['actuator'], seed), m)
     bank = ActuatorBank(configs, dt)
     channels = [f'run{p}_{j}' for p in range(n_plants) for j in range(m)]
     comps = [make_compensator(str(spec['algorithm']),
@@ -149,7 +149,7 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 motion = ns.advance(force)
     floors = ns.displacement  # (n, rows, DOFs)
     dof_names = list(ns.structure.dof_names)
-    limits_all = limit_report(bank, [str(i) for i in range(rows * m)])
+    counts = bank.limiter.events.counts  # per channel: row * m + actuator
     results = []
     for a, name in enumerate(compensators):
         for p, seed in enumerate(perturbation_seeds):
@@ -159,11 +159,8 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
             ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
             crit = {names[j]: benchmark_criteria(xd[:, row, j], xm[:, row, j], dt, floor_map,
                                                  ref_map) for j in range(m)}
-            limits = {}
-            for j in range(m):
-                for kind in ('stroke', 'velocity', 'force'):
-                    limits[f'{names[j]}.{kind}_limited_steps'] = \
-                        limits_all[f'{row * m + j}.{kind}_limited_steps']
+            limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
+                      for j in range(m) for kind in LIMIT_KINDS}
             results.append(RunResult(
                 name, seed, crit, limits,
                 None if unstable_step[row] < 0 else int(unstable_step[row]), reasons[row],

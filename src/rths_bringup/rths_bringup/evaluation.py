@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 from rths_actuator_sim.actuator import build_plant
-from rths_actuator_sim.factory import actuator_configs
+from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_numerical.factory import ground_acceleration
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
@@ -62,8 +62,7 @@ def reference_responses(cfg: RunConfig,
     names = list(cfg['actuators'])
     refs = []
     for seed in perturbation_seeds:
-        configs = actuator_configs({**params['actuator'], 'plant.perturbation_seed':
-                                    -1 if seed is None else seed}, len(names))
+        configs = actuator_configs(with_perturbation_seed(params['actuator'], seed), len(names))
         parts = []
         for dof, config in zip(ns.interface_dofs, configs):
             specimen = build_plant(config, cfg['dt']).specimen
