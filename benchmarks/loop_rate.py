@@ -1,7 +1,7 @@
 """Lock-step steps per second of the three-process RTHS graph, against the raw round rate of a
 bare three-node rclpy publisher/subscriber ring measured in the same run.
 
-    source env.sh && python benchmarks/loop_rate.py [--steps 6000]
+    source env.sh && python benchmarks/loop_rate.py [--steps 6000] [--repeat 3]
 
 The ring passes one sensor_msgs/JointState around three processes (same QoS, same
 executor as the RTHS nodes); the graph is numerical_substructure -> compensator -> actuator
@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -111,6 +112,8 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument('--steps', type=int, default=6000)
+    parser.add_argument('--repeat', type=int, default=3,
+                        help='ring/graph pairs, run alternately; the ratio is their median')
     parser.add_argument('--ring-node', type=int)
     args = parser.parse_args()
     if args.ring_node is not None:
@@ -118,12 +121,20 @@ def main() -> None:
         return
     domain = 90 + os.getpid() % 9
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-    ring = measure_ring(args.steps, env)
-    graph_no_rec = measure_graph(args.steps, domain, with_recorder=False)
+    # Alternating the two, pair by pair, keeps a slow spell of a shared machine from
+    # landing on one side of the ratio only.
+    rings, graphs = [], []
+    for i in range(args.repeat):
+        rings.append(measure_ring(args.steps, env))
+        graphs.append(measure_graph(args.steps, domain, with_recorder=False))
+        print(f'pair {i + 1}/{args.repeat}: ring {rings[-1]:7.1f} rounds/s, graph '
+              f'{graphs[-1]:7.1f} steps/s, ratio {graphs[-1] / rings[-1]:.2f}', flush=True)
     graph_rec = measure_graph(args.steps, domain, with_recorder=True)
-    print(f'bare 3-process rclpy ring:             {ring:8.1f} rounds/s')
-    print(f'RTHS lock-step graph (3 processes):    {graph_no_rec:8.1f} steps/s  '
-          f'ratio {graph_no_rec / ring:.2f} (target >= 0.80)')
+    ring, graph = statistics.median(rings), statistics.median(graphs)
+    ratio = statistics.median(g / r for g, r in zip(graphs, rings))
+    print(f'bare 3-process rclpy ring:             {ring:8.1f} rounds/s (median)')
+    print(f'RTHS lock-step graph (3 processes):    {graph:8.1f} steps/s  (median)  '
+          f'ratio {ratio:.2f} (median of pairs; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
           f'ratio {graph_rec / ring:.2f}')
 

@@ -148,3 +148,13 @@ def test_force_interlock_holds_commands_that_push_further():
     assert held[0] == pytest.approx(1e-4) and acted.tolist() == [[False, False, True]]
     relieved, acted = limiter.apply(2, np.array([0.5e-4]), np.array([150.0]))
     assert relieved[0] == pytest.approx(0.5e-4) and not acted.any()
+
+
+def test_a_nan_command_is_held_and_counted_as_a_stroke_event():
+    limiter = CommandLimiter(ActuatorLimits(), 1 / 1024, channels=2)
+    limiter.apply(0, np.array([1e-4, 2e-4]), np.zeros(2))
+    held, acted = limiter.apply(1, np.array([np.nan, 3e-4]), np.zeros(2))
+    assert held.tolist() == [1e-4, 3e-4]
+    assert acted.tolist() == [[True, False, False], [False, False, False]]
+    assert limiter.events.counts['stroke'].tolist() == [1, 0]
+    assert limiter.events.first_step['stroke'].tolist() == [1, -1]

@@ -3,7 +3,8 @@
 Per step, in this order (the order UI-SimCor and OpenFresco control points apply them):
 stroke (|u| <= stroke), velocity (|u_n - u_{n-1}| <= v_max dt), and a force interlock: while
 the measured force is at or beyond the limit, a command that would push further in that
-direction is held at the last applied value. Every clip is counted and reported.
+direction is held at the last applied value. A NaN command is held at the last applied value
+and counted as a stroke event. Every clip is counted and reported.
 
 Commands are arrays, one value per channel (actuator, or run of a batch).
 """
@@ -58,18 +59,21 @@ class CommandLimiter:
 
     def apply(self, step: int, command: np.ndarray,
               measured_force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lim = self.limits
-        u = np.clip(command, -lim.stroke, lim.stroke)
-        stroke = u != command
+        # minimum/maximum rather than np.clip: the same values at a third of the cost per
+        # call, and this runs every step of every channel
+        lim, inc = self.limits, self.max_increment
+        u = np.minimum(np.maximum(command, -lim.stroke), lim.stroke)
         du = u - self.last
-        velocity = np.abs(du) > self.max_increment
-        du = np.where(velocity, np.copysign(self.max_increment, du), du)
-        force = (np.abs(measured_force) >= lim.force) & (du * measured_force > 0)
-        du = np.where(force, 0.0, du)
-        self.last = self.last + du
+        du_clipped = np.minimum(np.maximum(du, -inc), inc)
+        force = (np.abs(measured_force) >= lim.force) & (du_clipped * measured_force > 0)
         acted = np.empty((len(u), 3), dtype=bool)
-        acted[:, 0], acted[:, 1], acted[:, 2] = stroke, velocity, force
+        acted[:, 0], acted[:, 1], acted[:, 2] = u != command, du_clipped != du, force
         if acted.any():
+            # a NaN command (a diverged compensator) is beyond every stroke: hold the last
+            nan = np.isnan(u)
+            acted[nan, 1] = False
+            du_clipped[force | nan] = 0.0
             for i, kind in enumerate(LIMIT_KINDS):
                 self.events.record(kind, step, acted[:, i])
+        self.last = self.last + du_clipped
         return self.last.copy(), acted

@@ -31,6 +31,7 @@ class ActuatorNode(Node):
         params = read_parameters(self, NODE_DEFAULTS)
         self.loop = LoopSettings.from_parameters(params)
         self.bank = actuators_from_parameters(params, self.loop.names, self.loop.dt)
+        self.codec = cv.LoopCodec(self.loop.names, self.loop.dt)
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
@@ -51,11 +52,11 @@ class ActuatorNode(Node):
 
     def _apply(self, step: int, command: np.ndarray) -> None:
         result = self.bank.step(step, command)
-        self.pub.publish(cv.measurement_to_msg(
-            Measurement(step, result.displacement, result.force), self.loop.names, self.loop.dt))
+        self.pub.publish(self.codec.measurement_msg(
+            Measurement(step, result.displacement, result.force)))
 
     def _on_command(self, msg: cv.JointState) -> None:
-        step, command = cv.msg_to_command(msg, self.loop.names, self.loop.dt)
+        step, command = self.codec.command(msg)
         if self.loop.mode == 'realtime':
             self._latest = (step, command)
             return

@@ -15,7 +15,8 @@ class Converter:
     step: float = 2.0 ** -18
 
     def __call__(self, value: float | np.ndarray) -> np.ndarray:
-        return np.round(np.clip(value, -self.full_scale, self.full_scale) / self.step) * self.step
+        fs = self.full_scale  # rint (half to even) is np.round's rule, without its overhead
+        return np.rint(np.minimum(np.maximum(value, -fs), fs) / self.step) * self.step
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ class CompensatorNode(Node):
         self.loop = LoopSettings.from_parameters(params)
         self.compensator = make_compensator(str(params['algorithm']), params, self.loop.names,
                                             self.loop.dt)
+        self.codec = cv.LoopCodec(self.loop.names, self.loop.dt)
         self._params = params
         self._pending = None
         self._recent: deque[InterfaceMotion] = deque(maxlen=PRIME_STEPS)
@@ -112,11 +113,10 @@ class CompensatorNode(Node):
         self._recent.append(desired)
         self._last_command = self.compensator.step(desired)
         self._last_step = desired.step
-        self.pub.publish(cv.command_to_msg(desired.step, self._last_command, self.loop.names,
-                                           self.loop.dt))
+        self.pub.publish(self.codec.command_msg(desired.step, self._last_command))
 
     def _on_desired(self, msg: cv.JointTrajectory) -> None:
-        desired = cv.msg_to_desired(msg, self.loop.names, self.loop.dt)
+        desired = self.codec.desired(msg)
         if self.loop.mode == 'realtime':
             self._latest = desired
             return
@@ -132,7 +132,7 @@ class CompensatorNode(Node):
         self._compensate(desired)
 
     def _on_measurement(self, msg: cv.JointState) -> None:
-        measured = cv.msg_to_measurement(msg, self.loop.names, self.loop.dt)
+        measured = self.codec.measurement(msg)
         if self.loop.mode == 'realtime':
             if measured.step > self._observed:
                 self._observed = measured.step
@@ -153,8 +153,7 @@ class CompensatorNode(Node):
             self.next_step = latest.step + 1
             self._compensate(latest)
         elif latest is not None:  # no new desired motion: hold the last command
-            self.pub.publish(cv.command_to_msg(self._last_step, self._last_command,
-                                               self.loop.names, self.loop.dt))
+            self.pub.publish(self.codec.command_msg(self._last_step, self._last_command))
 
     def _report_stats(self) -> None:
         self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), cv.OK, 'running',

@@ -1,7 +1,7 @@
 """Loop messages <-> numpy arrays.
 
-Every array is ordered like ``names`` (the actuator names of the run). Building a message
-takes the step index and dt and stamps it per :mod:`rths_msgs_py.stamps`.
+Every array is ordered like the run's actuator names; every loop message of step n is
+stamped per :mod:`rths_msgs_py.stamps`. :class:`LoopCodec` converts the three loop topics.
 """
 from __future__ import annotations
 
@@ -34,60 +34,74 @@ def step_of(header_stamp: Time, dt: float) -> int:
     return nanoseconds_to_step(header_stamp.sec * 1_000_000_000 + header_stamp.nanosec, dt)
 
 
-def _check_names(received: Sequence[str], names: Sequence[str], topic: str) -> None:
-    if list(received) != list(names):
-        raise ValueError(f'{topic}: actuator names {list(received)} do not match the configured '
-                         f'{list(names)}')
+class LoopCodec:
+    """The loop messages of one run <-> numpy. Arrays are ordered like ``names`` (the run's
+    actuator names); stamps map to steps with ``dt``.
 
+    Each outgoing message (desired, command, measurement) is built once and refilled every
+    step: rclpy serializes a message inside ``publish``, and building one costs about five
+    times refilling it (7 against 1.3 us for the desired motion), three times a step. So
+    publish what a ``*_msg`` method returns before calling it again, and do not keep it.
+    """
 
-def desired_to_msg(motion: InterfaceMotion, names: Sequence[str], dt: float) -> JointTrajectory:
-    msg = JointTrajectory()
-    msg.header.stamp = stamp(motion.step, dt)
-    msg.joint_names = list(names)
-    point = JointTrajectoryPoint()
-    point.positions = motion.position.tolist()
-    point.velocities = motion.velocity.tolist()
-    point.accelerations = motion.acceleration.tolist()
-    msg.points = [point]
-    return msg
+    def __init__(self, names: Sequence[str], dt: float) -> None:
+        self.names = [str(n) for n in names]
+        self.dt = float(dt)
+        self._desired = JointTrajectory(joint_names=list(self.names),
+                                        points=[JointTrajectoryPoint()])
+        self._command = JointState(name=list(self.names))
+        self._measurement = JointState(name=list(self.names))
 
+    def _check(self, received: Sequence[str], topic: str) -> None:
+        if received != self.names and list(received) != self.names:
+            raise ValueError(f'{topic}: actuator names {list(received)} do not match the '
+                             f'configured {self.names}')
 
-def msg_to_desired(msg: JointTrajectory, names: Sequence[str], dt: float) -> InterfaceMotion:
-    _check_names(msg.joint_names, names, 'desired')
-    if len(msg.points) != 1:
-        raise ValueError(f'desired: expected one trajectory point, got {len(msg.points)}')
-    p = msg.points[0]
-    return InterfaceMotion(step_of(msg.header.stamp, dt), np.array(p.positions, dtype=float),
-                           np.array(p.velocities, dtype=float),
-                           np.array(p.accelerations, dtype=float))
+    def _stamp(self, header, step: int) -> None:
+        header.stamp.sec, header.stamp.nanosec = divmod(step_to_nanoseconds(step, self.dt),
+                                                        1_000_000_000)
 
+    def desired_msg(self, motion: InterfaceMotion) -> JointTrajectory:
+        msg = self._desired
+        self._stamp(msg.header, motion.step)
+        point = msg.points[0]
+        point.positions = motion.position.tolist()
+        point.velocities = motion.velocity.tolist()
+        point.accelerations = motion.acceleration.tolist()
+        return msg
 
-def command_to_msg(step: int, command: np.ndarray, names: Sequence[str], dt: float) -> JointState:
-    msg = JointState()
-    msg.header.stamp = stamp(step, dt)
-    msg.name = list(names)
-    msg.position = command.tolist()
-    return msg
+    def desired(self, msg: JointTrajectory) -> InterfaceMotion:
+        self._check(msg.joint_names, 'desired')
+        if len(msg.points) != 1:
+            raise ValueError(f'desired: expected one trajectory point, got {len(msg.points)}')
+        p = msg.points[0]
+        return InterfaceMotion(step_of(msg.header.stamp, self.dt),
+                               np.array(p.positions, dtype=float),
+                               np.array(p.velocities, dtype=float),
+                               np.array(p.accelerations, dtype=float))
 
+    def command_msg(self, step: int, command: np.ndarray) -> JointState:
+        msg = self._command
+        self._stamp(msg.header, step)
+        msg.position = command.tolist()
+        return msg
 
-def msg_to_command(msg: JointState, names: Sequence[str], dt: float) -> tuple[int, np.ndarray]:
-    _check_names(msg.name, names, 'command')
-    return step_of(msg.header.stamp, dt), np.array(msg.position, dtype=float)
+    def command(self, msg: JointState) -> tuple[int, np.ndarray]:
+        self._check(msg.name, 'command')
+        return step_of(msg.header.stamp, self.dt), np.array(msg.position, dtype=float)
 
+    def measurement_msg(self, m: Measurement) -> JointState:
+        msg = self._measurement
+        self._stamp(msg.header, m.step)
+        msg.position = m.position.tolist()
+        msg.effort = m.force.tolist()
+        return msg
 
-def measurement_to_msg(m: Measurement, names: Sequence[str], dt: float) -> JointState:
-    msg = JointState()
-    msg.header.stamp = stamp(m.step, dt)
-    msg.name = list(names)
-    msg.position = m.position.tolist()
-    msg.effort = m.force.tolist()
-    return msg
-
-
-def msg_to_measurement(msg: JointState, names: Sequence[str], dt: float) -> Measurement:
-    _check_names(msg.name, names, 'measurement')
-    return Measurement(step_of(msg.header.stamp, dt), np.array(msg.position, dtype=float),
-                       np.array(msg.effort, dtype=float))
+    def measurement(self, msg: JointState) -> Measurement:
+        self._check(msg.name, 'measurement')
+        return Measurement(step_of(msg.header.stamp, self.dt),
+                           np.array(msg.position, dtype=float),
+                           np.array(msg.effort, dtype=float))
 
 
 def structure_to_msg(step: int, dof_names: Sequence[str], displacement: np.ndarray,

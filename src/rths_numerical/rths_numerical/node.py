@@ -40,6 +40,7 @@ class NumericalSubstructureNode(Node):
         self.recorders = int(params['recorders'])
         self.startup_timeout = float(params['startup_timeout'])
         self.ns = substructure_from_parameters(params, self.loop.dt)
+        self.codec = cv.LoopCodec(self.loop.names, self.loop.dt)
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
@@ -117,7 +118,7 @@ class NumericalSubstructureNode(Node):
 
     # -- loop ------------------------------------------------------------------------------
     def _publish(self, motion: InterfaceMotion) -> None:
-        self.pub.publish(cv.desired_to_msg(motion, self.loop.names, self.loop.dt))
+        self.pub.publish(self.codec.desired_msg(motion))
         n = motion.step
         # after desired, off the loop's critical path, and only when someone listens
         if self.structure_pub is not None and self.structure_pub.get_subscription_count():
@@ -131,7 +132,7 @@ class NumericalSubstructureNode(Node):
     def _on_measurement(self, msg: cv.JointState) -> None:
         if self.done.done():
             return
-        m = cv.msg_to_measurement(msg, self.loop.names, self.loop.dt)
+        m = self.codec.measurement(msg)
         if self.loop.mode == 'realtime':
             if m.step > self._latest_step:
                 self._latest_step, self._latest_force = m.step, m.force
