@@ -130,3 +130,41 @@ def test_force_delay_uses_the_force_measured_steps_earlier():
     expected = np.array([undelayed.advance(f).position[0] for f in shifted])
     np.testing.assert_array_equal(runs[2], expected)
     assert not np.allclose(runs[0], runs[2])
+
+
+def _step_with_integrator(structure, integrator, dt, ground, forces):
+    """The NS loop written out with the integrator's own step (what the compiled map
+    replaces): loads p a_g - T^T r, now and next, both with the force of step n."""
+    from rths_numerical.integrators import INTEGRATORS
+    integ = INTEGRATORS[integrator](structure.M, structure.C, structure.K, dt)
+    p, T = -(structure.ground_mass @ structure.iota), structure.selection
+    n = structure.n_dofs
+    integ.initialize(np.zeros(n), np.zeros(n), p * ground.acceleration[0])
+    xs, ifs = [integ.state.x], []
+    for k, r in enumerate(forces):
+        s = integ.step(p * ground.acceleration[k] - r @ T, p * ground.acceleration[k + 1] - r @ T)
+        xs.append(s.x)
+        x_if = s.x @ T.T
+        if structure.interface_motion == 'absolute':
+            x_if = x_if + ground.displacement[k + 1]
+        ifs.append(x_if)
+    return np.array(xs), np.array(ifs)
+
+
+@pytest.mark.parametrize('integrator', ['cr', 'newmark'])
+@pytest.mark.parametrize('interface_motion', ['relative', 'absolute'])
+def test_compiled_step_equals_the_integrators_own_step(integrator, interface_motion):
+    import dataclasses
+    from rths_numerical.substructure import GroundInput, NumericalSubstructure
+    dt, n = 1 / 1024, 600
+    rng = np.random.default_rng(3)
+    structure = dataclasses.replace(benchmark_three_story(2), interface_motion=interface_motion)
+    ground = GroundInput.from_acceleration(rng.normal(0, 1.0, n + 1), dt)
+    forces = rng.normal(0, 50.0, (n, len(structure.interface_dofs)))
+    ns = NumericalSubstructure(structure, integrator, dt, ground)
+    ns.start()
+    motion = [ns.advance(f).position for f in forces]
+    xs, ifs = _step_with_integrator(structure, integrator, dt, ground, forces)
+    scale = np.abs(xs).max()
+    np.testing.assert_allclose(ns.displacement, xs, rtol=0, atol=1e-11 * scale)
+    np.testing.assert_allclose(np.array(motion), ifs, rtol=0, atol=1e-11 * np.abs(ifs).max())

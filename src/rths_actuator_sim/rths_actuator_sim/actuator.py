@@ -1,5 +1,9 @@
 """Simulated actuator channels: limits -> D/A -> transport delay -> plant -> sensors -> A/D.
 
+A step is split like the numerical substructure's: :meth:`ActuatorBank.prepare_next` does
+what does not need the command (a node calls it after publishing the measurement), and
+:meth:`ActuatorBank.step` the rest, preparing first if that was not done.
+
 :class:`ActuatorBank` steps any number of channels at once, each with its own plant,
 noise stream and limit counters: the actuators of one rig (the actuator node), or the same
 rig on many perturbed plants (the offline batch runner). Both the node and the offline
@@ -93,6 +97,10 @@ class ActuatorBank:
         self.A = np.array([p.A for p in self.plants])
         self.B = np.array([p.B for p in self.plants])
         self.force_row = np.array([p.force_row() for p in self.plants])
+        # rows: measured displacement, load-cell force
+        self._outputs = np.stack([np.eye(self.A.shape[1])[ServoHydraulicPlant.X][None]
+                                  .repeat(len(self.plants), 0), self.force_row], axis=1)
+        self._command_outputs = (self._outputs @ self.Bd[:, :, None])[:, :, 0]
         self.converter = first.converter
         self.supply = first.valve_supply_force
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
@@ -109,12 +117,44 @@ class ActuatorBank:
 
     def reset(self) -> None:
         n = self.channels
-        self.state = np.zeros((n, self.A.shape[1]))
+        self._state = np.zeros((n, self.A.shape[1]))
         self._delay = deque([np.zeros(n)] * self.delay_steps)
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0
         self.step_count = 0
+        self._unsettled: tuple[np.ndarray, np.ndarray] | None = None  # (free state, u)
+        self._next: tuple | None = None
+
+    @property
+    def state(self) -> np.ndarray:
+        """Plant states of every channel, (channels, states), after the last step."""
+        self._settle()
+        return self._state
+
+    def _settle(self) -> None:
+        """Complete the state of the step last taken from the command it applied."""
+        if self._unsettled is not None:
+            free, u = self._unsettled
+            self._unsettled = None
+            self._state = free + self.Bd * u[:, None]
+
+    def prepare_next(self) -> None:
+        """Everything of the next step that does not need its command: the limits' interval,
+        the sensor noise and, for the linear plant, its free response and what the sensors
+        would read from it. Idempotent; :meth:`step` calls it if the node did not."""
+        self._settle()
+        if self._next is not None:
+            return
+        self.limiter.prepare(self._last_force)
+        noise = self._draw_noise() if self._noisy else None
+        free = reading = None
+        if self.supply is None:
+            free = (self.Ad @ self._state[:, :, None])[:, :, 0]
+            reading = (self._outputs @ free[:, :, None])[:, :, 0]
+            if noise is not None:
+                reading += noise
+        self._next = (noise, free, reading)
 
     def _derivative(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         dz = np.einsum('bij,bj->bi', self.A, z) + self.B * u[:, None]
@@ -126,23 +166,24 @@ class ActuatorBank:
     def _advance(self, u: np.ndarray) -> None:
         """Hold the commands u (m) for one dt: exact ZOH, or RK4 sub-steps for the valve law."""
         if self.supply is None:
-            self.state = np.einsum('bij,bj->bi', self.Ad, self.state) + self.Bd * u[:, None]
+            self._state = (self.Ad @ self._state[:, :, None])[:, :, 0] + self.Bd * u[:, None]
             return
         substeps = self.plants[0].substeps
         h = self.dt / substeps
-        z = self.state
+        z = self._state
         for _ in range(substeps):
             k1 = self._derivative(z, u)
             k2 = self._derivative(z + 0.5 * h * k1, u)
             k3 = self._derivative(z + 0.5 * h * k2, u)
             k4 = self._derivative(z + h * k3, u)
             z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.state = z
+        self._state = z
 
     def _draw_noise(self) -> np.ndarray:
+        """(channels, 2) noise of displacement (m) and force (N), sigma applied."""
         if self._noise_index >= len(self._noise):
             self._noise = np.stack([rng.standard_normal((NOISE_BLOCK, 2)) for rng in self._rngs],
-                                   axis=1)
+                                   axis=1) * self._sigma
             self._noise_index = 0
         sample = self._noise[self._noise_index]
         self._noise_index += 1
@@ -151,20 +192,23 @@ class ActuatorBank:
     def step(self, step: int, command: np.ndarray) -> ActuatorStep:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
-        applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float),
-                                              self._last_force)
+        self.prepare_next()
+        (noise, free, reading), self._next = self._next, None
+        applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
         u = self.converter(applied)
-        if step > 0:
-            if self.delay_steps:
-                self._delay.append(u)
-                u = self._delay.popleft()
-            self._advance(u)
-        x = self.state[:, ServoHydraulicPlant.X].copy()
-        f = np.einsum('bi,bi->b', self.force_row, self.state)
-        if self._noisy:
-            noise = self._draw_noise() * self._sigma
-            x, f = x + noise[:, 0], f + noise[:, 1]
-        x = self.converter(x)
+        if step > 0 and self.delay_steps:
+            self._delay.append(u)
+            u = self._delay.popleft()
+        if step > 0 and free is not None:
+            y = reading + self._command_outputs * u[:, None]
+            self._unsettled = (free, u)
+        else:
+            if step > 0:
+                self._advance(u)
+            y = (self._outputs @ self._state[:, :, None])[:, :, 0]
+            if noise is not None:
+                y += noise
+        x, f = self.converter(y[:, 0]), y[:, 1]
         self._last_force = f
         self.step_count += 1
         return ActuatorStep(x, f, applied, limited)

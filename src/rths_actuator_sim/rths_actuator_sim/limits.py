@@ -49,31 +49,61 @@ class LimitEvents:
 
 class CommandLimiter:
     """Clips each channel's displacement command; ``apply`` returns the values to apply and
-    which limits acted, (channels, 3) in the order of :data:`LIMIT_KINDS`."""
+    which limits acted, (channels, 3) in the order of :data:`LIMIT_KINDS` (read-only).
+
+    The three limits of one step together bound the command to one interval around the last
+    applied value, [max(-stroke, last - v_max dt), min(stroke, last + v_max dt)], closed on
+    the side the force interlock holds. :meth:`prepare` finds it once the force is measured,
+    so applying a command is one clip (and sorting out which limit acted, when one did).
+    """
 
     def __init__(self, limits: ActuatorLimits, dt: float, channels: int = 1) -> None:
         self.limits = limits
         self.max_increment = limits.velocity * dt
         self.last = np.zeros(channels)
         self.events = LimitEvents(channels)
+        self._bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._none_acted = np.zeros((channels, 3), dtype=bool)
+        self._none_acted.flags.writeable = False
+
+    def prepare(self, measured_force: np.ndarray) -> None:
+        """The interval of the next command, from the last applied one and the force (N)."""
+        lim, inc = self.limits, self.max_increment
+        lower = np.maximum(self.last - inc, -lim.stroke)
+        upper = np.minimum(self.last + inc, lim.stroke)
+        near = np.abs(measured_force) >= lim.force
+        if np.count_nonzero(near):
+            upper = np.where(near & (measured_force > 0), self.last, upper)
+            lower = np.where(near & (measured_force < 0), self.last, lower)
+        self._bounds = (lower, upper, measured_force)
 
     def apply(self, step: int, command: np.ndarray,
-              measured_force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # minimum/maximum rather than np.clip: the same values at a third of the cost per
-        # call, and this runs every step of every channel
+              measured_force: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Clip ``command`` (m); ``measured_force`` (N) unless :meth:`prepare` was called."""
+        if measured_force is not None or self._bounds is None:
+            self.prepare(np.zeros_like(self.last) if measured_force is None else measured_force)
+        (lower, upper, force), self._bounds = self._bounds, None
+        # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
+        # answers at a third of the cost, every step of every channel
+        u = np.minimum(np.maximum(command, lower), upper)
+        if not np.count_nonzero(u != command):  # NaN != NaN: a NaN command is caught here
+            self.last = u
+            return u, self._none_acted
+        return self._limited(step, command, u, force)
+
+    def _limited(self, step: int, command: np.ndarray, u: np.ndarray,
+                 force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which limit acted, in the order they apply; a NaN command holds the last value."""
         lim, inc = self.limits, self.max_increment
-        u = np.minimum(np.maximum(command, -lim.stroke), lim.stroke)
-        du = u - self.last
-        du_clipped = np.minimum(np.maximum(du, -inc), inc)
-        force = (np.abs(measured_force) >= lim.force) & (du_clipped * measured_force > 0)
-        acted = np.empty((len(u), 3), dtype=bool)
-        acted[:, 0], acted[:, 1], acted[:, 2] = u != command, du_clipped != du, force
-        if acted.any():
-            # a NaN command (a diverged compensator) is beyond every stroke: hold the last
-            nan = np.isnan(u)
-            acted[nan, 1] = False
-            du_clipped[force | nan] = 0.0
-            for i, kind in enumerate(LIMIT_KINDS):
-                self.events.record(kind, step, acted[:, i])
-        self.last = self.last + du_clipped
-        return self.last.copy(), acted
+        nan = np.isnan(command)
+        in_stroke = np.minimum(np.maximum(command, -lim.stroke), lim.stroke)
+        du = in_stroke - self.last
+        velocity = (np.abs(du) > inc) & ~nan
+        du = np.minimum(np.maximum(du, -inc), inc)
+        held = (np.abs(force) >= lim.force) & (du * force > 0)
+        acted = np.stack([(in_stroke != command) | nan, velocity, held], axis=1)
+        u = np.where(nan, self.last, u)
+        for i, kind in enumerate(LIMIT_KINDS):
+            self.events.record(kind, step, acted[:, i])
+        self.last = u
+        return u, acted

@@ -54,6 +54,7 @@ class ActuatorNode(Node):
         result = self.bank.step(step, command)
         self.pub.publish(self.codec.measurement_msg(
             Measurement(step, result.displacement, result.force)))
+        self.bank.prepare_next()  # off the loop's critical path
 
     def _on_command(self, msg: cv.JointState) -> None:
         step, command = self.codec.command(msg)

@@ -13,6 +13,10 @@ class Compensator:
     ``uses_measurement`` and receive, through :meth:`observe`, the measurement of each
     commanded step before the command of the next step is asked for. The lock-step node
     therefore waits for measurement n before it computes command n + 1.
+
+    :meth:`prepare_next` may do whatever of the next step does not need its desired motion;
+    the node calls it after publishing a command, off the loop's critical path. ``step``
+    must give the same command whether or not it was called.
     """
 
     uses_measurement: bool = False
@@ -23,6 +27,9 @@ class Compensator:
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         """Command for the step of ``desired``."""
         raise NotImplementedError
+
+    def prepare_next(self) -> None:
+        """Work of the next step that does not need its desired motion (optional)."""
 
     def observe(self, measured: Measurement) -> None:
         """The measurement of the step last commanded (the command it answers is the one

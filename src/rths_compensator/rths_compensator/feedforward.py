@@ -58,30 +58,41 @@ class ModelFeedforward(Compensator):
         self.models = list(models)
         self.dt = dt
         order = max(m.order for m in self.models)
-        # Backward differences of a_d give the derivatives of order 3..n:
-        # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k.
-        self._weights = [np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
-                         for k in range(1, order - 1)]
+        b0 = np.array([m.b0 for m in self.models])
         # row i: a0 .. a_{n-1}, 1 for the n-th derivative, zeros above the model's order
-        self._coefficients = np.zeros((order + 1, len(self.models)))
+        coefficients = np.zeros((order + 1, len(self.models)))
         for i, m in enumerate(self.models):
-            self._coefficients[:m.order + 1, i] = list(m.a) + [1.0]
-        self._b0 = np.array([m.b0 for m in self.models])
+            coefficients[:m.order + 1, i] = list(m.a) + [1.0]
+        coefficients /= b0
+        # Derivatives of order 2 + k are backward differences of a_d,
+        # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k, so u is linear in x_d, v_d and
+        # the last accelerations: u = w_x x_d + w_v v_d + sum_j w_a[j] a_{n-j}.
+        self._w_x = coefficients[0]
+        self._w_v = coefficients[1]  # every model has order >= 1
+        self._w_a = np.zeros((max(1, order - 1), len(self.models)))
+        for k in range(order - 1):
+            weights = np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
+            self._w_a[:k + 1] += np.outer(weights, coefficients[2 + k])
         self.reset()
 
     def reset(self) -> None:
         # The run starts from rest: past accelerations are zero.
-        depth = len(self._weights) + 1
-        self._acc = np.zeros((depth, len(self.models)))
+        self._acc = np.zeros_like(self._w_a)  # newest first
+        self._latest: np.ndarray | None = None  # a_d of the step last compensated
+        self._history_term: np.ndarray | None = None
 
-    def _derivatives(self, desired: InterfaceMotion) -> list[np.ndarray]:
-        acc = np.asarray(desired.acceleration, dtype=float)
-        self._acc[1:] = self._acc[:-1]  # newest first
-        self._acc[0] = acc
-        derivs = [np.asarray(desired.position, float), np.asarray(desired.velocity, float), acc]
-        derivs += [w @ self._acc[:len(w)] for w in self._weights]
-        return derivs
+    def prepare_next(self) -> None:
+        """The part of the next command from past accelerations: sum_{j>=1} w_a[j] a_{n-j}."""
+        if self._latest is not None:
+            self._acc[1:] = self._acc[:-1]
+            self._acc[0] = self._latest
+            self._latest = None
+        if self._history_term is None:
+            self._history_term = (self._w_a[1:] * self._acc[:-1]).sum(axis=0)
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
-        derivs = np.array(self._derivatives(desired)[:len(self._coefficients)])
-        return (self._coefficients * derivs).sum(axis=0) / self._b0
+        self.prepare_next()
+        history, self._history_term = self._history_term, None
+        self._latest = desired.acceleration
+        return (self._w_x * desired.position + self._w_v * desired.velocity
+                + self._w_a[0] * desired.acceleration + history)

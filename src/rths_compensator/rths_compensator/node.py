@@ -110,10 +110,12 @@ class CompensatorNode(Node):
     def _compensate(self, desired: InterfaceMotion) -> None:
         if self._pending is not None:
             self._swap_in_pending()
-        self._recent.append(desired)
         self._last_command = self.compensator.step(desired)
         self._last_step = desired.step
         self.pub.publish(self.codec.command_msg(desired.step, self._last_command))
+        # off the loop's critical path: the actuator is already at work
+        self._recent.append(desired)
+        self.compensator.prepare_next()
 
     def _on_desired(self, msg: cv.JointTrajectory) -> None:
         desired = self.codec.desired(msg)

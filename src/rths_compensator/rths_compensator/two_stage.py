@@ -87,3 +87,6 @@ class TwoStageCompensator(Compensator):
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         return np.array(self.second_stage.step(self.feedforward.step(desired)))
+
+    def prepare_next(self) -> None:
+        self.feedforward.prepare_next()

@@ -11,6 +11,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rths_msgs_py.signals import InterfaceMotion, Measurement
@@ -57,7 +58,7 @@ class LoopCodec:
             raise ValueError(f'{topic}: actuator names {list(received)} do not match the '
                              f'configured {self.names}')
 
-    def _stamp(self, header, step: int) -> None:
+    def _stamp(self, header: Header, step: int) -> None:
         header.stamp.sec, header.stamp.nanosec = divmod(step_to_nanoseconds(step, self.dt),
                                                         1_000_000_000)
 
@@ -75,10 +76,19 @@ class LoopCodec:
         if len(msg.points) != 1:
             raise ValueError(f'desired: expected one trajectory point, got {len(msg.points)}')
         p = msg.points[0]
-        return InterfaceMotion(step_of(msg.header.stamp, self.dt),
-                               np.array(p.positions, dtype=float),
-                               np.array(p.velocities, dtype=float),
-                               np.array(p.accelerations, dtype=float))
+        x, v, a = self._values((p.positions, p.velocities, p.accelerations), 'desired')
+        return InterfaceMotion(step_of(msg.header.stamp, self.dt), x, v, a)
+
+    def _values(self, fields: tuple, topic: str) -> np.ndarray:
+        """The message's arrays as rows of one array, each one value per actuator."""
+        try:
+            values = np.array(fields, dtype=float)
+        except ValueError:
+            values = None
+        if values is None or values.shape != (len(fields), len(self.names)):
+            raise ValueError(f'{topic}: expected {len(self.names)} value(s) per field for '
+                             f'{self.names}, got {[len(f) for f in fields]}')
+        return values
 
     def command_msg(self, step: int, command: np.ndarray) -> JointState:
         msg = self._command
@@ -88,7 +98,7 @@ class LoopCodec:
 
     def command(self, msg: JointState) -> tuple[int, np.ndarray]:
         self._check(msg.name, 'command')
-        return step_of(msg.header.stamp, self.dt), np.array(msg.position, dtype=float)
+        return step_of(msg.header.stamp, self.dt), self._values((msg.position,), 'command')[0]
 
     def measurement_msg(self, m: Measurement) -> JointState:
         msg = self._measurement
@@ -99,9 +109,8 @@ class LoopCodec:
 
     def measurement(self, msg: JointState) -> Measurement:
         self._check(msg.name, 'measurement')
-        return Measurement(step_of(msg.header.stamp, self.dt),
-                           np.array(msg.position, dtype=float),
-                           np.array(msg.effort, dtype=float))
+        x, f = self._values((msg.position, msg.effort), 'measurement')
+        return Measurement(step_of(msg.header.stamp, self.dt), x, f)
 
 
 def structure_to_msg(step: int, dof_names: Sequence[str], displacement: np.ndarray,

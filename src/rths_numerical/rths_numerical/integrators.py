@@ -112,3 +112,34 @@ class NewmarkIntegrator(_Integrator):
 
 
 INTEGRATORS = {'cr': CRIntegrator, 'newmark': NewmarkIntegrator}
+
+
+@dataclass(frozen=True)
+class StepMap:
+    """One step of a linear integrator as matrices, on the stacked state z = [x, v, a] (3n):
+
+        z_{n+1} = z_n @ state.T + load_now @ now.T + load_next @ next.T
+    """
+
+    state: np.ndarray  # (3n, 3n)
+    now: np.ndarray    # (3n, n)
+    next: np.ndarray   # (3n, n)
+
+
+def step_map(integrator: _Integrator) -> StepMap:
+    """The matrices of one step of ``integrator``, found by stepping it once from each unit
+    state and each unit load (both integrators are linear in the state and the loads, so the
+    map is exact to rounding). Leaves ``integrator`` at rest."""
+    n = integrator.M.shape[0]
+    eye, zeros = np.eye(3 * n), np.zeros((3 * n, n))
+
+    def probe(z: np.ndarray, now: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        integrator.state = State(z[:, :n].copy(), z[:, n:2 * n].copy(), z[:, 2 * n:].copy())
+        s = integrator.step(now, nxt)
+        return np.hstack([s.x, s.v, s.a]).T
+
+    unit_loads, no_state, no_loads = np.eye(n), np.zeros((n, 3 * n)), np.zeros((n, n))
+    result = StepMap(probe(eye, zeros, zeros), probe(no_state, unit_loads, no_loads),
+                     probe(no_state, no_loads, unit_loads))
+    integrator.state = State(np.zeros(n), np.zeros(n), np.zeros(n))
+    return result

@@ -119,8 +119,9 @@ class NumericalSubstructureNode(Node):
     # -- loop ------------------------------------------------------------------------------
     def _publish(self, motion: InterfaceMotion) -> None:
         self.pub.publish(self.codec.desired_msg(motion))
+        # the rest is off the loop's critical path: the compensator is already at work
+        self.ns.prepare_next()
         n = motion.step
-        # after desired, off the loop's critical path, and only when someone listens
         if self.structure_pub is not None and self.structure_pub.get_subscription_count():
             state = self.ns.state
             self.structure_pub.publish(cv.structure_to_msg(

@@ -104,6 +104,9 @@ class TrajectorySource:
     def finished(self) -> bool:
         return self.step >= self.n_steps
 
+    def prepare_next(self) -> None:
+        """Nothing to prepare: the motion is prescribed (the NS node calls this)."""
+
     def advance(self, force: np.ndarray) -> InterfaceMotion:
         del force  # a prescribed motion does not react to the specimen
         if self.finished:
