@@ -28,6 +28,7 @@ def ring_node(index: int, rounds: int) -> None:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.task import Future
+    from rths_msgs_py.node_support import spin_until_done
     from rths_msgs_py.qos import control_loop_qos
     from sensor_msgs.msg import JointState
 
@@ -65,7 +66,7 @@ def ring_node(index: int, rounds: int) -> None:
     executor.add_node(node)
     try:
         if index == 0:
-            executor.spin_until_future_complete(done, timeout_sec=300)
+            spin_until_done(executor, done)  # as the RTHS nodes spin (a hang: see the parent)
         else:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):  # terminated by the parent

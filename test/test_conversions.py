@@ -47,3 +47,12 @@ def test_a_field_of_the_wrong_length_is_refused():
     traj = JointTrajectory(joint_names=list(NAMES))
     with pytest.raises(ValueError, match='desired: expected one trajectory point, got 0'):
         LoopCodec(NAMES, DT).desired(over_the_wire(traj))
+
+
+def test_messages_built_in_python_with_lists_convert_too():
+    codec = LoopCodec(NAMES, DT)
+    msg = JointState(name=list(NAMES), position=[1.0, 2.0])
+    msg.effort = [3.0, 4.0]  # a list next to an array('d')
+    m = codec.measurement(msg)
+    assert m.position.tolist() == [1.0, 2.0] and m.force.tolist() == [3.0, 4.0]
+    assert codec.command(codec.command_msg(5, np.array([7.0, 8.0])))[1].tolist() == [7.0, 8.0]

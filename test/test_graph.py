@@ -5,6 +5,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import rclpy
 from conftest import short_config
 from rclpy.context import Context
@@ -91,16 +92,21 @@ def test_mcap_recording_reads_the_same(tmp_path, domain_id):
     assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
 
 
-def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, domain_id):
-    """The actuator dies mid-run: the NS detects the missing measurement within the stall
-    timeout, ends with exit code 3 and a message, and the recording up to then survives."""
-    cfg = short_config(duration=20.0, watchdog__stall_timeout=1.0)
+@pytest.mark.parametrize('mode, message', [('lockstep', 'stalled: no measurement of step'),
+                                           ('realtime', 'no new measurement for 101 steps')])
+def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, domain_id, mode,
+                                                                  message):
+    """The actuator dies mid-run: the NS detects the missing measurement (lock-step: within
+    the stall timeout; real-time: after max_missed_steps ticks without a newer one), ends
+    with exit code 3 and a message, and the recording up to then survives."""
+    cfg = short_config(mode=mode, duration=20.0 if mode == 'lockstep' else 4.0,
+                       watchdog__stall_timeout=1.0, watchdog__max_missed_steps=100)
     log = tmp_path / 'logs' / 'numerical_substructure.log'
 
     def kill_actuator_once_running():
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            if log.exists() and '(10 %)' in log.read_text():
+            if log.exists() and ' %)' in log.read_text():  # the first progress line
                 subprocess.run(['pkill', '-KILL', '-f', str(tmp_path / 'params' / 'actuator.yaml')],
                                check=False)
                 return
@@ -112,19 +118,20 @@ def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, doma
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     killer.join()
     assert result.exit_codes['numerical_substructure'] == 3
-    assert 'stalled: no measurement of step' in log.read_text()
+    assert message in log.read_text()
     assert time.monotonic() - t0 < 60
     rec = read_recording(result.recording)
     last = rec.steps[rec.complete_rows()][-1]
-    assert cfg.n_steps // 10 <= last < cfg.n_steps
+    assert cfg.n_steps // 20 <= last < cfg.n_steps  # the kill came after the first 10 %
     ends = [d for d in rec.diagnostics if d['values'].get('state') == 'failed']
     assert ends and 'stalled' in ends[0]['message']
 
 
 def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
     """Wall-clock timers at dt with the latest inputs; loop statistics on diagnostics. The
-    missed-step bound is wide: this checks the mode works, not the machine's jitter."""
-    cfg = short_config(mode='realtime', duration=1.0, watchdog__max_missed_steps=2000)
+    loop's latency keeps the measurement a few steps behind the NS: that is no missed step
+    (0.1 s without a newer measurement is, here)."""
+    cfg = short_config(mode='realtime', duration=1.0, watchdog__max_missed_steps=100)
     t0 = time.monotonic()
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0, \

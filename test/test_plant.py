@@ -158,3 +158,9 @@ def test_a_nan_command_is_held_and_counted_as_a_stroke_event():
     assert acted.tolist() == [[True, False, False], [False, False, False]]
     assert limiter.events.counts['stroke'].tolist() == [1, 0]
     assert limiter.events.first_step['stroke'].tolist() == [1, -1]
+
+
+def test_a_stroke_beyond_the_converter_full_scale_is_refused():
+    config = ActuatorConfig(converter=Converter(full_scale=0.005))
+    with pytest.raises(ValueError, match='limits.stroke .* exceeds plant.converter_full_scale'):
+        ActuatorBank([config], 1 / 1024)

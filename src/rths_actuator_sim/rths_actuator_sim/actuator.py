@@ -102,6 +102,10 @@ class ActuatorBank:
                                   .repeat(len(self.plants), 0), self.force_row], axis=1)
         self._command_outputs = (self._outputs @ self.Bd[:, :, None])[:, :, 0]
         self.converter = first.converter
+        if first.limits.stroke > first.converter.full_scale:
+            raise ValueError(f'limits.stroke ({first.limits.stroke} m) exceeds '
+                             f'plant.converter_full_scale ({first.converter.full_scale} m): the '
+                             'D/A converter cannot command the whole stroke')
         self.supply = first.valve_supply_force
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
         self.delay_steps = int(round(first.transport_delay / dt))
@@ -195,7 +199,7 @@ class ActuatorBank:
         self.prepare_next()
         (noise, free, reading), self._next = self._next, None
         applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
-        u = self.converter(applied)
+        u = self.converter.quantize(applied)  # within the stroke, so within full scale
         if step > 0 and self.delay_steps:
             self._delay.append(u)
             u = self._delay.popleft()

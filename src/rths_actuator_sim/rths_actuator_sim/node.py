@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+                                       create_side_publisher,
                                        read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
@@ -35,8 +36,8 @@ class ActuatorNode(Node):
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
-        self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
-                                          diagnostics_qos())
+        self.diag = create_side_publisher(self, cv.DiagnosticArray,
+                                          DIAGNOSTICS.relative_name, diagnostics_qos())
         self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
                                             self._on_command, qos)
         self.next_step = 0

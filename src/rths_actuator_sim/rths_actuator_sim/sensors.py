@@ -15,8 +15,13 @@ class Converter:
     step: float = 2.0 ** -18
 
     def __call__(self, value: float | np.ndarray) -> np.ndarray:
-        fs = self.full_scale  # rint (half to even) is np.round's rule, without its overhead
-        return np.rint(np.minimum(np.maximum(value, -fs), fs) / self.step) * self.step
+        fs = self.full_scale
+        return self.quantize(np.minimum(np.maximum(value, -fs), fs))
+
+    def quantize(self, value: float | np.ndarray) -> np.ndarray:
+        """Rounding only, for a signal known to be within full scale."""
+        # rint (half to even) is np.round's rule, without its overhead
+        return np.rint(value / self.step) * self.step
 
 
 @dataclass(frozen=True)

@@ -70,7 +70,7 @@ SCHEMA: dict[str, object] = {
     },
     'watchdog': {
         'stall_timeout': (float, 5.0),
-        'max_missed_steps': (int, 10),
+        'max_missed_steps': (int, 100),  # realtime; rclpy on a shared machine has 10 ms gaps
         'startup_timeout': (float, 30.0),
     },
     'recording': {

@@ -81,14 +81,22 @@ class LoopCodec:
 
     def _values(self, fields: tuple, topic: str) -> np.ndarray:
         """The message's arrays as rows of one array, each one value per actuator."""
+        m = len(self.names)
+        for f in fields:
+            if len(f) != m:
+                raise ValueError(f'{topic}: expected {m} value(s) per field for {self.names}, '
+                                 f'got {[len(f) for f in fields]}')
+        # A received message holds array('d') fields: one view of their joined bytes costs a
+        # third of converting each. Messages built in Python may hold lists.
         try:
-            values = np.array(fields, dtype=float)
-        except ValueError:
-            values = None
-        if values is None or values.shape != (len(fields), len(self.names)):
-            raise ValueError(f'{topic}: expected {len(self.names)} value(s) per field for '
-                             f'{self.names}, got {[len(f) for f in fields]}')
-        return values
+            joined = fields[0]
+            for f in fields[1:]:
+                joined = joined + f
+            if joined.typecode == 'd':
+                return np.frombuffer(joined).reshape(len(fields), m)
+        except (TypeError, AttributeError):
+            pass
+        return np.array(fields, dtype=float).reshape(len(fields), m)
 
     def command_msg(self, step: int, command: np.ndarray) -> JointState:
         msg = self._command

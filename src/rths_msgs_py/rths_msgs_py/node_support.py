@@ -6,7 +6,9 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 
 from rths_msgs_py.topics import DEFAULT_NAMESPACE
 
@@ -18,7 +20,7 @@ LOOP_DEFAULTS: dict[str, object] = {
     'actuator_names': ['actuator_1'],
     'mode': 'lockstep',                 # lockstep | realtime
     'stall_timeout': 5.0,               # s without progress before a lockstep run is stalled
-    'max_missed_steps': 10,             # realtime: steps without a new input before holding
+    'max_missed_steps': 100,            # realtime: ticks without a newer measurement
 }
 
 
@@ -69,7 +71,7 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         node = node_factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin_until_future_complete(node.done)
+        spin_until_done(executor, node.done)
         code = node.done.result() if node.done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
@@ -83,6 +85,26 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     return code
+
+
+def spin_until_done(executor, future) -> None:
+    """Spin ``executor`` until ``future`` completes or the context shuts down.
+
+    What ``Executor.spin_until_future_complete`` does, without its cost in the Jazzy wheels:
+    there it adds a done callback to the future on every spin (ros2/rclpy#1374, #1702), so a
+    run of N steps ends by scheduling N tasks (seconds, after a long real-time run).
+    """
+    future.add_done_callback(lambda _: executor.wake())
+    while executor.context.ok() and not future.done():
+        executor.spin_once()
+
+
+def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -> Publisher:
+    """A publisher off the control loop (diagnostics, the NS state) without rclpy's default
+    QoS-event handlers: each is one more entity the executor waits on, rebuilt on every spin
+    of the loop; a subscriber with incompatible QoS is still warned on its own side."""
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
+        use_default_callbacks=False))
 
 
 def read_parameters(node: Node, defaults: Mapping[str, object]) -> dict[str, object]:

@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+                                       create_side_publisher,
                                        Watchdog, read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
@@ -44,17 +45,18 @@ class NumericalSubstructureNode(Node):
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
-        self.diag = self.create_publisher(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
-                                          diagnostics_qos())
+        self.diag = create_side_publisher(self, cv.DiagnosticArray,
+                                          DIAGNOSTICS.relative_name, diagnostics_qos())
         # the NS state (J4-J9); an actuator test has no structure to publish
-        self.structure_pub = self.create_publisher(cv.JointState, STRUCTURE.relative_name, qos) \
+        self.structure_pub = create_side_publisher(self, cv.JointState, STRUCTURE.relative_name,
+                                                   qos) \
             if isinstance(self.ns, NumericalSubstructure) else None
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
                                             self._on_measurement, qos)
         self._ready_recorders: set[str] = set()
-        if self.recorders:
-            self.create_subscription(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
-                                     self._on_diagnostics, diagnostics_qos())
+        self._recorder_sub = self.create_subscription(
+            cv.DiagnosticArray, DIAGNOSTICS.relative_name, self._on_diagnostics,
+            diagnostics_qos()) if self.recorders else None
         self._command_topic = self.resolve_topic_name(COMMAND.relative_name)
         self._measurement_topic = self.resolve_topic_name(MEASUREMENT.relative_name)
         self.watchdog = Watchdog()
@@ -62,6 +64,7 @@ class NumericalSubstructureNode(Node):
         self._progress_every = max(1, self.ns.n_steps // 10)
         self._latest_force = np.zeros(len(self.loop.names))
         self._latest_step = -1
+        self._seen_step = -1  # the newest measurement step a tick has seen
         self._missed = 0
         self.stats = RealtimeStats(self.loop.dt)
         self._startup_timer = self.create_timer(0.02, self._check_startup)
@@ -106,7 +109,10 @@ class NumericalSubstructureNode(Node):
                 self.finish(EXIT_STALLED, cv.ERROR, 'startup timed out after '
                             f'{self.startup_timeout:g} s; missing: {"; ".join(missing)}')
             return
-        self._startup_timer.cancel()
+        # what only the start-up needed goes: a cancelled timer stays in every wait set
+        self.destroy_timer(self._startup_timer)
+        if self._recorder_sub is not None:
+            self.destroy_subscription(self._recorder_sub)
         self.started = True
         self.watchdog.progress()
         self._publish(self.ns.start())
@@ -140,11 +146,11 @@ class NumericalSubstructureNode(Node):
             return
         if m.step != self.ns.step:
             return  # a late duplicate of a step already taken
-        self.watchdog.progress()
         if self.ns.finished:
             self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
             return
         self._publish(self.ns.advance(m.force))
+        self.watchdog.progress()
 
     def _check_stall(self) -> None:
         # Until the first measurement, DDS matching may still be under way: allow the
@@ -159,14 +165,18 @@ class NumericalSubstructureNode(Node):
         if self.done.done():
             return
         self.stats.tick()
-        if self._latest_step >= self.ns.step:
+        # The loop's latency keeps the latest measurement a few steps behind the NS; what
+        # must not stop is its progress: a tick without a newer one is a missed step.
+        if self._latest_step > self._seen_step:
+            self._seen_step = self._latest_step
             self._missed = 0
         else:
             self._missed += 1
             if self._missed > self.loop.max_missed_steps:
                 self.finish(EXIT_STALLED, cv.ERROR,
-                            f'measurement missing for {self._missed} steps at step '
-                            f'{self.ns.step}; the actuator holds its last command')
+                            f'no new measurement for {self._missed} steps at step '
+                            f'{self.ns.step} (the latest is of step {self._latest_step}); '
+                            'the actuator holds its last command')
                 return
         if self.ns.finished:
             self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
