@@ -124,7 +124,7 @@ def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, doma
     last = rec.steps[rec.complete_rows()][-1]
     assert cfg.n_steps // 20 <= last < cfg.n_steps  # the kill came after the first 10 %
     ends = [d for d in rec.diagnostics if d['values'].get('state') == 'failed']
-    assert ends and 'stalled' in ends[0]['message']
+    assert ends and message in ends[0]['message']
 
 
 def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
