@@ -10,12 +10,11 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
-                                       create_side_publisher,
+                                       create_side_publisher, flush_publishers,
                                        read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
@@ -94,8 +93,7 @@ class ActuatorNode(Node):
         if not self.context.ok():  # stopped by a signal: the graph is gone
             return
         self._report()
-        for pub in (self.pub, self.diag):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+        flush_publishers(self, (self.pub, self.diag))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -23,12 +23,11 @@ from collections import deque
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
-                                       create_side_publisher,
+                                       create_side_publisher, flush_publishers,
                                        read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
@@ -164,8 +163,7 @@ class CompensatorNode(Node):
                                               self.loop.dt))
 
     def close(self) -> None:
-        if self.context.ok():
-            self.pub.wait_for_all_acked(Duration(seconds=2.0))
+        flush_publishers(self, (self.pub,))
 
 
 def main(args: list[str] | None = None) -> None:

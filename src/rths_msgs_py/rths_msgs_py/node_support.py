@@ -3,7 +3,7 @@ the stall watchdog and real-time loop statistics."""
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from rclpy.event_handler import PublisherEventCallbacks
@@ -97,6 +97,22 @@ def spin_until_done(executor, future) -> None:
     future.add_done_callback(lambda _: executor.wake())
     while executor.context.ok() and not future.done():
         executor.spin_once()
+
+
+def flush_publishers(node: Node, publishers: Sequence[Publisher | None],
+                     timeout_s: float = 2.0) -> None:
+    """Wait until every reliable subscriber has acknowledged what was published, so the
+    recorder gets the last messages; nothing to wait for once a signal shut the context."""
+    from rclpy.duration import Duration
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    for pub in publishers:
+        if pub is None or not node.context.ok():
+            continue
+        try:
+            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        except rclpy_implementation.RCLError:  # the context went down meanwhile
+            return
 
 
 def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -> Publisher:

@@ -10,12 +10,11 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
-                                       create_side_publisher,
+                                       create_side_publisher, flush_publishers,
                                        Watchdog, read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
@@ -205,12 +204,7 @@ class NumericalSubstructureNode(Node):
         self.done.set_result(code)
 
     def close(self) -> None:
-        if not self.context.ok():
-            return
-        for pub in (self.pub, self.diag, self.structure_pub):
-            if pub is None:
-                continue
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+        flush_publishers(self, (self.pub, self.diag, self.structure_pub))
 
 
 def main(args: list[str] | None = None) -> None:
