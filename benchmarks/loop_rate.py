@@ -1,12 +1,14 @@
 """Lock-step steps per second of the three-process RTHS graph, against the raw round rate of a
 bare three-node rclpy publisher/subscriber ring measured in the same run.
 
-    source env.sh && python benchmarks/loop_rate.py [--steps 6000] [--repeat 3]
+    source env.sh && python benchmarks/loop_rate.py [--steps 3000] [--repeat 9]
 
 The ring passes one sensor_msgs/JointState around three processes (same QoS, same
-executor as the RTHS nodes); the graph is numerical_substructure -> compensator -> actuator
-in lock-step, without the recorder (and once more with it, for information). Rates exclude
-start-up: they are taken between 10 % and 100 % of the rounds.
+executor and the same spin loop as the RTHS nodes); the graph is numerical_substructure ->
+compensator -> actuator in lock-step, without the recorder (and once more with it, for
+information). Rates exclude start-up: they are taken between 10 % and 100 % of the rounds.
+On a shared two-core machine either rate drifts by 30 % within a minute, so the two are
+measured in many short alternating pairs and the ratio is the median of the pairs'.
 """
 from __future__ import annotations
 
@@ -82,7 +84,11 @@ def measure_ring(rounds: int, env: dict) -> float:
     out, _ = procs[-1].communicate(timeout=600)
     for p in procs[:-1]:
         p.terminate()
-        p.wait()
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:  # rclpy's signal handling can miss one: seen once
+            p.kill()
+            p.wait()
     return float(re.search(r'RING_RATE ([0-9.]+)', out).group(1))
 
 
@@ -112,8 +118,8 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument('--steps', type=int, default=6000)
-    parser.add_argument('--repeat', type=int, default=3,
+    parser.add_argument('--steps', type=int, default=3000)
+    parser.add_argument('--repeat', type=int, default=9,
                         help='ring/graph pairs, run alternately; the ratio is their median')
     parser.add_argument('--ring-node', type=int)
     args = parser.parse_args()
@@ -132,10 +138,12 @@ def main() -> None:
               f'{graphs[-1]:7.1f} steps/s, ratio {graphs[-1] / rings[-1]:.2f}', flush=True)
     graph_rec = measure_graph(args.steps, domain, with_recorder=True)
     ring, graph = statistics.median(rings), statistics.median(graphs)
-    ratio = statistics.median(g / r for g, r in zip(graphs, rings))
+    ratios = [g / r for g, r in zip(graphs, rings)]
+    ratio = statistics.median(ratios)
     print(f'bare 3-process rclpy ring:             {ring:8.1f} rounds/s (median)')
     print(f'RTHS lock-step graph (3 processes):    {graph:8.1f} steps/s  (median)  '
-          f'ratio {ratio:.2f} (median of pairs; target >= 0.80)')
+          f'ratio {ratio:.2f} (median of {len(ratios)} pairs, range {min(ratios):.2f}-'
+          f'{max(ratios):.2f}; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
           f'ratio {graph_rec / ring:.2f}')
 

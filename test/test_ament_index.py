@@ -30,3 +30,35 @@ def test_ros2_run_resolves_each_node_executable(node):
 def test_rths_command_is_installed():
     path = Path(get_package_prefix('rths_bringup')) / 'lib' / 'rths_bringup' / 'rths'
     assert os.access(path, os.X_OK)
+
+
+def test_the_launch_file_starts_every_node_with_the_files_rths_params_writes(tmp_path):
+    """What ``ros2 launch rths_bringup rths.launch.xml params_dir:=...`` would start (the
+    launch package is not on PyPI: the file is checked, not launched)."""
+    import xml.etree.ElementTree as ET
+
+    from conftest import short_config
+    from rths_bringup.cli import main
+
+    launch = Path(get_package_share_directory('rths_bringup')) / 'launch' / 'rths.launch.xml'
+    root = ET.parse(launch).getroot()
+    assert [a.get('name') for a in root.iter('arg')] == ['params_dir']
+    assert [n.get('namespace') for n in root.iter('push_ros_namespace')] == ['rths']
+    cfg_file = tmp_path / 'short.yaml'
+    cfg_file.write_text(short_config().to_yaml())
+    with pytest.raises(SystemExit) as done:
+        main(['params', str(cfg_file), '--output', str(tmp_path / 'run')])
+    assert done.value.code == 0
+    started = {}
+    for node in root.iter('node'):
+        assert executable(node.get('pkg'), node.get('exec')).is_file()
+        (param,) = node.iter('param')
+        started[node.get('name')] = param.get('from').replace('$(var params_dir)',
+                                                              str(tmp_path / 'run' / 'params'))
+    assert set(started) == set(NODES)
+    for name, path in started.items():
+        assert NODES[name] == next((n.get('pkg'), n.get('exec')) for n in root.iter('node')
+                                   if n.get('name') == name)
+        text = Path(path).read_text()
+        assert f'/**/{name}:' in text and 'ros__parameters' in text
+    assert str(tmp_path / 'run' / 'recording') in Path(started['recorder']).read_text()

@@ -7,7 +7,6 @@ from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
 from rths_actuator_sim.limits import ActuatorLimits
 from rths_bringup.config import node_parameters
 from rths_compensator.registry import make_compensator
-from rths_msgs_py.signals import InterfaceMotion
 from rths_numerical.factory import substructure_from_parameters
 
 DT = 1 / 1024

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 import scipy.signal
-import yaml
 from conftest import short_config
 from rths_bringup.offline import run_offline
 from rths_compensator.error_model import (EnvelopeTarget, ErrorModel, SecondOrderSection,

@@ -9,6 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', ['launch/rths.launch.xml']),
     ],
     package_data={package_name: ['data/*', 'config/*']},
     include_package_data=True,

@@ -6,6 +6,7 @@
     rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
     rths validate [SETTINGS.yaml] [--output DIR]
     rths compare [SETTINGS.yaml] [--output DIR]
+    rths params [CONFIG] [--output DIR]   (parameter files for ros2 launch, no run)
     rths configs
 
 CONFIG is a YAML file or a built-in configuration name (default: two_story_el_centro).
@@ -36,8 +37,6 @@ def _run_dir(base: Path | None, name: str) -> Path:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rths_bringup.report import write_report
-
     cfg = load_config(args.config)
     run_dir = Path(args.output) if args.output else _run_dir(None, cfg['name'])
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -65,7 +64,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f'[rths] graph ran in {result.wall_time:.1f} s: '
               f'{EXIT_CODES.get(code, code)}; recording {result.recording}', file=sys.stderr)
         if code != 0:
-            print(f'[rths] numerical substructure log:\n'
+            print('[rths] numerical substructure log:\n'
                   + result.logs['numerical_substructure'].read_text()[-2000:], file=sys.stderr)
         try:
             rec = read_recording(result.recording)
@@ -74,7 +73,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             return code or 1
     extra['limits'] = next((d['values'] for d in reversed(rec.diagnostics)
                             if d['name'].endswith('actuator')), {})
-    metrics = _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
+    _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')
     return code
@@ -181,6 +180,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_params(args: argparse.Namespace) -> int:
+    from rths_bringup.graph import write_run_parameters
+
+    cfg = load_config(args.config)
+    run_dir = Path(args.output) if args.output else _run_dir(None, cfg['name'])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / 'config.yaml').write_text(cfg.to_yaml())
+    write_run_parameters(cfg, run_dir)
+    print(f'[rths] parameter files of {cfg["name"]} in {run_dir / "params"}; on a full ROS 2 '
+          f'install:\n  ros2 launch rths_bringup rths.launch.xml params_dir:='
+          f'{run_dir / "params"}\nor the ros2 run lines in {run_dir / "ros2_run.txt"}; then '
+          f'rths evaluate {run_dir / "recording"}', file=sys.stderr)
+    print(run_dir / 'params')
+    return 0
+
+
 def cmd_configs(_: argparse.Namespace) -> int:
     for name in BUILTIN_CONFIGS:
         print(f'{name}: {builtin_config_path(name)}')
@@ -257,6 +272,12 @@ def main(argv: list[str] | None = None) -> None:
     cmp_.add_argument('config', nargs='?', help='YAML with ComparisonSettings keys (optional)')
     cmp_.add_argument('--output', help='report folder (default runs/compare_<time>)')
     cmp_.set_defaults(func=cmd_compare)
+    prm = sub.add_parser('params', help='write the nodes\' parameter files of a configuration '
+                         'for ros2 launch / ros2 run on a full ROS 2 install, without running')
+    prm.add_argument('config', nargs='?', default=DEFAULT_CONFIG,
+                     help=f'YAML file or built-in name ({", ".join(BUILTIN_CONFIGS)})')
+    prm.add_argument('--output', help='run folder (default runs/<name>_<time>)')
+    prm.set_defaults(func=cmd_params)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)

@@ -53,6 +53,24 @@ def ros_run_lines(run_dir: Path) -> list[str]:
             f'{run_dir / "params" / (node + ".yaml")}' for node, (pkg, exe) in NODES.items()]
 
 
+def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True) -> dict[str, Path]:
+    """The ROS 2 parameter file of each node of ``cfg`` in ``run_dir/params`` (the recorder
+    writing to ``run_dir/recording``), and ``run_dir/ros2_run.txt``; what ``rths run`` starts
+    and what ``ros2 launch rths_bringup rths.launch.xml params_dir:=run_dir/params`` reads."""
+    params = node_parameters(cfg)
+    params['recorder']['output'] = str(run_dir / 'recording')
+    params['numerical_substructure']['recorders'] = 1 if record else 0
+    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
+    files = {}
+    for node in NODES:
+        if node == 'recorder' and not record:
+            continue
+        files[node] = run_dir / 'params' / f'{node}.yaml'
+        write_parameter_file(files[node], node, params[node])
+    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir)) + '\n')
+    return files
+
+
 def _tail(path: Path, lines: int = 15) -> str:
     try:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
@@ -77,11 +95,8 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
               quiet: bool = False, record: bool = True) -> GraphResult:
     """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks); returns
     exit codes and where the recording is."""
-    params = node_parameters(cfg)
+    files = write_run_parameters(cfg, run_dir, record)
     recording = run_dir / 'recording'
-    params['recorder']['output'] = str(recording)
-    params['numerical_substructure']['recorders'] = 1 if record else 0
-    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE',
@@ -95,10 +110,8 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
 
     def start(node: str) -> None:
         pkg, exe = NODES[node]
-        pfile = run_dir / 'params' / f'{node}.yaml'
-        write_parameter_file(pfile, node, params[node])
         cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
-               '--params-file', str(pfile)]
+               '--params-file', str(files[node])]
         procs[node] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, text=True)
         logs[node] = run_dir / 'logs' / f'{node}.log'
@@ -145,6 +158,5 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
         stop(list(procs))
         for thread in threads:
             thread.join(timeout=2.0)
-    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir)) + '\n')
     return GraphResult({n: p.returncode for n, p in procs.items()}, recording, logs,
                        time.monotonic() - t0)

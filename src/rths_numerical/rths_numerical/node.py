@@ -30,6 +30,9 @@ NODE_DEFAULTS: dict[str, object] = {
 }
 
 EXIT_STALLED = 3
+#: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
+#: a viewer that joins later gets it within this many steps).
+STRUCTURE_CHECK_EVERY = 256
 
 
 class NumericalSubstructureNode(Node):
@@ -53,6 +56,7 @@ class NumericalSubstructureNode(Node):
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
                                             self._on_measurement, qos)
         self._ready_recorders: set[str] = set()
+        self._structure_wanted = False
         self._recorder_sub = self.create_subscription(
             cv.DiagnosticArray, DIAGNOSTICS.relative_name, self._on_diagnostics,
             diagnostics_qos()) if self.recorders else None
@@ -127,7 +131,9 @@ class NumericalSubstructureNode(Node):
         # the rest is off the loop's critical path: the compensator is already at work
         self.ns.prepare_next()
         n = motion.step
-        if self.structure_pub is not None and self.structure_pub.get_subscription_count():
+        if self.structure_pub is not None and n % STRUCTURE_CHECK_EVERY == 0:
+            self._structure_wanted = self.structure_pub.get_subscription_count() > 0
+        if self._structure_wanted:
             state = self.ns.state
             self.structure_pub.publish(cv.structure_to_msg(
                 n, self.ns.structure.dof_names, state.x, state.v, self.loop.dt))
