@@ -164,3 +164,11 @@ def test_a_stroke_beyond_the_converter_full_scale_is_refused():
     config = ActuatorConfig(converter=Converter(full_scale=0.005))
     with pytest.raises(ValueError, match='limits.stroke .* exceeds plant.converter_full_scale'):
         ActuatorBank([config], 1 / 1024)
+
+
+def test_the_limiter_refuses_to_clip_without_the_measured_force():
+    limiter = CommandLimiter(ActuatorLimits(), 1 / 1024)
+    with pytest.raises(ValueError, match='needs the measured force'):
+        limiter.apply(0, np.zeros(1))
+    limiter.prepare(np.zeros(1))
+    assert limiter.apply(0, np.array([1e-4]))[0].tolist() == [1e-4]

@@ -167,11 +167,9 @@ class ActuatorBank:
         dz[:, ServoHydraulicPlant.F] += (phi - 1.0) * q
         return dz
 
-    def _advance(self, u: np.ndarray) -> None:
-        """Hold the commands u (m) for one dt: exact ZOH, or RK4 sub-steps for the valve law."""
-        if self.supply is None:
-            self._state = (self.Ad @ self._state[:, :, None])[:, :, 0] + self.Bd * u[:, None]
-            return
+    def _advance_valve_law(self, u: np.ndarray) -> None:
+        """Hold the commands u (m) for one dt through the nonlinear valve: RK4 sub-steps (the
+        linear plant's exact ZOH step is split between prepare_next and _settle)."""
         substeps = self.plants[0].substeps
         h = self.dt / substeps
         z = self._state
@@ -208,7 +206,7 @@ class ActuatorBank:
             self._unsettled = (free, u)
         else:
             if step > 0:
-                self._advance(u)
+                self._advance_valve_law(u)
             y = (self._outputs @ self._state[:, :, None])[:, :, 0]
             if noise is not None:
                 y += noise

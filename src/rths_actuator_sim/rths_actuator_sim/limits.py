@@ -80,8 +80,11 @@ class CommandLimiter:
     def apply(self, step: int, command: np.ndarray,
               measured_force: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Clip ``command`` (m); ``measured_force`` (N) unless :meth:`prepare` was called."""
-        if measured_force is not None or self._bounds is None:
-            self.prepare(np.zeros_like(self.last) if measured_force is None else measured_force)
+        if measured_force is not None:
+            self.prepare(measured_force)
+        elif self._bounds is None:
+            raise ValueError('CommandLimiter.apply needs the measured force, or prepare() '
+                             'with it first: the force interlock depends on it')
         (lower, upper, force), self._bounds = self._bounds, None
         # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
         # answers at a third of the cost, every step of every channel

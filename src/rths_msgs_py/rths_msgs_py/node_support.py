@@ -7,8 +7,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from rclpy.task import Future
 
 from rths_msgs_py.topics import DEFAULT_NAMESPACE
 
@@ -87,7 +89,7 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
     return code
 
 
-def spin_until_done(executor, future) -> None:
+def spin_until_done(executor: Executor, future: Future) -> None:
     """Spin ``executor`` until ``future`` completes or the context shuts down.
 
     What ``Executor.spin_until_future_complete`` does, without its cost in the Jazzy wheels:
