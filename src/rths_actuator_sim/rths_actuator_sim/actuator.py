@@ -66,7 +66,7 @@ def build_plant(config: ActuatorConfig, dt: float) -> ServoHydraulicPlant:
     return plant
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # one per step: slotted, not frozen (half the construction cost)
 class ActuatorStep:
     """What one step produced, per channel: measured displacement m and force N, the command
     applied (m) and which limits acted ((channels, 3), see ``limits.LIMIT_KINDS``)."""
