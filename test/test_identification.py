@@ -111,3 +111,13 @@ def test_identify_the_recorders_bag_and_load_the_parameter_file(tmp_path, domain
     assert params['algorithm'] == 'feedforward'
     ff = make_compensator('feedforward', params, ['actuator_1'], cfg['dt'])
     assert ff.models[0] == model
+
+
+def test_both_identifications_check_their_band_the_same_way():
+    from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
+    for cls in (IdentificationSettings, ErrorModelSettings):
+        with pytest.raises(ValueError, match='f_min must be >= 0 and below f_max'):
+            cls(f_min=30.0, f_max=20.0)
+        with pytest.raises(ValueError, match='min_coherence must be in'):
+            cls(min_coherence=0.0)
+    assert (IdentificationSettings().f_max, ErrorModelSettings().f_max) == (50.0, 40.0)

@@ -127,8 +127,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_identify(args: argparse.Namespace) -> int:
     from rths_compensator.identification import IdentificationSettings, identify_bag
 
-    settings = IdentificationSettings(args.order, args.f_min, args.f_max, args.segment,
-                                      args.window, args.overlap, args.min_coherence)
+    settings = IdentificationSettings(order=args.order, **_spectral(args))
     topics = {k: v for k, v in (('command', args.command_topic),
                                 ('measurement', args.measurement_topic)) if v}
     plants = identify_bag(args.recording, args.output, settings, topics or None, args.dt)
@@ -145,10 +144,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def cmd_identify_error(args: argparse.Namespace) -> int:
     from rths_compensator.identification import ErrorModelSettings, identify_error_bag
 
-    settings = ErrorModelSettings(args.f_min, args.f_max, args.segment, args.window,
-                                  args.overlap, args.min_coherence, args.magnitude_envelope,
-                                  args.phase_envelope, args.sections, args.min_damping,
-                                  args.max_inverse_gain)
+    settings = ErrorModelSettings(
+        magnitude_envelope=args.magnitude_envelope, phase_envelope=args.phase_envelope,
+        sections=args.sections, min_damping=args.min_damping,
+        max_inverse_gain=args.max_inverse_gain, **_spectral(args))
     models = identify_error_bag(args.recording, args.first_stage, args.output, settings)
     for m in models:
         peak, where = m.model.inverse_peak_gain()
@@ -200,6 +199,12 @@ def cmd_configs(_: argparse.Namespace) -> int:
     for name in BUILTIN_CONFIGS:
         print(f'{name}: {builtin_config_path(name)}')
     return 0
+
+
+def _spectral(args: argparse.Namespace) -> dict:
+    """The SpectralSettings fields from the options _add_spectral_options made."""
+    return {'f_min': args.f_min, 'f_max': args.f_max, 'segment': args.segment,
+            'window': args.window, 'overlap': args.overlap, 'min_coherence': args.min_coherence}
 
 
 def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> None:

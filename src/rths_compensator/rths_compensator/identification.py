@@ -30,24 +30,31 @@ from rths_compensator.parameters import nest
 
 
 @dataclass(frozen=True)
-class IdentificationSettings:
-    """Model order, fit band (Hz), Welch segment (s), window, overlap, coherence floor."""
+class SpectralSettings:
+    """What every identification here shares: the fit band (Hz), the Welch segment (s),
+    window and overlap, and the coherence below which a frequency is not fitted."""
 
-    order: int = 3
     f_min: float = 0.5
     f_max: float = 50.0
     segment: float = 4.0
     window: str = 'hann'
     overlap: float = 0.5
     min_coherence: float = 0.8
-    #: Hz; G_m(0) is fixed to the measured mean gain over (0, static_gain_band]. 0: free.
-    static_gain_band: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.f_min < self.f_max:
             raise ValueError(f'f_min must be >= 0 and below f_max, got {self.f_min}, {self.f_max}')
         if not 0 < self.min_coherence <= 1:
             raise ValueError(f'min_coherence must be in (0, 1], got {self.min_coherence}')
+
+
+@dataclass(frozen=True)
+class IdentificationSettings(SpectralSettings):
+    """G_m: the spectral settings, the model order and the static-gain band."""
+
+    order: int = 3
+    #: Hz; G_m(0) is fixed to the measured mean gain over (0, static_gain_band]. 0: free.
+    static_gain_band: float = 2.0
 
 
 @dataclass
@@ -184,16 +191,11 @@ def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSe
 
 
 @dataclass(frozen=True)
-class ErrorModelSettings:
-    """Band (Hz), Welch segment (s), envelopes, sections, damping floor and inverse-gain
-    bound of the error-model identification (method.md section 3)."""
+class ErrorModelSettings(SpectralSettings):
+    """G_e (method.md section 3): the spectral settings, envelopes, sections, damping floor
+    and inverse-gain bound."""
 
-    f_min: float = 0.5
     f_max: float = 40.0
-    segment: float = 4.0
-    window: str = 'hann'
-    overlap: float = 0.5
-    min_coherence: float = 0.8
     magnitude_envelope: str = 'lower'
     phase_envelope: str = 'upper'
     #: two sections bring X_m/X_d within +-5 deg to 30 Hz on the benchmark rig; one does not

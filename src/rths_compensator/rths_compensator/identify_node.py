@@ -30,9 +30,10 @@ def main(args: list[str] | None = None) -> None:
         p = {k: node.declare_parameter(k, v).value for k, v in DEFAULTS.items()}
         if not p['bag']:
             raise ValueError('parameter bag is required: -p bag:=PATH_TO_RECORDING')
-        settings = IdentificationSettings(int(p['order']), float(p['f_min']), float(p['f_max']),
-                                          float(p['segment']), str(p['window']),
-                                          float(p['overlap']), float(p['min_coherence']))
+        settings = IdentificationSettings(
+            order=int(p['order']), f_min=float(p['f_min']), f_max=float(p['f_max']),
+            segment=float(p['segment']), window=str(p['window']), overlap=float(p['overlap']),
+            min_coherence=float(p['min_coherence']))
         topics = {k: p[f'topics.{k}'] for k in ('command', 'measurement', 'desired')
                   if p[f'topics.{k}']}
         plants = identify_bag(p['bag'], p['output'], settings, topics or None,
