@@ -19,7 +19,8 @@ import json
 import sys
 from pathlib import Path
 
-from rths_bringup.config import BUILTIN_CONFIGS, ConfigError, builtin_config_path, load_config
+from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builtin_config_path,
+                                 load_config)
 
 DEFAULT_CONFIG = 'two_story_el_centro'
 EXIT_CODES = {0: 'finished', 2: 'configuration error', 3: 'stalled'}
@@ -36,11 +37,18 @@ def _run_dir(base: Path | None, name: str) -> Path:
     return folder
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _run_folder(args: argparse.Namespace) -> tuple[RunConfig, Path]:
+    """The configuration of ``args.config`` and its run folder (``--output`` or a new one
+    under runs/), holding the configuration as config.yaml."""
     cfg = load_config(args.config)
     run_dir = Path(args.output) if args.output else _run_dir(None, cfg['name'])
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / 'config.yaml').write_text(cfg.to_yaml())
+    return cfg, run_dir
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    cfg, run_dir = _run_folder(args)
     print(f'[rths] {cfg["name"]}: {cfg.n_steps} steps of {cfg["dt"]:g} s, {cfg["mode"]}, '
           f'backend {args.backend}; output in {run_dir}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
@@ -182,10 +190,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_params(args: argparse.Namespace) -> int:
     from rths_bringup.graph import write_run_parameters
 
-    cfg = load_config(args.config)
-    run_dir = Path(args.output) if args.output else _run_dir(None, cfg['name'])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / 'config.yaml').write_text(cfg.to_yaml())
+    cfg, run_dir = _run_folder(args)
     write_run_parameters(cfg, run_dir)
     print(f'[rths] parameter files of {cfg["name"]} in {run_dir / "params"}; on a full ROS 2 '
           f'install:\n  ros2 launch rths_bringup rths.launch.xml params_dir:='
@@ -205,6 +210,13 @@ def _spectral(args: argparse.Namespace) -> dict:
     """The SpectralSettings fields from the options _add_spectral_options made."""
     return {'f_min': args.f_min, 'f_max': args.f_max, 'segment': args.segment,
             'window': args.window, 'overlap': args.overlap, 'min_coherence': args.min_coherence}
+
+
+def _add_run_folder_arguments(parser: argparse.ArgumentParser) -> None:
+    """CONFIG and --output, as _run_folder reads them (run, params)."""
+    parser.add_argument('config', nargs='?', default=DEFAULT_CONFIG,
+                        help=f'YAML file or built-in name ({", ".join(BUILTIN_CONFIGS)})')
+    parser.add_argument('--output', help='run folder (default runs/<name>_<time>)')
 
 
 def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> None:
@@ -227,10 +239,8 @@ def main(argv: list[str] | None = None) -> None:
                                      'simulation with ROS 2.')
     sub = parser.add_subparsers(dest='command', required=True)
     run = sub.add_parser('run', help='run one configured test to its end and write a report')
-    run.add_argument('config', nargs='?', default=DEFAULT_CONFIG,
-                     help=f'YAML file or built-in name ({", ".join(BUILTIN_CONFIGS)})')
+    _add_run_folder_arguments(run)
     run.add_argument('--backend', choices=('ros', 'offline'), default='ros')
-    run.add_argument('--output', help='run folder (default runs/<name>_<time>)')
     run.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph')
     run.set_defaults(func=cmd_run)
     for name in ('evaluate', 'report'):
@@ -279,9 +289,7 @@ def main(argv: list[str] | None = None) -> None:
     cmp_.set_defaults(func=cmd_compare)
     prm = sub.add_parser('params', help='write the nodes\' parameter files of a configuration '
                          'for ros2 launch / ros2 run on a full ROS 2 install, without running')
-    prm.add_argument('config', nargs='?', default=DEFAULT_CONFIG,
-                     help=f'YAML file or built-in name ({", ".join(BUILTIN_CONFIGS)})')
-    prm.add_argument('--output', help='run folder (default runs/<name>_<time>)')
+    _add_run_folder_arguments(prm)
     prm.set_defaults(func=cmd_params)
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)

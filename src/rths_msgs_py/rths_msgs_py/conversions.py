@@ -24,10 +24,14 @@ ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 
 
+def _sec_nanosec(step: int, dt: float) -> tuple[int, int]:
+    return divmod(step_to_nanoseconds(step, dt), 1_000_000_000)
+
+
 def stamp(step: int, dt: float) -> Time:
     """Header stamp of ``step``."""
-    ns = step_to_nanoseconds(step, dt)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = _sec_nanosec(step, dt)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def step_of(header_stamp: Time, dt: float) -> int:
@@ -59,8 +63,7 @@ class LoopCodec:
                              f'configured {self.names}')
 
     def _stamp(self, header: Header, step: int) -> None:
-        header.stamp.sec, header.stamp.nanosec = divmod(step_to_nanoseconds(step, self.dt),
-                                                        1_000_000_000)
+        header.stamp.sec, header.stamp.nanosec = _sec_nanosec(step, self.dt)
 
     def desired_msg(self, motion: InterfaceMotion) -> JointTrajectory:
         msg = self._desired

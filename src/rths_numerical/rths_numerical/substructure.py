@@ -134,6 +134,13 @@ class NumericalSubstructure:
             self._unsettled = None
             self._keep(self.step, free - force @ self._force_term)
 
+    def _interface(self, step: int, z: np.ndarray) -> np.ndarray:
+        """[x, v, a] at the interface DOFs of state ``z`` at ``step`` (absolute: + ground)."""
+        y = z @ self._output
+        if self._ground_motion is not None:
+            y = y + self._ground_motion[step]
+        return y
+
     def _motion(self, step: int, y: np.ndarray) -> InterfaceMotion:
         m = self._m
         return InterfaceMotion(step, y[..., :m], y[..., m:2 * m], y[..., 2 * m:])
@@ -148,10 +155,7 @@ class NumericalSubstructure:
         self._unsettled = self._next = None
         z = np.concatenate([s.x, s.v, s.a], axis=-1)
         self._keep(0, z)
-        y = z @ self._output
-        if self._ground_motion is not None:
-            y = y + self._ground_motion[0]
-        return self._motion(0, y)
+        return self._motion(0, self._interface(0, z))
 
     @property
     def finished(self) -> bool:
@@ -162,10 +166,7 @@ class NumericalSubstructure:
         self._settle()
         if self._next is None and self._z is not None and not self.finished:
             free = self._z @ self._phi + self._ground_term[self.step]
-            y = free @ self._output
-            if self._ground_motion is not None:
-                y = y + self._ground_motion[self.step + 1]
-            self._next = (free, y)
+            self._next = (free, self._interface(self.step + 1, free))
 
     def advance(self, force: np.ndarray) -> InterfaceMotion:
         """Take the measured force of the current step (N, per actuator); return the
