@@ -38,7 +38,7 @@ class ActuatorNode(Node):
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
         self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
-                                            self._on_command, qos)
+                                            self._on_command, qos, raw=True)
         self.next_step = 0
         self._latest: tuple[int, np.ndarray] | None = None
         self._reported_limits = 0
@@ -52,11 +52,11 @@ class ActuatorNode(Node):
 
     def _apply(self, step: int, command: np.ndarray) -> None:
         result = self.bank.step(step, command)
-        self.pub.publish(self.codec.measurement_msg(
+        self.pub.publish(self.codec.measurement_cdr(
             Measurement(step, result.displacement, result.force)))
         self.bank.prepare_next()  # off the loop's critical path
 
-    def _on_command(self, msg: cv.JointState) -> None:
+    def _on_command(self, msg: bytes) -> None:
         step, command = self.codec.command(msg)
         if self.loop.mode == 'realtime':
             self._latest = (step, command)

@@ -58,7 +58,7 @@ class CompensatorNode(Node):
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
         self.sub = self.create_subscription(cv.JointTrajectory, DESIRED.relative_name,
-                                            self._on_desired, qos)
+                                            self._on_desired, qos, raw=True)
         self.next_step = 0
         self._latest: InterfaceMotion | None = None
         self._waiting: InterfaceMotion | None = None  # desired motion awaiting a measurement
@@ -96,7 +96,7 @@ class CompensatorNode(Node):
         if getattr(compensator, 'uses_measurement', False) and self._measurement_sub is None:
             self._measurement_sub = self.create_subscription(
                 cv.JointState, MEASUREMENT.relative_name, self._on_measurement,
-                control_loop_qos())
+                control_loop_qos(), raw=True)
 
     def _swap_in_pending(self) -> None:
         new, self._pending = self._pending, None
@@ -112,12 +112,12 @@ class CompensatorNode(Node):
             self._swap_in_pending()
         self._last_command = self.compensator.step(desired)
         self._last_step = desired.step
-        self.pub.publish(self.codec.command_msg(desired.step, self._last_command))
+        self.pub.publish(self.codec.command_cdr(desired.step, self._last_command))
         # off the loop's critical path: the actuator is already at work
         self._recent.append(desired)
         self.compensator.prepare_next()
 
-    def _on_desired(self, msg: cv.JointTrajectory) -> None:
+    def _on_desired(self, msg: bytes) -> None:
         desired = self.codec.desired(msg)
         if self.loop.mode == 'realtime':
             self._latest = desired
@@ -133,7 +133,7 @@ class CompensatorNode(Node):
             return
         self._compensate(desired)
 
-    def _on_measurement(self, msg: cv.JointState) -> None:
+    def _on_measurement(self, msg: bytes) -> None:
         measured = self.codec.measurement(msg)
         if self.loop.mode == 'realtime':
             if measured.step > self._observed:
@@ -155,7 +155,7 @@ class CompensatorNode(Node):
             self.next_step = latest.step + 1
             self._compensate(latest)
         elif latest is not None:  # no new desired motion: hold the last command
-            self.pub.publish(self.codec.command_msg(self._last_step, self._last_command))
+            self.pub.publish(self.codec.command_cdr(self._last_step, self._last_command))
 
     def _report_stats(self) -> None:
         self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), cv.OK, 'running',

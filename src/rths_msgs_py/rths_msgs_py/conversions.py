@@ -10,10 +10,11 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from rths_msgs_py.fixed_layout import FixedLayout
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
 
@@ -40,47 +41,57 @@ def step_of(header_stamp: Time, dt: float) -> int:
 
 
 class LoopCodec:
-    """The loop messages of one run <-> numpy. Arrays are ordered like ``names`` (the run's
-    actuator names); stamps map to steps with ``dt``.
+    """The loop messages of one run, serialized (CDR bytes, as rclpy publishes and takes them
+    with ``raw=True``) <-> numpy. Arrays are ordered like ``names`` (the run's actuator names);
+    stamps map to steps with ``dt``.
 
-    Each outgoing message (desired, command, measurement) is built once and refilled every
-    step: rclpy serializes a message inside ``publish``, and building one costs about five
-    times refilling it (7 against 1.3 us for the desired motion), three times a step. So
-    publish what a ``*_msg`` method returns before calling it again, and do not keep it.
+    Writing and reading go through a :class:`~rths_msgs_py.fixed_layout.FixedLayout` per
+    topic, in place. A received message in any other layout (a frame id, an extra field,
+    other names or lengths) is deserialized and checked field by field; the readers also
+    take message objects.
     """
 
     def __init__(self, names: Sequence[str], dt: float) -> None:
         self.names = [str(n) for n in names]
         self.dt = float(dt)
-        self._desired = JointTrajectory(joint_names=list(self.names),
-                                        points=[JointTrajectoryPoint()])
-        self._command = JointState(name=list(self.names))
-        self._measurement = JointState(name=list(self.names))
+        m = len(self.names)
+
+        def fill_point(msg: JointTrajectory, rows: np.ndarray) -> None:
+            p = msg.points[0]
+            p.positions, p.velocities, p.accelerations = (r.tolist() for r in rows)
+
+        def fill_position_effort(msg: JointState, rows: np.ndarray) -> None:
+            msg.position, msg.effort = (r.tolist() for r in rows)
+
+        def fill_position(msg: JointState, rows: np.ndarray) -> None:
+            msg.position = rows[0].tolist()
+
+        self._desired = FixedLayout(
+            JointTrajectory(joint_names=list(self.names), points=[JointTrajectoryPoint()]),
+            3, m, fill_point,
+            lambda msg: (msg.points[0].positions, msg.points[0].velocities,
+                         msg.points[0].accelerations))
+        self._command = FixedLayout(JointState(name=list(self.names)), 1, m, fill_position,
+                                    lambda msg: (msg.position,))
+        self._measurement = FixedLayout(JointState(name=list(self.names)), 2, m,
+                                        fill_position_effort,
+                                        lambda msg: (msg.position, msg.effort))
+
+    def _write(self, layout: FixedLayout, step: int, rows: tuple[np.ndarray, ...]) -> bytes:
+        sec, nanosec = _sec_nanosec(step, self.dt)
+        return layout.write(sec, nanosec, rows)
+
+    def _read(self, layout: FixedLayout, raw: bytes) -> tuple[int, np.ndarray] | None:
+        read = layout.read(raw)
+        if read is None:
+            return None
+        (sec, nanosec), rows = read
+        return nanoseconds_to_step(sec * 1_000_000_000 + nanosec, self.dt), rows
 
     def _check(self, received: Sequence[str], topic: str) -> None:
         if received != self.names and list(received) != self.names:
             raise ValueError(f'{topic}: actuator names {list(received)} do not match the '
                              f'configured {self.names}')
-
-    def _stamp(self, header: Header, step: int) -> None:
-        header.stamp.sec, header.stamp.nanosec = _sec_nanosec(step, self.dt)
-
-    def desired_msg(self, motion: InterfaceMotion) -> JointTrajectory:
-        msg = self._desired
-        self._stamp(msg.header, motion.step)
-        point = msg.points[0]
-        point.positions = motion.position.tolist()
-        point.velocities = motion.velocity.tolist()
-        point.accelerations = motion.acceleration.tolist()
-        return msg
-
-    def desired(self, msg: JointTrajectory) -> InterfaceMotion:
-        self._check(msg.joint_names, 'desired')
-        if len(msg.points) != 1:
-            raise ValueError(f'desired: expected one trajectory point, got {len(msg.points)}')
-        p = msg.points[0]
-        x, v, a = self._values((p.positions, p.velocities, p.accelerations), 'desired')
-        return InterfaceMotion(step_of(msg.header.stamp, self.dt), x, v, a)
 
     def _values(self, fields: tuple, topic: str) -> np.ndarray:
         """The message's arrays as rows of one array, each one value per actuator."""
@@ -89,36 +100,48 @@ class LoopCodec:
             if len(f) != m:
                 raise ValueError(f'{topic}: expected {m} value(s) per field for {self.names}, '
                                  f'got {[len(f) for f in fields]}')
-        # A received message holds array('d') fields: one view of their joined bytes costs a
-        # third of converting each. Messages built in Python may hold lists.
-        try:
-            joined = fields[0]
-            for f in fields[1:]:
-                joined = joined + f
-            if joined.typecode == 'd':
-                return np.frombuffer(joined).reshape(len(fields), m)
-        except (TypeError, AttributeError):
-            pass
         return np.array(fields, dtype=float).reshape(len(fields), m)
 
-    def command_msg(self, step: int, command: np.ndarray) -> JointState:
-        msg = self._command
-        self._stamp(msg.header, step)
-        msg.position = command.tolist()
-        return msg
+    def desired_cdr(self, motion: InterfaceMotion) -> bytes:
+        return self._write(self._desired, motion.step,
+                           (motion.position, motion.velocity, motion.acceleration))
 
-    def command(self, msg: JointState) -> tuple[int, np.ndarray]:
+    def desired(self, msg: bytes | JointTrajectory) -> InterfaceMotion:
+        if isinstance(msg, bytes):
+            fast = self._read(self._desired, msg)
+            if fast is not None:
+                step, (x, v, a) = fast
+                return InterfaceMotion(step, x, v, a)
+            msg = deserialize_message(msg, JointTrajectory)
+        self._check(msg.joint_names, 'desired')
+        if len(msg.points) != 1:
+            raise ValueError(f'desired: expected one trajectory point, got {len(msg.points)}')
+        p = msg.points[0]
+        x, v, a = self._values((p.positions, p.velocities, p.accelerations), 'desired')
+        return InterfaceMotion(step_of(msg.header.stamp, self.dt), x, v, a)
+
+    def command_cdr(self, step: int, command: np.ndarray) -> bytes:
+        return self._write(self._command, step, (command,))
+
+    def command(self, msg: bytes | JointState) -> tuple[int, np.ndarray]:
+        if isinstance(msg, bytes):
+            fast = self._read(self._command, msg)
+            if fast is not None:
+                return fast[0], fast[1][0]
+            msg = deserialize_message(msg, JointState)
         self._check(msg.name, 'command')
         return step_of(msg.header.stamp, self.dt), self._values((msg.position,), 'command')[0]
 
-    def measurement_msg(self, m: Measurement) -> JointState:
-        msg = self._measurement
-        self._stamp(msg.header, m.step)
-        msg.position = m.position.tolist()
-        msg.effort = m.force.tolist()
-        return msg
+    def measurement_cdr(self, m: Measurement) -> bytes:
+        return self._write(self._measurement, m.step, (m.position, m.force))
 
-    def measurement(self, msg: JointState) -> Measurement:
+    def measurement(self, msg: bytes | JointState) -> Measurement:
+        if isinstance(msg, bytes):
+            fast = self._read(self._measurement, msg)
+            if fast is not None:
+                step, (x, f) = fast
+                return Measurement(step, x, f)
+            msg = deserialize_message(msg, JointState)
         self._check(msg.name, 'measurement')
         x, f = self._values((msg.position, msg.effort), 'measurement')
         return Measurement(step_of(msg.header.stamp, self.dt), x, f)

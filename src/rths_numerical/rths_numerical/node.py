@@ -54,7 +54,7 @@ class NumericalSubstructureNode(Node):
                                                    qos) \
             if isinstance(self.ns, NumericalSubstructure) else None
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
-                                            self._on_measurement, qos)
+                                            self._on_measurement, qos, raw=True)
         self._ready_recorders: set[str] = set()
         self._structure_wanted = False
         self._recorder_sub = self.create_subscription(
@@ -127,7 +127,7 @@ class NumericalSubstructureNode(Node):
 
     # -- loop ------------------------------------------------------------------------------
     def _publish(self, motion: InterfaceMotion) -> None:
-        self.pub.publish(self.codec.desired_msg(motion))
+        self.pub.publish(self.codec.desired_cdr(motion))
         # the rest is off the loop's critical path: the compensator is already at work
         self.ns.prepare_next()
         n = motion.step
@@ -141,7 +141,7 @@ class NumericalSubstructureNode(Node):
             self.get_logger().info(f'step {n}/{self.ns.n_steps} ({100 * n // self.ns.n_steps} %)')
             self._diagnose(cv.OK, 'running', {'step': n, 'n_steps': self.ns.n_steps})
 
-    def _on_measurement(self, msg: cv.JointState) -> None:
+    def _on_measurement(self, msg: bytes) -> None:
         if self.done.done():
             return
         m = self.codec.measurement(msg)

@@ -1,0 +1,168 @@
+"""Serialized (CDR) loop messages whose layout is fixed for a run.
+
+Within one run a loop message changes only in its header stamp and its float64 arrays: the
+actuator names, the frame id and every array length stay put, and so does every byte
+offset of the serialized message. Converting between a message object and its CDR bytes is
+most of what rclpy spends on a publish or a take (a bare three-process ring forwarding
+serialized JointStates runs about 1.5 times as fast as one forwarding message objects; see
+``benchmarks/loop_rate.py``), so the loop nodes publish and take the bytes and
+:class:`FixedLayout` writes and reads them in place.
+
+The offsets of the stamp and the arrays are not worked out by hand: a template message with
+marker values is serialized by the middleware's own serializer (``rclpy.serialization``) and
+the markers are located; the result is checked both ways against rclpy before it is used.
+What must match for those offsets to hold is every byte of the template but the stamp, the
+arrays and the alignment padding (which the serializer leaves uninitialized, so it differs
+from message to message); the padding is found by walking the template along its field types
+with the CDR alignment rule. A received message is read in place only if all those bytes
+equal the template's (encapsulation, frame id, names, lengths); any other layout, from
+another publisher or another RMW, is deserialized normally (:meth:`FixedLayout.read` returns
+None).
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+
+_STAMP = struct.Struct('<iI')
+# Marker values, chosen so that their bytes cannot occur in the ASCII names or in lengths.
+_MARK_SEC, _MARK_NANOSEC = 0x5A3C5A3C, 0x3A5C3A5C
+_MARK_BASE = -1.2345678912345678e300
+
+
+class FixedLayout:
+    """CDR bytes of a message type of which only the stamp and ``rows`` float64 arrays of
+    ``width`` values each change.
+
+    ``fill(msg, values)`` puts the rows of ``values`` (shape ``(rows, width)``) into a message
+    that already holds everything else (names, frame id); ``extract(msg)`` returns them. Both
+    are used only here, to build and check the layout, never per step.
+    """
+
+    def __init__(self, template: object, rows: int, width: int,
+                 fill: Callable[[object, np.ndarray], None],
+                 extract: Callable[[object], Sequence[Sequence[float]]]) -> None:
+        self.msgtype = type(template)
+        self.shape = (rows, width)
+        marks = _MARK_BASE * (1.0 + np.arange(rows * width).reshape(rows, width) * 2.0 ** -40)
+        fill(template, marks)
+        template.header.stamp.sec, template.header.stamp.nanosec = _MARK_SEC, _MARK_NANOSEC
+        raw = serialize_message(template)
+        self._stamp_at = _find_once(raw, _STAMP.pack(_MARK_SEC, _MARK_NANOSEC), 'stamp')
+        starts = [_find_once(raw, row.astype('<f8').tobytes(), f'array {i}')
+                  for i, row in enumerate(marks)]
+        # CDR aligns float64 to 8 bytes from a common origin: then all arrays are rows of one
+        # float64 view of the buffer.
+        self._origin = starts[0] % 8
+        if any((s - self._origin) % 8 for s in starts):
+            raise ValueError(f'{self.msgtype.__name__}: float64 arrays not on one 8-byte grid '
+                             f'(offsets {starts}); this serialization is not supported')
+        self._index = np.array([(s - self._origin) // 8 + np.arange(width) for s in starts])
+        padding, end = _cdr_padding(template)
+        # serialize_message appends 8 bytes past the content (its size estimate); a publisher
+        # sends the content only, and rosbags refuses anything longer
+        self._end = end
+        self._count = (end - self._origin) // 8
+        significant = np.zeros(len(raw), bool)
+        significant[:end] = True
+        significant[padding] = False
+        significant[self._stamp_at:self._stamp_at + _STAMP.size] = False
+        for s in starts:
+            significant[s:s + 8 * width] = False
+        # runs of bytes that must match, as (begin, end, expected bytes)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], significant.astype(np.int8), [0]))))
+        self._fixed = [(int(b), int(e), raw[b:e]) for b, e in zip(edges[::2], edges[1::2])]
+        zeroed = bytearray(raw)
+        for i in padding:
+            zeroed[i] = 0
+        if deserialize_message(bytes(zeroed), self.msgtype) != deserialize_message(raw,
+                                                                                 self.msgtype):
+            raise ValueError(f'{self.msgtype.__name__}: the alignment padding found is not '
+                             'padding; this serialization is not supported')
+        self._buffer = bytearray(raw[:end])
+        self._values = np.frombuffer(self._buffer, '<f8', self._count, self._origin)
+        self._check(fill, extract, template)
+
+    def _check(self, fill: Callable, extract: Callable, template: object) -> None:
+        """Both ways against rclpy's serializer, with values unlike the markers."""
+        values = np.arange(1.0, 1.0 + self.shape[0] * self.shape[1]).reshape(self.shape) / 7.0
+        back = deserialize_message(self.write(123_456, 789, values), self.msgtype)
+        fill(template, values)
+        template.header.stamp.sec, template.header.stamp.nanosec = 123_456, 789
+        read = self.read(serialize_message(template))
+        if (back.header.stamp.sec, back.header.stamp.nanosec) != (123_456, 789) or \
+                not np.array_equal(np.array(extract(back), dtype=float), values) or \
+                read is None or read[0] != (123_456, 789) or not np.array_equal(read[1], values):
+            raise ValueError(f'{self.msgtype.__name__}: the serialized layout does not read '
+                             'back; this serialization is not supported')
+
+    def write(self, sec: int, nanosec: int, values: np.ndarray) -> bytes:
+        """The message's CDR bytes with this stamp and these rows (shape ``(rows, width)``)."""
+        _STAMP.pack_into(self._buffer, self._stamp_at, sec, nanosec)
+        self._values[self._index] = values
+        return bytes(self._buffer)
+
+    def read(self, raw: bytes) -> tuple[tuple[int, int], np.ndarray] | None:
+        """``((sec, nanosec), rows)`` of a message in this layout (``rows`` a new array), or
+        None if ``raw`` is laid out otherwise."""
+        if len(raw) < self._end:
+            return None
+        for begin, end, expected in self._fixed:
+            if raw[begin:end] != expected:
+                return None
+        values = np.frombuffer(raw, '<f8', self._count, self._origin)[self._index]
+        return _STAMP.unpack_from(raw, self._stamp_at), values
+
+
+_CDR_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1, 'int16': 2,
+              'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
+              'double': 8}
+_CDR_HEADER = 4  # encapsulation; alignment counts from its end
+
+
+def _cdr_padding(msg: object) -> tuple[list[int], int]:
+    """Byte offsets of the alignment padding in ``msg``'s CDR (XCDR1: every primitive aligned
+    to its size; strings and sequences led by a uint32 length), and the end of its content."""
+    padding: list[int] = []
+    pos = 0
+
+    def align(size: int) -> None:
+        nonlocal pos
+        while pos % size:
+            padding.append(_CDR_HEADER + pos)
+            pos += 1
+
+    def field(kind: str, value: object) -> None:
+        nonlocal pos
+        if kind in _CDR_SIZES:
+            align(_CDR_SIZES[kind])
+            pos += _CDR_SIZES[kind]
+        elif kind == 'string':
+            align(4)
+            pos += 4 + len(value.encode()) + 1
+        elif kind.startswith('sequence<') and '<=' not in kind:
+            align(4)
+            pos += 4
+            for element in value:
+                field(kind[len('sequence<'):-1], element)
+        elif '/' in kind:
+            message(value)
+        else:
+            raise ValueError(f'field type {kind} is not supported in a fixed layout')
+
+    def message(m: object) -> None:
+        for name, kind in m.get_fields_and_field_types().items():
+            field(kind, getattr(m, name))
+
+    message(msg)
+    return padding, _CDR_HEADER + pos
+
+
+def _find_once(raw: bytes, pattern: bytes, what: str) -> int:
+    at = raw.find(pattern)
+    if at < 0 or raw.find(pattern, at + 1) >= 0:
+        raise ValueError(f'cannot locate the {what} in the serialized template')
+    return at
