@@ -4,11 +4,16 @@ bare three-node rclpy publisher/subscriber ring measured in the same run.
     source env.sh && python benchmarks/loop_rate.py [--steps 3000] [--repeat 9]
 
 The ring passes one sensor_msgs/JointState around three processes (same QoS, same
-executor and the same spin loop as the RTHS nodes); the graph is numerical_substructure ->
+executor and the same spin loop as the RTHS nodes), as message objects; the graph is numerical_substructure ->
 compensator -> actuator in lock-step, without the recorder (and once more with it, for
 information). Rates exclude start-up: they are taken between 10 % and 100 % of the rounds.
 On a shared two-core machine either rate drifts by 30 % within a minute, so the two are
 measured in many short alternating pairs and the ratio is the median of the pairs'.
+
+The RTHS nodes publish and take serialized messages (rths_msgs_py.fixed_layout): that is what
+most of their lead over rclpy's message conversion comes from. For information, the ring is
+measured once more forwarding serialized messages (raw=True), the fastest rclpy can pass a
+message around; the graph's rate is given as a fraction of that too.
 """
 from __future__ import annotations
 
@@ -25,15 +30,17 @@ from pathlib import Path
 RING = ['ring_a', 'ring_b', 'ring_c']
 
 
-def ring_node(index: int, rounds: int) -> None:
+def ring_node(index: int, rounds: int, raw: bool) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.node import Node
     from rclpy.task import Future
     from rths_msgs_py.node_support import spin_until_done
     from rths_msgs_py.qos import control_loop_qos
     from sensor_msgs.msg import JointState
 
+    RCLError = rclpy_implementation.RCLError  # raised if the signal lands inside a spin
     rclpy.init()
     node = Node(RING[index])
     qos = control_loop_qos()
@@ -42,7 +49,7 @@ def ring_node(index: int, rounds: int) -> None:
     msg = JointState(name=['actuator_1'], position=[0.0], effort=[0.0])
     state = {'n': 0, 't10': None}
 
-    def on_message(m: JointState) -> None:
+    def on_message(m: JointState | bytes) -> None:
         if index != 0:
             pub.publish(m)
             return
@@ -56,7 +63,7 @@ def ring_node(index: int, rounds: int) -> None:
             return
         pub.publish(m)
 
-    node.create_subscription(JointState, f'/bench/{RING[index]}', on_message, qos)
+    node.create_subscription(JointState, f'/bench/{RING[index]}', on_message, qos, raw=raw)
 
     def start() -> None:
         if pub.get_subscription_count() and node.count_publishers(f'/bench/{RING[0]}') and \
@@ -71,15 +78,16 @@ def ring_node(index: int, rounds: int) -> None:
             spin_until_done(executor, done)  # as the RTHS nodes spin (a hang: see the parent)
         else:
             executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):  # terminated by the parent
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError):  # terminated by the parent
         pass
     finally:
         rclpy.try_shutdown()
 
 
-def measure_ring(rounds: int, env: dict) -> float:
+def measure_ring(rounds: int, env: dict, raw: bool = False) -> float:
     procs = [subprocess.Popen([sys.executable, __file__, '--ring-node', str(i), '--steps',
-                               str(rounds)], env=env, stdout=subprocess.PIPE, text=True)
+                               str(rounds)] + ['--raw'] * raw, env=env, stdout=subprocess.PIPE,
+                              text=True)
              for i in (2, 1, 0)]
     out, _ = procs[-1].communicate(timeout=600)
     for p in procs[:-1]:
@@ -122,9 +130,10 @@ def main() -> None:
     parser.add_argument('--repeat', type=int, default=9,
                         help='ring/graph pairs, run alternately; the ratio is their median')
     parser.add_argument('--ring-node', type=int)
+    parser.add_argument('--raw', action='store_true', help='(ring node) serialized messages')
     args = parser.parse_args()
     if args.ring_node is not None:
-        ring_node(args.ring_node, args.steps)
+        ring_node(args.ring_node, args.steps, args.raw)
         return
     domain = 90 + os.getpid() % 9
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
@@ -137,6 +146,7 @@ def main() -> None:
         print(f'pair {i + 1}/{args.repeat}: ring {rings[-1]:7.1f} rounds/s, graph '
               f'{graphs[-1]:7.1f} steps/s, ratio {graphs[-1] / rings[-1]:.2f}', flush=True)
     graph_rec = measure_graph(args.steps, domain, with_recorder=True)
+    ring_raw = measure_ring(args.steps, env, raw=True)
     ring, graph = statistics.median(rings), statistics.median(graphs)
     ratios = [g / r for g, r in zip(graphs, rings)]
     ratio = statistics.median(ratios)
@@ -146,6 +156,8 @@ def main() -> None:
           f'{max(ratios):.2f}; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
           f'ratio {graph_rec / ring:.2f}')
+    print(f'ring of serialized messages (info):    {ring_raw:8.1f} rounds/s  '
+          f'graph / this {graph / ring_raw:.2f}')
 
 
 if __name__ == '__main__':

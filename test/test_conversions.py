@@ -115,3 +115,26 @@ def test_written_bytes_are_what_rosbags_reads_and_writes():
     msg = store.deserialize_cdr(raw, 'trajectory_msgs/msg/JointTrajectory')
     assert msg.points[0].accelerations.tolist() == [3.0, -4.0]
     assert len(store.serialize_cdr(msg, 'trajectory_msgs/msg/JointTrajectory')) == len(raw)
+
+
+def test_messages_from_another_process_are_read_in_place_whatever_their_padding():
+    """The serializer leaves alignment padding uninitialized: it must not defeat the reader."""
+    codec = LoopCodec(['a', 'actuator_22'], DT)  # names of odd lengths: padding after each
+    msg = JointState(name=['a', 'actuator_22'], position=[1.0, 2.0], effort=[3.0, 4.0])
+    msg.header.stamp = stamp(8, DT)
+    raw = bytearray(serialize_message(msg))
+    (sec, nanosec), values = codec._measurement.read(bytes(raw))
+
+    def ignored(i):
+        read = codec._measurement.read(bytes(raw[:i] + bytes([raw[i] ^ 0xFF]) + raw[i + 1:]))
+        return read is not None and read[0] == (sec, nanosec) and np.array_equal(read[1], values)
+
+    padding = [i for i in range(len(raw)) if ignored(i)]
+    # by hand: encapsulation 0-3, stamp 4-11, frame id length 12-15 and NUL 16, padding
+    # 17-19, name count 20-23, 'a': length 24-27 and 28-29, padding 30-31, ...
+    assert {17, 18, 19, 30, 31} <= set(padding)
+    for i in padding:
+        raw[i] = 0xAA
+    m = codec.measurement(bytes(raw))
+    assert m.step == 8 and m.force.tolist() == [3.0, 4.0]
+    assert deserialize_message(bytes(raw), JointState) == msg  # padding indeed
