@@ -16,6 +16,7 @@ import yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
 from rths_compensator.registry import ALGORITHMS
+from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
 SCHEMA: dict[str, object] = {
@@ -175,6 +176,8 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
             resolve_parameter_file(cfg['compensator.parameters'])
         except ParameterFileError as exc:
             raise ConfigError(f'{source}: compensator.parameters: {exc}') from None
+    if cfg['trajectory.kind'] == 'none':
+        _check_structure(cfg, source)
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
         raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a file')
     for key, value in cfg['plant.specimen_properties'].items():
@@ -182,6 +185,23 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
             raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a number, '
                               f'got {value!r}')
     return cfg
+
+
+def _check_structure(cfg: RunConfig, source: str) -> None:
+    """The structure loads and has one interface DOF per actuator. A structure file's path is
+    made absolute, so the recording's copy of the configuration finds it from anywhere."""
+    try:
+        structure = load_structure(cfg['numerical.structure'])
+    except ValueError as exc:
+        raise ConfigError(f'{source}: numerical.structure: {exc}') from None
+    if cfg['numerical.structure'] not in BUILTIN_STRUCTURES:
+        cfg.values['numerical']['structure'] = str(Path(cfg['numerical.structure']).resolve())
+    names = cfg['actuators']
+    if len(structure.interface_dofs) != len(names):
+        dofs = [structure.dof_names[d] for d in structure.interface_dofs]
+        raise ConfigError(f'{source}: numerical.structure {structure.name} has '
+                          f'{len(dofs)} interface DOF(s) {dofs} but actuators lists '
+                          f'{len(names)} {names}: one actuator per interface DOF, in order')
 
 
 BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_w50_identification')

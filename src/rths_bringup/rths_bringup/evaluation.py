@@ -14,7 +14,7 @@ from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_numerical.factory import ground_acceleration
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
-from rths_numerical.structure import builtin_structure
+from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
 
 from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
@@ -58,7 +58,7 @@ def reference_responses(cfg: RunConfig,
         raise ConfigError(f'{cfg.source}: an actuator test (trajectory.kind '
                           f'{cfg["trajectory.kind"]}) has no structure to compare with')
     params = node_parameters(cfg)
-    ns = builtin_structure(cfg['numerical.structure'])
+    ns = load_structure(cfg['numerical.structure'])
     names = list(cfg['actuators'])
     refs = []
     for seed in perturbation_seeds:

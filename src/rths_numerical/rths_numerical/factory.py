@@ -12,7 +12,7 @@ import scipy.signal
 
 from rths_numerical.ground_motion import load_ground_motion
 from rths_numerical.integrators import INTEGRATORS
-from rths_numerical.structure import builtin_structure
+from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
 from rths_numerical.trajectory import (TRAJECTORY_KINDS, TrajectorySource, band_limited_motion,
                                       chirp_motion, file_motion)
@@ -98,7 +98,7 @@ def substructure_from_parameters(params: Mapping[str, object], dt: float,
     if p['integrator'] not in INTEGRATORS:
         raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {p["integrator"]!r}')
     n_steps = int(round(duration / dt))
-    structure = builtin_structure(str(p['structure']))
+    structure = load_structure(str(p['structure']))
     ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
     return NumericalSubstructure(structure, str(p['integrator']), dt, ground,
                                  int(p['force_delay_steps']), batch, store_velocity)

@@ -12,12 +12,16 @@ structure's mass, M_g = M, because its PS sits on the lab floor).
 The actuator imposes on the PS either the relative interface displacement T x (a specimen
 between the interface and the ground, the benchmark) or the absolute one T x + x_g (a PS
 standing on the interface, the upper story of the paper's two-story frame).
+
+A structure is a built-in one (:data:`BUILTIN_STRUCTURES`) or a user's YAML file
+(:func:`structure_from_file`); :func:`load_structure` takes either.
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -139,8 +143,119 @@ BUILTIN_STRUCTURES = {
 }
 
 
-def builtin_structure(name: str) -> Substructure:
-    if name not in BUILTIN_STRUCTURES:
-        raise ValueError(f'unknown structure {name!r}; built-in ones are '
-                         f'{sorted(BUILTIN_STRUCTURES)}')
-    return BUILTIN_STRUCTURES[name]()
+class StructureFileError(ValueError):
+    """A structure file is invalid; the message names the file and the key."""
+
+
+#: Keys of a structure file: SI units, matrices as nested lists (a flat list: a diagonal).
+STRUCTURE_FILE_KEYS = {
+    'name': 'label (default: the file name)',
+    'dof_names': 'one name per DOF (default dof_1, dof_2, ...)',
+    'M': 'mass matrix, kg',
+    'K': 'stiffness matrix, N/m',
+    'C': 'damping matrix, N s/m (or damping_ratios)',
+    'damping_ratios': 'classical modal damping, one ratio per mode (or C)',
+    'iota': 'ground influence vector (default all ones)',
+    'ground_mass': 'mass the ground accelerates, kg (default M)',
+    'interface_dofs': 'DOF names or 0-based indices, one per actuator, in actuator order',
+    'interface_motion': 'relative (specimen between interface and ground) or absolute',
+}
+
+
+def structure_from_file(path: Path | str) -> Substructure:
+    """The NS described by a YAML file with the keys of :data:`STRUCTURE_FILE_KEYS`."""
+    import yaml
+    path = Path(path)
+    try:
+        values = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise StructureFileError(f'{path}: cannot read the structure file: {exc}') from None
+    if not isinstance(values, dict):
+        raise StructureFileError(f'{path}: a structure file is a mapping of the keys '
+                                 f'{sorted(STRUCTURE_FILE_KEYS)}')
+    unknown = sorted(set(values) - set(STRUCTURE_FILE_KEYS))
+    if unknown:
+        raise StructureFileError(f'{path}: unknown key(s) {unknown}; known: '
+                                 f'{sorted(STRUCTURE_FILE_KEYS)}')
+    for key in ('M', 'K', 'interface_dofs'):
+        if key not in values:
+            raise StructureFileError(f'{path}: {key} is missing ({STRUCTURE_FILE_KEYS[key]})')
+    if ('C' in values) == ('damping_ratios' in values):
+        raise StructureFileError(f'{path}: give either C or damping_ratios, not '
+                                 f'{"both" if "C" in values else "neither"}')
+
+    def matrix(key: str, n: int | None) -> np.ndarray:
+        try:
+            a = np.array(values[key], dtype=float)
+        except (TypeError, ValueError):
+            raise StructureFileError(f'{path}: {key} must be a matrix of numbers, got '
+                                     f'{values[key]!r}') from None
+        a = np.diag(a) if a.ndim == 1 else a
+        if a.ndim != 2 or a.shape[0] != a.shape[1] or (n is not None and a.shape[0] != n) \
+                or not np.all(np.isfinite(a)):
+            raise StructureFileError(f'{path}: {key} must be a finite square matrix'
+                                     f'{f" of {n}x{n}" if n else ""}, got shape {a.shape}')
+        return a
+
+    def vector(key: str, n: int) -> np.ndarray:
+        try:
+            v = np.array(values[key], dtype=float)
+        except (TypeError, ValueError):
+            v = None
+        if v is None or v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise StructureFileError(f'{path}: {key} must be a list of {n} numbers, got '
+                                     f'{values[key]!r}')
+        return v
+
+    M = matrix('M', None)
+    n = M.shape[0]
+    K = matrix('K', n)
+    dof_names = tuple(str(d) for d in values.get('dof_names') or ())
+    if dof_names and (len(dof_names) != n or len(set(dof_names)) != n):
+        raise StructureFileError(f'{path}: dof_names must be {n} unique names, got '
+                                 f'{list(dof_names)}')
+    names = dof_names or tuple(f'dof_{i + 1}' for i in range(n))
+    interface = values['interface_dofs']
+    if not isinstance(interface, list) or not interface:
+        raise StructureFileError(f'{path}: interface_dofs must be a list of DOF names or '
+                                 f'indices, one per actuator, got {interface!r}')
+    dofs = []
+    for d in interface:
+        if isinstance(d, str) and d in names:
+            dofs.append(names.index(d))
+        elif isinstance(d, int) and not isinstance(d, bool) and 0 <= d < n:
+            dofs.append(d)
+        else:
+            raise StructureFileError(f'{path}: interface_dofs: {d!r} is neither a DOF name '
+                                     f'({", ".join(names)}) nor an index 0..{n - 1}')
+    if len(set(dofs)) != len(dofs):
+        raise StructureFileError(f'{path}: interface_dofs name a DOF twice: {interface}')
+    if np.any(np.linalg.eigvalsh((K + K.T) / 2) < -1e-9 * np.max(np.abs(K))):
+        raise StructureFileError(f'{path}: K must be positive semi-definite')
+    if 'C' in values:
+        C = matrix('C', n)
+    else:
+        zetas = vector('damping_ratios', n)
+        if np.any(zetas < 0):
+            raise StructureFileError(f'{path}: damping_ratios must be >= 0, got {zetas}')
+        if np.any(np.linalg.eigvalsh((M + M.T) / 2) <= 0):
+            raise StructureFileError(f'{path}: M must be positive definite')
+        C = modal_damping(M, K, zetas)
+    iota = vector('iota', n) if 'iota' in values else np.ones(n)
+    ground_mass = matrix('ground_mass', n) if 'ground_mass' in values else M
+    try:
+        return Substructure(str(values.get('name') or path.stem), M, C, K, iota, ground_mass,
+                            tuple(dofs), str(values.get('interface_motion', 'relative')),
+                            dof_names)
+    except ValueError as exc:
+        raise StructureFileError(f'{path}: {exc}') from None
+
+
+def load_structure(name_or_path: str) -> Substructure:
+    """A built-in structure by name, or a structure file (:func:`structure_from_file`)."""
+    if name_or_path in BUILTIN_STRUCTURES:
+        return BUILTIN_STRUCTURES[name_or_path]()
+    if Path(name_or_path).suffix in ('.yaml', '.yml') or Path(name_or_path).exists():
+        return structure_from_file(name_or_path)
+    raise ValueError(f'unknown structure {name_or_path!r}: neither a built-in one '
+                     f'({", ".join(sorted(BUILTIN_STRUCTURES))}) nor a structure file')
