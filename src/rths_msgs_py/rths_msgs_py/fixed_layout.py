@@ -3,10 +3,9 @@
 Within one run a loop message changes only in its header stamp and its float64 arrays: the
 actuator names, the frame id and every array length stay put, and so does every byte
 offset of the serialized message. Converting between a message object and its CDR bytes is
-most of what rclpy spends on a publish or a take (a bare three-process ring forwarding
-serialized JointStates runs about 1.5 times as fast as one forwarding message objects; see
-``benchmarks/loop_rate.py``), so the loop nodes publish and take the bytes and
-:class:`FixedLayout` writes and reads them in place.
+much of what rclpy spends on a publish or a take (``benchmarks/loop_rate.py`` measures a
+ring forwarding serialized messages against one forwarding message objects), so the loop
+nodes publish and take the bytes and :class:`FixedLayout` writes and reads them in place.
 
 The offsets of the stamp and the arrays are not worked out by hand: a template message with
 marker values is serialized by the middleware's own serializer (``rclpy.serialization``) and
@@ -39,7 +38,8 @@ class FixedLayout:
 
     ``fill(msg, values)`` puts the rows of ``values`` (shape ``(rows, width)``) into a message
     that already holds everything else (names, frame id); ``extract(msg)`` returns them. Both
-    are used only here, to build and check the layout, never per step.
+    are used only here, to build and check the layout, never per step; ``template`` is
+    overwritten by them.
     """
 
     def __init__(self, template: object, rows: int, width: int,

@@ -25,6 +25,12 @@ Message choices (all from ROS 2 ``common_interfaces``, so any ROS tool can read 
 Arrays are indexed by actuator name (``joint_names`` / ``name``), so a second actuator is a
 configuration change. Every loop message of step n carries the stamp n*dt (simulation time,
 see :mod:`rths_msgs_py.stamps`).
+
+On the wire these are the standard messages; the loop nodes only publish and take them in
+their serialized form (``raw=True``) and convert in place
+(:class:`rths_msgs_py.conversions.LoopCodec`). Any other publisher of the same types works
+(a lab controller's driver, ``ros2 topic pub``): a message laid out otherwise (a frame id,
+extra fields) is deserialized and checked the ordinary way.
 """
 from __future__ import annotations
 
