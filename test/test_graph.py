@@ -145,3 +145,32 @@ def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id)
     assert end and int(end[0]['values']['ticks']) >= cfg.n_steps
     assert 'deadline_misses' in end[0]['values']
     assert time.monotonic() - t0 < 60
+
+
+def test_a_second_graph_in_the_domain_is_refused(tmp_path, domain_id):
+    """A compensator left over from another run would command the same actuator: the NS
+    refuses to start or, discovered later, stops the run (exit code 4), naming the topic and
+    the domain."""
+    import os
+
+    from rths_bringup.config import write_parameter_file
+    from rths_bringup.graph import executable
+    cfg = short_config(duration=10.0)  # long enough for DDS to discover the stray
+    stray_params = tmp_path / 'stray.yaml'
+    write_parameter_file(stray_params, 'stray_compensator', node_parameters(cfg)['compensator'])
+    stray = subprocess.Popen([str(executable('rths_compensator', 'compensator')), '--ros-args',
+                              '-r', '__ns:=/rths', '-r', '__node:=stray_compensator',
+                              '--params-file', str(stray_params)],
+                             env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(3.0)  # up and discoverable
+        result = run_graph(cfg, tmp_path / 'run', domain_id=domain_id, quiet=True)
+    finally:
+        stray.terminate()
+        stray.communicate(timeout=10)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 4, log
+    assert 'finished' not in log
+    assert f'2 publishers on /rths/command (expected 1 each): another RTHS graph runs in ROS ' \
+           f'domain {domain_id}' in log

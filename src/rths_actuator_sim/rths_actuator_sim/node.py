@@ -44,7 +44,6 @@ class ActuatorNode(Node):
         self._reported_limits = 0
         if self.loop.mode == 'realtime':
             self.stats = RealtimeStats(self.loop.dt)
-            self._held: tuple[int, np.ndarray] = (0, np.zeros(len(self.loop.names)))
             self.create_timer(self.loop.dt, self._tick)
         self.create_timer(1.0, self._report)
         self.get_logger().info(f'{self.bank.channels} actuator(s), specimen '
@@ -68,9 +67,9 @@ class ActuatorNode(Node):
 
     def _tick(self) -> None:
         self.stats.tick()
-        if self._latest is not None:
-            self._held = self._latest  # the newest command, or the last one held
-        self._apply(*self._held)
+        if self._latest is None:
+            return  # no command yet: the plant rests, and the NS waits for the loop to close
+        self._apply(*self._latest)  # the newest command, or the last one held
 
     def limit_events(self) -> dict[str, object]:
         return limit_report(self.bank, self.loop.names)

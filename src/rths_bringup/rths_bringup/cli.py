@@ -23,7 +23,8 @@ from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builti
                                  load_config)
 
 DEFAULT_CONFIG = 'two_story_el_centro'
-EXIT_CODES = {0: 'finished', 2: 'configuration error', 3: 'stalled'}
+EXIT_CODES = {0: 'finished', 2: 'configuration error', 3: 'stalled',
+              4: 'another graph in the ROS domain'}
 
 
 def _run_dir(base: Path | None, name: str) -> Path:

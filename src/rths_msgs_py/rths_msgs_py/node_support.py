@@ -2,6 +2,8 @@
 the stall watchdog and real-time loop statistics."""
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -60,23 +62,45 @@ NODE_OPTIONS: dict[str, object] = {
 }
 
 
+#: Set when the process is asked to stop (the first SIGINT, see :func:`run_node`).
+STOP = threading.Event()
+
+
 def run_node(node_factory, args: list[str] | None = None) -> int:
     """Entry point body shared by the node executables: init, build, spin until the node's
-    ``done`` future completes or a signal arrives, shut down. Returns the exit code."""
+    ``done`` future completes or a signal arrives, shut down. Returns the exit code.
+
+    SIGINT (what ``ros2 launch`` and ``rths run`` send) stops the spin between two callbacks:
+    rclpy's handler wakes the executor and :data:`STOP` ends :func:`spin_until_done`, so the
+    node closes with its context intact (publishers flushed, a recorder's bag closed).
+    Python's KeyboardInterrupt, which would land in whatever runs at that moment (rclpy
+    half-way through building a task, say), is kept for a second SIGINT: a hung node still
+    stops. SIGTERM: rclpy shuts the context down at once; what fails then is not an error.
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
+    def first_sigint(signum: int, frame: object) -> None:
+        STOP.set()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    signal.signal(signal.SIGINT, first_sigint)  # before rclpy.init, which chains to it
     rclpy.init(args=args)
     node = None
     code = 0
     try:
-        node = node_factory()
-        executor = SingleThreadedExecutor()
+        executor = SingleThreadedExecutor()  # first: a signal in its constructor leaves
+        node = node_factory()                # rclpy's Executor.__del__ complaining
         executor.add_node(node)
         spin_until_done(executor, node.done)
         code = node.done.result() if node.done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
+    except rclpy_implementation.RCLError:
+        if rclpy.ok():
+            raise
+        code = 0  # a signal shut the context down while the node was being built
     except ValueError as exc:  # configuration errors: say what is wrong, no traceback
         print(f'[ERROR] {exc}', flush=True)
         code = 2
@@ -90,14 +114,15 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
 
 
 def spin_until_done(executor: Executor, future: Future) -> None:
-    """Spin ``executor`` until ``future`` completes or the context shuts down.
+    """Spin ``executor`` until ``future`` completes, the context shuts down or :data:`STOP`
+    is set.
 
     What ``Executor.spin_until_future_complete`` does, without its cost in the Jazzy wheels:
     there it adds a done callback to the future on every spin (ros2/rclpy#1374, #1702), so a
     run of N steps ends by scheduling N tasks (seconds, after a long real-time run).
     """
     future.add_done_callback(lambda _: executor.wake())
-    while executor.context.ok() and not future.done():
+    while executor.context.ok() and not future.done() and not STOP.is_set():
         executor.spin_once()
 
 

@@ -2,11 +2,14 @@
 and consumes the measured force.
 
 Lock-step: step n+1 is computed when the measurement of step n arrives. Real-time: a timer
-at dt advances the NS with the latest measured force. Either way a measurement missing too
-long ends the run with a clear message (exit code 3); the recorder keeps what it has.
+at dt advances the NS with the latest measured force, from the first measurement on (until
+the loop has closed once, it holds step 0). Either way a measurement missing too long ends
+the run with a clear message (exit code 3); the recorder keeps what it has. A second graph
+in the ROS domain (more than one publisher on a loop topic) ends it too (exit code 4).
 """
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -30,6 +33,7 @@ NODE_DEFAULTS: dict[str, object] = {
 }
 
 EXIT_STALLED = 3
+EXIT_CONFLICT = 4  # another graph in the ROS domain
 #: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
 #: a viewer that joins later gets it within this many steps).
 STRUCTURE_CHECK_EVERY = 256
@@ -105,7 +109,24 @@ class NumericalSubstructureNode(Node):
                     any(kv.key == 'ready' and kv.value == 'true' for kv in status.values):
                 self._ready_recorders.add(status.name)
 
+    def _other_graph_found(self) -> bool:
+        """End the run if a loop topic has more than this graph's one publisher: a second
+        graph in the ROS domain, whose compensator would command the same actuator. Checked
+        before the start and, as DDS discovery may take a while, during the run."""
+        topics = (self.pub.topic_name, self._command_topic, self._measurement_topic)
+        counts = {topic: self.count_publishers(topic) for topic in topics}
+        others = [f'{n} publishers on {topic}' for topic, n in counts.items() if n > 1]
+        if others and not self.done.done():
+            self.finish(EXIT_CONFLICT, cv.ERROR,
+                        f'{"stopped" if self.started else "refusing to start"} at step '
+                        f'{self.ns.step}: {"; ".join(others)} (expected 1 each): another RTHS '
+                        f'graph runs in ROS domain {os.environ.get("ROS_DOMAIN_ID", "0")}; stop '
+                        'it or set another ROS_DOMAIN_ID; the actuator holds its last command')
+        return bool(others)
+
     def _check_startup(self) -> None:
+        if self._other_graph_found():
+            return
         missing = self._missing_peers()
         if missing:
             if self.watchdog.idle_for() > self.startup_timeout:
@@ -161,6 +182,8 @@ class NumericalSubstructureNode(Node):
         # Until the first measurement, DDS matching may still be under way: allow the
         # start-up timeout for step 0, the stall timeout for every later step.
         timeout = self.loop.stall_timeout if self.ns.step > 0 else self.startup_timeout
+        if self._other_graph_found():
+            return
         if not self.done.done() and self.watchdog.idle_for() > timeout:
             self.finish(EXIT_STALLED, cv.ERROR,
                         f'stalled: no measurement of step {self.ns.step} within '
@@ -168,6 +191,13 @@ class NumericalSubstructureNode(Node):
 
     def _tick(self) -> None:
         if self.done.done():
+            return
+        if self._latest_step < 0:
+            # The loop has not closed yet: the compensator's and the actuator's own DDS
+            # matching may still be under way (the NS sees only its own). Hold step 0.
+            if self.watchdog.idle_for() > self.startup_timeout:
+                self.finish(EXIT_STALLED, cv.ERROR, f'stalled: no measurement within '
+                            f'{self.startup_timeout:g} s of the start')
             return
         self.stats.tick()
         # The loop's latency keeps the latest measurement a few steps behind the NS; what
@@ -189,6 +219,8 @@ class NumericalSubstructureNode(Node):
         self._publish(self.ns.advance(self._latest_force))
 
     def _report_stats(self) -> None:
+        if self._other_graph_found():
+            return
         self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self.stats.as_dict()})
 
     # -- end -------------------------------------------------------------------------------
