@@ -27,7 +27,7 @@ def test_the_example_structure_loads_with_its_modal_damping():
     s = load_structure(str(EXAMPLE / 'structure.yaml'))
     assert s.name == 'two_pier_bridge_deck' and s.dof_names == ('pier_1_top', 'pier_2_top')
     assert s.interface_dofs == (0, 1) and s.interface_motion == 'relative'
-    np.testing.assert_array_equal(s.M, np.diag([1000.0, 1500.0]))
+    np.testing.assert_array_equal(s.M, np.diag([4000.0, 6000.0]))
     np.testing.assert_array_equal(s.iota, np.ones(2))
     w2, phi = scipy.linalg.eigh(s.K, s.M)  # mass-normalized modes
     modal = phi.T @ s.C @ phi
@@ -97,3 +97,14 @@ def test_two_actuators_over_dds_equal_offline(tmp_path, domain_id):
     x = recorded.desired_position
     assert np.max(np.abs(x)) > 1e-4
     assert np.max(np.abs(x[:, 0] - x[:, 1])) > 0.05 * np.max(np.abs(x))
+
+
+def test_the_example_rths_matches_its_reference_structure():
+    """The whole structure (deck and both piers) simulated exactly against the hybrid
+    result: 6 % here; dropping the second pier's measured force in the NS makes it 120 %."""
+    from rths_bringup.evaluation import reference_response, structure_errors
+    cfg = example_config()
+    errors = structure_errors(run_offline(cfg, progress=False), reference_response(cfg))
+    assert set(errors) == {'pier_1_top', 'pier_2_top'}
+    for e in errors.values():
+        assert 0 < e['std_error_percent'] < 10 and 0 < e['peak_error_percent'] < 10, errors

@@ -107,6 +107,10 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
         print('[rths]   ' + '  '.join(f'{k} n/a' if v is None else f'{k} {show(v, 1e3)} ms'
                                       if k == 'J1' else f'{k} {show(v)} %'
                                       for k, v in j.items()), file=sys.stderr)
+    if metrics['structure']:
+        print('[rths] NS against the reference structure (std / peak error): ' + ', '.join(
+            f'{dof} {show(e["std_error_percent"])} / {show(e["peak_error_percent"])} %'
+            for dof, e in metrics['structure'].items()), file=sys.stderr)
     return metrics
 
 

@@ -18,7 +18,7 @@ from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
 
 from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
-from rths_bringup.metrics import benchmark_criteria
+from rths_bringup.metrics import benchmark_criteria, normalized_peak_error, normalized_std_error
 
 
 @dataclass(frozen=True)
@@ -83,15 +83,34 @@ def reference_responses(cfg: RunConfig,
     return out
 
 
-def run_criteria(rec: Recording, reference: ReferenceResponse | None) -> dict[str, dict]:
-    """J1-J9 per actuator (J4-J9 shared: they concern the structure) over the complete rows."""
+def _structure_pairs(rec: Recording, reference: ReferenceResponse | None
+                     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The hybrid test's and the reference's displacement of every recorded NS DOF the
+    reference has, by DOF name, over the complete rows."""
     rows = rec.complete_rows()
-    floors, ref = {}, {}
+    hybrid, ref = {}, {}
     if rec.structure_position is not None and reference is not None:
         for j, name in enumerate(rec.structure_names):
             if name in reference.dof_names:
-                floors[name] = rec.structure_position[rows, j]
+                hybrid[name] = rec.structure_position[rows, j]
                 ref[name] = reference.floor(name)[rec.steps[rows]]
+    return hybrid, ref
+
+
+def structure_errors(rec: Recording,
+                     reference: ReferenceResponse | None) -> dict[str, dict[str, float]]:
+    """Every recorded NS DOF against the reference structure: the std-based and the peak
+    error (%, J4/J5's definitions), also for structures whose DOFs are not floor_1..3."""
+    hybrid, ref = _structure_pairs(rec, reference)
+    return {name: {'std_error_percent': normalized_std_error(ref[name], hybrid[name]),
+                   'peak_error_percent': normalized_peak_error(ref[name], hybrid[name])}
+            for name in hybrid}
+
+
+def run_criteria(rec: Recording, reference: ReferenceResponse | None) -> dict[str, dict]:
+    """J1-J9 per actuator (J4-J9 shared: they concern the structure) over the complete rows."""
+    rows = rec.complete_rows()
+    floors, ref = _structure_pairs(rec, reference)
     return {name: benchmark_criteria(rec.desired_position[rows, i],
                                      rec.measured_position[rows, i], rec.dt, floors, ref)
             for i, name in enumerate(rec.names)}

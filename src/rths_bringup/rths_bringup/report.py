@@ -1,5 +1,6 @@
 """The report of one run: time history, synchronization and (with a reference structure)
-floor-response plots (PNG), and metrics.json with the tracking metrics and J1-J9."""
+floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9 and every NS
+DOF's error against the reference structure."""
 from __future__ import annotations
 
 import json
@@ -13,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
 
-from rths_bringup.evaluation import ReferenceResponse, run_criteria  # noqa: E402
+from rths_bringup.evaluation import ReferenceResponse, run_criteria, structure_errors  # noqa: E402
 from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 
@@ -62,6 +63,7 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     plt.close(fig_sync)
     metrics['criteria'] = run_criteria(rec, reference)
     metrics['criteria_units'] = {'J1': 's', **{f'J{i}': '%' for i in range(2, 10)}}
+    metrics['structure'] = structure_errors(rec, reference)
     if reference is not None and rec.structure_position is not None:
         _floors_plot(rec, reference, folder / 'floors.png', title)
     metrics.update(extra or {})
