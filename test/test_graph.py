@@ -1,5 +1,6 @@
 """The node graph: in one process under a SingleThreadedExecutor, and as separate processes
 over DDS; both must equal the offline run of the same algorithm objects."""
+import signal
 import subprocess
 import threading
 import time
@@ -174,3 +175,53 @@ def test_a_second_graph_in_the_domain_is_refused(tmp_path, domain_id):
     assert 'finished' not in log
     assert f'2 publishers on /rths/command (expected 1 each): another RTHS graph runs in ROS ' \
            f'domain {domain_id}' in log
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_a_busy_node_cleanly(tmp_path, domain_id, sig):
+    """A real-time compensator (a 1 kHz timer) stopped by SIGINT or SIGTERM at random
+    moments while it spins exits 0 without a traceback."""
+    import os
+    import random
+
+    from rths_bringup.config import write_parameter_file
+    from rths_bringup.graph import executable
+    params = tmp_path / 'compensator.yaml'
+    write_parameter_file(params, 'compensator',
+                         node_parameters(short_config(mode='realtime'))['compensator'])
+    for _ in range(3):
+        proc = subprocess.Popen([str(executable('rths_compensator', 'compensator')),
+                                 '--ros-args', '-r', '__ns:=/rths', '--params-file', str(params)],
+                                env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        first = proc.stdout.readline()  # the node is built and spinning
+        time.sleep(random.uniform(0.0, 0.3))
+        proc.send_signal(sig)
+        out = first + proc.communicate(timeout=15)[0]
+        assert proc.returncode == 0 and 'Traceback' not in out and 'Exception' not in out, out
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_node_is_built_is_a_clean_exit(sig):
+    """The signal shuts the context down under the half-built node: the next rclpy call
+    fails, and that is a stop, not an error (exit 0, no traceback)."""
+    import sys
+    script = f'''
+import os, sys
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from rths_msgs_py.node_support import run_node
+
+def factory():
+    node = Node('built_while_signalled')
+    os.kill(os.getpid(), {int(sig)})
+    node.create_publisher(JointState, 'after_the_signal', 10)
+    node.create_publisher(JointState, 'and_another', 10)
+    return node
+
+sys.exit(run_node(factory))
+'''
+    proc = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0 and 'Traceback' not in proc.stderr + proc.stdout, \
+        proc.stderr + proc.stdout

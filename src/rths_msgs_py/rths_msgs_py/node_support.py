@@ -70,12 +70,13 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
     """Entry point body shared by the node executables: init, build, spin until the node's
     ``done`` future completes or a signal arrives, shut down. Returns the exit code.
 
-    SIGINT (what ``ros2 launch`` and ``rths run`` send) stops the spin between two callbacks:
-    rclpy's handler wakes the executor and :data:`STOP` ends :func:`spin_until_done`, so the
-    node closes with its context intact (publishers flushed, a recorder's bag closed).
-    Python's KeyboardInterrupt, which would land in whatever runs at that moment (rclpy
-    half-way through building a task, say), is kept for a second SIGINT: a hung node still
-    stops. SIGTERM: rclpy shuts the context down at once; what fails then is not an error.
+    SIGINT (what ``ros2 launch`` and ``rths run`` send) and SIGTERM: rclpy's handler shuts
+    the context down and wakes the executor, the spin ends and the node closes (a recorder
+    closes its bag); whatever failed because the context went away is not an error. Python's
+    KeyboardInterrupt, which would land in whatever runs at that moment (rclpy half-way
+    through building a task, say), is kept for a second SIGINT: a hung node still stops. The
+    first sets :data:`STOP` instead, which also ends a spin when the signal came before
+    rclpy's handler was installed.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -100,7 +101,7 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
     except rclpy_implementation.RCLError:
         if rclpy.ok():
             raise
-        code = 0  # a signal shut the context down while the node was being built
+        code = 0  # a signal shut the context down under the node (being built, or mid-callback)
     except ValueError as exc:  # configuration errors: say what is wrong, no traceback
         print(f'[ERROR] {exc}', flush=True)
         code = 2
