@@ -1,7 +1,10 @@
 """The node graph: in one process under a SingleThreadedExecutor, and as separate processes
 over DDS; both must equal the offline run of the same algorithm objects."""
+import os
+import random
 import signal
 import subprocess
+import sys
 import threading
 import time
 
@@ -13,8 +16,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rths_actuator_sim.node import ActuatorNode
-from rths_bringup.config import node_parameters
-from rths_bringup.graph import run_graph
+from rths_bringup.config import node_parameters, write_parameter_file
+from rths_bringup.graph import executable, run_graph
 from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
@@ -148,22 +151,23 @@ def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id)
     assert time.monotonic() - t0 < 60
 
 
+def start_compensator(cfg, folder, domain_id, node='compensator'):
+    """A compensator process of ``cfg``'s, named ``node``, in ``domain_id`` (its output piped)."""
+    params = folder / f'{node}.yaml'
+    write_parameter_file(params, node, node_parameters(cfg)['compensator'])
+    return subprocess.Popen([str(executable('rths_compensator', 'compensator')), '--ros-args',
+                             '-r', '__ns:=/rths', '-r', f'__node:={node}',
+                             '--params-file', str(params)],
+                            env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
 def test_a_second_graph_in_the_domain_is_refused(tmp_path, domain_id):
     """A compensator left over from another run would command the same actuator: the NS
     refuses to start or, discovered later, stops the run (exit code 4), naming the topic and
     the domain."""
-    import os
-
-    from rths_bringup.config import write_parameter_file
-    from rths_bringup.graph import executable
     cfg = short_config(duration=10.0)  # long enough for DDS to discover the stray
-    stray_params = tmp_path / 'stray.yaml'
-    write_parameter_file(stray_params, 'stray_compensator', node_parameters(cfg)['compensator'])
-    stray = subprocess.Popen([str(executable('rths_compensator', 'compensator')), '--ros-args',
-                              '-r', '__ns:=/rths', '-r', '__node:=stray_compensator',
-                              '--params-file', str(stray_params)],
-                             env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    stray = start_compensator(cfg, tmp_path, domain_id, 'stray_compensator')
     try:
         time.sleep(3.0)  # up and discoverable
         result = run_graph(cfg, tmp_path / 'run', domain_id=domain_id, quiet=True)
@@ -181,19 +185,8 @@ def test_a_second_graph_in_the_domain_is_refused(tmp_path, domain_id):
 def test_a_signal_stops_a_busy_node_cleanly(tmp_path, domain_id, sig):
     """A real-time compensator (a 1 kHz timer) stopped by SIGINT or SIGTERM at random
     moments while it spins exits 0 without a traceback."""
-    import os
-    import random
-
-    from rths_bringup.config import write_parameter_file
-    from rths_bringup.graph import executable
-    params = tmp_path / 'compensator.yaml'
-    write_parameter_file(params, 'compensator',
-                         node_parameters(short_config(mode='realtime'))['compensator'])
     for _ in range(3):
-        proc = subprocess.Popen([str(executable('rths_compensator', 'compensator')),
-                                 '--ros-args', '-r', '__ns:=/rths', '--params-file', str(params)],
-                                env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = start_compensator(short_config(mode='realtime'), tmp_path, domain_id)
         first = proc.stdout.readline()  # the node is built and spinning
         time.sleep(random.uniform(0.0, 0.3))
         proc.send_signal(sig)
@@ -205,7 +198,6 @@ def test_a_signal_stops_a_busy_node_cleanly(tmp_path, domain_id, sig):
 def test_a_signal_while_the_node_is_built_is_a_clean_exit(sig):
     """The signal shuts the context down under the half-built node: the next rclpy call
     fails, and that is a stop, not an error (exit 0, no traceback)."""
-    import sys
     script = f'''
 import os, sys
 from rclpy.node import Node

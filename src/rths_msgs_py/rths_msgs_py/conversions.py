@@ -35,9 +35,13 @@ def stamp(step: int, dt: float) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
+def _step(sec: int, nanosec: int, dt: float) -> int:
+    return nanoseconds_to_step(sec * 1_000_000_000 + nanosec, dt)
+
+
 def step_of(header_stamp: Time, dt: float) -> int:
     """Step index carried by a header stamp."""
-    return nanoseconds_to_step(header_stamp.sec * 1_000_000_000 + header_stamp.nanosec, dt)
+    return _step(header_stamp.sec, header_stamp.nanosec, dt)
 
 
 class LoopCodec:
@@ -86,7 +90,7 @@ class LoopCodec:
         if read is None:
             return None
         (sec, nanosec), rows = read
-        return nanoseconds_to_step(sec * 1_000_000_000 + nanosec, self.dt), rows
+        return _step(sec, nanosec, self.dt), rows
 
     def _check(self, received: Sequence[str], topic: str) -> None:
         if received != self.names and list(received) != self.names:

@@ -62,8 +62,6 @@ class FixedLayout:
                              f'(offsets {starts}); this serialization is not supported')
         self._index = np.array([(s - self._origin) // 8 + np.arange(width) for s in starts])
         padding, end = _cdr_padding(template)
-        # serialize_message appends 8 bytes past the content (its size estimate); a publisher
-        # sends the content only, and rosbags refuses anything longer
         self._end = end
         self._count = (end - self._origin) // 8
         significant = np.zeros(len(raw), bool)
@@ -82,6 +80,8 @@ class FixedLayout:
                                                                                  self.msgtype):
             raise ValueError(f'{self.msgtype.__name__}: the alignment padding found is not '
                              'padding; this serialization is not supported')
+        # serialize_message appends 8 bytes past the content (its size estimate); a publisher
+        # sends the content only, and rosbags refuses anything longer
         self._buffer = bytearray(raw[:end])
         self._values = np.frombuffer(self._buffer, '<f8', self._count, self._origin)
         self._check(fill, extract, template)
