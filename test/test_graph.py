@@ -13,8 +13,9 @@ import pytest
 import rclpy
 from conftest import short_config
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from rths_actuator_sim.node import ActuatorNode
 from rths_bringup.config import node_parameters, write_parameter_file
 from rths_bringup.graph import executable, run_graph
@@ -22,7 +23,9 @@ from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
 from rths_msgs_py.bag import read_recording
+from rths_msgs_py.node_support import STOP, spin_until_done, stop
 from rths_numerical.node import NumericalSubstructureNode
+from sensor_msgs.msg import JointState
 
 SIGNALS = ('desired_position', 'desired_velocity', 'desired_acceleration', 'command',
            'measured_position', 'measured_force')
@@ -181,17 +184,53 @@ def test_a_second_graph_in_the_domain_is_refused(tmp_path, domain_id):
            f'domain {domain_id}' in log
 
 
+@pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_stops_a_busy_node_cleanly(tmp_path, domain_id, sig):
-    """A real-time compensator (a 1 kHz timer) stopped by SIGINT or SIGTERM at random
-    moments while it spins exits 0 without a traceback."""
+def test_a_signal_stops_a_node_cleanly(tmp_path, domain_id, sig, mode):
+    """A compensator stopped by SIGINT or SIGTERM at random moments exits 0 without a
+    traceback, busy (real time: a 1 kHz timer) or idle (lock step, no NS: waiting for work,
+    the case CI once saw hang under rclpy's own signal handling)."""
     for _ in range(3):
-        proc = start_compensator(short_config(mode='realtime'), tmp_path, domain_id)
+        proc = start_compensator(short_config(mode=mode), tmp_path, domain_id)
         first = proc.stdout.readline()  # the node is built and spinning
         time.sleep(random.uniform(0.0, 0.3))
         proc.send_signal(sig)
         out = first + proc.communicate(timeout=15)[0]
         assert proc.returncode == 0 and 'Traceback' not in out and 'Exception' not in out, out
+
+
+def test_stop_wakes_a_spin_waiting_for_work(domain_id):
+    """stop() from another thread (what a signal does) ends a spin that waits for work with
+    nothing to come. A context shut down at the C level, as rclpy's signal thread does,
+    would leave it waiting forever."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = rclpy.create_node('idle', context=ctx)
+    node.create_subscription(JointState, 'nothing_comes', lambda msg: None, 10)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    ended = []
+
+    def spin():
+        try:
+            spin_until_done(executor, Future())
+        except ExternalShutdownException:  # run_node's clean stop
+            ended.append('shut down')
+
+    spinning = threading.Thread(target=spin, daemon=True)
+    try:
+        spinning.start()
+        time.sleep(0.3)  # waiting in rcl_wait by now
+        assert spinning.is_alive()
+        stop(ctx)
+        spinning.join(timeout=5)
+        assert not spinning.is_alive(), 'the spin did not end after stop()'
+        assert ended == ['shut down'] and STOP.is_set() and not ctx.ok()
+    finally:
+        STOP.clear()  # the flag is per process: later tests spin here too
+        node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])

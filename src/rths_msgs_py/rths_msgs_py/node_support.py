@@ -3,11 +3,13 @@ the stall watchdog and real-time loop statistics."""
 from __future__ import annotations
 
 import signal
+import socket
 import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from rclpy.context import Context
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor
 from rclpy.node import Node
@@ -62,32 +64,72 @@ NODE_OPTIONS: dict[str, object] = {
 }
 
 
-#: Set when the process is asked to stop (the first SIGINT, see :func:`run_node`).
+#: Set when the process is asked to stop (SIGINT or SIGTERM, see :func:`run_node`).
 STOP = threading.Event()
+_SIGNAL_SOCKETS: list[socket.socket] = []
+
+
+def stop(context: Context | None = None) -> None:
+    """Stop the process's spin: set :data:`STOP` and shut ``context`` (the default one) down.
+
+    From Python, so the context's on-shutdown callbacks run: the executor's wakes a spin
+    waiting for work. Shutting a context down at the C level (what rclpy's own signal thread
+    does, ros2/rclpy#532) wakes nothing, and rclpy's thread triggers its wake-up before the
+    shutdown: a spin that went back to waiting in between waits forever.
+    """
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    STOP.set()
+    try:
+        (context or rclpy.get_default_context()).try_shutdown()
+    except (RuntimeError, rclpy_implementation.RCLError):
+        pass  # not initialized yet (STOP ends the spin before it starts) or already gone
+
+
+def _stop_on_signals() -> None:
+    """SIGINT and SIGTERM call :func:`stop` from a thread, whatever the main thread is doing.
+
+    Python runs a signal handler in the main thread only between bytecodes, never while it
+    waits in rcl_wait; the signal's number reaches a thread through Python's wake-up fd
+    instead. The Python-level handlers only arm that; a second SIGINT raises
+    KeyboardInterrupt, so a node stuck in Python code still stops.
+    """
+    if _SIGNAL_SOCKETS:
+        return
+    receiver, sender = socket.socketpair()
+    sender.setblocking(False)
+    _SIGNAL_SOCKETS.extend((receiver, sender))  # open as long as the process
+
+    def wait_for_signal() -> None:
+        while receiver.recv(1):
+            stop()
+
+    def on_sigint(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    signal.set_wakeup_fd(sender.fileno(), warn_on_full_buffer=False)
+    threading.Thread(target=wait_for_signal, name='rths-stop-on-signal', daemon=True).start()
 
 
 def run_node(node_factory, args: list[str] | None = None) -> int:
     """Entry point body shared by the node executables: init, build, spin until the node's
     ``done`` future completes or a signal arrives, shut down. Returns the exit code.
 
-    SIGINT (what ``ros2 launch`` and ``rths run`` send) and SIGTERM: rclpy's handler shuts
-    the context down and wakes the executor, the spin ends and the node closes (a recorder
-    closes its bag); whatever failed because the context went away is not an error. Python's
-    KeyboardInterrupt, which would land in whatever runs at that moment (rclpy half-way
-    through building a task, say), is kept for a second SIGINT: a hung node still stops. The
-    first sets :data:`STOP` instead, which also ends a spin when the signal came before
-    rclpy's handler was installed.
+    SIGINT (what ``ros2 launch`` and ``rths run`` send) and SIGTERM shut the context down
+    (:func:`_stop_on_signals`; rclpy's own handlers are not installed, see :func:`stop`): the
+    spin ends and the node closes (a recorder closes its bag); whatever failed because the
+    context went away is not an error.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.impl.implementation_singleton import rclpy_implementation
+    from rclpy.signals import SignalHandlerOptions
 
-    def first_sigint(signum: int, frame: object) -> None:
-        STOP.set()
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-
-    signal.signal(signal.SIGINT, first_sigint)  # before rclpy.init, which chains to it
-    rclpy.init(args=args)
+    _stop_on_signals()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
@@ -109,8 +151,7 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         if node is not None:
             node.close()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()  # under the context's lock: the signal thread may do it too
     return code
 
 
