@@ -65,3 +65,36 @@ def test_builtin_configs_are_valid():
     for name in BUILTIN_CONFIGS:
         cfg = load_config(name)
         assert cfg.n_steps > 0
+
+
+def test_relative_paths_are_relative_to_the_configuration_file(tmp_path, monkeypatch):
+    """A configuration names its files next to it and runs from anywhere; the copy a run
+    keeps (config.yaml, the recording's) has them absolute. The working directory is still
+    looked in second, and a missing file's error says where relative paths are looked up."""
+    import shutil
+    from pathlib import Path
+    example = Path(__file__).parents[1] / 'docs' / 'examples' / 'two_pier_bridge'
+    study = tmp_path / 'study'
+    shutil.copytree(example, study)
+    elsewhere = tmp_path / 'elsewhere'
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    cfg = load_config(str(study / 'run.yaml'))
+    assert cfg['numerical.structure'] == str((study / 'structure.yaml').resolve())
+    assert cfg['compensator.parameters'] == str((study / 'feedforward.yaml').resolve())
+    kept = tmp_path / 'kept.yaml'  # what a run folder holds, read from another folder
+    kept.write_text(cfg.to_yaml())
+    assert load_config(str(kept)).values == cfg.values
+
+    (study / 'run.yaml').rename(elsewhere / 'run.yaml')  # the files now only from the cwd
+    monkeypatch.chdir(study)
+    assert load_config(str(elsewhere / 'run.yaml')).values == cfg.values
+
+    monkeypatch.chdir(elsewhere)
+    with pytest.raises(ConfigError, match=r"compensator.parameters: .*'feedforward.yaml'.*"
+                                          r"looked up in the configuration file's folder"):
+        load_config('run.yaml')
+    (elsewhere / 'feedforward.yaml').write_text((study / 'feedforward.yaml').read_text())
+    with pytest.raises(ConfigError, match=r"numerical.structure: .*structure.yaml.*looked up "
+                                          r"in the configuration file's folder"):
+        load_config('run.yaml')

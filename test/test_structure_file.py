@@ -17,10 +17,8 @@ EXAMPLE = Path(__file__).parents[1] / 'docs' / 'examples' / 'two_pier_bridge'
 
 def example_config(**changes) -> object:
     values = yaml.safe_load((EXAMPLE / 'run.yaml').read_text())
-    values['numerical']['structure'] = str(EXAMPLE / 'structure.yaml')
-    values['compensator']['parameters'] = str(EXAMPLE / 'feedforward.yaml')
     values.update(changes)
-    return validate(values, 'two-pier example')
+    return validate(values, 'two-pier example', base=EXAMPLE)
 
 
 def test_the_example_structure_loads_with_its_modal_damping():

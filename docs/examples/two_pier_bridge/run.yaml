@@ -1,6 +1,7 @@
 # Two actuators: the deck of structure.yaml numerically, both piers on simulated actuators
-# (the benchmark specimen each). Run from the repository root:
+# (the benchmark specimen each). From the repository root:
 #   rths run docs/examples/two_pier_bridge/run.yaml
+# The files it names are next to it (relative paths are looked up in this file's folder).
 name: two_pier_bridge
 description: Two-span deck (NS, 2 DOFs) on two physical piers, El Centro 1940 NS x0.3, feedforward (nominal model)
 dt: 0.0009765625
@@ -8,7 +9,7 @@ duration: 20.0
 mode: lockstep
 actuators: [actuator_1, actuator_2]
 numerical:
-  structure: docs/examples/two_pier_bridge/structure.yaml
+  structure: structure.yaml
   integrator: cr
 ground_motion:
   source: el_centro
@@ -19,4 +20,4 @@ plant:
   noise_seed: 1
 compensator:
   algorithm: feedforward
-  parameters: docs/examples/two_pier_bridge/feedforward.yaml
+  parameters: feedforward.yaml

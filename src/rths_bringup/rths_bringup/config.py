@@ -148,9 +148,16 @@ def _merge(source: str, schema: dict, given: object, prefix: str = '') -> dict:
     return out
 
 
-def validate(values: dict, source: str = '<config>') -> RunConfig:
-    """Check a configuration mapping against the schema and its rules."""
+def validate(values: dict, source: str = '<config>', base: Path | None = None) -> RunConfig:
+    """Check a configuration mapping against the schema and its rules.
+
+    A relative file path in it (structure, compensator parameters, trajectory) is looked up
+    in ``base`` (the configuration file's folder), then in the working directory, and stored
+    absolute: the run folder's and the recording's copies then work from anywhere.
+    """
     cfg = RunConfig(source, _merge(source, SCHEMA, values))
+    for key, builtin in FILE_KEYS.items():
+        _resolve_file(cfg, key, builtin, base)
     for key, choices in CHOICES.items():
         if cfg[key] not in choices:
             raise ConfigError(f'{source}: {key} must be one of {", ".join(choices)}, '
@@ -175,11 +182,12 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
         try:
             resolve_parameter_file(cfg['compensator.parameters'])
         except ParameterFileError as exc:
-            raise ConfigError(f'{source}: compensator.parameters: {exc}') from None
+            raise ConfigError(f'{source}: compensator.parameters: {exc}{_LOOKUP}') from None
     if cfg['trajectory.kind'] == 'none':
         _check_structure(cfg, source)
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
-        raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a file')
+        raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a '
+                          f'file{_LOOKUP}')
     for key, value in cfg['plant.specimen_properties'].items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a number, '
@@ -187,15 +195,40 @@ def validate(values: dict, source: str = '<config>') -> RunConfig:
     return cfg
 
 
+#: Keys that name a file, with the built-in names each also accepts.
+FILE_KEYS: dict[str, tuple[str, ...]] = {
+    'numerical.structure': tuple(BUILTIN_STRUCTURES),
+    'compensator.parameters': (),  # the built-in parameter files: resolve_parameter_file
+    'trajectory.path': (),
+}
+_LOOKUP = " (a relative path is looked up in the configuration file's folder, then in the " \
+          'working directory)'
+
+
+def _resolve_file(cfg: RunConfig, key: str, builtin: tuple[str, ...],
+                  base: Path | None) -> None:
+    """Make ``cfg[key]`` absolute if it names an existing file, as :func:`validate` says; a
+    built-in name or a missing file is left for the key's own check to accept or report."""
+    value = cfg[key]
+    if not value or value in builtin:
+        return
+    for folder in ([base] if base is not None else []) + [Path.cwd()]:
+        candidate = folder / value
+        if candidate.is_file():
+            section, leaf = key.split('.')
+            cfg.values[section][leaf] = str(candidate.resolve())
+            return
+
+
 def _check_structure(cfg: RunConfig, source: str) -> None:
-    """The structure loads and has one interface DOF per actuator. A structure file's path is
-    made absolute, so the recording's copy of the configuration finds it from anywhere."""
+    """The structure loads and has one interface DOF per actuator."""
     try:
         structure = load_structure(cfg['numerical.structure'])
     except ValueError as exc:
-        raise ConfigError(f'{source}: numerical.structure: {exc}') from None
-    if cfg['numerical.structure'] not in BUILTIN_STRUCTURES:
-        cfg.values['numerical']['structure'] = str(Path(cfg['numerical.structure']).resolve())
+        missing = cfg['numerical.structure'] not in BUILTIN_STRUCTURES and \
+            not Path(cfg['numerical.structure']).is_file()
+        hint = _LOOKUP if missing else ''
+        raise ConfigError(f'{source}: numerical.structure: {exc}{hint}') from None
     names = cfg['actuators']
     if len(structure.interface_dofs) != len(names):
         dofs = [structure.dof_names[d] for d in structure.interface_dofs]
@@ -224,7 +257,7 @@ def load_config(name_or_path: str) -> RunConfig:
         values = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from None
-    return validate(values or {}, str(path))
+    return validate(values or {}, str(path), base=path.parent)
 
 
 def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
