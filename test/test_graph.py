@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rths_actuator_sim.node import ActuatorNode
 from rths_bringup.config import node_parameters, write_parameter_file
-from rths_bringup.graph import executable, run_graph
+from rths_bringup.graph import GraphError, executable, run_graph
 from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
@@ -89,6 +89,18 @@ def test_processes_over_dds_equal_offline(tmp_path, domain_id):
     assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
     assert 'ros2 run rths_numerical numerical_substructure' in \
         (tmp_path / 'ros2_run.txt').read_text()
+
+
+def test_a_recorder_that_cannot_record_stops_the_run(tmp_path, domain_id):
+    """The recorder refuses an output that holds a recording: the run does not start (its
+    error, which names the recording, is not mistaken for the recorder being ready)."""
+    (tmp_path / 'recording').mkdir()
+    (tmp_path / 'recording' / 'earlier.db3').write_text('an earlier run')
+    with pytest.raises(GraphError, match='(?s)the recorder did not start:.*a recording never '
+                                         'overwrites another'):
+        run_graph(short_config(), tmp_path, domain_id=domain_id, quiet=True)
+    assert 'numerical_substructure' not in (p.stem for p in (tmp_path / 'logs').iterdir())
+    assert (tmp_path / 'recording' / 'earlier.db3').read_text() == 'an earlier run'
 
 
 def test_mcap_recording_reads_the_same(tmp_path, domain_id):

@@ -98,3 +98,24 @@ def test_relative_paths_are_relative_to_the_configuration_file(tmp_path, monkeyp
     with pytest.raises(ConfigError, match=r"numerical.structure: .*structure.yaml.*looked up "
                                           r"in the configuration file's folder"):
         load_config('run.yaml')
+
+
+def test_an_output_folder_that_holds_a_recording_is_left_alone(tmp_path, capsys):
+    """rths run --output into an earlier run's folder: refused before anything in it changes
+    (its configuration, logs and report belong to its recording), whatever the backend."""
+    from rths_bringup.cli import main
+    config = tmp_path / 'short.yaml'
+    config.write_text('name: short\nduration: 0.1\n')
+    run = tmp_path / 'run'
+    with pytest.raises(SystemExit) as done:
+        main(['run', str(config), '--backend', 'offline', '--output', str(run)])
+    assert done.value.code == 0
+    before = {p: p.read_bytes() for p in run.rglob('*') if p.is_file()}
+    config.write_text('name: other\nduration: 0.2\n')
+    for backend in ('offline', 'ros'):
+        with pytest.raises(SystemExit) as done:
+            main(['run', str(config), '--backend', backend, '--output', str(run)])
+        assert done.value.code == 2
+        assert f'--output {run} holds the run recorded in {run / "recording"}' in \
+            capsys.readouterr().err
+        assert {p: p.read_bytes() for p in run.rglob('*') if p.is_file()} == before

@@ -40,8 +40,15 @@ def _run_dir(base: Path | None, name: str) -> Path:
 
 def _run_folder(args: argparse.Namespace) -> tuple[RunConfig, Path]:
     """The configuration of ``args.config`` and its run folder (``--output`` or a new one
-    under runs/), holding the configuration as config.yaml."""
+    under runs/), holding the configuration as config.yaml. A folder that holds a recording
+    is refused before anything in it changes: its configuration, logs and report belong to
+    that recording."""
     cfg = load_config(args.config)
+    if args.output:
+        held = Path(args.output) / 'recording'
+        if held.exists() and any(held.iterdir()):
+            raise ConfigError(f'--output {args.output} holds the run recorded in {held}; '
+                              'nothing in it was changed: choose a new folder')
     run_dir = Path(args.output) if args.output else _run_dir(None, cfg['name'])
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / 'config.yaml').write_text(cfg.to_yaml())
@@ -299,11 +306,15 @@ def main(argv: list[str] | None = None) -> None:
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)
+    from rths_bringup.graph import GraphError
     try:
         sys.exit(args.func(args))
     except (ConfigError, ValueError) as exc:
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(2)
+    except GraphError as exc:
+        print(f'rths: error: {exc}', file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == '__main__':

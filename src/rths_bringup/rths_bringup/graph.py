@@ -27,6 +27,10 @@ NODES = {
 }
 
 
+#: What the recorder logs once it records (an error about the output names "recording" too).
+RECORDER_READY = ']: recording ['
+
+
 class GraphError(RuntimeError):
     """A node could not be started or failed; the message says which and shows its log."""
 
@@ -133,9 +137,11 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     try:
         if record:
             start('recorder')
-            while not (logs['recorder'].exists() and 'recording' in logs['recorder'].read_text()):
+            log = logs['recorder']
+            while not (log.exists() and RECORDER_READY in log.read_text()):
                 if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
-                    raise GraphError('the recorder did not start:\n' + _tail(logs['recorder']))
+                    threads[-1].join(timeout=2.0)  # the whole of its last words
+                    raise GraphError('the recorder did not start:\n' + _tail(log))
                 time.sleep(0.05)
         for node in ('actuator', 'compensator', 'numerical_substructure'):
             start(node)
