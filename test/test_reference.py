@@ -129,6 +129,20 @@ def test_evaluate_a_recording_from_its_own_configuration(tmp_path):
     assert 'J4' in proc.stderr
 
 
+def test_evaluate_against_another_configuration_is_refused(tmp_path):
+    """A recording longer than the configuration given for it (or at another dt) is named,
+    not compared with a reference that ends too soon."""
+    bag = write_recording(run_offline(short_config(duration=0.3), progress=False),
+                          tmp_path / 'recording')
+    other = tmp_path / 'other.yaml'
+    other.write_text('duration: 0.2\n')
+    proc = subprocess.run(['rths', 'evaluate', str(bag), '--config', str(other)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert f'{other}: 205 steps of 0.000976562 s, but the recording has 307 steps' in \
+        proc.stderr, proc.stderr
+
+
 def test_evaluate_without_a_configuration_reports_tracking_only(tmp_path):
     rec = run_offline(short_config(duration=0.3), progress=False)
     rec.metadata = {}

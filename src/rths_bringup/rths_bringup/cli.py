@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -102,6 +103,11 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
     from rths_bringup.metrics import show
     from rths_bringup.report import write_report
 
+    if cfg is not None and not (math.isclose(rec.dt, cfg['dt'], rel_tol=1e-9)
+                                and rec.steps[-1] <= cfg.n_steps):
+        raise ConfigError(f'{cfg.source}: {cfg.n_steps} steps of {cfg["dt"]:g} s, but the '
+                          f'recording has {rec.steps[-1]} steps of {rec.dt:g} s: not a run of '
+                          'this configuration')
     reference = reference_response(cfg) if cfg is not None and \
         cfg['trajectory.kind'] == 'none' else None
     metrics = write_report(rec, folder, title, extra, reference)
