@@ -124,6 +124,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
         print('[rths] NS against the reference structure (std / peak error): ' + ', '.join(
             f'{dof} {show(e["std_error_percent"])} / {show(e["peak_error_percent"])} %'
             for dof, e in metrics['structure'].items()), file=sys.stderr)
+    for warning in metrics['warnings']:  # last: what to read before trusting the figures
+        print(f'[rths] WARNING: {warning}', file=sys.stderr)
     return metrics
 
 

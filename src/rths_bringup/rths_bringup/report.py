@@ -1,6 +1,7 @@
 """The report of one run: time history, synchronization and (with a reference structure)
-floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9 and every NS
-DOF's error against the reference structure."""
+floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9, every NS
+DOF's error against the reference structure and the run's warnings (:mod:`health`), which
+the time history also shows."""
 from __future__ import annotations
 
 import json
@@ -15,6 +16,7 @@ import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
 
 from rths_bringup.evaluation import ReferenceResponse, run_criteria, structure_errors  # noqa: E402
+from rths_bringup.health import run_warnings  # noqa: E402
 from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 
@@ -26,7 +28,8 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     rows = rec.complete_rows()
     t = rec.time[rows]
     metrics: dict = {'title': title, 'dt_s': rec.dt, 'steps': int(rows.sum()),
-                     'missing_steps': int((~rows).sum()), 'actuators': {}}
+                     'missing_steps': int((~rows).sum()), 'warnings': run_warnings(rec),
+                     'actuators': {}}
     fig, axes = plt.subplots(2 * len(rec.names), 1, figsize=(11, 6 * len(rec.names)),
                              sharex=True, squeeze=False)
     fig_sync, ax_sync = plt.subplots(1, len(rec.names), figsize=(5.5 * len(rec.names), 5.5),
@@ -56,7 +59,13 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
         ax.set_aspect('equal')
         ax.legend(loc='upper left')
     axes[-1, 0].set_xlabel('time (s)')
-    fig.tight_layout()
+    lines = [line for w in metrics['warnings'] for line in textwrap.wrap(f'WARNING: {w}', 130)]
+    inches = 0.16 * len(lines) + (0.1 if lines else 0.0)  # below the plots, in red
+    fig.set_figheight(fig.get_figheight() + inches)
+    fig.tight_layout(rect=(0, inches / fig.get_figheight(), 1, 1))
+    if lines:
+        fig.text(0.01, 0.1 / fig.get_figheight(), '\n'.join(lines), color='C3', fontsize=9,
+                 va='bottom')
     fig.savefig(folder / 'time_history.png', dpi=110)
     fig_sync.tight_layout()
     fig_sync.savefig(folder / 'synchronization.png', dpi=110)
