@@ -23,7 +23,7 @@ from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
 from rths_msgs_py.bag import read_recording
-from rths_msgs_py.node_support import STOP, spin_until_done, stop
+from rths_msgs_py.node_support import STOP, LoopExecutor, spin_until_done, stop
 from rths_numerical.node import NumericalSubstructureNode
 from sensor_msgs.msg import JointState
 
@@ -50,7 +50,8 @@ def overrides(flat):
     return [Parameter(k, value=v) for k, v in flat.items()]
 
 
-def test_nodes_in_one_process_equal_offline(tmp_path, domain_id):
+@pytest.mark.parametrize('executor_class', [SingleThreadedExecutor, LoopExecutor])
+def test_nodes_in_one_process_equal_offline(tmp_path, domain_id, executor_class):
     cfg = short_config()
     params = node_parameters(cfg)
     params['recorder']['output'] = str(tmp_path / 'recording')
@@ -65,7 +66,7 @@ def test_nodes_in_one_process_equal_offline(tmp_path, domain_id):
                  NumericalSubstructureNode(
                      context=ctx, parameter_overrides=overrides(params['numerical_substructure']))]
         recorder, ns = nodes[0], nodes[-1]
-        executor = SingleThreadedExecutor(context=ctx)
+        executor = executor_class(context=ctx)
         for node in nodes:
             executor.add_node(node)
         executor.spin_until_future_complete(ns.done, timeout_sec=120)

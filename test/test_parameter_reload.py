@@ -1,16 +1,21 @@
 """A running compensator node takes a new parameter file whole, or rejects it whole."""
+import threading
+
 import numpy as np
+import pytest
 import rclpy
 import yaml
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 from rths_compensator.feedforward import ModelFeedforward
 from rths_compensator.node import CompensatorNode
 from rths_compensator.parameters import builtin_parameter_file, read_parameter_file
 from rths_compensator.two_stage import TwoStageCompensator
+from rths_msgs_py.node_support import LoopExecutor, spin_until_done
 from rths_msgs_py.signals import InterfaceMotion
 
 
@@ -20,7 +25,10 @@ def write_params(path, params):
     return str(path)
 
 
-def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id):
+@pytest.mark.parametrize('executor_class', [SingleThreadedExecutor, LoopExecutor])
+def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id, executor_class):
+    """Through the parameter services, served by rclpy's executor or by the LoopExecutor the
+    node executables spin (in a thread of its own; the client spins here)."""
     ff = read_parameter_file(builtin_parameter_file('feedforward_benchmark_nominal.yaml'))
     good = write_params(tmp_path / 'good.yaml', {**ff, 'algorithm': 'two_stage',
                                                  'second_stage.actuator_1.sos':
@@ -36,10 +44,20 @@ def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id):
         overrides = [Parameter(k, value=v) for k, v in
                      {**ff, 'dt': 1 / 4096, 'actuator_names': ['actuator_1']}.items()]
         node = CompensatorNode(context=ctx, parameter_overrides=overrides)
+        serving = executor_class(context=ctx)
+        serving.add_node(node)
+
+        def serve():
+            try:
+                spin_until_done(serving, Future())
+            except ExternalShutdownException:  # the end of the test
+                pass
+
+        server = threading.Thread(target=serve, daemon=True)
+        server.start()
         client_node = Node('reloader', context=ctx)
         client = AsyncParameterClient(client_node, '/rths/compensator')
         executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
         executor.add_node(client_node)
         assert client.wait_for_services(timeout_sec=10.0)
         original = node.compensator
@@ -63,8 +81,11 @@ def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id):
         future = client.set_parameters([Parameter('dt', value=1 / 1024)])
         executor.spin_until_future_complete(future, timeout_sec=10.0)
         assert not future.result().results[0].successful
-        node.destroy_node()
-        client_node.destroy_node()
-        executor.shutdown()
     finally:
-        rclpy.shutdown(context=ctx)
+        rclpy.try_shutdown(context=ctx)
+    server.join(timeout=5)
+    assert not server.is_alive()
+    for n in (node, client_node):
+        n.destroy_node()
+    executor.shutdown()
+    serving.shutdown()

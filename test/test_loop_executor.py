@@ -1,0 +1,70 @@
+"""LoopExecutor, the executor the node executables spin: it serves what rclpy's does, takes
+a ready subscription until it is empty, and sees entities created after it started."""
+import pytest
+import rclpy
+from rclpy.context import Context
+from rths_msgs_py.node_support import LoopExecutor
+from std_msgs.msg import Int32
+
+
+@pytest.fixture
+def ctx(domain_id):
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, condition, spins=200):
+    for _ in range(spins):
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return condition()
+
+
+def test_a_backlog_is_taken_in_one_spin_in_order(ctx):
+    """A node behind its publisher acts on the newest message at its next wake-up, not on
+    one message per spin."""
+    node = rclpy.create_node('taker', context=ctx)
+    got = []
+    node.create_subscription(Int32, 'backlog', lambda m: got.append(m.data), 100)
+    pub = node.create_publisher(Int32, 'backlog', 100)
+    executor = LoopExecutor(context=ctx)
+    executor.add_node(node)
+    executor.spin_once(timeout_sec=0.05)  # built once
+    for i in range(50):
+        pub.publish(Int32(data=i))
+    executor.spin_once(timeout_sec=1.0)
+    assert got == list(range(50))
+    node.destroy_node()
+    executor.shutdown()
+
+
+def test_entities_created_while_it_spins_are_served(ctx):
+    node = rclpy.create_node('growing', context=ctx)
+    ticks = []
+    node.create_timer(0.01, lambda: ticks.append('first'))
+    executor = LoopExecutor(context=ctx)
+    executor.add_node(node)
+    assert spin_until(executor, lambda: ticks)
+    node.create_timer(0.01, lambda: ticks.append('second'))  # rclpy wakes the executor
+    got = []
+    node.create_subscription(Int32, 'later', lambda m: got.append(m.data), 10)
+    pub = node.create_publisher(Int32, 'later', 10)
+    pub.publish(Int32(data=7))
+    assert spin_until(executor, lambda: 'second' in ticks and got == [7])
+    node.destroy_node()
+    executor.shutdown()
+
+
+def test_a_node_with_service_clients_is_refused(ctx):
+    from rcl_interfaces.srv import GetParameters
+    node = rclpy.create_node('asks', context=ctx)
+    node.create_client(GetParameters, 'somewhere/get_parameters')
+    executor = LoopExecutor(context=ctx)
+    executor.add_node(node)
+    with pytest.raises(TypeError, match='no service clients'):
+        executor.spin_once(timeout_sec=0.01)
+    node.destroy_node()
+    executor.shutdown()
