@@ -4,7 +4,7 @@ import json
 
 import pytest
 from conftest import short_config
-from rths_bringup.health import MAX_MISSED_FRACTION, run_warnings
+from rths_bringup.health import MAX_MISSED_FRACTION, real_time, run_warnings
 from rths_bringup.offline import run_offline
 from rths_bringup.report import write_report
 
@@ -49,16 +49,35 @@ def test_clipped_commands_are_named_with_their_count_and_first_step(tmp_path):
 def test_a_real_time_loop_that_fell_behind_is_named_once_with_each_late_node():
     rec = run_offline(short_config(ground_motion=GROUND), progress=False)
     on_time = int(MAX_MISSED_FRACTION * 1000)  # at the threshold: still on time
-    rec.diagnostics += [late_status('numerical_substructure', 1000, 400),
-                        late_status('compensator', 1000, on_time),
-                        late_status('actuator', 1000, 999)]
+    rec.diagnostics += [late_status('actuator', 500, 500),
+                        late_status('compensator', 1000 - on_time, on_time),
+                        late_status('numerical_substructure', 600, 400)]
+    assert list(real_time(rec)) == ['numerical_substructure', 'actuator', 'compensator']
     assert run_warnings(rec) == [
-        'not real time: numerical_substructure missed 400 of 1000 deadlines (mean lateness '
-        '12.5 ms, max 40.0 ms), actuator missed 999 of 1000 deadlines (mean lateness 12.5 ms, '
-        'max 40.0 ms); the loop ran behind the wall clock, which adds delay a lab test would '
-        'not have']
-    rec.diagnostics[-3:] = [late_status('numerical_substructure', 1000, on_time)]
+        'not real time: numerical_substructure missed 400 of 1000 periods (40.0 %) and ended '
+        '40 ms behind the wall clock, actuator missed 500 of 1000 periods (50.0 %) and ended '
+        '40 ms behind the wall clock; a slower loop adds delay a lab test would not have']
+    rec.diagnostics[-3:] = [late_status('numerical_substructure', 1000 - on_time, on_time)]
     assert run_warnings(rec) == []
+
+
+def test_real_time_statistics_count_the_periods_without_a_tick(monkeypatch):
+    """rcl skips the periods an overrun missed: each is a missed deadline and puts the loop's
+    clock one more dt behind the wall clock; the NS's measurement lag is averaged."""
+    import rths_msgs_py.node_support as support
+    now = [100.0]
+    monkeypatch.setattr(support.time, 'monotonic', lambda: now[0])
+    stats = support.RealtimeStats(0.001)
+    for t in (0.0, 0.001, 0.002, 0.0051, 0.0061, 0.0069):  # 2 periods lost after 0.002
+        now[0] = 100.0 + t
+        stats.tick()
+    for steps in (2, 3, 7):
+        stats.lag(steps)
+    values = stats.as_dict()
+    assert values['ticks'] == 6 and values['deadline_misses'] == 2
+    assert float(values['max_lateness_s']) == pytest.approx(0.0021, abs=1e-6)
+    assert values['mean_measurement_lag_steps'] == '4.00'
+    assert values['max_measurement_lag_steps'] == 7
 
 
 @pytest.mark.parametrize('count', [0, 1])

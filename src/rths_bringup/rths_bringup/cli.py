@@ -124,6 +124,12 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
         print('[rths] NS against the reference structure (std / peak error): ' + ', '.join(
             f'{dof} {show(e["std_error_percent"])} / {show(e["peak_error_percent"])} %'
             for dof, e in metrics['structure'].items()), file=sys.stderr)
+    for node, t in metrics['real_time'].items():
+        lag = f'; measurements {t["mean_measurement_lag_steps"]} steps older than in lock ' \
+              f'step on average, {t["max_measurement_lag_steps"]} at most' \
+            if 'mean_measurement_lag_steps' in t else ''
+        print(f'[rths] real time, {node}: {t["deadline_misses"]} periods missed in '
+              f'{t["ticks"]} ticks{lag}', file=sys.stderr)
     for warning in metrics['warnings']:  # last: what to read before trusting the figures
         print(f'[rths] WARNING: {warning}', file=sys.stderr)
     return metrics

@@ -1,7 +1,7 @@
 """The report of one run: time history, synchronization and (with a reference structure)
 floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9, every NS
-DOF's error against the reference structure and the run's warnings (:mod:`health`), which
-the time history also shows."""
+DOF's error against the reference structure, the real-time loop's timing and the run's
+warnings (:mod:`health`), which the time history also shows."""
 from __future__ import annotations
 
 import json
@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
 
 from rths_bringup.evaluation import ReferenceResponse, run_criteria, structure_errors  # noqa: E402
-from rths_bringup.health import run_warnings  # noqa: E402
+from rths_bringup.health import real_time, run_warnings  # noqa: E402
 from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 
@@ -29,6 +29,7 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     t = rec.time[rows]
     metrics: dict = {'title': title, 'dt_s': rec.dt, 'steps': int(rows.sum()),
                      'missing_steps': int((~rows).sum()), 'warnings': run_warnings(rec),
+                     'real_time': real_time(rec),
                      'actuators': {}}
     fig, axes = plt.subplots(2 * len(rec.names), 1, figsize=(11, 6 * len(rec.names)),
                              sharex=True, squeeze=False)

@@ -337,28 +337,51 @@ class Watchdog:
 
 
 class RealtimeStats:
-    """Deadline misses and callback lateness of a timer-driven loop (s)."""
+    """Timing of a timer-driven loop of period ``dt`` (s).
+
+    A period in which the timer did not fire is a missed deadline (after an overrun rcl skips
+    the periods it missed instead of firing late). Lateness is how far the loop's own clock
+    (ticks x dt) runs behind the wall clock since the first tick: each missed deadline adds
+    dt. The NS also records how many steps older than in lock step the measurement it used
+    was: the loop's own latency, on top of the actuator's, which a lab's compensator covers.
+    """
 
     def __init__(self, dt: float) -> None:
         self.dt = dt
         self.start: float | None = None
+        self.last = 0.0
         self.ticks = 0
         self.misses = 0
         self.max_lateness = 0.0
         self.sum_lateness = 0.0
+        self.lags = 0
+        self.sum_lag = 0
+        self.max_lag = 0
 
     def tick(self) -> None:
         now = time.monotonic()
         if self.start is None:
             self.start = now
-        lateness = now - (self.start + self.ticks * self.dt)
+        else:
+            self.misses += max(round((now - self.last) / self.dt) - 1, 0)
+        self.last = now
+        lateness = max(now - (self.start + self.ticks * self.dt), 0.0)
         self.ticks += 1
-        if lateness > self.dt:
-            self.misses += 1
         self.max_lateness = max(self.max_lateness, lateness)
-        self.sum_lateness += max(lateness, 0.0)
+        self.sum_lateness += lateness
+
+    def lag(self, steps: int) -> None:
+        """The input used at this tick is ``steps`` steps old."""
+        self.lags += 1
+        self.sum_lag += steps
+        self.max_lag = max(self.max_lag, steps)
 
     def as_dict(self) -> dict[str, object]:
         mean = self.sum_lateness / self.ticks if self.ticks else 0.0
-        return {'ticks': self.ticks, 'deadline_misses': self.misses,
-                'mean_lateness_s': f'{mean:.6f}', 'max_lateness_s': f'{self.max_lateness:.6f}'}
+        values: dict[str, object] = {
+            'ticks': self.ticks, 'deadline_misses': self.misses,
+            'mean_lateness_s': f'{mean:.6f}', 'max_lateness_s': f'{self.max_lateness:.6f}'}
+        if self.lags:
+            values.update({'mean_measurement_lag_steps': f'{self.sum_lag / self.lags:.2f}',
+                           'max_measurement_lag_steps': self.max_lag})
+        return values

@@ -202,6 +202,7 @@ class NumericalSubstructureNode(Node):
         self.stats.tick()
         # The loop's latency keeps the latest measurement a few steps behind the NS; what
         # must not stop is its progress: a tick without a newer one is a missed step.
+        self.stats.lag(self.ns.step - self._latest_step)
         if self._latest_step > self._seen_step:
             self._seen_step = self._latest_step
             self._missed = 0
