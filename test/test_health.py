@@ -88,3 +88,15 @@ def test_each_limit_kind_is_reported(count):
     rec.diagnostics.append({'name': '/rths/actuator', 'level': 1, 'message': 'limits acted',
                             'values': values})
     assert len(run_warnings(rec)) == count
+
+
+def test_over_dds_the_warnings_quote_the_final_counts(tmp_path, domain_id):
+    """The actuator sends its last limit counts when the NS ends the run (its periodic report
+    is once a second): a lock-step run over DDS warns exactly as its offline twin."""
+    from rths_bringup.graph import run_graph
+    from rths_msgs_py.bag import read_recording
+    cfg = short_config(ground_motion=GROUND, limits__stroke=2e-5)
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0
+    offline = run_warnings(run_offline(cfg, progress=False))
+    assert offline and run_warnings(read_recording(result.recording)) == offline

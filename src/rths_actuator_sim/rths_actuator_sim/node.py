@@ -15,7 +15,7 @@ from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
                                        create_side_publisher, flush_publishers,
-                                       read_parameters, run_node)
+                                       read_parameters, report_at_run_end, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
 from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT
@@ -46,6 +46,7 @@ class ActuatorNode(Node):
             self.stats = RealtimeStats(self.loop.dt)
             self.create_timer(self.loop.dt, self._tick)
         self.create_timer(1.0, self._report)
+        report_at_run_end(self, self._report)
         self.get_logger().info(f'{self.bank.channels} actuator(s), specimen '
                                f'{self.bank.configs[0].specimen}, {self.loop.mode}')
 

@@ -19,8 +19,8 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
 from rths_msgs_py.conversions import OK, diagnostic_array
-from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, read_parameters, \
-    run_node
+from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, is_run_end, \
+    read_parameters, run_node
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, STRUCTURE
 
@@ -33,8 +33,6 @@ NODE_DEFAULTS: dict[str, object] = {
     'end_timeout': 15.0,        # s after the run's end to wait for missing loop messages
     'run_config': '',           # the run configuration (YAML), stored in every segment
 }
-
-END_STATES = ('finished', 'failed')
 
 
 class RecorderNode(Node):
@@ -116,12 +114,15 @@ class RecorderNode(Node):
         return write
 
     def _check_run_status(self, raw: bytes) -> None:
-        for status in deserialize_message(raw, DiagnosticArray).status:
+        msg = deserialize_message(raw, DiagnosticArray)
+        if not is_run_end(msg):
+            return
+        self.ended_at = time.monotonic()
+        for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
-            if status.name.endswith('numerical_substructure') and values.get('state') in END_STATES:
-                self.ended_at = time.monotonic()
-                if values['state'] == 'finished':  # a failed run's last step is incomplete
-                    self.last_step = int(values.get('last_step', -1))
+            if status.name.endswith('numerical_substructure') and \
+                    values.get('state') == 'finished':  # a failed run's last step is incomplete
+                self.last_step = int(values.get('last_step', -1))
 
     def missing_messages(self) -> dict[str, int]:
         """Loop messages not yet received of the steps the run took (lock-step: one per step

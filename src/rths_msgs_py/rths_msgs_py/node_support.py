@@ -313,6 +313,37 @@ def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -
         use_default_callbacks=False))
 
 
+#: The states with which the numerical substructure ends a run on diagnostics.
+END_STATES = ('finished', 'failed')
+
+
+def is_run_end(msg: object) -> bool:
+    """Whether a DiagnosticArray holds the NS's end of the run."""
+    return any(status.name.endswith('numerical_substructure') and
+               any(kv.key == 'state' and kv.value in END_STATES for kv in status.values)
+               for status in msg.status)
+
+
+def report_at_run_end(node: Node, report) -> None:
+    """Call ``report()`` once when the NS ends the run, so a node's last counts (limits,
+    timing) reach the recorder, which closes shortly after, instead of its last periodic
+    report's."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from rths_msgs_py.qos import diagnostics_qos
+    from rths_msgs_py.topics import DIAGNOSTICS
+
+    reported = []
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        if not reported and is_run_end(msg):
+            reported.append(True)
+            report()
+
+    node.create_subscription(DiagnosticArray, DIAGNOSTICS.relative_name, on_diagnostics,
+                             diagnostics_qos())
+
+
 def read_parameters(node: Node, defaults: Mapping[str, object]) -> dict[str, object]:
     """Declare ``defaults`` not given as overrides, and return every parameter as a flat dict
     (``a.b.c`` names)."""
