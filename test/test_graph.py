@@ -269,3 +269,33 @@ sys.exit(run_node(factory))
                           timeout=60)
     assert proc.returncode == 0 and 'Traceback' not in proc.stderr + proc.stdout, \
         proc.stderr + proc.stdout
+
+
+@pytest.mark.parametrize('whole_group', [True, False])
+def test_ctrl_c_stops_the_run_and_keeps_the_recording(tmp_path, domain_id, whole_group):
+    """Ctrl-C in the terminal (SIGINT to rths and every node) or SIGINT to rths alone: the
+    nodes are stopped, the recording up to then is kept and reported, exit code 130, no
+    traceback and no node left running."""
+    run = tmp_path / 'run'
+    proc = subprocess.Popen(['rths', 'run', 'two_story_el_centro', '--output', str(run),
+                             '--domain-id', str(domain_id)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    seen = []
+    for line in proc.stderr:  # the NS's progress is echoed: interrupt at 10 %
+        seen.append(line)
+        if '(10 %)' in line:
+            break
+    if whole_group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    err = ''.join(seen) + err
+    assert proc.returncode == 130, err
+    assert 'interrupted: the nodes are stopped and the recording is kept' in err
+    assert 'Traceback' not in err
+    rec = read_recording(run / 'recording')
+    assert rec.complete_rows().sum() >= 2048
+    assert (run / 'report' / 'metrics.json').exists()
+    left = subprocess.run(['pgrep', '-f', str(run / 'params')], capture_output=True, text=True)
+    assert left.stdout == '', left.stdout

@@ -24,8 +24,9 @@ from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builti
                                  load_config)
 
 DEFAULT_CONFIG = 'two_story_el_centro'
+EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
 EXIT_CODES = {0: 'finished', 2: 'configuration error', 3: 'stalled',
-              4: 'another graph in the ROS domain'}
+              4: 'another graph in the ROS domain', EXIT_INTERRUPTED: 'interrupted'}
 
 
 def _run_dir(base: Path | None, name: str) -> Path:
@@ -74,13 +75,17 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         from rths_bringup.graph import run_graph
         result = run_graph(cfg, run_dir, domain_id=args.domain_id)
-        code = result.exit_codes.get('numerical_substructure') or 0
+        code = EXIT_INTERRUPTED if result.interrupted else \
+            result.exit_codes.get('numerical_substructure') or 0
         extra.update({'exit_codes': result.exit_codes, 'wall_time_s': round(result.wall_time, 2),
                       'recording': str(result.recording),
                       'run_status': EXIT_CODES.get(code, f'exit code {code}')})
         print(f'[rths] graph ran in {result.wall_time:.1f} s: '
               f'{EXIT_CODES.get(code, code)}; recording {result.recording}', file=sys.stderr)
-        if code != 0:
+        if result.interrupted:
+            print('[rths] interrupted: the nodes are stopped and the recording is kept; the '
+                  'report covers the steps it holds', file=sys.stderr)
+        elif code != 0:
             print('[rths] numerical substructure log:\n'
                   + result.logs['numerical_substructure'].read_text()[-2000:], file=sys.stderr)
         try:
@@ -329,6 +334,9 @@ def main(argv: list[str] | None = None) -> None:
     except GraphError as exc:
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(1)
+    except KeyboardInterrupt:
+        print('rths: interrupted', file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
 
 
 if __name__ == '__main__':

@@ -5,6 +5,7 @@ finds it: ``<prefix of PACKAGE>/lib/PACKAGE/EXECUTABLE``.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -49,6 +50,7 @@ class GraphResult:
     recording: Path
     logs: dict[str, Path] = field(default_factory=dict)
     wall_time: float = 0.0
+    interrupted: bool = False  # by Ctrl-C (SIGINT): the nodes were stopped, the recording kept
 
 
 def ros_run_lines(run_dir: Path) -> list[str]:
@@ -111,6 +113,7 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     threads: list[threading.Thread] = []
     logs: dict[str, Path] = {}
     t0 = time.monotonic()
+    interrupted = False
 
     def start(node: str) -> None:
         pkg, exe = NODES[node]
@@ -135,34 +138,54 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                 procs[node].wait()
 
     try:
-        if record:
-            start('recorder')
-            log = logs['recorder']
-            while not (log.exists() and RECORDER_READY in log.read_text()):
-                if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
-                    threads[-1].join(timeout=2.0)  # the whole of its last words
-                    raise GraphError('the recorder did not start:\n' + _tail(log))
-                time.sleep(0.05)
-        for node in ('actuator', 'compensator', 'numerical_substructure'):
-            start(node)
-        # The NS ends the run (finished, stalled or failed); a loop node dying ends it too,
-        # and the NS then reports the stall.
-        while procs['numerical_substructure'].poll() is None:
-            for node in procs.keys() - {'numerical_substructure'}:
-                code = procs[node].poll()
-                if code is not None and code != 0:
-                    print(f'[rths] {node} exited with code {code}:\n{_tail(logs[node])}',
-                          file=sys.stderr)
-            time.sleep(0.05)
         try:
             if record:
-                procs['recorder'].wait(timeout=20.0)  # > the recorder's end_timeout
-        except subprocess.TimeoutExpired:
-            pass
-        stop([n for n in ('recorder', 'compensator', 'actuator') if n in procs])
+                start('recorder')
+                log = logs['recorder']
+                while not (log.exists() and RECORDER_READY in log.read_text()):
+                    if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
+                        threads[-1].join(timeout=2.0)  # the whole of its last words
+                        raise GraphError('the recorder did not start:\n' + _tail(log))
+                    time.sleep(0.05)
+            for node in ('actuator', 'compensator', 'numerical_substructure'):
+                start(node)
+            # The NS ends the run (finished, stalled or failed); a loop node dying ends it
+            # too, and the NS then reports the stall.
+            died: set[str] = set()
+            while procs['numerical_substructure'].poll() is None:
+                for node in procs.keys() - {'numerical_substructure'} - died:
+                    code = procs[node].poll()
+                    if code is not None and code != 0:
+                        died.add(node)
+                        print(f'[rths] {node} exited with code {code}:\n{_tail(logs[node])}',
+                              file=sys.stderr)
+                time.sleep(0.05)
+        except KeyboardInterrupt:  # Ctrl-C: a terminal signals every node too; stop them all
+            interrupted = True
+        with _sigint_ignored():  # stopping the nodes is not to be interrupted
+            if record and not interrupted:
+                try:
+                    procs['recorder'].wait(timeout=20.0)  # > the recorder's end_timeout
+                except subprocess.TimeoutExpired:
+                    pass
+            stop(list(procs) if interrupted else
+                 [n for n in ('recorder', 'compensator', 'actuator') if n in procs])
     finally:
         stop(list(procs))
         for thread in threads:
             thread.join(timeout=2.0)
     return GraphResult({n: p.returncode for n, p in procs.items()}, recording, logs,
-                       time.monotonic() - t0)
+                       time.monotonic() - t0, interrupted)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored in the block, when this is the main thread (where Python handles it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
