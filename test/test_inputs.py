@@ -119,3 +119,19 @@ def test_an_output_folder_that_holds_a_recording_is_left_alone(tmp_path, capsys)
         assert f'--output {run} holds the run recorded in {run / "recording"}' in \
             capsys.readouterr().err
         assert {p: p.read_bytes() for p in run.rglob('*') if p.is_file()} == before
+
+
+@pytest.mark.parametrize('argv, code, message', [
+    (['run', '--domain-id', '300'], 2, "a ROS domain id is 0-232, got '300'"),
+    (['run', '--domain-id', 'lab'], 2, "a ROS domain id is 0-232, got 'lab'"),
+    (['evaluate', 'no/such/recording'], 1, 'rths: error: recording no/such/recording does '
+                                           'not exist'),
+    (['identify', 'no/such/recording'], 1, 'rths: error: recording no/such/recording does '
+                                           'not exist'),
+])
+def test_bad_command_lines_are_named_without_a_traceback(argv, code, message, capsys):
+    from rths_bringup.cli import main
+    with pytest.raises(SystemExit) as done:
+        main(argv)
+    err = capsys.readouterr().err
+    assert done.value.code == code and message in err and 'Traceback' not in err, err

@@ -243,6 +243,17 @@ def _spectral(args: argparse.Namespace) -> dict:
             'window': args.window, 'overlap': args.overlap, 'min_coherence': args.min_coherence}
 
 
+def _domain_id(text: str) -> int:
+    """A ROS_DOMAIN_ID: Fast DDS derives its ports from it and refuses above 232."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f'a ROS domain id is 0-232, got {text!r}')
+    return value
+
+
 def _add_run_folder_arguments(parser: argparse.ArgumentParser) -> None:
     """CONFIG and --output, as _run_folder reads them (run, params)."""
     parser.add_argument('config', nargs='?', default=DEFAULT_CONFIG,
@@ -272,7 +283,8 @@ def main(argv: list[str] | None = None) -> None:
     run = sub.add_parser('run', help='run one configured test to its end and write a report')
     _add_run_folder_arguments(run)
     run.add_argument('--backend', choices=('ros', 'offline'), default='ros')
-    run.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph')
+    run.add_argument('--domain-id', type=_domain_id, help='ROS_DOMAIN_ID for the graph '
+                     '(0-232)')
     run.set_defaults(func=cmd_run)
     for name in ('evaluate', 'report'):
         ev = sub.add_parser(name, help='tracking metrics and J1-J9 of a recording against the '
@@ -325,13 +337,15 @@ def main(argv: list[str] | None = None) -> None:
     cfgs = sub.add_parser('configs', help='list the built-in configurations')
     cfgs.set_defaults(func=cmd_configs)
     args = parser.parse_args(argv)
+    from rths_msgs_py.bag import RecordingError
+
     from rths_bringup.graph import GraphError
     try:
         sys.exit(args.func(args))
     except (ConfigError, ValueError) as exc:
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(2)
-    except GraphError as exc:
+    except (GraphError, RecordingError) as exc:
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(1)
     except KeyboardInterrupt:
