@@ -23,7 +23,8 @@ from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
 from rths_msgs_py.bag import read_recording
-from rths_msgs_py.node_support import STOP, LoopExecutor, spin_until_done, stop
+from rths_msgs_py.loop_executor import LoopExecutor
+from rths_msgs_py.node_support import STOP, spin_until_done, stop
 from rths_numerical.node import NumericalSubstructureNode
 from sensor_msgs.msg import JointState
 

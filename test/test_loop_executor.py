@@ -3,7 +3,7 @@ a ready subscription until it is empty, and sees entities created after it start
 import pytest
 import rclpy
 from rclpy.context import Context
-from rths_msgs_py.node_support import LoopExecutor
+from rths_msgs_py.loop_executor import LoopExecutor
 from std_msgs.msg import Int32
 
 

@@ -15,7 +15,8 @@ from rths_compensator.feedforward import ModelFeedforward
 from rths_compensator.node import CompensatorNode
 from rths_compensator.parameters import builtin_parameter_file, read_parameter_file
 from rths_compensator.two_stage import TwoStageCompensator
-from rths_msgs_py.node_support import LoopExecutor, spin_until_done
+from rths_msgs_py.loop_executor import LoopExecutor
+from rths_msgs_py.node_support import spin_until_done
 from rths_msgs_py.signals import InterfaceMotion
 
 
