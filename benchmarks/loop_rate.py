@@ -3,17 +3,21 @@ bare three-node rclpy publisher/subscriber ring measured in the same run.
 
     source env.sh && python benchmarks/loop_rate.py [--steps 3000] [--repeat 9]
 
-The ring passes one sensor_msgs/JointState around three processes (same QoS, same
-executor and the same spin loop as the RTHS nodes), as message objects; the graph is numerical_substructure ->
-compensator -> actuator in lock-step, without the recorder (and once more with it, for
-information). Rates exclude start-up: they are taken between 10 % and 100 % of the rounds.
-On a shared two-core machine either rate drifts by 30 % within a minute, so the two are
-measured in many short alternating pairs and the ratio is the median of the pairs'.
+The ring passes one sensor_msgs/JointState around three processes (same QoS and the same
+spin loop as the RTHS nodes, rclpy's own SingleThreadedExecutor: plain rclpy), as message
+objects; the graph is numerical_substructure -> compensator -> actuator in lock-step,
+without the recorder (and once more with it, for information). Rates exclude start-up: they
+are taken between 10 % and 100 % of the rounds. On a shared two-core machine either rate
+drifts by 30 % within a minute, so the two are measured in many short alternating pairs and
+the ratio is the median of the pairs'.
 
-The RTHS nodes publish and take serialized messages (rths_msgs_py.fixed_layout): that is what
-most of their lead over rclpy's message conversion comes from. For information, the ring is
-measured once more forwarding serialized messages (raw=True), the fastest rclpy can pass a
-message around; the graph's rate is given as a fraction of that too.
+The RTHS nodes publish and take serialized messages (rths_msgs_py.fixed_layout) and spin the
+LoopExecutor (rths_msgs_py.loop_executor): that is where their lead over plain rclpy comes
+from. For information, the ring is measured once more forwarding serialized messages on the
+LoopExecutor, the fastest these parts pass a message around; the graph's rate is given as a
+fraction of that too. Last, a real-time run of the default graph (1024 Hz, recorder on) is
+measured against the wall clock: the share of its periods the NS ticked, and how many steps
+older than in lock step its measurements were.
 """
 from __future__ import annotations
 
@@ -36,6 +40,7 @@ def ring_node(index: int, rounds: int, raw: bool) -> None:
     from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.node import Node
     from rclpy.task import Future
+    from rths_msgs_py.loop_executor import LoopExecutor
     from rths_msgs_py.node_support import spin_until_done
     from rths_msgs_py.qos import control_loop_qos
     from sensor_msgs.msg import JointState
@@ -71,7 +76,7 @@ def ring_node(index: int, rounds: int, raw: bool) -> None:
             timer.cancel()
             pub.publish(msg)
     timer = node.create_timer(0.05, start) if index == 0 else None
-    executor = SingleThreadedExecutor()
+    executor = LoopExecutor() if raw else SingleThreadedExecutor()
     executor.add_node(node)
     try:
         if index == 0:
@@ -124,13 +129,30 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
         return graph_rate(result.logs['numerical_substructure'])
 
 
+def measure_real_time(seconds: float, domain: int) -> dict[str, str]:
+    """The NS's timing statistics of a real-time run of the default graph, recorder on."""
+    from rths_bringup import graph
+    from rths_bringup.config import load_config, validate
+    from rths_bringup.health import real_time
+    from rths_msgs_py.bag import read_recording
+
+    cfg = load_config('two_story_el_centro')
+    cfg = validate(dict(cfg.values, duration=seconds, mode='realtime'), 'benchmark')
+    with tempfile.TemporaryDirectory() as tmp:
+        result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True)
+        return real_time(read_recording(result.recording))['numerical_substructure']
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument('--steps', type=int, default=3000)
     parser.add_argument('--repeat', type=int, default=9,
                         help='ring/graph pairs, run alternately; the ratio is their median')
     parser.add_argument('--ring-node', type=int)
-    parser.add_argument('--raw', action='store_true', help='(ring node) serialized messages')
+    parser.add_argument('--raw', action='store_true',
+                        help='(ring node) serialized messages, on the LoopExecutor')
+    parser.add_argument('--real-time', type=float, default=5.0,
+                        help='seconds of the real-time run (0: none)')
     args = parser.parse_args()
     if args.ring_node is not None:
         ring_node(args.ring_node, args.steps, args.raw)
@@ -156,8 +178,16 @@ def main() -> None:
           f'{max(ratios):.2f}; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
           f'ratio {graph_rec / ring:.2f}')
-    print(f'ring of serialized messages (info):    {ring_raw:8.1f} rounds/s  '
-          f'graph / this {graph / ring_raw:.2f}')
+    print(f'ring of serialized messages on the LoopExecutor (info): {ring_raw:8.1f} '
+          f'rounds/s  graph / this {graph / ring_raw:.2f}')
+    if args.real_time > 0:
+        ns = measure_real_time(args.real_time, domain)
+        ticks, misses = int(ns['ticks']), int(ns['deadline_misses'])
+        print(f'real time, {args.real_time:g} s at 1024 Hz with the recorder: the NS ticked '
+              f'{ticks / (ticks + misses):.3f} of the wall clock\'s periods ({misses} missed '
+              f'of {ticks + misses}); its measurements were {ns["mean_measurement_lag_steps"]}'
+              f' steps older than in lock step on average, {ns["max_measurement_lag_steps"]} '
+              'at most')
 
 
 if __name__ == '__main__':
