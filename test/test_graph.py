@@ -2,6 +2,7 @@
 over DDS; both must equal the offline run of the same algorithm objects."""
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -146,6 +147,40 @@ def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, doma
     assert cfg.n_steps // 20 <= last < cfg.n_steps  # the kill came after the first 10 %
     ends = [d for d in rec.diagnostics if d['values'].get('state') == 'failed']
     assert ends and message in ends[0]['message']
+
+
+@pytest.mark.parametrize('sig', ['INT', 'TERM'])
+def test_a_recorder_stopped_mid_run_keeps_every_message_it_took(tmp_path, domain_id, sig):
+    """SIGINT or SIGTERM to the recorder alone, mid-run: it closes its bag cleanly (exit 0),
+    every message it took is in the bag, and the bag reads as steps 0..k of the run."""
+    from rosbags.highlevel import AnyReader
+    cfg = short_config(duration=5.0)
+    log = tmp_path / 'logs' / 'numerical_substructure.log'
+
+    def stop_recorder_once_running():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and ' %)' in log.read_text():  # the first progress line
+                subprocess.run(['pkill', f'-{sig}', '-f', str(tmp_path / 'params' /
+                                                            'recorder.yaml')], check=False)
+                return
+            time.sleep(0.05)
+
+    stopper = threading.Thread(target=stop_recorder_once_running)
+    stopper.start()
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    stopper.join()
+    assert result.exit_codes['numerical_substructure'] == 0  # the run goes on without it
+    assert result.exit_codes['recorder'] == 0
+    closed = re.search(r'closed .*: (\d+) messages', result.logs['recorder'].read_text())
+    segments = sorted(result.recording.glob('segment_*'))
+    with AnyReader(segments) as reader:
+        in_bag = sum(1 for _ in reader.messages())
+    assert closed and int(closed.group(1)) == in_bag
+    rec = read_recording(result.recording)
+    complete = rec.steps[rec.complete_rows()]
+    assert complete[0] == 0 and cfg.n_steps // 20 <= complete[-1] < cfg.n_steps
+    assert np.array_equal(complete, np.arange(complete[-1] + 1))  # no step lost before the end
 
 
 def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
