@@ -121,3 +121,26 @@ def test_both_identifications_check_their_band_the_same_way():
         with pytest.raises(ValueError, match='min_coherence must be in'):
             cls(min_coherence=0.0)
     assert (IdentificationSettings().f_max, ErrorModelSettings().f_max) == (50.0, 40.0)
+
+
+def test_the_identify_executable_writes_what_identify_bag_writes(tmp_path, domain_id):
+    """``ros2 run rths_compensator identify`` (found through the ament index) with the
+    settings as ROS parameters: the same parameter file as identify_bag; no bag is named."""
+    import os
+    import subprocess
+
+    from rths_bringup.graph import executable
+    rec = run_offline(actuator_test(duration=12.0), progress=False)
+    bag = write_recording(rec, tmp_path / 'bag')
+    identify_bag(bag, tmp_path / 'library.yaml', IdentificationSettings(segment=2.0, f_max=40.0),
+                 progress=False)
+    exe = str(executable('rths_compensator', 'identify'))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.run([exe, '--ros-args', '-p', f'bag:={bag}', '-p', 'segment:=2.0',
+                           '-p', 'f_max:=40.0', '-p', f'output:={tmp_path / "node.yaml"}'],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert read_parameter_file(tmp_path / 'node.yaml') == \
+        read_parameter_file(tmp_path / 'library.yaml')
+    proc = subprocess.run([exe], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 2 and 'parameter bag is required' in proc.stdout + proc.stderr

@@ -2,13 +2,15 @@
 
     ros2 run rths_compensator identify --ros-args -p bag:=RECORDING -p output:=params.yaml
 
-Parameters: ``bag``, ``output``, ``order`` (3), ``f_min`` / ``f_max`` (Hz), ``segment`` (s),
-``window``, ``overlap``, ``min_coherence``, ``dt`` (s, only for bags without it),
+Parameters: ``bag``, ``output``, the fields of IdentificationSettings (``order``, ``f_min`` /
+``f_max`` (Hz), ``segment`` (s), ``window``, ``overlap``, ``min_coherence``,
+``static_gain_band`` (Hz)), ``dt`` (s, only for bags without it),
 ``topics.command`` / ``topics.measurement`` (names in a bag recorded elsewhere). It reads
 the bag, writes the compensator parameter file and a Bode plot, and exits.
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import rclpy
@@ -16,10 +18,11 @@ from rclpy.node import Node
 
 from rths_compensator.identification import IdentificationSettings, identify_bag
 
+#: The settings' defaults are IdentificationSettings' own (one place for them).
 DEFAULTS: dict[str, object] = {
-    'bag': '', 'output': 'compensator_params.yaml', 'order': 3, 'f_min': 0.5, 'f_max': 50.0,
-    'segment': 4.0, 'window': 'hann', 'overlap': 0.5, 'min_coherence': 0.8, 'dt': 0.0,
-    'topics.command': '', 'topics.measurement': '', 'topics.desired': '',
+    'bag': '', 'output': 'compensator_params.yaml',
+    **{f.name: f.default for f in dataclasses.fields(IdentificationSettings)},
+    'dt': 0.0, 'topics.command': '', 'topics.measurement': '', 'topics.desired': '',
 }
 
 
@@ -30,10 +33,8 @@ def main(args: list[str] | None = None) -> None:
         p = {k: node.declare_parameter(k, v).value for k, v in DEFAULTS.items()}
         if not p['bag']:
             raise ValueError('parameter bag is required: -p bag:=PATH_TO_RECORDING')
-        settings = IdentificationSettings(
-            order=int(p['order']), f_min=float(p['f_min']), f_max=float(p['f_max']),
-            segment=float(p['segment']), window=str(p['window']), overlap=float(p['overlap']),
-            min_coherence=float(p['min_coherence']))
+        settings = IdentificationSettings(**{
+            f.name: type(f.default)(p[f.name]) for f in dataclasses.fields(IdentificationSettings)})
         topics = {k: p[f'topics.{k}'] for k in ('command', 'measurement', 'desired')
                   if p[f'topics.{k}']}
         plants = identify_bag(p['bag'], p['output'], settings, topics or None,
