@@ -95,7 +95,8 @@ def test_over_dds_the_warnings_quote_the_final_counts(tmp_path, domain_id):
     is once a second): a lock-step run over DDS warns exactly as its offline twin."""
     from rths_bringup.graph import run_graph
     from rths_msgs_py.bag import read_recording
-    cfg = short_config(ground_motion=GROUND, limits__stroke=2e-5)
+    # 2 s: DDS has matched the actuator's diagnostics reader with the NS's writer by the end
+    cfg = short_config(ground_motion=GROUND, limits__stroke=2e-5, duration=2.0)
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0
     offline = run_warnings(run_offline(cfg, progress=False))

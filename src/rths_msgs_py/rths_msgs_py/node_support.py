@@ -208,7 +208,8 @@ def is_run_end(msg: object) -> bool:
 def report_at_run_end(node: Node, report) -> None:
     """Call ``report()`` once when the NS ends the run, so a node's last counts (limits,
     timing) reach the recorder, which closes shortly after, instead of its last periodic
-    report's."""
+    report's. (The NS's end is volatile: a run shorter than DDS takes to match this reader
+    with the NS's writer, well under a second here, ends with the periodic report only.)"""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from rths_msgs_py.qos import diagnostics_qos
