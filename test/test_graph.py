@@ -170,8 +170,9 @@ def test_a_recorder_stopped_mid_run_keeps_every_message_it_took(tmp_path, domain
     stopper.start()
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     stopper.join()
-    assert result.exit_codes['numerical_substructure'] == 0  # the run goes on without it
-    assert result.exit_codes['recorder'] == 0
+    ns_log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 0, ns_log  # goes on without it
+    assert result.exit_codes['recorder'] == 0, result.logs['recorder'].read_text()
     closed = re.search(r'closed .*: (\d+) messages', result.logs['recorder'].read_text())
     segments = sorted(result.recording.glob('segment_*'))
     with AnyReader(segments) as reader:

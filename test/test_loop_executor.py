@@ -68,3 +68,29 @@ def test_a_node_with_service_clients_is_refused(ctx):
         executor.spin_once(timeout_sec=0.01)
     node.destroy_node()
     executor.shutdown()
+
+
+def test_a_callback_may_destroy_an_entity_that_is_ready_in_the_same_wait(ctx):
+    """What the NS does at the start (its start-up timer destroys the recorder-readiness
+    subscription): the destroyed subscription, ready in the same wait, is not taken from
+    (rcl: 'subscription pointer is invalid'); the other ready one is served at the next spin."""
+    import time
+    node = rclpy.create_node('pruning', context=ctx)
+    got = {'doomed': [], 'kept': []}
+    doomed = node.create_subscription(Int32, 'doomed', lambda m: got['doomed'].append(m.data), 10)
+    node.create_subscription(Int32, 'kept', lambda m: got['kept'].append(m.data), 10)
+    pubs = {topic: node.create_publisher(Int32, topic, 10) for topic in ('doomed', 'kept')}
+
+    def prune():
+        node.destroy_timer(timer)
+        node.destroy_subscription(doomed)
+    timer = node.create_timer(0.001, prune)
+    executor = LoopExecutor(context=ctx)
+    executor.add_node(node)
+    for pub in pubs.values():
+        pub.publish(Int32(data=1))
+    time.sleep(0.05)  # the timer is due and both messages wait: one wait has all three
+    assert spin_until(executor, lambda: got['kept'] == [1])
+    assert got['doomed'] == [] and list(node.subscriptions) != [doomed]
+    node.destroy_node()
+    executor.shutdown()

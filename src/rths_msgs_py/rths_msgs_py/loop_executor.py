@@ -21,7 +21,8 @@ class LoopExecutor(Executor):
     (QoS events) are served, one ready entity after another, in the calling thread; their
     callbacks must be plain functions. A ready subscription is taken until it is empty: a
     node behind its publisher (real time, a busy machine) would otherwise take one message
-    per spin and act on ever older ones. Entities must not be destroyed while it spins.
+    per spin and act on ever older ones. Entities created or destroyed by a callback count
+    from the next spin; other threads must not destroy entities while it spins.
     """
 
     #: Messages taken from one subscription per spin at most (a bound, not a queue depth).
@@ -87,11 +88,16 @@ class LoopExecutor(Executor):
         wait_set.wait(-1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9))
         if not self._context.ok():
             raise ExternalShutdownException()
+        # A callback that creates or destroys an entity wakes the executor (rclpy does), which
+        # drops the collected entities: the rest of this wait is served at the next spin,
+        # from entities collected again, not from a list that may hold a destroyed one.
         for pointer in wait_set.get_ready_entities('timer'):
             timer = timers.get(pointer)
             if timer is not None and timer.handle.is_timer_ready():
                 timer.handle.call_timer()
                 timer.callback()
+                if self._entities is None:
+                    return
         for pointer in wait_set.get_ready_entities('subscription'):
             sub = subs.get(pointer)
             if sub is None:
@@ -102,19 +108,27 @@ class LoopExecutor(Executor):
                 if taken is None:
                     break
                 sub.callback(taken[0]) if only_message else sub.callback(*taken)
+                if self._entities is None:
+                    return
         for pointer in wait_set.get_ready_entities('service'):
             service = services.get(pointer)
             request, header = service.handle.service_take_request(service.srv_type.Request)
             if header is not None:
                 service.send_response(service.callback(request, service.srv_type.Response()),
                                       header)
+                if self._entities is None:
+                    return
         for pointer in wait_set.get_ready_entities('guard_condition'):
             guard = guards.get(pointer)
             if guard is not None and guard is not self._guard and guard.callback:
                 guard.callback()
+                if self._entities is None:
+                    return
         for waitable in waitables:
             if waitable.is_ready(wait_set):
                 _run(waitable.execute(waitable.take_data()))
+                if self._entities is None:
+                    return
 
 
 def _run(coroutine) -> None:
