@@ -95,7 +95,8 @@ def _stop_on_signals() -> None:
     Python runs a signal handler in the main thread only between bytecodes, never while it
     waits in rcl_wait; the signal's number reaches a thread through Python's wake-up fd
     instead. The Python-level handlers only arm that; a second SIGINT raises
-    KeyboardInterrupt, so a node stuck in Python code still stops.
+    KeyboardInterrupt, so a node stuck in Python code still stops (but not while it closes:
+    see :func:`run_node`).
     """
     if _SIGNAL_SOCKETS:
         return
@@ -150,6 +151,9 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         print(f'[ERROR] {exc}', flush=True)
         code = 2
     finally:
+        # Closing (a recorder finishing its bag) is not to be cut short by a second SIGINT,
+        # which Ctrl-C in a terminal and then rths stopping its nodes amount to.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             node.close()
             node.destroy_node()
