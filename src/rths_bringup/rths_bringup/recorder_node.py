@@ -19,8 +19,8 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
 from rths_msgs_py.conversions import OK, diagnostic_array
-from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, is_run_end, \
-    read_parameters, run_node
+from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, \
+    read_parameters, run_end, run_node
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, STRUCTURE
 
@@ -114,15 +114,12 @@ class RecorderNode(Node):
         return write
 
     def _check_run_status(self, raw: bytes) -> None:
-        msg = deserialize_message(raw, DiagnosticArray)
-        if not is_run_end(msg):
+        end = run_end(deserialize_message(raw, DiagnosticArray))
+        if end is None:
             return
         self.ended_at = time.monotonic()
-        for status in msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            if status.name.endswith('numerical_substructure') and \
-                    values.get('state') == 'finished':  # a failed run's last step is incomplete
-                self.last_step = int(values.get('last_step', -1))
+        if end['state'] == 'finished':  # a failed run's last step is incomplete
+            self.last_step = int(end.get('last_step', -1))
 
     def missing_messages(self) -> dict[str, int]:
         """Loop messages not yet received of the steps the run took (lock-step: one per step

@@ -202,11 +202,15 @@ def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -
 END_STATES = ('finished', 'failed')
 
 
-def is_run_end(msg: object) -> bool:
-    """Whether a DiagnosticArray holds the NS's end of the run."""
-    return any(status.name.endswith('numerical_substructure') and
-               any(kv.key == 'state' and kv.value in END_STATES for kv in status.values)
-               for status in msg.status)
+def run_end(msg: object) -> dict[str, str] | None:
+    """The values of the NS's end of the run (``state``, ``last_step``, ...) if a
+    DiagnosticArray holds it, else None."""
+    for status in msg.status:
+        if status.name.endswith('numerical_substructure'):
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get('state') in END_STATES:
+                return values
+    return None
 
 
 def report_at_run_end(node: Node, report) -> None:
@@ -222,7 +226,7 @@ def report_at_run_end(node: Node, report) -> None:
     reported = []
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
-        if not reported and is_run_end(msg):
+        if not reported and run_end(msg) is not None:
             reported.append(True)
             report()
 
