@@ -30,7 +30,7 @@ from rths_numerical.node import NumericalSubstructureNode
 from sensor_msgs.msg import JointState
 
 SIGNALS = ('desired_position', 'desired_velocity', 'desired_acceleration', 'command',
-           'measured_position', 'measured_force')
+           'measured_position', 'measured_force', 'true_position', 'true_force')
 
 
 def assert_same_run(recorded, offline, tol=1e-9):

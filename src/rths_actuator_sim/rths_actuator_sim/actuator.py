@@ -69,12 +69,16 @@ def build_plant(config: ActuatorConfig, dt: float) -> ServoHydraulicPlant:
 @dataclass(slots=True)  # one per step: slotted, not frozen (half the construction cost)
 class ActuatorStep:
     """What one step produced, per channel: measured displacement m and force N, the command
-    applied (m) and which limits acted ((channels, 3), see ``limits.LIMIT_KINDS``)."""
+    applied (m), which limits acted ((channels, 3), see ``limits.LIMIT_KINDS``), and the
+    plant's true rod displacement m and specimen force N (no sensor noise, no A/D: what only
+    a simulator knows, for scoring against the truth)."""
 
     displacement: np.ndarray
     force: np.ndarray
     applied_command: np.ndarray
     limited: np.ndarray
+    true_displacement: np.ndarray
+    true_force: np.ndarray
 
 
 class ActuatorBank:
@@ -152,13 +156,12 @@ class ActuatorBank:
             return
         self.limiter.prepare(self._last_force)
         noise = self._draw_noise() if self._noisy else None
-        free = reading = None
+        free = clean = reading = None
         if self.supply is None:
             free = (self.Ad @ self._state[:, :, None])[:, :, 0]
-            reading = (self._outputs @ free[:, :, None])[:, :, 0]
-            if noise is not None:
-                reading += noise
-        self._next = (noise, free, reading)
+            clean = (self._outputs @ free[:, :, None])[:, :, 0]
+            reading = clean + noise if noise is not None else clean
+        self._next = (noise, free, clean, reading)
 
     def _derivative(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         dz = np.einsum('bij,bj->bi', self.A, z) + self.B * u[:, None]
@@ -195,7 +198,7 @@ class ActuatorBank:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
         self.prepare_next()
-        (noise, free, reading), self._next = self._next, None
+        (noise, free, clean, reading), self._next = self._next, None
         applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
         u = self.converter.quantize(applied)  # within the stroke, so within full scale
         if step > 0 and self.delay_steps:
@@ -203,17 +206,17 @@ class ActuatorBank:
             u = self._delay.popleft()
         if step > 0 and free is not None:
             y = reading + self._command_outputs * u[:, None]
+            truth = clean + self._command_outputs * u[:, None] if noise is not None else y
             self._unsettled = (free, u)
         else:
             if step > 0:
                 self._advance_valve_law(u)
-            y = (self._outputs @ self._state[:, :, None])[:, :, 0]
-            if noise is not None:
-                y += noise
+            truth = (self._outputs @ self._state[:, :, None])[:, :, 0]
+            y = truth + noise if noise is not None else truth
         x, f = self.converter(y[:, 0]), y[:, 1]
         self._last_force = f
         self.step_count += 1
-        return ActuatorStep(x, f, applied, limited)
+        return ActuatorStep(x, f, applied, limited, truth[:, 0], truth[:, 1])
 
 
 def _default_stiffness(specimen: str) -> float:

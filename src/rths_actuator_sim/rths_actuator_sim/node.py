@@ -1,7 +1,8 @@
 """ROS 2 node of the simulated actuator: command in, measured displacement and force out.
 
 Lock-step: each command of step n is applied over [t_{n-1}, t_n) and answered with the
-measurement at t_n. Real-time: a timer at dt applies the latest command (holding the last one
+measurement at t_n, then (parameter ``publish_truth``, default on) the plant's true
+displacement and force at t_n on ``truth``, off the loop's critical path. Real-time: a timer at dt applies the latest command (holding the last one
 when none is new). Commands beyond the limits are clipped before they reach the plant and
 reported on diagnostics.
 """
@@ -18,11 +19,11 @@ from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings
                                        read_parameters, report_at_run_end, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
-from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT
+from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT, TRUTH
 
 from rths_actuator_sim.factory import DEFAULTS, actuators_from_parameters, limit_report
 
-NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, **DEFAULTS}
+NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, **DEFAULTS, 'publish_truth': True}
 
 
 class ActuatorNode(Node):
@@ -37,6 +38,8 @@ class ActuatorNode(Node):
         self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
+        self.truth = create_side_publisher(self, cv.JointState, TRUTH.relative_name, qos) \
+            if params['publish_truth'] else None
         self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
                                             self._on_command, qos, raw=True)
         self.next_step = 0
@@ -54,7 +57,10 @@ class ActuatorNode(Node):
         result = self.bank.step(step, command)
         self.pub.publish(self.codec.measurement_cdr(
             Measurement(step, result.displacement, result.force)))
-        self.bank.prepare_next()  # off the loop's critical path
+        if self.truth is not None:  # off the loop's critical path, like what follows
+            self.truth.publish(self.codec.truth_cdr(
+                Measurement(step, result.true_displacement, result.true_force)))
+        self.bank.prepare_next()
 
     def _on_command(self, msg: bytes) -> None:
         step, command = self.codec.command(msg)
@@ -93,7 +99,7 @@ class ActuatorNode(Node):
         if not self.context.ok():  # stopped by a signal: the graph is gone
             return
         self._report()
-        flush_publishers(self, (self.pub, self.diag))
+        flush_publishers(self, (self.pub, self.truth, self.diag))
 
 
 def main(args: list[str] | None = None) -> None:

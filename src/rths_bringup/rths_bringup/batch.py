@@ -43,6 +43,7 @@ class RunResult:
     unstable_reason: str = ''
     desired: np.ndarray | None = field(default=None, repr=False)   # (steps, actuators)
     measured: np.ndarray | None = field(default=None, repr=False)
+    true_position: np.ndarray | None = field(default=None, repr=False)
     command: np.ndarray | None = field(default=None, repr=False)
     structure: np.ndarray | None = field(default=None, repr=False)  # (steps, DOFs)
 
@@ -103,6 +104,7 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
     n = ns.n_steps + 1
     xd = np.empty((n, rows, m))
     xm = np.empty((n, rows, m))
+    xt = np.empty((n, rows, m))  # the plant's true displacement: J2true, J3true
     cmd = np.empty((n, rows, m)) if keep_signals else None
     stopped = np.zeros(rows, dtype=bool)
     unstable_step = np.full(rows, -1)
@@ -124,7 +126,7 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 if comp.uses_measurement:
                     sl = slice(a * n_plants, (a + 1) * n_plants)
                     comp.observe(Measurement(k, meas[sl].ravel(), force[sl].ravel()))
-            xd[k], xm[k] = motion.position, meas
+            xd[k], xm[k], xt[k] = motion.position, meas, result.true_displacement.reshape(rows, m)
             if cmd is not None:
                 cmd[k] = u
             if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
@@ -158,7 +160,8 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
             floor_map = {d: floors[:, row, i] for i, d in enumerate(dof_names)}
             ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
             crit = {names[j]: benchmark_criteria(xd[:, row, j], xm[:, row, j], dt, floor_map,
-                                                 ref_map) for j in range(m)}
+                                                 ref_map, truth=xt[:, row, j])
+                    for j in range(m)}
             limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
                       for j in range(m) for kind in LIMIT_KINDS}
             results.append(RunResult(
@@ -166,6 +169,7 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 None if unstable_step[row] < 0 else int(unstable_step[row]), reasons[row],
                 xd[:, row].copy() if keep_signals else None,
                 xm[:, row].copy() if keep_signals else None,
+                xt[:, row].copy() if keep_signals else None,
                 cmd[:, row].copy() if keep_signals else None,
                 floors[:, row].copy() if keep_signals else None))
     return results

@@ -1,7 +1,7 @@
 """The ``rths`` command line.
 
     rths run [CONFIG] [--backend ros|offline] [--output DIR] [--domain-id N]
-    rths evaluate RECORDING [--config CONFIG] [--output DIR]   (alias: rths report)
+    rths evaluate RECORDING [--config CONFIG] [--output DIR] [--noise-sigma M]  (alias: report)
     rths identify RECORDING [--output PARAMS.yaml] [--order 3] [--f-min HZ] [--f-max HZ] ...
     rths identify-error RECORDING --first-stage FF.yaml [--output TWO_STAGE.yaml] ...
     rths validate [SETTINGS.yaml] [--output DIR]
@@ -101,11 +101,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
-def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> dict:
-    """Report with J1-J9 against the reference structure (when the run has one), and the
-    figures printed."""
+def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
+              noise_sigma: float | None = None) -> dict:
+    """Report with J1-J9 against the reference structure (when the run has one), the
+    truth-based and noise-corrected tracking errors, and the figures printed."""
     from rths_bringup.evaluation import reference_response
-    from rths_bringup.metrics import show
+    from rths_bringup.metrics import CRITERIA, show
     from rths_bringup.report import write_report
 
     if cfg is not None and not (math.isclose(rec.dt, cfg['dt'], rel_tol=1e-9)
@@ -115,16 +116,24 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None) -> 
                           'this configuration')
     reference = reference_response(cfg) if cfg is not None and \
         cfg['trajectory.kind'] == 'none' else None
-    metrics = write_report(rec, folder, title, extra, reference)
+    metrics = write_report(rec, folder, title, extra, reference, noise_sigma)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
               f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '
               f'{show(m["peak_error_m"], 1e3, ".3f")} mm, delay {show(m["delay_s"], 1e3)} ms',
               file=sys.stderr)
         j = metrics['criteria'][name]
-        print('[rths]   ' + '  '.join(f'{k} n/a' if v is None else f'{k} {show(v, 1e3)} ms'
-                                      if k == 'J1' else f'{k} {show(v)} %'
-                                      for k, v in j.items()), file=sys.stderr)
+        print('[rths]   ' + '  '.join(f'{k} n/a' if j[k] is None else f'{k} {show(j[k], 1e3)} ms'
+                                      if k == 'J1' else f'{k} {show(j[k])} %'
+                                      for k in CRITERIA), file=sys.stderr)
+        noise = metrics['sensor_noise'][name]
+        truth = f'J2true {show(j["J2true"])} %, J3true {show(j["J3true"])} % (against the ' \
+            'plant\'s true displacement)' if j['J2true'] is not None else \
+            'no plant truth recorded (J2true n/a)'
+        floor = f'sensor noise {show(noise["sigma_m"], 1e6, ".1f")} um ({noise["source"]}): ' \
+            f'noise floor {show(j["noise_floor"])} %, J2 corrected {show(j["J2corrected"])} %' \
+            if noise['sigma_m'] is not None else f'sensor noise unknown: {noise["source"]}'
+        print(f'[rths]   {truth}; {floor}', file=sys.stderr)
     if metrics['structure']:
         print('[rths] NS against the reference structure (std / peak error): ' + ', '.join(
             f'{dof} {show(e["std_error_percent"])} / {show(e["peak_error_percent"])} %'
@@ -156,7 +165,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             cfg = None
     out = Path(args.output) if args.output else Path(args.recording).parent / 'report'
     title = (cfg['description'] or cfg['name']) if cfg is not None else str(args.recording)
-    metrics = _evaluate(rec, cfg, out, title)
+    metrics = _evaluate(rec, cfg, out, title, noise_sigma=args.noise_sigma)
     print(json.dumps({'tracking': metrics['actuators'], 'criteria': metrics['criteria']},
                      indent=2))
     print(out)
@@ -181,17 +190,23 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def cmd_identify_error(args: argparse.Namespace) -> int:
-    from rths_compensator.identification import ErrorModelSettings, identify_error_bag
+    from rths_compensator.identification import ErrorModelSettings, band_report_lines, \
+        identify_error_bag
 
     settings = ErrorModelSettings(
         magnitude_envelope=args.magnitude_envelope, phase_envelope=args.phase_envelope,
         sections=args.sections, min_damping=args.min_damping,
-        max_inverse_gain=args.max_inverse_gain, **_spectral(args))
+        max_inverse_gain=args.max_inverse_gain, weighting=args.weighting,
+        static_gain_range=args.static_gain_range, out_of_band_weight=args.out_of_band_weight,
+        **_spectral(args))
     models = identify_error_bag(args.recording, args.first_stage, args.output, settings)
     for m in models:
         peak, where = m.model.inverse_peak_gain()
-        print(f'{m.name}: G_e with {len(m.model.sections)} section(s); inverse peak gain '
-              f'{peak:.3f} at {where:.1f} Hz', file=sys.stderr)
+        print(f'{m.name}: G_e static gain {m.model.static_gain:.4f} with '
+              f'{len(m.model.sections)} section(s); inverse peak gain {peak:.3f} at '
+              f'{where:.1f} Hz', file=sys.stderr)
+        for line in band_report_lines(m):
+            print(f'  {line}', file=sys.stderr)
     print(args.output)
     return 0
 
@@ -243,6 +258,16 @@ def _spectral(args: argparse.Namespace) -> dict:
             'window': args.window, 'overlap': args.overlap, 'min_coherence': args.min_coherence}
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
+    return value
+
+
 def _domain_id(text: str) -> int:
     """A ROS_DOMAIN_ID: Fast DDS derives its ports from it and refuses above 232."""
     try:
@@ -274,7 +299,7 @@ def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> No
 
 
 def main(argv: list[str] | None = None) -> None:
-    from rths_compensator.error_model import TARGET_ENVELOPES
+    from rths_compensator.error_model import TARGET_ENVELOPES, WEIGHTINGS
     from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
 
     parser = argparse.ArgumentParser(prog='rths', description='Virtual real-time hybrid '
@@ -294,6 +319,9 @@ def main(argv: list[str] | None = None) -> None:
         ev.add_argument('--config', help='run configuration (default: the one the recording '
                         'carries)')
         ev.add_argument('--output', help='report folder (default: next to the recording)')
+        ev.add_argument('--noise-sigma', type=_positive_float, metavar='M',
+                        help='displacement-sensor noise sigma, m, for the noise-corrected J2 '
+                        '(default: estimated where x_d is still for 0.5 s or more)')
         ev.set_defaults(func=cmd_evaluate)
     ident = sub.add_parser('identify', help='identify G_m from a recording and write the '
                            'compensator parameter file and a Bode plot')
@@ -319,6 +347,15 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--min-damping', type=float, default=ErrorModelSettings.min_damping)
     err.add_argument('--max-inverse-gain', type=float,
                      default=ErrorModelSettings.max_inverse_gain)
+    err.add_argument('--weighting', choices=WEIGHTINGS, default=ErrorModelSettings.weighting,
+                     help='weights per frequency: log = coherence / f (every decade alike), '
+                     'linear = coherence (every hertz alike, the paper\'s)')
+    err.add_argument('--static-gain-range', type=float,
+                     default=ErrorModelSettings.static_gain_range,
+                     help='G_e(0) free within 1 +- this (0: fixed to 1)')
+    err.add_argument('--out-of-band-weight', type=float,
+                     default=ErrorModelSettings.out_of_band_weight,
+                     help='weight of |G_e| = 1 above the band, relative to the in-band mean')
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
                          'identify, build both stages, run the eight cases and a closed-loop check')

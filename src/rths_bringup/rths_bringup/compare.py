@@ -27,7 +27,7 @@ from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import run_batch
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
-from rths_bringup.metrics import CRITERIA
+from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.validate import identify_rig
 
 #: partition case -> (base built-in configuration, structure, record scale relative to the
@@ -38,6 +38,9 @@ CASES = {
        for i in (1, 2, 3, 4)},
 }
 ALGORITHMS = ('none', 'feedforward', 'two_stage', 'polynomial', 'inverse', 'ats')
+#: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
+#: displacement, the noise-corrected J2 and the noise floor (metrics.NOISE_CRITERIA)
+SCORES = CRITERIA + NOISE_CRITERIA
 
 
 @dataclass
@@ -159,7 +162,7 @@ def _run_job(job: tuple) -> list[dict]:
 
 def summarize(runs: list[dict]) -> list[dict]:
     """Per (case, record, algorithm): nominal, mean and worst over the perturbed plants of
-    J1-J9 (unstable runs excluded from mean and worst, and counted)."""
+    :data:`SCORES` (unstable runs excluded from mean and worst, and counted)."""
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         groups.setdefault((r['case'], r['record'], r['algorithm']), []).append(r)
@@ -176,8 +179,9 @@ def summarize(runs: list[dict]) -> list[dict]:
                                              if r['unstable_time_s'] is not None), default=None),
                'limited_runs': sum(1 for r in group if any(v for v in r['limits'].values())),
                'mean': {}, 'worst': {}}
-        for key in CRITERIA:
-            values = [r['criteria'][key] for r in stable if r['criteria'][key] is not None]
+        for key in SCORES:
+            values = [r['criteria'].get(key) for r in stable]
+            values = [v for v in values if v is not None]
             row['mean'][key] = float(np.mean(values)) if values else None
             row['worst'][key] = float(np.max(values)) if values else None
         rows.append(row)
@@ -191,11 +195,11 @@ def _cell(value: float | None, key: str) -> str:
 
 
 def results_table(rows: list[dict], statistic: str = 'mean') -> str:
-    """Markdown: one line per (case, record, algorithm); J1 in ms, J2-J9 in %. 'unstable':
+    """Markdown: one line per (case, record, algorithm); J1 in ms, the rest in %. 'unstable':
     runs stopped as unstable (excluded from mean and worst); 'limited': runs in which the
     safety limits clipped commands (the rig could not do what the test asked)."""
-    head = '| case | record | compensator | ' + ' | '.join(CRITERIA) + ' | unstable | limited |'
-    lines = [head, '|' + ' --- |' * (len(CRITERIA) + 5)]
+    head = '| case | record | compensator | ' + ' | '.join(SCORES) + ' | unstable | limited |'
+    lines = [head, '|' + ' --- |' * (len(SCORES) + 5)]
     for r in rows:
         values = r[statistic] if statistic != 'nominal' else (r['nominal'] or {})
         if statistic == 'nominal':
@@ -206,7 +210,7 @@ def results_table(rows: list[dict], statistic: str = 'mean') -> str:
             unstable = f'{r["unstable"]}/{r["perturbed"]}' if r['unstable'] else ''
         limited = f'{r["limited_runs"]}/{r["perturbed"] + 1}' if r['limited_runs'] else ''
         lines.append(f'| {r["case"]} | {r["record"]} | {r["algorithm"]} | ' +
-                     ' | '.join(_cell(values.get(k), k) for k in CRITERIA) +
+                     ' | '.join(_cell(values.get(k), k) for k in SCORES) +
                      f' | {unstable} | {limited} |')
     return '\n'.join(lines)
 
@@ -238,6 +242,8 @@ def report_text(results: dict) -> str:
             f'{results["wall_time_s"]:.0f} s.\n\n'
             f'## Overview: J2 (tracking), mean over records and perturbed plants\n\n'
             f'{overview_table(rows, "J2")}\n\n'
+            f'## Overview: J2true (tracking against the plant\'s true displacement: no sensor '
+            f'noise)\n\n{overview_table(rows, "J2true")}\n\n'
             f'## Overview: J4 (floor 1 against the reference structure)\n\n'
             f'{overview_table(rows, "J4")}\n\n'
             f'## Nominal plant\n\n{results_table(rows, "nominal")}\n\n'
@@ -254,10 +260,11 @@ def _figures(rows: list[dict], out: Path) -> None:
         mine = [r for r in rows if r['case'] == case]
         records = list(dict.fromkeys(r['record'] for r in mine))
         algorithms = list(dict.fromkeys(r['algorithm'] for r in mine))
-        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+        fig, axes = plt.subplots(1, 3, figsize=(18, 4.5))
         width = 0.8 / len(algorithms)
         for ax, key, title in ((axes[0], 'J2', 'J2: tracking error, std-based (%)'),
-                               (axes[1], 'J4', 'J4: floor 1 against the reference (%)')):
+                               (axes[1], 'J2true', 'J2true: against the true displacement (%)'),
+                               (axes[2], 'J4', 'J4: floor 1 against the reference (%)')):
             for i, alg in enumerate(algorithms):
                 mean, worst = [], []
                 for rec in records:

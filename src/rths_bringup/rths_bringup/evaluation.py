@@ -18,7 +18,8 @@ from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
 
 from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
-from rths_bringup.metrics import benchmark_criteria, normalized_peak_error, normalized_std_error
+from rths_bringup.metrics import benchmark_criteria, normalized_peak_error, \
+    normalized_std_error, quiet_stretch
 
 
 @dataclass(frozen=True)
@@ -107,10 +108,41 @@ def structure_errors(rec: Recording,
             for name in hybrid}
 
 
-def run_criteria(rec: Recording, reference: ReferenceResponse | None) -> dict[str, dict]:
-    """J1-J9 per actuator (J4-J9 shared: they concern the structure) over the complete rows."""
+def sensor_noise(rec: Recording, given: float | None = None) -> dict[str, dict]:
+    """Per actuator, the displacement-sensor noise sigma (m) the noise-corrected J2 uses and
+    where it comes from: ``given``, else std(x_m - x_d) over the quiet stretch (the
+    structure at rest, :func:`~rths_bringup.metrics.quiet_stretch`), else None."""
+    rows = rec.complete_rows()
+    out = {}
+    for i, name in enumerate(rec.names):
+        if given is not None:
+            out[name] = {'sigma_m': float(given), 'source': 'given'}
+            continue
+        xd, xm = rec.desired_position[rows, i], rec.measured_position[rows, i]
+        quiet = quiet_stretch(xd, rec.dt)
+        if quiet is None:
+            out[name] = {'sigma_m': None, 'source': 'no quiet stretch (x_d never still for '
+                         '0.5 s); give the sensor noise to correct J2'}
+            continue
+        t = rec.time[rows]
+        out[name] = {'sigma_m': float(np.std(xm[quiet] - xd[quiet])),
+                     'source': f'quiet stretch {t[quiet.start]:.2f}-{t[quiet.stop - 1]:.2f} s'}
+    return out
+
+
+def run_criteria(rec: Recording, reference: ReferenceResponse | None,
+                 noise: dict[str, dict] | None = None) -> dict[str, dict]:
+    """J1-J9 per actuator (J4-J9 shared: they concern the structure) over the complete rows,
+    then J2true/J3true (when the recording holds the plant's truth) and the noise-corrected
+    J2 with its floor (``noise``: :func:`sensor_noise`, estimated if not given)."""
     rows = rec.complete_rows()
     floors, ref = _structure_pairs(rec, reference)
+    noise = noise or sensor_noise(rec)
+    truth = rec.true_position
+    if truth is not None and np.isnan(truth[rows]).any():
+        truth = None  # truth of some steps lost: scoring part of the run would mislead
     return {name: benchmark_criteria(rec.desired_position[rows, i],
-                                     rec.measured_position[rows, i], rec.dt, floors, ref)
+                                     rec.measured_position[rows, i], rec.dt, floors, ref,
+                                     truth=None if truth is None else truth[rows, i],
+                                     noise_sigma=noise[name]['sigma_m'])
             for i, name in enumerate(rec.names)}

@@ -14,6 +14,14 @@ J4  100 std(x_1 - x_1,ref) / std(x_1,ref)             floor 1 against the refere
 J5  100 max|x_1 - x_1,ref| / max|x_1,ref|             floor 1, peak (%)
 J6, J7  as J4 for floors 2 and 3;  J8, J9  as J5 for floors 2 and 3
 
+Sensor noise floors J2 and J3: x_m = x_true + n with n independent of the tracking error,
+so J2^2 = J2true^2 + floor^2, floor = 100 sigma_n / std(x_d). Beside the criteria:
+
+J2true, J3true  J2 and J3 with the plant's true displacement for x_m (a simulator records it)
+J2corrected     100 sqrt(max(0, var(x_m - x_d) - sigma_n^2)) / std(x_d): J2 less the noise,
+                sigma_n given or estimated from a stretch where x_d is still
+noise_floor     100 sigma_n / std(x_d), the J2 that perfect tracking would read
+
 x_i is the NS's displacement of floor i relative to the ground in the hybrid test, x_i,ref the
 reference structure's (:mod:`rths_numerical.reference`). A criterion whose floor is not in
 both (the two-story frame's floor 2 is physical and unmeasured), or whose reference signal
@@ -87,9 +95,12 @@ CRITERIA = tuple(f'J{i}' for i in range(1, 10))
 
 def benchmark_criteria(desired: np.ndarray, measured: np.ndarray, dt: float,
                        floors: Mapping[str, np.ndarray] | None = None,
-                       reference: Mapping[str, np.ndarray] | None = None) -> dict[str, float | None]:
+                       reference: Mapping[str, np.ndarray] | None = None,
+                       truth: np.ndarray | None = None,
+                       noise_sigma: float | None = None) -> dict[str, float | None]:
     """J1 (s) and J2-J9 (%) of one actuator's x_d, x_m and the floors' displacements (by DOF
-    name) of the hybrid test and of the reference structure."""
+    name) of the hybrid test and of the reference structure, then :data:`NOISE_CRITERIA`
+    (``truth``: the plant's true displacement, if known; ``noise_sigma`` m, if known)."""
     out: dict[str, float | None] = {
         'J1': delay_by_correlation(desired, measured, dt, max_lag=50, min_lag=1),
         'J2': normalized_std_error(desired, measured),
@@ -101,7 +112,57 @@ def benchmark_criteria(desired: np.ndarray, measured: np.ndarray, dt: float,
             out[peak_key] = normalized_peak_error(reference[floor], floors[floor])
         else:
             out[std_key] = out[peak_key] = None
-    return {key: out[key] for key in CRITERIA}
+    return {**{key: out[key] for key in CRITERIA},
+            **noise_criteria(desired, measured, dt, truth, noise_sigma)}
+
+
+#: Beside J1-J9: the truth-based and noise-corrected tracking errors (%) and the noise floor
+NOISE_CRITERIA = ('J2true', 'J3true', 'J2corrected', 'noise_floor')
+#: a quiet stretch: |x_d| within this fraction of its peak ...
+QUIET_FRACTION = 1.0e-3
+#: ... for at least this long (s)
+QUIET_DURATION = 0.5
+
+
+def quiet_stretch(desired: np.ndarray, dt: float, fraction: float = QUIET_FRACTION,
+                  duration: float = QUIET_DURATION) -> slice | None:
+    """The longest run of steps in which |x_d| stays within ``fraction`` of its peak (the
+    structure at rest: the lead-in of an earthquake record), if it lasts ``duration`` s."""
+    still = np.abs(np.asarray(desired, float)) <= fraction * np.max(np.abs(desired))
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], still.astype(np.int8), [0]))))
+    starts, ends = edges[::2], edges[1::2]
+    if not len(starts):
+        return None
+    i = int(np.argmax(ends - starts))
+    return slice(int(starts[i]), int(ends[i])) if ends[i] - starts[i] >= duration / dt else None
+
+
+def estimate_sensor_noise(desired: np.ndarray, measured: np.ndarray, dt: float) -> float | None:
+    """Displacement-sensor noise sigma (m): std(x_m - x_d) over the quiet stretch, or None
+    if the run has none (then give sigma)."""
+    quiet = quiet_stretch(desired, dt)
+    if quiet is None:
+        return None
+    return float(np.std(np.asarray(measured)[quiet] - np.asarray(desired)[quiet]))
+
+
+def noise_criteria(desired: np.ndarray, measured: np.ndarray, dt: float,
+                   truth: np.ndarray | None = None,
+                   noise_sigma: float | None = None) -> dict[str, float | None]:
+    """J2true, J3true (None without ``truth``), J2corrected and noise_floor (None without a
+    noise sigma, given or estimated from a quiet stretch); see the module docstring."""
+    out: dict[str, float | None] = dict.fromkeys(NOISE_CRITERIA)
+    if truth is not None:
+        out['J2true'] = normalized_std_error(desired, truth)
+        out['J3true'] = normalized_peak_error(desired, truth)
+    sigma = noise_sigma if noise_sigma is not None else \
+        estimate_sensor_noise(desired, measured, dt)
+    scale = float(np.std(desired))
+    if sigma is not None and scale > 0:
+        variance = max(0.0, float(np.var(np.asarray(measured) - desired)) - sigma ** 2)
+        out['J2corrected'] = float(100 * np.sqrt(variance) / scale)
+        out['noise_floor'] = float(100 * sigma / scale)
+    return out
 
 
 def show(value: float | None, scale: float = 1.0, spec: str = '.2f') -> str:

@@ -24,7 +24,7 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     compensator = make_compensator(cfg['compensator.algorithm'], params['compensator'], names, dt)
     bank = actuators_from_parameters(params['actuator'], names, dt)
     n, m = ns.n_steps + 1, len(names)
-    out = {key: np.empty((n, m)) for key in ('xd', 'vd', 'ad', 'u', 'xm', 'fm')}
+    out = {key: np.empty((n, m)) for key in ('xd', 'vd', 'ad', 'u', 'xm', 'fm', 'xt', 'ft')}
     motion = ns.start()
     every = max(1, n // 10)
     t0 = time.monotonic()
@@ -35,7 +35,8 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
         compensator.observe(Measurement(k, result.displacement, force))
         for key, value in (('xd', motion.position), ('vd', motion.velocity),
                            ('ad', motion.acceleration), ('u', u),
-                           ('xm', result.displacement), ('fm', force)):
+                           ('xm', result.displacement), ('fm', force),
+                           ('xt', result.true_displacement), ('ft', result.true_force)):
             out[key][k] = value
         if progress and k % every == 0 and k:
             print(f'  offline step {k}/{n - 1} ({100 * k // (n - 1)} %), '
@@ -51,6 +52,7 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     return Recording(dt=dt, names=names, steps=np.arange(n), desired_position=out['xd'],
                      desired_velocity=out['vd'], desired_acceleration=out['ad'],
                      command=out['u'], measured_position=out['xm'], measured_force=out['fm'],
+                     true_position=out['xt'], true_force=out['ft'],
                      diagnostics=[{'name': 'offline/actuator', 'level': 0, 'message': 'limits',
                                    'values': limits}],
                      metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml()}, **structure)

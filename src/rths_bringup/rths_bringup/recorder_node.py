@@ -22,7 +22,7 @@ from rths_msgs_py.conversions import OK, diagnostic_array
 from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, \
     read_parameters, run_end, run_node
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
-from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, STRUCTURE
+from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, SIDE_TOPICS
 
 NODE_DEFAULTS: dict[str, object] = {
     **LOOP_DEFAULTS,
@@ -123,11 +123,11 @@ class RecorderNode(Node):
 
     def missing_messages(self) -> dict[str, int]:
         """Loop messages not yet received of the steps the run took (lock-step: one per step
-        on each loop topic, the structure's only if it has any)."""
+        on each loop topic, on the structure and truth topics only if they have any)."""
         if self.last_step is None:
             return {}
         loop = {name for (name, _), t in zip(self.topics, RECORDED_TOPICS)
-                if t in LOOP_TOPICS or (t is STRUCTURE and self.per_topic[name])}
+                if t in LOOP_TOPICS or (t in SIDE_TOPICS and self.per_topic[name])}
         return {name: self.last_step + 1 - self.per_topic[name] for name in loop
                 if self.per_topic[name] < self.last_step + 1}
 

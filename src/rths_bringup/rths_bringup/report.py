@@ -15,15 +15,19 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
 
-from rths_bringup.evaluation import ReferenceResponse, run_criteria, structure_errors  # noqa: E402
+from rths_bringup.evaluation import ReferenceResponse, run_criteria, sensor_noise, \
+    structure_errors  # noqa: E402
 from rths_bringup.health import real_time, run_warnings  # noqa: E402
 from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 
 def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None,
-                 reference: ReferenceResponse | None = None) -> dict:
+                 reference: ReferenceResponse | None = None,
+                 noise_sigma: float | None = None) -> dict:
     """Write plots and metrics.json into ``folder``; returns the metrics. With the run's
-    reference response, also the benchmark criteria J1-J9 and the floors plot."""
+    reference response, also the benchmark criteria J1-J9 and the floors plot; beside them
+    J2true/J3true (if the truth is recorded) and the noise-corrected J2 (``noise_sigma`` m,
+    or estimated from a quiet stretch)."""
     folder.mkdir(parents=True, exist_ok=True)
     rows = rec.complete_rows()
     t = rec.time[rows]
@@ -72,8 +76,10 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     fig_sync.savefig(folder / 'synchronization.png', dpi=110)
     plt.close(fig)
     plt.close(fig_sync)
-    metrics['criteria'] = run_criteria(rec, reference)
-    metrics['criteria_units'] = {'J1': 's', **{f'J{i}': '%' for i in range(2, 10)}}
+    metrics['sensor_noise'] = sensor_noise(rec, noise_sigma)
+    metrics['criteria'] = run_criteria(rec, reference, metrics['sensor_noise'])
+    metrics['criteria_units'] = {'J1': 's', **{k: '%' for k in next(iter(
+        metrics['criteria'].values())) if k != 'J1'}}
     metrics['structure'] = structure_errors(rec, reference)
     if reference is not None and rec.structure_position is not None:
         _floors_plot(rec, reference, folder / 'floors.png', title)

@@ -28,7 +28,8 @@ from rths_compensator.identification import ErrorModelSettings, IdentificationSe
 from rths_msgs_py.bag import Recording, write_recording
 
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
-from rths_bringup.metrics import tracking_metrics
+from rths_bringup.evaluation import reference_response, run_criteria
+from rths_bringup.metrics import normalized_rms_error, show, tracking_metrics
 from rths_bringup.offline import run_offline
 
 #: case -> (kind, top frequency Hz, RMS (blwn) or amplitude (chirp) m)
@@ -39,6 +40,9 @@ CASES = {
     'C30': ('chirp', 30.0, 2.5e-4), 'C40': ('chirp', 40.0, 1.2e-4),
 }
 METHODS = ('feedforward', 'two_stage')
+#: X_m / X_d points below this coherence are left out of the phase criterion: there the
+#: estimate's own phase scatter is several degrees (a 10 s chirp spends little time at 1 Hz)
+PHASE_MIN_COHERENCE = 0.95
 
 
 @dataclass
@@ -158,10 +162,15 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
             frf = estimate_frf(xd, xm, rec.dt, segment=2.0).band(1.0, f_top)
             frfs[(case, method)], records[(case, method)] = frf, rec
             m = tracking_metrics(xd, xm, rec.dt)
-            m.update({'max_magnitude': float(frf.magnitude.max()),
+            to_30 = frf.band(1.0, 30.0)
+            coherent = to_30.coherence >= PHASE_MIN_COHERENCE
+            m.update({'normalized_rms_error_percent_true': normalized_rms_error(
+                          xd, rec.true_position[:, 0]),
+                      'max_magnitude': float(frf.magnitude.max()),
                       'max_abs_phase_deg': float(np.max(np.abs(frf.phase_deg))),
                       'max_abs_phase_deg_to_30hz': float(np.max(np.abs(
-                          frf.band(1.0, 30.0).phase_deg)))})
+                          to_30.phase_deg[coherent]))) if coherent.any() else None,
+                      'phase_points_below_coherence': int((~coherent).sum())})
             m['limited_steps'] = sum(int(v) for d in rec.diagnostics
                                      for k, v in d['values'].items()
                                      if k.endswith('_limited_steps'))
@@ -174,6 +183,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         rec, _ = _record(cfg, tests)
         closed[method] = tracking_metrics(rec.desired_position[:, 0],
                                           rec.measured_position[:, 0], rec.dt)
+        closed[method]['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
         closed[method]['limits'] = rec.diagnostics[-1]['values'] if rec.diagnostics else {}
 
     results = {
@@ -235,14 +245,19 @@ def _index_page(results: dict, out: Path) -> None:
         rows.append(f'<tr><td>{case}</td>'
                     f'<td>{ff["normalized_rms_error_percent"]:.2f}</td>'
                     f'<td>{ts["normalized_rms_error_percent"]:.2f}</td>'
+                    f'<td>{show(ff["normalized_rms_error_percent_true"])}</td>'
+                    f'<td>{show(ts["normalized_rms_error_percent_true"])}</td>'
                     f'<td>{ff["max_magnitude"]:.3f}</td><td>{ts["max_magnitude"]:.3f}</td>'
-                    f'<td>{ff["max_abs_phase_deg_to_30hz"]:.1f}</td>'
-                    f'<td>{ts["max_abs_phase_deg_to_30hz"]:.1f}</td></tr>')
+                    f'<td>{show(ff["max_abs_phase_deg_to_30hz"], spec=".1f")}</td>'
+                    f'<td>{show(ts["max_abs_phase_deg_to_30hz"], spec=".1f")}</td></tr>')
     closed = results['closed_loop']
     closed_rows = ''.join(
         f'<tr><td>{m}</td><td>{v["normalized_rms_error_percent"]:.2f}</td>'
         f'<td>{v["normalized_peak_error_percent"]:.2f}</td>'
-        f'<td>{1e3 * v["delay_s"]:.2f}</td></tr>' for m, v in closed.items())
+        f'<td>{1e3 * v["delay_s"]:.2f}</td>'
+        + ''.join(f'<td>{show(v["criteria"][k])}</td>' for k in ('J2', 'J2true', 'noise_floor',
+                                                                 'J2corrected', 'J4'))
+        + '</tr>' for m, v in closed.items())
     html = f"""<!doctype html><html><head><meta charset="utf-8"><title>rths validate</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style>
@@ -250,10 +265,14 @@ td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:10
 <p>Plant: {results['settings']['plant']}. Every model below was identified from the
 recordings in <code>tests/</code>.</p>
 <h2>Tracking tests: normalized RMS error (%), peak |X_m/X_d|, max |phase| up to 30 Hz (deg)</h2>
-<table><tr><th>case</th><th>RMSE FF</th><th>RMSE two-stage</th><th>|H| FF</th>
+<p>RMSE of the measured x_m and of the plant's true displacement (no sensor noise); the
+phase over the points of coherence &ge; {PHASE_MIN_COHERENCE}.</p>
+<table><tr><th>case</th><th>RMSE FF</th><th>RMSE two-stage</th><th>true RMSE FF</th>
+<th>true RMSE two-stage</th><th>|H| FF</th>
 <th>|H| two-stage</th><th>phase FF</th><th>phase two-stage</th></tr>{''.join(rows)}</table>
 <h2>Closed-loop check: RTHS benchmark case 1, El Centro x0.4</h2>
-<table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>delay ms</th></tr>
+<table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>delay ms</th><th>J2 %</th>
+<th>J2true %</th><th>noise floor %</th><th>J2 corrected %</th><th>J4 %</th></tr>
 {closed_rows}</table>
 <h2>X_m / X_d per case</h2><img src="cases_frequency_response.png">
 <h2>Synchronization</h2><img src="cases_synchronization.png">

@@ -18,16 +18,25 @@ test run with the first stage:
    over all frequencies, must stay below ``max_inverse_gain``, or the fit is refused (a
    large out-of-band gain turns sensor noise and the jerk's backward difference into
    actuator chatter in closed loop).
+
+Beyond the paper, G_e may also hold a delay: G_e = k e^{-s tau} prod(sections). What a
+third-order G_m misses of the benchmark plant (its 67 Hz mode, a transport delay) looks in
+the band like a pure delay with a flat magnitude, which a minimum-phase model can only
+imitate with a falling magnitude (Bode's gain-phase relation): it trades amplitude error
+for phase. The delay is not inverted by a filter but by the first stage, which compensates
+x_d(t + tau) from the derivatives it already uses (:func:`feedforward.lead_polynomial`); the
+fit models that realized lead, R(s) = trunc(D(s) e^{s tau}) / D(s), exactly.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.interpolate
 import scipy.optimize
 import scipy.signal
 
+from rths_compensator.feedforward import lead_polynomial
 from rths_compensator.frequency_response import FrequencyResponse
 from rths_compensator.model_fit import FitError
 
@@ -110,22 +119,44 @@ class SecondOrderSection:
         return (self.w_pole / self.w_zero) ** 2 * num / den
 
 
+def lead_response(first_stage: tuple[float, ...], lead: float, s: np.ndarray) -> np.ndarray:
+    """R(s) = trunc(D(s) e^{s lead}) / D(s): the lead the first stage with denominator
+    coefficients ``first_stage`` (a0 first) realizes (1 without a first stage or lead)."""
+    if not lead or not first_stage:
+        return np.ones_like(s)
+    d = np.concatenate([np.asarray(first_stage, float), [1.0]])
+    return np.polyval(lead_polynomial(first_stage, lead)[::-1], s) / np.polyval(d[::-1], s)
+
+
 @dataclass(frozen=True)
 class ErrorModel:
-    """G_e as sections; its inverse as digital second-order sections at ``dt``."""
+    """G_e = k e^{-s lead} prod(sections), the delay as the first stage (its denominator
+    coefficients ``first_stage``, a0 first) realizes its inverse; the sections' inverse as
+    digital second-order sections at ``dt``."""
 
     sections: tuple[SecondOrderSection, ...]
     dt: float
+    static_gain: float = 1.0
+    lead: float = 0.0
+    first_stage: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.static_gain) and self.static_gain > 0):
+            raise FitError(f'error-model static gain must be positive and finite, got '
+                           f'{self.static_gain}')
+        if self.lead and not self.first_stage:
+            raise FitError('an error model with a lead needs the first stage that realizes it')
 
     def response(self, frequency: np.ndarray) -> np.ndarray:
         s = 2j * np.pi * np.asarray(frequency, float)
-        out = np.ones_like(s)
+        out = np.full_like(s, self.static_gain) / lead_response(self.first_stage, self.lead, s)
         for sec in self.sections:
             out = out * sec.response(s)
         return out
 
     def inverse_sos(self) -> np.ndarray:
-        """G_e^{-1} by Tustin at dt, one digital section per analog section (scipy layout)."""
+        """G_e^{-1} by Tustin at dt, one digital section per analog section (scipy layout);
+        1 / static_gain is folded into the first section's numerator."""
         rows = []
         for sec in self.sections:
             gain = (sec.w_zero / sec.w_pole) ** 2
@@ -133,75 +164,221 @@ class ErrorModel:
             den = np.array([1.0, 2 * sec.z_zero * sec.w_zero, sec.w_zero ** 2])
             bz, az = scipy.signal.bilinear(num, den, fs=1.0 / self.dt)
             rows.append(np.concatenate([bz / az[0], az / az[0]]))
+        if not rows:
+            rows.append(np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
+        rows[0][:3] /= self.static_gain
         return np.array(rows)
 
     def inverse_peak_gain(self) -> tuple[float, float]:
-        """(max |G_e^{-1}| of the digital inverse up to Nyquist, frequency in Hz)."""
+        """(max |G_e^{-1}| of the digital inverse, its lead included, up to Nyquist, frequency
+        in Hz)."""
         f = np.linspace(0, 0.5 / self.dt, 4096)
         _, h = scipy.signal.sosfreqz(self.inverse_sos(), worN=f, fs=1.0 / self.dt)
+        h = h * lead_response(self.first_stage, self.lead, 2j * np.pi * f)
         i = int(np.argmax(np.abs(h)))
         return float(np.abs(h[i])), float(f[i])
 
 
-def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 1,
-                    min_damping: float = 0.3, max_inverse_gain: float = 3.0,
-                    weights: np.ndarray | None = None,
-                    out_of_band_weight: float = 0.3) -> ErrorModel:
-    """Step 4 and 5: fit G_e to ``target`` and check its inverse.
+#: Per-frequency weights of the G_e fit: ``log`` (coherence / f, equal weight per
+#: log-frequency: the structure's band counts as much as the decade above it) or ``linear``
+#: (coherence alone, equal weight per hertz: the paper's fit, dominated by 10-40 Hz).
+WEIGHTINGS = ('log', 'linear')
 
-    Above the band the fit is also asked for |G_e| = 1 (with ``out_of_band_weight``) from
-    1.5 times the top of the band to 0.45 / dt: this rolls the inverse's gain off to unity
-    outside the identified band instead of letting it grow where nothing was measured.
+
+def fit_weights(frf: FrequencyResponse, weighting: str = 'log') -> np.ndarray:
+    """Weights of the G_e fit at the FRF's frequencies (see :data:`WEIGHTINGS`)."""
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f'weighting must be one of {WEIGHTINGS}, got {weighting!r}')
+    coherence = np.clip(frf.coherence, 0.0, 1.0)
+    if weighting == 'linear':
+        return coherence
+    positive = frf.frequency[frf.frequency > 0]
+    return coherence / np.maximum(frf.frequency, positive.min() if len(positive) else 1.0)
+
+
+def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
+                    min_damping: float = 0.3, max_inverse_gain: float = 3.0,
+                    weights: np.ndarray | None = None, static_gain_range: float = 0.03,
+                    out_of_band_weight: float = 0.05,
+                    first_stage: tuple[float, ...] = (), max_lead: float = 0.0) -> ErrorModel:
+    """Step 4 and 5: fit G_e = k e^{-s tau} prod(sections) to ``target`` and check its
+    inverse. 0 <= tau <= ``max_lead`` s (0: no delay), realized by the first stage whose
+    denominator coefficients are ``first_stage`` (module docstring).
+
+    Minimizes the relative complex error |G_e - H| / |H| weighted by ``weights`` (default 1)
+    over the band. The static gain k is free within 1 +- ``static_gain_range`` (0: fixed to
+    1): the first stage's gain error is not pinned to zero, and a section below the band
+    cannot act as a free gain step. Above the band (1.5 times its top to 0.45 / dt) only
+    |G_e| = 1 is asked, at ``out_of_band_weight`` times the mean weight: it rolls the
+    inverse's gain off to unity where nothing was measured, without asking the phase to
+    vanish there (which a minimum-phase model can only meet with an in-band magnitude error).
     """
+    if sections < 0:
+        raise FitError(f'sections must be >= 0, got {sections}')
+    if not 0 <= static_gain_range < 1:
+        raise FitError(f'static_gain_range must be in [0, 1), got {static_gain_range}')
     f = target.frequency
     keep = f > 0
     f, h = f[keep], target.response[keep]
     w = np.ones_like(f) if weights is None else np.asarray(weights, float)[keep]
-    top = 2 * np.pi * f.max()
-    if out_of_band_weight > 0 and 1.5 * f.max() < 0.45 / dt:
-        extra = np.geomspace(1.5 * f.max(), 0.45 / dt, 40)
-        f = np.concatenate([f, extra])
-        h = np.concatenate([h, np.ones(len(extra))])
-        w = np.concatenate([w, np.full(len(extra), out_of_band_weight * np.mean(w))])
+    if len(f) < 4 * sections + 1:
+        raise FitError(f'{len(f)} frequency points cannot determine {sections} error-model '
+                       'section(s)')
     s = 2j * np.pi * f
+    sqrt_w = np.sqrt(w / np.mean(w))
+    top = 2 * np.pi * f.max()
+    s_out = np.zeros(0, complex)
+    if out_of_band_weight > 0 and 1.5 * f.max() < 0.45 / dt:
+        s_out = 2j * np.pi * np.geomspace(1.5 * f.max(), 0.45 / dt, 40)
+    sqrt_w_out = np.sqrt(out_of_band_weight)
 
-    # theta per section: log w_p, log(w_z / w_p), log(z_z - min), log(z_p - min). The ratio
-    # is bounded so the inverse's high-frequency gain (w_z / w_p)^2 respects the bound.
-    ratio = 0.5 * np.log(0.99 * max_inverse_gain)
-    lo = np.tile([np.log(2 * np.pi * max(f.min(), 0.1)), -ratio, np.log(1e-3), np.log(1e-3)],
-                 sections)
-    hi = np.tile([np.log(20 * top), ratio, np.log(5.0), np.log(5.0)], sections)
+    # theta: per section log w_p, log(w_z / w_p), log(z_z - min), log(z_p - min); then the
+    # static gain's log and the delay (ms). The ratio is bounded so the inverse's
+    # high-frequency gain (w_z / w_p)^2 / k respects the bound.
+    if max_lead and not first_stage:
+        raise FitError('a delay in the error model needs the first stage (its denominator) '
+                       'that realizes its inverse')
+    k_bound = np.log1p(static_gain_range) if static_gain_range > 0 else 0.0
+    ratio = 0.5 * (np.log(0.99 * max_inverse_gain) - k_bound)
+    lead_ms = 1e3 * max_lead
+    lo = np.concatenate([np.tile([np.log(2 * np.pi * max(f.min(), 0.1)), -ratio, np.log(1e-3),
+                                  np.log(1e-3)], sections), [-k_bound, 0.0]])
+    hi = np.concatenate([np.tile([np.log(20 * top), ratio, np.log(5.0), np.log(5.0)],
+                                 sections), [k_bound, lead_ms]])
+    free = hi > lo
 
-    def unpack(theta: np.ndarray) -> tuple[SecondOrderSection, ...]:
+    def unpack(theta: np.ndarray) -> ErrorModel:
         secs = []
         for i in range(sections):
             lwp, lr, lzz, lzp = theta[4 * i: 4 * i + 4]
             wp = float(np.exp(lwp))
             secs.append(SecondOrderSection(wp * float(np.exp(lr)), float(min_damping + np.exp(lzz)),
                                            wp, float(min_damping + np.exp(lzp))))
-        return tuple(secs)
+        lead = 1e-3 * float(theta[-1])
+        return ErrorModel(tuple(secs), dt, float(np.exp(theta[-2])), lead,
+                          tuple(first_stage) if lead else ())
 
-    def residual(theta: np.ndarray) -> np.ndarray:
-        model = np.ones_like(s)
-        for sec in unpack(theta):
-            model = model * sec.response(s)
-        r = (model - h) / np.abs(h) * np.sqrt(w)
-        return np.concatenate([r.real, r.imag])
+    def full(x: np.ndarray) -> np.ndarray:
+        theta = lo.copy()
+        theta[free] = x
+        return theta
 
+    def response(model: ErrorModel, sv: np.ndarray) -> np.ndarray:
+        out = np.full_like(sv, model.static_gain) / lead_response(model.first_stage,
+                                                                  model.lead, sv)
+        for sec in model.sections:
+            out = out * sec.response(sv)
+        return out
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        model = unpack(full(x))
+        r = (response(model, s) - h) / np.abs(h) * sqrt_w
+        # the sections only: the lead's own gain is the first stage's, bounded below
+        r_out = (np.abs(response(replace(model, lead=0.0, first_stage=()), s_out)) - 1.0) \
+            * sqrt_w_out
+        return np.concatenate([r.real, r.imag, r_out])
+
+    if not free.any():
+        return unpack(lo)
     best = None
-    # A few starts: the fit is nonlinear and cheap.
-    for scale in (0.5, 1.0, 2.0, 4.0):
-        theta0 = np.concatenate([[np.log(scale * top * (1 + 0.5 * i)), 0.0, np.log(0.2),
-                                  np.log(0.2)] for i in range(sections)])
-        theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
-        sol = scipy.optimize.least_squares(residual, theta0, bounds=(lo, hi), method='trf',
-                                           max_nfev=3000)
+    # A few starts: the fit is nonlinear and cheap. The delay starts from none and from the
+    # target's phase slope below a fifth of the band (where a delay is most of the phase).
+    low = f <= 0.2 * f.max()
+    slope = -np.polyfit(2 * np.pi * f[low], np.unwrap(np.angle(h[low])), 1)[0] \
+        if low.sum() >= 2 else 0.0
+    delays = sorted({0.0, float(np.clip(1e3 * slope, 0.0, lead_ms))})
+    for scale, delay in ((sc, d) for sc in (0.5, 1.0, 2.0, 4.0) for d in delays):
+        theta0 = np.array([v for i in range(sections) for v in (
+            np.log(scale * top * (1 + 0.5 * i)), 0.0, np.log(0.2), np.log(0.2))] + [0.0, delay])
+        x0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)[free]
+        sol = scipy.optimize.least_squares(residual, x0, bounds=(lo[free], hi[free]),
+                                           method='trf', max_nfev=3000)
         if best is None or sol.cost < best.cost:
             best = sol
-    model = ErrorModel(unpack(best.x), dt)
+    model = unpack(full(best.x))
     peak, where = model.inverse_peak_gain()
     if not peak <= max_inverse_gain:
         raise FitError(f'the inverse error model has gain {peak:.3g} at {where:.1f} Hz, above '
                        f'max_inverse_gain = {max_inverse_gain:g}; refusing it (it would amplify '
                        'noise into actuator chatter). Narrow the band or allow more damping')
     return model
+
+
+#: Hz: the bands of the error model's fit report; the first is where structures respond
+ERROR_MODEL_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 40.0))
+
+
+@dataclass(frozen=True)
+class ErrorModelBand:
+    """How the error model does over one band, as RMS deviations over the band's points
+    (magnitude %, phase deg): the target against the measured H_e, the fit against the
+    target, the first stage's error (H_e against 1) and what remains with the second stage
+    (H_e / G_e against 1). ``gain_shift_percent`` is the mean |G_e| against the mean |H_e| of
+    the band, ``gain_support_percent`` how well the data know that mean (three standard
+    errors)."""
+
+    f_min: float
+    f_max: float
+    target_vs_data_percent: float
+    target_vs_data_deg: float
+    fit_vs_target_percent: float
+    fit_vs_target_deg: float
+    first_stage_percent: float
+    first_stage_deg: float
+    two_stage_percent: float
+    two_stage_deg: float
+    gain_shift_percent: float
+    gain_support_percent: float
+
+
+def _rms_deviation(ratio: np.ndarray) -> tuple[float, float]:
+    """(RMS of |ratio| - 1 in %, RMS of its phase in deg)."""
+    return (float(100 * np.sqrt(np.mean((np.abs(ratio) - 1) ** 2))),
+            float(np.sqrt(np.mean(np.degrees(np.angle(ratio)) ** 2))))
+
+
+def error_model_bands(model: ErrorModel, target: EnvelopeTarget, data: FrequencyResponse,
+                      bands: tuple[tuple[float, float], ...] = ERROR_MODEL_BANDS
+                      ) -> list[ErrorModelBand]:
+    """The fit report of ``model`` per band (bands with fewer than two target points are
+    left out); ``data`` is the measured H_e over the target's band."""
+    f = target.frequency
+    h = np.interp(f, data.frequency, data.response.real) + \
+        1j * np.interp(f, data.frequency, data.response.imag)
+    fit = model.response(f)
+    out = []
+    for lo, hi in bands:
+        keep = (f >= lo) & (f <= hi) & (f > 0)
+        if keep.sum() < 2:
+            continue
+        mag = np.abs(h[keep])
+        support = 3 * np.std(mag, ddof=1) / np.sqrt(keep.sum()) / np.mean(mag)
+        out.append(ErrorModelBand(
+            float(lo), float(hi), *_rms_deviation(target.response[keep] / h[keep]),
+            *_rms_deviation(fit[keep] / target.response[keep]), *_rms_deviation(h[keep]),
+            *_rms_deviation(h[keep] / fit[keep]),
+            float(100 * (np.mean(np.abs(fit[keep])) / np.mean(mag) - 1)), float(100 * support)))
+    return out
+
+
+#: deg RMS: a first-stage phase error below this is not worth a warning
+PHASE_WARNING_FLOOR = 0.5
+
+
+def error_model_warnings(name: str, bands: list[ErrorModelBand]) -> list[str]:
+    """What a user should know before running the second stage: a band where it leaves
+    most (over half) of the first stage's phase error in place, or moves the gain by more
+    than the data support (and by more than 0.5 %)."""
+    out = []
+    for b in bands:
+        where = f'{name} {b.f_min:g}-{b.f_max:g} Hz'
+        if b.first_stage_deg > PHASE_WARNING_FLOOR and b.two_stage_deg > 0.5 * b.first_stage_deg:
+            out.append(f'{where}: the second stage leaves {b.two_stage_deg:.1f} deg of the first '
+                       f'stage\'s {b.first_stage_deg:.1f} deg phase error in place; try more '
+                       'sections, another weighting, or a first stage identified with more '
+                       'order')
+        if abs(b.gain_shift_percent) > max(b.gain_support_percent, 0.5):
+            out.append(f'{where}: the second stage moves the gain by {b.gain_shift_percent:+.2f} % '
+                       f'from the measured H_e, where the data support '
+                       f'{b.gain_support_percent:.2f} %; it adds that amplitude error')
+    return out

@@ -10,12 +10,16 @@ whose inverse is a polynomial in s, so
 
 x_d, v_d and a_d come from the numerical substructure; derivatives of order 3 and above are
 backward differences of a_d (the jerk: (a_n - a_{n-1}) / dt).
+
+A lead tau (the two-stage compensator's delay correction) compensates the motion x_d(t + tau)
+instead: D(s) e^{s tau} truncated to D's degree, so the polynomial keeps its order and uses
+the same derivatives; tau < 0 delays.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from math import comb
+from math import comb, factorial
 
 import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
@@ -49,20 +53,33 @@ class AllPoleModel:
         return np.concatenate(([1.0], np.asarray(self.a, dtype=float)[::-1]))
 
 
-class ModelFeedforward(Compensator):
-    """Inverse of one :class:`AllPoleModel` per actuator (or per run of a batch)."""
+def lead_polynomial(a: Sequence[float], lead: float = 0.0) -> np.ndarray:
+    """Coefficients, lowest power first, of D(s) e^{s lead} truncated to the degree n of
+    D(s) = s^n + a[n-1] s^(n-1) + ... + a[0] (``lead`` in s; 0 gives D itself)."""
+    d = np.concatenate([np.asarray(a, dtype=float), [1.0]])
+    taylor = np.array([lead ** k / factorial(k) for k in range(len(d))])
+    return np.array([np.dot(d[:k + 1], taylor[k::-1]) for k in range(len(d))])
 
-    def __init__(self, models: Sequence[AllPoleModel], dt: float) -> None:
+
+class ModelFeedforward(Compensator):
+    """Inverse of one :class:`AllPoleModel` per actuator (or per run of a batch), each
+    optionally leading by ``leads`` s (see the module docstring)."""
+
+    def __init__(self, models: Sequence[AllPoleModel], dt: float,
+                 leads: Sequence[float] | None = None) -> None:
         if not models:
             raise ValueError('feedforward needs one model per actuator')
         self.models = list(models)
+        self.leads = [0.0] * len(self.models) if leads is None else [float(v) for v in leads]
+        if len(self.leads) != len(self.models) or not np.all(np.isfinite(self.leads)):
+            raise ValueError(f'feedforward needs one finite lead per model, got {self.leads}')
         self.dt = dt
         order = max(m.order for m in self.models)
         b0 = np.array([m.b0 for m in self.models])
         # row i: a0 .. a_{n-1}, 1 for the n-th derivative, zeros above the model's order
         coefficients = np.zeros((order + 1, len(self.models)))
-        for i, m in enumerate(self.models):
-            coefficients[:m.order + 1, i] = list(m.a) + [1.0]
+        for i, (m, lead) in enumerate(zip(self.models, self.leads)):
+            coefficients[:m.order + 1, i] = lead_polynomial(m.a, lead)
         coefficients /= b0
         # Derivatives of order 2 + k are backward differences of a_d,
         # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k, so u is linear in x_d, v_d and

@@ -20,13 +20,15 @@ import yaml
 from rths_msgs_py.bag import Recording
 from rths_msgs_py.progress import progress_bar
 
-from rths_compensator.error_model import EnvelopeTarget, ErrorModel, envelope_target, \
-    fit_error_model
+from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelBand, \
+    WEIGHTINGS, envelope_target, error_model_bands, error_model_warnings, fit_error_model, \
+    fit_weights
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
 from rths_compensator.model_fit import BandError, FitError, all_pole_response, band_errors, \
-    fit_all_pole, low_frequency_gain
+    fit_all_pole, static_gain
 from rths_compensator.parameters import nest
+from rths_compensator.registry import MAX_LEAD
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,9 @@ class IdentificationSettings(SpectralSettings):
     """G_m: the spectral settings, the model order and the static-gain band."""
 
     order: int = 3
-    #: Hz; G_m(0) is fixed to the measured mean gain over (0, static_gain_band]. 0: free.
-    static_gain_band: float = 2.0
+    #: Hz; G_m(0) is fixed to the plant's DC gain extrapolated from (0, static_gain_band]
+    #: (:func:`~rths_compensator.model_fit.static_gain`). 0: free.
+    static_gain_band: float = 10.0
 
 
 @dataclass
@@ -100,7 +103,7 @@ def identify_recording(rec: Recording, settings: IdentificationSettings) -> list
                            f'{settings.f_min:g}-{settings.f_max:g} Hz ({low.sum()} of '
                            f'{len(low)} points below, worst at {worst:.1f} Hz); excite the band '
                            'harder or narrow it')
-        gain = low_frequency_gain(frf, settings.static_gain_band) \
+        gain = static_gain(frf, settings.static_gain_band) \
             if settings.static_gain_band > 0 else None
         model = fit_all_pole(band, settings.order, static_gain=gain)
         out.append(IdentifiedPlant(name, model, frf, band_errors(model, band)))
@@ -202,6 +205,28 @@ class ErrorModelSettings(SpectralSettings):
     sections: int = 2
     min_damping: float = 0.3
     max_inverse_gain: float = 3.0
+    #: per-frequency weights of the fit (error_model.WEIGHTINGS): log = coherence / f
+    weighting: str = 'log'
+    #: G_e(0) is free within 1 +- this (0: fixed to 1)
+    static_gain_range: float = 0.03
+    #: weight of |G_e| = 1 above the band, relative to the mean in-band weight
+    out_of_band_weight: float = 0.05
+    #: s: G_e may hold a delay of at most this, which the first stage absorbs (0: none)
+    max_lead: float = 0.005
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f'weighting must be one of {WEIGHTINGS}, got {self.weighting!r}')
+        if not 0 <= self.static_gain_range < 1:
+            raise ValueError(f'static_gain_range must be in [0, 1), got '
+                             f'{self.static_gain_range}')
+        if not self.out_of_band_weight >= 0:
+            raise ValueError(f'out_of_band_weight must be >= 0, got {self.out_of_band_weight}')
+        if self.sections < 0:
+            raise ValueError(f'sections must be >= 0, got {self.sections}')
+        if not 0 <= self.max_lead <= MAX_LEAD:
+            raise ValueError(f'max_lead must be in [0, {MAX_LEAD}] s, got {self.max_lead}')
 
 
 @dataclass
@@ -210,11 +235,15 @@ class IdentifiedErrorModel:
     model: ErrorModel
     target: EnvelopeTarget
     frf: FrequencyResponse
+    bands: list[ErrorModelBand] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
 
-def identify_error_recording(rec: Recording,
-                             settings: ErrorModelSettings) -> list[IdentifiedErrorModel]:
-    """G_e per actuator from a test run with the first stage: H_e = X_m / X_d."""
+def identify_error_recording(rec: Recording, settings: ErrorModelSettings,
+                             first_stage: dict[str, AllPoleModel] | None = None
+                             ) -> list[IdentifiedErrorModel]:
+    """G_e per actuator from a test run with the first stage (``first_stage``, the G_m per
+    actuator that ran: needed for a delay in G_e, which it absorbs): H_e = X_m / X_d."""
     clipped = limited_steps(rec)
     if clipped:
         raise FitError(f'the safety limits clipped commands during this recording ({clipped}); '
@@ -233,9 +262,48 @@ def identify_error_recording(rec: Recording,
                            f'{settings.f_min:g}-{settings.f_max:g} Hz, worst at {worst:.1f} Hz')
         target = envelope_target(band, settings.magnitude_envelope, settings.phase_envelope)
         model = fit_error_model(target, rec.dt, settings.sections, settings.min_damping,
-                                settings.max_inverse_gain, weights=band.coherence)
-        out.append(IdentifiedErrorModel(name, model, target, frf))
+                                settings.max_inverse_gain,
+                                weights=fit_weights(band, settings.weighting),
+                                static_gain_range=settings.static_gain_range,
+                                out_of_band_weight=settings.out_of_band_weight,
+                                first_stage=tuple(first_stage[name].a) if first_stage else (),
+                                max_lead=settings.max_lead if first_stage else 0.0)
+        bands = error_model_bands(model, target, band)
+        out.append(IdentifiedErrorModel(name, model, target, frf, bands,
+                                        error_model_warnings(name, bands)))
     return out
+
+
+def band_report_lines(m: IdentifiedErrorModel) -> list[str]:
+    """The error model's fit report, a line per band, then its warnings."""
+    lines = [f'{m.name} per band, RMS deviations (magnitude %, phase deg): target vs data '
+             f'| fit vs target | first stage alone | with the second stage | gain shift '
+             f'(supported)']
+    for b in m.bands:
+        lines.append(f'  {b.f_min:4g}-{b.f_max:<4g} Hz: {b.target_vs_data_percent:5.2f} % '
+                     f'{b.target_vs_data_deg:5.2f} deg | {b.fit_vs_target_percent:5.2f} % '
+                     f'{b.fit_vs_target_deg:5.2f} deg | {b.first_stage_percent:5.2f} % '
+                     f'{b.first_stage_deg:5.2f} deg | {b.two_stage_percent:5.2f} % '
+                     f'{b.two_stage_deg:5.2f} deg | {b.gain_shift_percent:+.2f} % '
+                     f'({b.gain_support_percent:.2f} %)')
+    lines += [f'WARNING: {w}' for w in m.warnings]
+    return lines
+
+
+def first_stage_models(params: dict[str, object], names: list[str],
+                       source: Path | str) -> dict[str, AllPoleModel]:
+    """The G_m per actuator of a feedforward parameter file."""
+    models = {}
+    for name in names:
+        try:
+            models[name] = AllPoleModel(float(params[f'model.{name}.b0']),
+                                        tuple(float(v) for v in params[f'model.{name}.a']))
+        except KeyError as exc:
+            raise FitError(f'{source}: no first stage for {name} ({exc.args[0]} missing)') \
+                from None
+        except (TypeError, ValueError) as exc:
+            raise FitError(f'{source}: model.{name}: {exc}') from None
+    return models
 
 
 def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],
@@ -248,9 +316,13 @@ def two_stage_parameter_text(first_stage: dict[str, object], models: list[Identi
     for m in models:
         peak, where = m.model.inverse_peak_gain()
         params[f'second_stage.{m.name}.sos'] = [float(v) for v in m.model.inverse_sos().ravel()]
-        lines.append(f'# {m.name}: G_e sections (w_z, z_z, w_p, z_p) = '
+        params[f'second_stage.{m.name}.lead'] = m.model.lead
+        lines.append(f'# {m.name}: G_e static gain {m.model.static_gain:.5f}, delay '
+                     f'{1e3 * m.model.lead:.3f} ms (the first stage leads by it), sections '
+                     f'(w_z, z_z, w_p, z_p) = '
                      f'{[tuple(round(x, 4) for x in asdict(s).values()) for s in m.model.sections]}'
                      f'; inverse peak gain {peak:.3f} at {where:.1f} Hz')
+        lines += [f'# {line}' for line in band_report_lines(m)]
     return '\n'.join(lines) + '\n' + yaml.safe_dump(
         {'/**': {'ros__parameters': nest(params)}}, sort_keys=False)
 
@@ -296,7 +368,8 @@ def identify_error_bag(bag: Path | str, first_stage: Path | str, output: Path | 
     from rths_compensator.parameters import read_parameter_file
     first = read_parameter_file(first_stage)
     rec = read_recording(bag, progress=progress_bar(f'reading {bag}') if progress else None)
-    models = identify_error_recording(rec, settings)
+    models = identify_error_recording(rec, settings, first_stage_models(first, rec.names,
+                                                                        first_stage))
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(two_stage_parameter_text(first, models, str(bag), settings))

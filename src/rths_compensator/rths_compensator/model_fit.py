@@ -41,13 +41,27 @@ def all_pole_response(model: AllPoleModel, frequency: np.ndarray) -> np.ndarray:
     return model.b0 / np.polyval(model.denominator, s)
 
 
-def low_frequency_gain(frf: FrequencyResponse, f_max: float = 2.0) -> float:
-    """Coherence-weighted mean of |H| over (0, f_max] Hz: the static gain the fit keeps."""
+#: order of the local model whose DC gain is the plant's static gain
+STATIC_GAIN_ORDER = 2
+
+
+def static_gain(frf: FrequencyResponse, f_max: float = 10.0) -> float:
+    """The plant's DC gain H(0): b0 / a0 of a second-order all-pole model fitted (complex
+    error, coherence weights) over (0, ``f_max``] Hz, i.e. the measured response extrapolated
+    to 0 Hz along the curve of the plant's dominant poles.
+
+    Averaging |H| over a low band reads a falling magnitude as the gain (the benchmark plant:
+    |X/U| is 1.0075 at 0 Hz and 0.976 at 2 Hz, so a 0-2 Hz mean is 1.5 % low), and a
+    polynomial in f^2 through noisy bins extrapolates their scatter; the local model is both
+    unbiased and averages over every bin of the band (method.md section 3)."""
     keep = (frf.frequency > 0) & (frf.frequency <= f_max) & np.isfinite(frf.response)
-    if not keep.any():
-        raise FitError(f'no frequency point in (0, {f_max:g}] Hz to fix the static gain; '
-                       'use longer segments or a lower band start')
-    return float(np.average(np.abs(frf.response[keep]), weights=frf.coherence[keep] + 1e-12))
+    if keep.sum() < STATIC_GAIN_ORDER + 3:
+        raise FitError(f'{keep.sum()} frequency point(s) in (0, {f_max:g}] Hz cannot fix the '
+                       f'static gain (at least {STATIC_GAIN_ORDER + 3} needed); use longer '
+                       'segments or a wider static_gain_band')
+    local = FrequencyResponse(frf.frequency[keep], frf.response[keep], frf.coherence[keep])
+    model = fit_all_pole(local, STATIC_GAIN_ORDER, weights=np.ones(int(keep.sum())))
+    return float(model.b0 / model.a[0])
 
 
 def fit_all_pole(frf: FrequencyResponse, order: int = 3,

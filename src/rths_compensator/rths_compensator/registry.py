@@ -9,7 +9,9 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
     G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a0).
 ``two_stage`` (:mod:`rths_compensator.two_stage`, Zhou et al.)
     the feedforward parameters, and ``second_stage.<actuator>.sos``: the inverse error model
-    as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened.
+    as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened;
+    optional ``second_stage.<actuator>.lead`` (s, default 0): the error model's delay, which
+    the first stage absorbs by compensating x_d(t + lead).
 ``polynomial`` (:mod:`rths_compensator.polynomial_extrapolation`, Horiuchi et al. 1999)
     ``delay.<actuator>`` (s); optional ``extrapolation.order`` (1-3, default 3) and
     ``extrapolation.spacing_steps`` (default 0: automatic).
@@ -38,6 +40,10 @@ from rths_compensator.polynomial_extrapolation import PolynomialExtrapolation
 from rths_compensator.two_stage import SosFilter, TwoStageCompensator
 
 
+#: s: the largest |lead| a two_stage parameter file may ask for
+MAX_LEAD = 0.05
+
+
 class CompensatorConfigError(ValueError):
     """A compensator parameter is missing or invalid; the message names it."""
 
@@ -52,7 +58,8 @@ def _required(algorithm: str, parameters: Parameters, keys: Sequence[str]) -> No
 
 
 def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
-                 algorithm: str = 'feedforward') -> ModelFeedforward:
+                 algorithm: str = 'feedforward',
+                 leads: Sequence[float] | None = None) -> ModelFeedforward:
     models = []
     for name in names:
         keys = (f'model.{name}.b0', f'model.{name}.a')
@@ -62,11 +69,22 @@ def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
                                        tuple(float(v) for v in parameters[keys[1]])))
         except (TypeError, ValueError) as exc:
             raise CompensatorConfigError(f'{algorithm}: model.{name}: {exc}') from None
-    return ModelFeedforward(models, dt)
+    return ModelFeedforward(models, dt, leads)
 
 
 def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
-    feedforward = _feedforward(parameters, names, dt, 'two_stage')
+    leads = []
+    for name in names:
+        key = f'second_stage.{name}.lead'
+        try:
+            leads.append(float(parameters.get(key, 0.0)))
+        except (TypeError, ValueError):
+            raise CompensatorConfigError(f'two_stage: {key} must be a number (s), got '
+                                         f'{parameters[key]!r}') from None
+        if not np.isfinite(leads[-1]) or abs(leads[-1]) > MAX_LEAD:
+            raise CompensatorConfigError(f'two_stage: {key} must be finite and within +-'
+                                         f'{MAX_LEAD} s, got {leads[-1]}')
+    feedforward = _feedforward(parameters, names, dt, 'two_stage', leads)
     filters = []
     for name in names:
         key = f'second_stage.{name}.sos'

@@ -26,7 +26,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
-                                 RECORDED_TOPICS, STRUCTURE, Topic)
+                                 RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
@@ -89,7 +89,9 @@ class Recording:
 
     Missing samples are NaN. Units: m, m/s, m/s^2, N; columns ordered as ``names``.
     ``structure_*`` hold the NS state per DOF (``structure_names``), relative to the ground,
-    or None if the run had no structure; ``metadata`` is the bag's custom data.
+    or None if the run had no structure; ``true_*`` the simulated plant's true displacement
+    and force (the ``truth`` topic), or None (hardware has no truth); ``metadata`` is the
+    bag's custom data.
     """
 
     dt: float
@@ -105,6 +107,8 @@ class Recording:
     structure_names: list[str] = field(default_factory=list)
     structure_position: np.ndarray | None = None
     structure_velocity: np.ndarray | None = None
+    true_position: np.ndarray | None = None
+    true_force: np.ndarray | None = None
     metadata: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -176,7 +180,9 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                 elif msg_names != names:
                     raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
                                          f'{names}')
-                if topic is DESIRED:
+                if topic is TRUTH:
+                    rows['truth'][step] = (msg.position, msg.effort)
+                elif topic is DESIRED:
                     p = msg.points[0]
                     rows['desired'][step] = (p.positions, p.velocities, p.accelerations)
                 elif topic is COMMAND:
@@ -201,7 +207,7 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                 out[step - steps[0]] = values[index]
         return out
 
-    has_structure = bool(rows['structure'])
+    has_structure, has_truth = bool(rows['structure']), bool(rows['truth'])
     return Recording(dt=dt, names=names, steps=steps, desired_position=table('desired', 0),
                      desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
                      command=table('command', 0), measured_position=table('measurement', 0),
@@ -211,6 +217,8 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                      if has_structure else None,
                      structure_velocity=table('structure', 1, len(structure_names))
                      if has_structure else None,
+                     true_position=table('truth', 0) if has_truth else None,
+                     true_force=table('truth', 1) if has_truth else None,
                      metadata={k: v for k, v in custom.items()
                                if k not in (CUSTOM_DT, CUSTOM_NAMES)})
 
@@ -254,7 +262,13 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                 msgs += (JointState(header=header, name=list(rec.structure_names),
                                     position=rec.structure_position[i],
                                     velocity=rec.structure_velocity[i], effort=empty),)
-            for topic, msg in zip(loop + (STRUCTURE,), msgs):
+            if rec.true_position is not None:
+                msgs += (JointState(header=header, name=list(rec.names),
+                                    position=rec.true_position[i], velocity=empty,
+                                    effort=rec.true_force[i]),)
+            topics = loop + ((STRUCTURE,) if rec.structure_position is not None else ()) + \
+                ((TRUTH,) if rec.true_position is not None else ())
+            for topic, msg in zip(topics, msgs):
                 writer.write(conns[topic.name(namespace)], ns,
                              TYPESTORE.serialize_cdr(msg, topic.msgtype))
         Status, KeyValue = t['diagnostic_msgs/msg/DiagnosticStatus'], \

@@ -1,7 +1,8 @@
 """Loop messages <-> numpy arrays.
 
 Every array is ordered like the run's actuator names; every loop message of step n is
-stamped per :mod:`rths_msgs_py.stamps`. :class:`LoopCodec` converts the three loop topics.
+stamped per :mod:`rths_msgs_py.stamps`. :class:`LoopCodec` converts the three loop topics
+and the simulated plant's truth.
 """
 from __future__ import annotations
 
@@ -80,6 +81,8 @@ class LoopCodec:
         self._measurement = FixedLayout(JointState(name=list(self.names)), 2, m,
                                         fill_position_effort,
                                         lambda msg: (msg.position, msg.effort))
+        self._truth = FixedLayout(JointState(name=list(self.names)), 2, m,
+                                  fill_position_effort, lambda msg: (msg.position, msg.effort))
 
     def _write(self, layout: FixedLayout, step: int, rows: tuple[np.ndarray, ...]) -> bytes:
         sec, nanosec = _sec_nanosec(step, self.dt)
@@ -138,6 +141,11 @@ class LoopCodec:
 
     def measurement_cdr(self, m: Measurement) -> bytes:
         return self._write(self._measurement, m.step, (m.position, m.force))
+
+    def truth_cdr(self, m: Measurement) -> bytes:
+        """The plant's true displacement and force (the ``truth`` topic), same layout as a
+        measurement."""
+        return self._write(self._truth, m.step, (m.position, m.force))
 
     def measurement(self, msg: bytes | JointState) -> Measurement:
         if isinstance(msg, bytes):

@@ -19,6 +19,10 @@ Message choices (all from ROS 2 ``common_interfaces``, so any ROS tool can read 
     displacement (m) and velocity (m/s) relative to the ground, each step. Not part of the
     loop (no node waits for it): it is what the benchmark's J4-J9 compare with the reference
     structure. Absent in actuator tests (no structure).
+``truth`` -- ``sensor_msgs/msg/JointState``, ``position`` and ``effort``, per actuator.
+    The simulated plant's true rod displacement (m) and specimen force (N), before sensor
+    noise and A/D: what only a simulator knows, recorded so that a rehearsal can be scored
+    against the truth (J2true, J3true). Not part of the loop; lab hardware has none.
 ``diagnostics`` -- ``diagnostic_msgs/msg/DiagnosticArray``.
     Per-node status: progress, limit events, deadline misses, loop latency, run end.
 
@@ -56,11 +60,14 @@ DESIRED = Topic('desired', 'desired', 'trajectory_msgs/msg/JointTrajectory')
 COMMAND = Topic('command', 'command', 'sensor_msgs/msg/JointState')
 MEASUREMENT = Topic('measurement', 'measurement', 'sensor_msgs/msg/JointState')
 STRUCTURE = Topic('structure', 'structure', 'sensor_msgs/msg/JointState')
+TRUTH = Topic('truth', 'truth', 'sensor_msgs/msg/JointState')
 DIAGNOSTICS = Topic('diagnostics', 'diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
 
 LOOP_TOPICS: tuple[Topic, ...] = (DESIRED, COMMAND, MEASUREMENT)
+#: One message per step too, but no node waits for them and a run may have none.
+SIDE_TOPICS: tuple[Topic, ...] = (STRUCTURE, TRUTH)
 #: What a recording of a run holds.
-RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + (STRUCTURE, DIAGNOSTICS)
+RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + SIDE_TOPICS + (DIAGNOSTICS,)
 
 
 def join_namespace(namespace: str, relative: str) -> str:
