@@ -116,9 +116,9 @@ def test_ats_respects_its_bounds_and_its_excitation_floor():
 
 def test_every_algorithm_builds_from_the_nominal_parameter_file():
     params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    # the two-stage ones need an identified error model: an identity second stage here
+    params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     for algorithm in ALGORITHMS:
-        if algorithm == 'two_stage':
-            continue  # needs an identified error model
         comp = make_compensator(algorithm, params, ['actuator_1'], DT)
         assert np.isfinite(comp.step(motion(0, 1e-3))).all()
 

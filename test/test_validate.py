@@ -19,12 +19,17 @@ def test_reduced_validation_writes_the_report(tmp_path):
     assert read_parameter_file(tmp_path / 'two_stage.yaml')['algorithm'] == 'two_stage'
     assert json.loads((tmp_path / 'results.json').read_text())['cases'].keys() == {'W10', 'W30'}
     # every test left its recording behind
-    assert len(list((tmp_path / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 8
+    assert len(list((tmp_path / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 11
     for case in results['cases'].values():
         for m in case.values():
             assert np.isfinite(m['normalized_rms_error_percent'])
             assert m['limited_steps'] == 0
     closed = results['closed_loop']
-    assert set(closed) == {'feedforward', 'two_stage'}
+    assert set(closed) == {'feedforward', 'two_stage', 'adaptive_two_stage'}
     assert all(v['normalized_rms_error_percent'] < 20 for v in closed.values())
-    assert 'W30' in (tmp_path / 'index.html').read_text()
+    for v in closed.values():  # the simulated rig records its truth: scored against it too
+        assert v['criteria']['J2true'] < v['criteria']['J2']
+    page = (tmp_path / 'index.html').read_text()
+    assert 'W30' in page and 'true RMSE' in page and 'J2true' in page
+    error_model, = results['error_model'].values()
+    assert error_model['bands'][0]['f_max'] == 5.0 and error_model['lead_s'] >= 0

@@ -37,7 +37,7 @@ CASES = {
     **{f'benchmark_case_{i}': ('benchmark_el_centro', f'benchmark_case_{i}', 1.0)
        for i in (1, 2, 3, 4)},
 }
-ALGORITHMS = ('none', 'feedforward', 'two_stage', 'polynomial', 'inverse', 'ats')
+ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse', 'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
 #: displacement, the noise-corrected J2 and the noise floor (metrics.NOISE_CRITERIA)
 SCORES = CRITERIA + NOISE_CRITERIA

@@ -1,5 +1,6 @@
 """What a run's own diagnostics say about whether its result can be trusted: real-time
-deadlines missed, and commands the actuator's safety limits clipped.
+deadlines missed, commands the actuator's safety limits clipped, an adaptive compensator
+that froze.
 
 Both change what was tested without stopping the run (a real-time loop that falls behind
 adds delay; a clipped command is not the NS's), so the report and the console state them
@@ -51,4 +52,11 @@ def run_warnings(rec: Recording) -> list[str]:
                     f'{name}: the {kind} limit clipped the command on {steps} steps, the '
                     f'first at step {first} ({first * rec.dt:.3f} s); from there the '
                     'specimen did not get the motion the NS asked for')
+    frozen: dict[str, str] = {}
+    for status in rec.diagnostics:  # an adaptive compensator that stopped adapting
+        for key, value in status['values'].items():
+            if key.endswith('.adaptive_frozen'):
+                frozen[key[:-len('.adaptive_frozen')]] = value
+    warnings += [f'{name}: the adaptive correction froze ({reason}); from there the fixed '
+                 'stages ran with its last good value' for name, reason in frozen.items()]
     return warnings

@@ -44,6 +44,10 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
         if k < n - 1:
             motion = ns.advance(force)
     limits = {key: str(value) for key, value in limit_report(bank, names).items()}
+    state = compensator.diagnostics(names)
+    compensator_diagnostics = [{'name': 'offline/compensator', 'level': 0,
+                                'message': 'running', 'values': {k: str(v) for k, v in
+                                                                 state.items()}}] if state else []
     structure = {}
     if isinstance(ns, NumericalSubstructure):
         structure = {'structure_names': list(ns.structure.dof_names),
@@ -54,5 +58,5 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
                      command=out['u'], measured_position=out['xm'], measured_force=out['fm'],
                      true_position=out['xt'], true_force=out['ft'],
                      diagnostics=[{'name': 'offline/actuator', 'level': 0, 'message': 'limits',
-                                   'values': limits}],
+                                   'values': limits}] + compensator_diagnostics,
                      metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml()}, **structure)

@@ -39,7 +39,7 @@ CASES = {
     'C10': ('chirp', 10.0, 1.0e-3), 'C20': ('chirp', 20.0, 4.0e-4),
     'C30': ('chirp', 30.0, 2.5e-4), 'C40': ('chirp', 40.0, 1.2e-4),
 }
-METHODS = ('feedforward', 'two_stage')
+METHODS = ('feedforward', 'two_stage', 'adaptive_two_stage')
 #: X_m / X_d points below this coherence are left out of the phase criterion: there the
 #: estimate's own phase scatter is several degrees (a 10 s chirp spends little time at 1 Hz)
 PHASE_MIN_COHERENCE = 0.95
@@ -146,7 +146,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         settings.error_model_duration, ident, err,
         log=lambda message: _log(f'1-2/4 {message}'))
 
-    files = {'feedforward': ff_file, 'two_stage': ts_file}
+    files = {'feedforward': ff_file, 'two_stage': ts_file, 'adaptive_two_stage': ts_file}
     cases: dict[str, dict] = {}
     frfs: dict[tuple[str, str], object] = {}
     records: dict[tuple[str, str], Recording] = {}
@@ -184,14 +184,18 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         closed[method] = tracking_metrics(rec.desired_position[:, 0],
                                           rec.measured_position[:, 0], rec.dt)
         closed[method]['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
-        closed[method]['limits'] = rec.diagnostics[-1]['values'] if rec.diagnostics else {}
+        closed[method]['limits'] = next((d['values'] for d in reversed(rec.diagnostics)
+                                         if d['name'].endswith('actuator')), {})
 
     results = {
         'settings': asdict(settings), 'plant_model': {p.name: {'b0': p.model.b0,
                                                                 'a': list(p.model.a)}
                                                       for p in plants},
         'plant_fit_errors': {p.name: [asdict(e) for e in p.errors] for p in plants},
-        'error_model': {m.name: [asdict(s) for s in m.model.sections] for m in errors},
+        'error_model': {m.name: {'static_gain': m.model.static_gain, 'lead_s': m.model.lead,
+                                 'sections': [asdict(s) for s in m.model.sections],
+                                 'bands': [asdict(b) for b in m.bands], 'warnings': m.warnings}
+                        for m in errors},
         'cases': cases, 'closed_loop': closed, 'wall_time_s': time.monotonic() - t0,
     }
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
@@ -211,7 +215,7 @@ def _case_figures(frfs, records, case_names, out: Path) -> None:
     sync, saxes = plt.subplots(2, n // 2 if n > 1 else 1, figsize=(3.2 * max(1, n // 2), 6.4),
                                squeeze=False)
     for j, case in enumerate(case_names):
-        for method, color in zip(METHODS, ('C0', 'C3')):
+        for method, color in zip(METHODS, ('C0', 'C3', 'C2')):
             frf = frfs[(case, method)]
             axes[0, j].plot(frf.frequency, frf.magnitude, color=color, lw=0.9, label=method)
             axes[1, j].plot(frf.frequency, frf.phase_deg, color=color, lw=0.9)
@@ -239,17 +243,15 @@ def _case_figures(frfs, records, case_names, out: Path) -> None:
 
 
 def _index_page(results: dict, out: Path) -> None:
-    rows = []
-    for case, by_method in results['cases'].items():
-        ff, ts = by_method['feedforward'], by_method['two_stage']
-        rows.append(f'<tr><td>{case}</td>'
-                    f'<td>{ff["normalized_rms_error_percent"]:.2f}</td>'
-                    f'<td>{ts["normalized_rms_error_percent"]:.2f}</td>'
-                    f'<td>{show(ff["normalized_rms_error_percent_true"])}</td>'
-                    f'<td>{show(ts["normalized_rms_error_percent_true"])}</td>'
-                    f'<td>{ff["max_magnitude"]:.3f}</td><td>{ts["max_magnitude"]:.3f}</td>'
-                    f'<td>{show(ff["max_abs_phase_deg_to_30hz"], spec=".1f")}</td>'
-                    f'<td>{show(ts["max_abs_phase_deg_to_30hz"], spec=".1f")}</td></tr>')
+    columns = (('normalized_rms_error_percent', 'RMSE', '.2f'),
+               ('normalized_rms_error_percent_true', 'true RMSE', '.2f'),
+               ('max_magnitude', '|H|', '.3f'), ('max_abs_phase_deg_to_30hz', 'phase', '.1f'))
+    methods = list(next(iter(results['cases'].values())))
+    head = ''.join(f'<th>{label} {m}</th>' for _, label, _ in columns for m in methods)
+    rows = [f'<tr><td>{case}</td>' + ''.join(
+                f'<td>{show(by_method[m][key], spec=spec)}</td>' for key, _, spec in columns
+                for m in methods) + '</tr>'
+            for case, by_method in results['cases'].items()]
     closed = results['closed_loop']
     closed_rows = ''.join(
         f'<tr><td>{m}</td><td>{v["normalized_rms_error_percent"]:.2f}</td>'
@@ -258,6 +260,17 @@ def _index_page(results: dict, out: Path) -> None:
         + ''.join(f'<td>{show(v["criteria"][k])}</td>' for k in ('J2', 'J2true', 'noise_floor',
                                                                  'J2corrected', 'J4'))
         + '</tr>' for m, v in closed.items())
+    error_report = '\n'.join(
+        f'{name}: static gain {m["static_gain"]:.4f}, delay {1e3 * m["lead_s"]:.3f} ms; per band, '
+        'RMS deviations (magnitude %, phase deg): target vs data | fit vs target | first stage '
+        'alone | with the second stage\n' + '\n'.join(
+            f'  {b["f_min"]:g}-{b["f_max"]:g} Hz: {b["target_vs_data_percent"]:.2f} % '
+            f'{b["target_vs_data_deg"]:.2f} deg | {b["fit_vs_target_percent"]:.2f} % '
+            f'{b["fit_vs_target_deg"]:.2f} deg | {b["first_stage_percent"]:.2f} % '
+            f'{b["first_stage_deg"]:.2f} deg | {b["two_stage_percent"]:.2f} % '
+            f'{b["two_stage_deg"]:.2f} deg' for b in m['bands'])
+        + ''.join(f'\n  WARNING: {w}' for w in m['warnings'])
+        for name, m in results['error_model'].items())
     html = f"""<!doctype html><html><head><meta charset="utf-8"><title>rths validate</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style>
@@ -267,9 +280,7 @@ recordings in <code>tests/</code>.</p>
 <h2>Tracking tests: normalized RMS error (%), peak |X_m/X_d|, max |phase| up to 30 Hz (deg)</h2>
 <p>RMSE of the measured x_m and of the plant's true displacement (no sensor noise); the
 phase over the points of coherence &ge; {PHASE_MIN_COHERENCE}.</p>
-<table><tr><th>case</th><th>RMSE FF</th><th>RMSE two-stage</th><th>true RMSE FF</th>
-<th>true RMSE two-stage</th><th>|H| FF</th>
-<th>|H| two-stage</th><th>phase FF</th><th>phase two-stage</th></tr>{''.join(rows)}</table>
+<table><tr><th>case</th>{head}</tr>{''.join(rows)}</table>
 <h2>Closed-loop check: RTHS benchmark case 1, El Centro x0.4</h2>
 <table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>delay ms</th><th>J2 %</th>
 <th>J2true %</th><th>noise floor %</th><th>J2 corrected %</th><th>J4 %</th></tr>
@@ -278,5 +289,6 @@ phase over the points of coherence &ge; {PHASE_MIN_COHERENCE}.</p>
 <h2>Synchronization</h2><img src="cases_synchronization.png">
 <h2>Plant identification (G_m)</h2><img src="plant_bode.png">
 <h2>Error model (G_e): envelope points and fit</h2><img src="error_model.png">
+<pre>{error_report}</pre>
 <p>All numbers: <a href="results.json">results.json</a>.</p></body></html>"""
     (out / 'index.html').write_text(html)

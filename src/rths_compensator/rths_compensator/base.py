@@ -1,6 +1,8 @@
 """The one small interface every compensator implements."""
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
@@ -30,6 +32,12 @@ class Compensator:
 
     def prepare_next(self) -> None:
         """Work of the next step that does not need its desired motion (optional)."""
+
+    def diagnostics(self, names: Sequence[str]) -> dict[str, object]:
+        """What an adaptive compensator reports on diagnostics, keys ``<name>.<what>`` for
+        each channel's name in ``names`` (its state, whether it froze and why); nothing for
+        a fixed one."""
+        return {}
 
     def observe(self, measured: Measurement) -> None:
         """The measurement of the step last commanded (the command it answers is the one

@@ -61,32 +61,26 @@ def lead_polynomial(a: Sequence[float], lead: float = 0.0) -> np.ndarray:
     return np.array([np.dot(d[:k + 1], taylor[k::-1]) for k in range(len(d))])
 
 
-class ModelFeedforward(Compensator):
-    """Inverse of one :class:`AllPoleModel` per actuator (or per run of a batch), each
-    optionally leading by ``leads`` s (see the module docstring)."""
+class PolynomialFeedforward(Compensator):
+    """u = sum_k c[k] x_d^(k) per channel, ``coefficients`` (order + 1, channels) lowest
+    derivative first: the inverse of an all-pole model, and any polynomial in s of the same
+    order (the adaptive stage's basis, :mod:`rths_compensator.adaptive_two_stage`)."""
 
-    def __init__(self, models: Sequence[AllPoleModel], dt: float,
-                 leads: Sequence[float] | None = None) -> None:
-        if not models:
-            raise ValueError('feedforward needs one model per actuator')
-        self.models = list(models)
-        self.leads = [0.0] * len(self.models) if leads is None else [float(v) for v in leads]
-        if len(self.leads) != len(self.models) or not np.all(np.isfinite(self.leads)):
-            raise ValueError(f'feedforward needs one finite lead per model, got {self.leads}')
+    def __init__(self, coefficients: np.ndarray, dt: float) -> None:
+        coefficients = np.asarray(coefficients, dtype=float)
+        if coefficients.ndim != 2 or coefficients.shape[0] < 2 or \
+                not np.all(np.isfinite(coefficients)):
+            raise ValueError(f'feedforward coefficients must be finite, (order + 1 >= 2, '
+                             f'channels), got shape {coefficients.shape}')
         self.dt = dt
-        order = max(m.order for m in self.models)
-        b0 = np.array([m.b0 for m in self.models])
-        # row i: a0 .. a_{n-1}, 1 for the n-th derivative, zeros above the model's order
-        coefficients = np.zeros((order + 1, len(self.models)))
-        for i, (m, lead) in enumerate(zip(self.models, self.leads)):
-            coefficients[:m.order + 1, i] = lead_polynomial(m.a, lead)
-        coefficients /= b0
+        self.coefficients = coefficients
+        order, channels = coefficients.shape[0] - 1, coefficients.shape[1]
         # Derivatives of order 2 + k are backward differences of a_d,
         # x_d^(2+k) ~ sum_j (-1)^j C(k, j) a_{n-j} / dt^k, so u is linear in x_d, v_d and
         # the last accelerations: u = w_x x_d + w_v v_d + sum_j w_a[j] a_{n-j}.
         self._w_x = coefficients[0]
-        self._w_v = coefficients[1]  # every model has order >= 1
-        self._w_a = np.zeros((max(1, order - 1), len(self.models)))
+        self._w_v = coefficients[1]
+        self._w_a = np.zeros((max(1, order - 1), channels))
         for k in range(order - 1):
             weights = np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
             self._w_a[:k + 1] += np.outer(weights, coefficients[2 + k])
@@ -113,3 +107,30 @@ class ModelFeedforward(Compensator):
         self._latest = desired.acceleration
         return (self._w_x * desired.position + self._w_v * desired.velocity
                 + self._w_a[0] * desired.acceleration + history)
+
+
+def model_coefficients(models: Sequence[AllPoleModel],
+                       leads: Sequence[float] | None = None) -> np.ndarray:
+    """(order + 1, models) coefficients of G_m^-1 e^{s lead} truncated: lead_polynomial / b0,
+    zeros above a model's own order."""
+    leads = [0.0] * len(models) if leads is None else [float(v) for v in leads]
+    if len(leads) != len(models) or not np.all(np.isfinite(leads)):
+        raise ValueError(f'feedforward needs one finite lead per model, got {leads}')
+    order = max(m.order for m in models)
+    coefficients = np.zeros((order + 1, len(models)))
+    for i, (m, lead) in enumerate(zip(models, leads)):
+        coefficients[:m.order + 1, i] = lead_polynomial(m.a, lead) / m.b0
+    return coefficients
+
+
+class ModelFeedforward(PolynomialFeedforward):
+    """Inverse of one :class:`AllPoleModel` per actuator (or per run of a batch), each
+    optionally leading by ``leads`` s (see the module docstring)."""
+
+    def __init__(self, models: Sequence[AllPoleModel], dt: float,
+                 leads: Sequence[float] | None = None) -> None:
+        if not models:
+            raise ValueError('feedforward needs one model per actuator')
+        self.models = list(models)
+        self.leads = [0.0] * len(self.models) if leads is None else [float(v) for v in leads]
+        super().__init__(model_coefficients(self.models, leads), dt)

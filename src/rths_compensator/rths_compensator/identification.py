@@ -142,6 +142,8 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
 
 
 def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: IdentificationSettings) -> None:
+    """|X_m/U| (log scale), phase and coherence over the fitted band and a little beyond;
+    points below ``min_coherence`` are drawn apart (grey crosses): they were not fitted."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -149,26 +151,33 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
     fig, axes = plt.subplots(3, len(plants), figsize=(7 * len(plants), 9), sharex=True,
                              squeeze=False)
     for j, p in enumerate(plants):
-        data = p.frf.band(max(settings.f_min, 1e-3), settings.f_max * 1.5)
+        data = p.frf.band(max(settings.f_min, 1e-3) / 2, settings.f_max * 1.2)
+        good = data.coherence >= settings.min_coherence
         fit = all_pole_response(p.model, data.frequency)
-        ax = axes[0, j]
-        ax.plot(data.frequency, data.magnitude, '.', ms=3, label='data (H1)')
-        ax.plot(data.frequency, np.abs(fit), '-', label=f'fit, order {p.model.order}')
-        ax.set_ylabel('|X_m / U|')
-        ax.set_title(f'{p.name}: plant identification')
-        ax.legend()
-        ax = axes[1, j]
-        ax.plot(data.frequency, data.phase_deg, '.', ms=3)
-        ax.plot(data.frequency, np.degrees(np.unwrap(np.angle(fit))), '-')
-        ax.set_ylabel('phase (deg)')
-        ax = axes[2, j]
-        ax.plot(data.frequency, data.coherence, color='C2')
-        ax.axhline(settings.min_coherence, color='k', ls='--', lw=0.8)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel('coherence')
-        ax.set_xlabel('frequency (Hz)')
+        mag_ax, phase_ax, coh_ax = axes[:, j]
+        for ax, values, fitted in ((mag_ax, data.magnitude, np.abs(fit)),
+                                   (phase_ax, data.phase_deg,
+                                    np.degrees(np.unwrap(np.angle(fit))))):
+            ax.plot(data.frequency[good], values[good], '.', ms=3, color='C0', label='data (H1)')
+            ax.plot(data.frequency[~good], values[~good], 'x', ms=3, color='0.6',
+                    label=f'coherence < {settings.min_coherence:g} (not fitted)')
+            ax.plot(data.frequency, fitted, '-', color='C1', label=f'fit, order {p.model.order}')
+        if good.any():  # the unfitted points beyond the excited band do not set the scale
+            mag_ax.set_ylim(0.7 * data.magnitude[good].min(), 1.4 * data.magnitude[good].max())
+            phase_ax.set_ylim(data.phase_deg[good].min() - 20, data.phase_deg[good].max() + 20)
+        mag_ax.set_yscale('log')
+        mag_ax.set_ylabel('|X_m / U|')
+        mag_ax.set_title(f'{p.name}: plant identification, G_m(0) = '
+                         f'{p.model.b0 / p.model.a[0]:.4f}')
+        mag_ax.legend(fontsize=8)
+        phase_ax.set_ylabel('phase (deg)')
+        coh_ax.plot(data.frequency, data.coherence, color='C2')
+        coh_ax.axhline(settings.min_coherence, color='k', ls='--', lw=0.8)
+        coh_ax.set_ylim(0, 1.05)
+        coh_ax.set_ylabel('coherence')
+        coh_ax.set_xlabel('frequency (Hz)')
         for ax in axes[:, j]:
-            ax.axvspan(settings.f_min, settings.f_max, color='0.9', zorder=0)
+            ax.axvspan(settings.f_min, settings.f_max, color='0.93', zorder=0)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -328,31 +337,51 @@ def two_stage_parameter_text(first_stage: dict[str, object], models: list[Identi
 
 
 def error_model_plot(models: list[IdentifiedErrorModel], path: Path) -> None:
+    """Per actuator: |H_e| (log scale) and phase with the envelope points, the target curve
+    and the G_e fit (its delay included), and what remains with the second stage (H_e / G_e),
+    which should lie on 1 and 0 deg; low-coherence points drawn apart."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(models), figsize=(7 * len(models), 7), sharex=True,
+    fig, axes = plt.subplots(3, len(models), figsize=(7 * len(models), 10), sharex=True,
                              squeeze=False)
     for j, m in enumerate(models):
         f = m.target.frequency
         data = m.frf.band(f.min(), f.max())
-        fit = m.model.response(f)
-        ax = axes[0, j]
-        ax.plot(data.frequency, data.magnitude, '.', ms=3, color='0.6', label='H_e = X_m / X_d')
-        ax.plot(*m.target.magnitude_points, 'o', ms=5, label='envelope points')
-        ax.plot(f, np.abs(m.target.response), '-', label='target curve')
-        ax.plot(f, np.abs(fit), 'k-', label='G_e fit')
-        ax.set_ylabel('magnitude')
-        ax.set_title(f'{m.name}: error model')
-        ax.legend()
-        ax = axes[1, j]
-        ax.plot(data.frequency, data.phase_deg, '.', ms=3, color='0.6')
-        ax.plot(m.target.phase_points[0], np.degrees(m.target.phase_points[1]), 'o', ms=5)
-        ax.plot(f, np.degrees(np.unwrap(np.angle(m.target.response))), '-')
-        ax.plot(f, np.degrees(np.unwrap(np.angle(fit))), 'k-')
-        ax.set_ylabel('phase (deg)')
-        ax.set_xlabel('frequency (Hz)')
+        good = data.coherence >= 0.8
+        fit = m.model.response(data.frequency)
+        mag_ax, phase_ax, rest_ax = axes[:, j]
+        for ax, values, points, target, fitted in (
+                (mag_ax, data.magnitude, m.target.magnitude_points, np.abs(m.target.response),
+                 np.abs(fit)),
+                (phase_ax, data.phase_deg, (m.target.phase_points[0],
+                                            np.degrees(m.target.phase_points[1])),
+                 np.degrees(np.unwrap(np.angle(m.target.response))),
+                 np.degrees(np.unwrap(np.angle(fit))))):
+            ax.plot(data.frequency[good], values[good], '.', ms=3, color='0.55',
+                    label='H_e = X_m / X_d')
+            ax.plot(data.frequency[~good], values[~good], 'x', ms=3, color='0.8',
+                    label='coherence < 0.8')
+            ax.plot(*points, 'o', ms=4, color='C0', label='envelope points')
+            ax.plot(f, target, '-', color='C1', label='target curve')
+            ax.plot(data.frequency, fitted, 'k-', lw=1.2,
+                    label=f'G_e fit (delay {1e3 * m.model.lead:.2f} ms)')
+        mag_ax.set_yscale('log')
+        mag_ax.set_ylabel('|H_e|')
+        mag_ax.set_title(f'{m.name}: error model, static gain {m.model.static_gain:.4f}')
+        mag_ax.legend(fontsize=8)
+        phase_ax.set_ylabel('phase (deg)')
+        rest = data.response / fit
+        rest_ax.plot(data.frequency, 100 * (np.abs(rest) - 1), color='C3', lw=0.9,
+                     label='magnitude error (%)')
+        rest_ax.plot(data.frequency, np.degrees(np.angle(rest)), color='C4', lw=0.9,
+                     label='phase error (deg)')
+        rest_ax.axhspan(-5, 5, color='0.93', zorder=0)
+        rest_ax.axhline(0, color='k', lw=0.6)
+        rest_ax.set_ylabel('with the second stage:\nH_e / G_e')
+        rest_ax.set_xlabel('frequency (Hz)')
+        rest_ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -67,11 +67,11 @@ class CompensatorNode(Node):
         self._subscribe_measurement_if_needed(self.compensator)
         self._last_command = np.zeros(len(self.loop.names))
         self._last_step = 0
-        if self.loop.mode == 'realtime':
-            self.stats = RealtimeStats(self.loop.dt)
+        self.stats = RealtimeStats(self.loop.dt) if self.loop.mode == 'realtime' else None
+        if self.stats is not None:
             self.create_timer(self.loop.dt, self._tick)
-            self.create_timer(1.0, self._report_stats)
-            report_at_run_end(self, self._report_stats)
+        self.create_timer(1.0, self._report)
+        report_at_run_end(self, self._report)
         self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
 
     def _on_set_parameters(self, parameters: list) -> SetParametersResult:
@@ -158,13 +158,21 @@ class CompensatorNode(Node):
         elif latest is not None:  # no new desired motion: hold the last command
             self.pub.publish(self.codec.command_cdr(self._last_step, self._last_command))
 
-    def _report_stats(self) -> None:
-        self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), cv.OK, 'running',
-                                              self.stats.as_dict(), self._last_step,
-                                              self.loop.dt))
+    def _report(self) -> None:
+        """Real-time statistics and what an adaptive compensator says of itself, once a
+        second and at the end of the run (nothing for a fixed one in lock step)."""
+        values = self.stats.as_dict() if self.stats is not None else {}
+        values.update(self.compensator.diagnostics(self.loop.names))
+        if not values:
+            return
+        frozen = any(key.endswith('_frozen') for key in values)
+        self.diag.publish(cv.diagnostic_array(
+            self.get_fully_qualified_name(), cv.WARN if frozen else cv.OK,
+            'adaptation frozen' if frozen else 'running', values, self._last_step,
+            self.loop.dt))
 
     def close(self) -> None:
-        flush_publishers(self, (self.pub,))
+        flush_publishers(self, (self.pub, self.diag))
 
 
 def main(args: list[str] | None = None) -> None:

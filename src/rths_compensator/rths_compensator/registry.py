@@ -12,6 +12,10 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
     as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened;
     optional ``second_stage.<actuator>.lead`` (s, default 0): the error model's delay, which
     the first stage absorbs by compensating x_d(t + lead).
+``adaptive_two_stage`` (:mod:`rths_compensator.adaptive_two_stage`)
+    the two_stage parameters, and optional ``adaptation.window`` (s), ``.cutoff`` (Hz),
+    ``.min_rms`` (m), ``.gain_range`` (-), ``.max_lead`` (s), ``.max_curvature`` (s^2),
+    ``.max_residual`` (-) (defaults: :class:`~rths_compensator.adaptive_two_stage.AdaptationSettings`).
 ``polynomial`` (:mod:`rths_compensator.polynomial_extrapolation`, Horiuchi et al. 1999)
     ``delay.<actuator>`` (s); optional ``extrapolation.order`` (1-3, default 3) and
     ``extrapolation.spacing_steps`` (default 0: automatic).
@@ -22,16 +26,18 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
     ``.upper`` (default half and twice the initial values), ``.window`` (s), ``.cutoff``
     (Hz), ``.min_rms`` (m).
 
-``rths identify`` writes the parameters of every algorithm but two_stage into one file;
-``rths identify-error`` adds the second stage.
+``rths identify`` writes the parameters of every algorithm but the two-stage ones into one
+file; ``rths identify-error`` adds the second stage.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import fields
 
 import numpy as np
 
 from rths_compensator.adaptive_time_series import AdaptiveTimeSeriesCompensator, AtsSettings
+from rths_compensator.adaptive_two_stage import AdaptationSettings, AdaptiveTwoStageCompensator
 from rths_compensator.base import Compensator
 from rths_compensator.feedforward import AllPoleModel, ModelFeedforward
 from rths_compensator.inverse_compensation import InverseCompensation
@@ -72,7 +78,7 @@ def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
     return ModelFeedforward(models, dt, leads)
 
 
-def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
+def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoStageCompensator:
     leads = []
     for name in names:
         key = f'second_stage.{name}.lead'
@@ -98,6 +104,24 @@ def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> Compe
         except ValueError as exc:
             raise CompensatorConfigError(f'two_stage: {key}: {exc}') from None
     return TwoStageCompensator(feedforward, filters)
+
+
+def _adaptive_two_stage(parameters: Parameters, names: Sequence[str],
+                        dt: float) -> Compensator:
+    options = {}
+    for f in fields(AdaptationSettings):
+        key = f'adaptation.{f.name}'
+        if key in parameters:
+            try:
+                options[f.name] = float(parameters[key])
+            except (TypeError, ValueError):
+                raise CompensatorConfigError(f'adaptive_two_stage: {key} must be a number, got '
+                                             f'{parameters[key]!r}') from None
+    try:
+        settings = AdaptationSettings(**options)
+    except ValueError as exc:
+        raise CompensatorConfigError(f'adaptive_two_stage: {exc}') from None
+    return AdaptiveTwoStageCompensator(_two_stage(parameters, names, dt), settings, dt)
 
 
 def _delays(algorithm: str, parameters: Parameters, names: Sequence[str]) -> list[float]:
@@ -138,6 +162,7 @@ BUILDERS: dict[str, Callable[[Parameters, Sequence[str], float], Compensator]] =
     'none': lambda parameters, names, dt: Passthrough(),
     'feedforward': _feedforward,
     'two_stage': _two_stage,
+    'adaptive_two_stage': _adaptive_two_stage,
     'polynomial': _polynomial,
     'inverse': _inverse,
     'ats': _ats,

@@ -1,0 +1,157 @@
+"""Adaptive two-stage compensation: the paper's two stages (Zhou et al.), then an online
+correction of what they leave, refitted every step from the measured response.
+
+    x^_d = g x_d + tau v_d + kappa a_d          the correction, theta = [g, tau, kappa]
+    u    = G_e^-1 G_m^-1 x^_d                   the two fixed stages, as identified
+
+The fixed stages carry the plant; the correction only the error of its identification and
+what differs in the specimen under test (a perturbed plant, a stiffer specimen): a gain, a
+delay and a curvature about identity, theta = [1, 0, 0] at the start. It is realized with no
+derivative beyond the first stage's own: G_m^-1(s) (g + tau s + kappa s^2), truncated to
+G_m's order, is g P0 + tau P1 + kappa P2 with P_k = s^k G_m^-1 truncated, three polynomials
+of the same order; each drives the second stage, and u = sum_k theta_k G_e^-1 P_k x_d.
+
+theta is the inverse of the loop the fixed stages leave, L = X_m / X^_d: the windowed least
+squares fit of x^_d ~ theta0 x_m + theta1 x_m' + theta2 x_m'' (the estimator of the adaptive
+time series compensator, Chae et al. 2013, :mod:`rths_compensator.windowed_fit`). It holds
+its value until the window is full and the RMS of x_m over it exceeds ``min_rms`` (below
+that the fit would be noise); it is clipped to 1 +- ``gain_range``, +-``max_lead`` s and
++-``max_curvature`` s^2; and it freezes, per actuator and reported on diagnostics, when the
+fit's relative residual exceeds ``max_residual`` or a coefficient stays clipped for a whole
+window (the adaptation diverges; the fixed stages and the last good correction run on).
+
+What is new against ATS: ATS fits the whole inverse plant with three terms, which cannot
+hold a third-order plant's phase and amplitude across a band and must adapt from a guessed
+start; here the identified stages hold the plant across the band and the online fit only
+corrects a small residual about identity, so it starts right, moves little and is bounded
+tightly.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion, Measurement
+
+from rths_compensator.base import Compensator
+from rths_compensator.feedforward import PolynomialFeedforward
+from rths_compensator.two_stage import SosFilter, TwoStageCompensator
+from rths_compensator.windowed_fit import WindowedInverseFit
+
+
+@dataclass(frozen=True)
+class AdaptationSettings:
+    """The online correction's window (s), low-pass (Hz), excitation floor (m RMS), bounds
+    (-, s, s^2) and divergence threshold (relative RMS residual of its fit)."""
+
+    window: float = 2.0
+    cutoff: float = 20.0
+    min_rms: float = 1.0e-4
+    gain_range: float = 0.1
+    max_lead: float = 0.005
+    max_curvature: float = 2.5e-5
+    max_residual: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not np.isfinite(value) or value < 0 or (value == 0 and name in (
+                    'window', 'cutoff', 'max_residual')):
+                raise ValueError(f'adaptation.{name} must be finite and '
+                                 f'{"positive" if name in ("window", "cutoff", "max_residual") else ">= 0"}'
+                                 f', got {value}')
+        if self.gain_range >= 1:
+            raise ValueError(f'adaptation.gain_range must be below 1, got {self.gain_range}')
+
+
+def shifted(coefficients: np.ndarray, k: int) -> np.ndarray:
+    """The polynomial times s^k, truncated to the same order (rows: lowest power first)."""
+    out = np.zeros_like(coefficients)
+    out[k:] = coefficients[:len(coefficients) - k]
+    return out
+
+
+class AdaptiveTwoStageCompensator(Compensator):
+    """A :class:`TwoStageCompensator` (one channel per actuator or batch row) with the
+    correction above; every channel adapts, holds and freezes on its own."""
+
+    uses_measurement = True
+
+    def __init__(self, two_stage: TwoStageCompensator, settings: AdaptationSettings,
+                 dt: float) -> None:
+        self.settings, self.dt = settings, dt
+        c = two_stage.feedforward.coefficients  # (order + 1, channels)
+        self.channels = m = c.shape[1]
+        self._basis = PolynomialFeedforward(np.concatenate([c, shifted(c, 1), shifted(c, 2)],
+                                                           axis=1), dt)
+        self._second = SosFilter(np.concatenate([two_stage.second_stage.sos] * 3), (3 * m,))
+        self.window_steps = max(8, int(round(settings.window / dt)))
+        self._fit = WindowedInverseFit(m, dt, self.window_steps, settings.cutoff)
+        s = settings
+        self._lower = np.tile([1 - s.gain_range, -s.max_lead, -s.max_curvature], (m, 1))
+        self._upper = np.tile([1 + s.gain_range, s.max_lead, s.max_curvature], (m, 1))
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.channels
+        self._basis.reset()
+        self._second.reset()
+        self._fit.reset()
+        self.coefficients = np.tile([1.0, 0.0, 0.0], (m, 1))  # (m, 3): g, tau, kappa
+        self._asked = np.zeros(m)
+        self._clipped_for = np.zeros(m, dtype=int)
+        self.frozen = np.zeros(m, dtype=bool)
+        self.frozen_reason = [''] * m
+        self.updates = np.zeros(m, dtype=int)
+
+    def step(self, desired: InterfaceMotion) -> np.ndarray:
+        x, v, a = desired.position, desired.velocity, desired.acceleration
+        basis = self._second.step(self._basis.step(InterfaceMotion(
+            desired.step, np.tile(x, 3), np.tile(v, 3), np.tile(a, 3)))).reshape(3, -1)
+        th = self.coefficients
+        self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * a
+        return th[:, 0] * basis[0] + th[:, 1] * basis[1] + th[:, 2] * basis[2]
+
+    def prepare_next(self) -> None:
+        self._basis.prepare_next()
+
+    def observe(self, measured: Measurement) -> None:
+        self._fit.add(self._asked, measured.position)
+        if self._fit.ready:
+            self._refit()
+
+    def _refit(self) -> None:
+        live = ~self.frozen & (self._fit.output_mean_square() >= self.settings.min_rms ** 2)
+        if not live.any():
+            return
+        fitted = self._fit.solve()
+        solved = np.isfinite(fitted).all(axis=1)
+        live &= solved
+        residual = self._fit.residual_ratio(np.where(solved[:, None], fitted, 0.0))
+        clipped = np.clip(fitted, self._lower, self._upper)
+        at_bound = (clipped != fitted).any(axis=1)
+        self._clipped_for = np.where(live & at_bound, self._clipped_for + 1, 0)
+        for i in np.flatnonzero(live & (residual > self.settings.max_residual)):
+            self._freeze(i, f'fit residual {residual[i]:.3g} above max_residual '
+                            f'{self.settings.max_residual:g}')
+        for i in np.flatnonzero(live & ~self.frozen & (self._clipped_for >= self.window_steps)):
+            self._freeze(i, f'held at its bounds for {self.settings.window:g} s: '
+                            f'{[round(float(v), 6) for v in fitted[i]]}')
+        live &= ~self.frozen
+        self.coefficients = np.where(live[:, None], clipped, self.coefficients)
+        self.updates += live
+
+    def _freeze(self, channel: int, reason: str) -> None:
+        self.frozen[channel] = True
+        self.frozen_reason[channel] = reason
+
+    def diagnostics(self, names: Sequence[str]) -> dict[str, object]:
+        out: dict[str, object] = {}
+        for i, name in enumerate(names):
+            g, tau, kappa = (float(v) for v in self.coefficients[i])
+            out.update({f'{name}.adaptive_gain': g, f'{name}.adaptive_lead_s': tau,
+                        f'{name}.adaptive_curvature_s2': kappa,
+                        f'{name}.adaptive_updates': int(self.updates[i])})
+            if self.frozen[i]:
+                out[f'{name}.adaptive_frozen'] = self.frozen_reason[i]
+        return out

@@ -1,0 +1,106 @@
+"""A windowed least-squares fit of an inverse model, per channel, updated every step:
+
+    input ~ c0 y + c1 y' + c2 y''
+
+over the last ``window_steps`` steps, the output y (a measured displacement) and the input
+(what was asked of the system that produced it). Both pass through the same causal
+2nd-order Butterworth low-pass (``cutoff``), which keeps the linear relation between them
+and takes the sensor noise out of the regressors, before y' and y'' are taken by central
+differences (so the row of step j is complete one step later). The normal equations'
+sums are kept incrementally and re-summed exactly once per window.
+
+Chae et al. (2013) fit the actuator's inverse this way for the adaptive time series
+compensator (input: the command); the adaptive two-stage compensator fits the inverse of
+what the two fixed stages leave (input: the motion asked of them).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.signal
+
+from rths_compensator.two_stage import SosFilter
+
+
+class WindowedInverseFit:
+    """The fit above for ``channels`` channels at ``dt``."""
+
+    def __init__(self, channels: int, dt: float, window_steps: int, cutoff: float) -> None:
+        if cutoff >= 0.5 / dt:
+            raise ValueError(f'cutoff {cutoff} Hz must be below the Nyquist frequency '
+                             f'{0.5 / dt:g} Hz')
+        if window_steps < 8:
+            raise ValueError(f'the fit window must hold at least 8 steps, got {window_steps}')
+        self.channels, self.dt, self.window_steps = channels, dt, window_steps
+        sos = scipy.signal.butter(2, cutoff, fs=1.0 / dt, output='sos')
+        self._filter = SosFilter(sos, (2, channels))  # row 0: inputs, row 1: outputs
+        self.reset()
+
+    def reset(self) -> None:
+        m, n = self.channels, self.window_steps
+        self._filter.reset()
+        self._pair = np.zeros((2, m))
+        self._uf = np.zeros((3, m))  # filtered inputs, newest first
+        self._xf = np.zeros((3, m))  # filtered outputs, newest first
+        self._rows = np.zeros((n, m, 3))
+        self._targets = np.zeros((n, m))
+        self._count = 0
+        self._xtx = np.zeros((m, 3, 3))
+        self._xty = np.zeros((m, 3))
+        self._yty = np.zeros(m)
+
+    def add(self, value_in: np.ndarray, value_out: np.ndarray) -> None:
+        """The input and the output of one step, per channel."""
+        self._uf[1:] = self._uf[:-1]
+        self._xf[1:] = self._xf[:-1]
+        self._pair[0], self._pair[1] = value_in, value_out
+        self._uf[0], self._xf[0] = self._filter.step(self._pair)
+        x_next, x, x_prev = self._xf
+        row = np.empty((len(x), 3))
+        row[:, 0] = x
+        row[:, 1] = (x_next - x_prev) / (2 * self.dt)
+        row[:, 2] = (x_next - 2 * x + x_prev) / self.dt ** 2
+        target = self._uf[1]
+        slot = self._count % self.window_steps
+        old_row, old_target = self._rows[slot], self._targets[slot]
+        self._xtx += row[:, :, None] * row[:, None, :] - old_row[:, :, None] * old_row[:, None, :]
+        self._xty += row * target[:, None] - old_row * old_target[:, None]
+        self._yty += target ** 2 - old_target ** 2
+        self._rows[slot], self._targets[slot] = row, target
+        self._count += 1
+        if self._count % self.window_steps == 0:  # drop the roundoff of the running sums
+            self._xtx = np.einsum('nmi,nmj->mij', self._rows, self._rows)
+            self._xty = np.einsum('nmi,nm->mi', self._rows, self._targets)
+            self._yty = np.einsum('nm,nm->m', self._targets, self._targets)
+
+    @property
+    def ready(self) -> bool:
+        """The window is full of complete rows (the first rows predate two outputs)."""
+        return self._count >= self.window_steps + 2
+
+    def output_mean_square(self) -> np.ndarray:
+        """Mean square of the filtered output over the window, per channel (m^2)."""
+        return self._xtx[:, 0, 0] / self.window_steps
+
+    def solve(self) -> np.ndarray:
+        """(channels, 3) least-squares coefficients [c0, c1, c2]; NaN for a channel whose
+        normal equations are singular (the others are solved all the same)."""
+        scale = np.sqrt(np.einsum('mii->mi', self._xtx)) + 1e-300  # columns differ by 1e6
+        normal = self._xtx / (scale[:, :, None] * scale[:, None, :])
+        rhs = (self._xty / scale)[:, :, None]
+        try:
+            return np.linalg.solve(normal, rhs)[:, :, 0] / scale
+        except np.linalg.LinAlgError:
+            out = np.full((self.channels, 3), np.nan)
+            for i in range(self.channels):
+                try:
+                    out[i] = np.linalg.solve(normal[i], rhs[i])[:, 0] / scale[i]
+                except np.linalg.LinAlgError:
+                    pass
+            return out
+
+    def residual_ratio(self, coefficients: np.ndarray) -> np.ndarray:
+        """RMS of input - rows @ coefficients over the RMS of the input, per channel."""
+        c = coefficients
+        sse = self._yty - 2 * np.einsum('mi,mi->m', c, self._xty) + \
+            np.einsum('mi,mij,mj->m', c, self._xtx, c)
+        return np.sqrt(np.maximum(sse, 0.0) / np.maximum(self._yty, 1e-300))

@@ -1,0 +1,172 @@
+"""The adaptive two-stage compensator: it recovers a known gain and delay error of the loop
+the fixed stages leave, holds below its excitation floor, stays within its bounds and
+freezes when its fit goes wrong; a batch row and a ROS lock-step run equal the offline run."""
+import numpy as np
+import pytest
+import yaml
+from conftest import short_config
+from rths_bringup.batch import run_batch
+from rths_bringup.config import validate
+from rths_bringup.graph import run_graph
+from rths_bringup.health import run_warnings
+from rths_bringup.offline import run_offline
+from rths_compensator.adaptive_two_stage import AdaptationSettings, \
+    AdaptiveTwoStageCompensator
+from rths_compensator.error_model import ErrorModel, SecondOrderSection
+from rths_compensator.feedforward import AllPoleModel, ModelFeedforward
+from rths_compensator.parameters import nest, read_parameter_file, resolve_parameter_file
+from rths_compensator.registry import CompensatorConfigError, make_compensator
+from rths_compensator.two_stage import SosFilter, TwoStageCompensator
+from rths_msgs_py.bag import read_recording
+from rths_msgs_py.signals import InterfaceMotion, Measurement
+from test_graph import assert_same_run
+
+DT = 1 / 4096
+P = 2 * np.pi * 2000.0  # G_m = P^3 / (s + P)^3: a first stage close to identity
+
+
+def near_identity(settings=AdaptationSettings()):
+    model = AllPoleModel(P ** 3, (P ** 3, 3 * P ** 2, 3 * P))
+    identity = SosFilter(np.array([[1.0, 0, 0, 1.0, 0, 0]]))
+    return AdaptiveTwoStageCompensator(
+        TwoStageCompensator(ModelFeedforward([model], DT), [identity]), settings, DT)
+
+
+def drive(comp, plant, duration=20.0, amplitude=2e-3, noise=1.6e-5, seed=0):
+    """x_d a sum of three sines (0.7, 1.9, 3.7 Hz); ``plant(k, commands)`` gives x_m; the
+    sensor adds white noise. Returns x_d and the true x_m."""
+    rng = np.random.default_rng(seed)
+    n = int(duration / DT)
+    t = np.arange(n) * DT
+    w = 2 * np.pi * np.array([0.7, 1.9, 3.7])
+    amp = amplitude * np.array([1.0, 0.5, 0.25])
+    x = (amp * np.sin(np.outer(t, w))).sum(axis=1)
+    v = (amp * w * np.cos(np.outer(t, w))).sum(axis=1)
+    a = -(amp * w ** 2 * np.sin(np.outer(t, w))).sum(axis=1)
+    u, xm = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        u[k] = comp.step(InterfaceMotion(k, x[k:k + 1], v[k:k + 1], a[k:k + 1]))[0]
+        xm[k] = plant(k, u)
+        comp.observe(Measurement(k, np.array([xm[k] + noise * rng.standard_normal()]),
+                                 np.zeros(1)))
+    return x, xm
+
+
+def delayed(gain, steps):
+    return lambda k, u: gain * u[k - steps] if k >= steps else 0.0
+
+
+def test_a_known_gain_and_delay_error_is_recovered():
+    """The loop 5 % weak and 8 steps (1.95 ms) late: the fixed stages track 8 % off; the
+    correction finds 1/0.95 and the delay and brings the true error under 0.5 %."""
+    comp = near_identity()
+    xd, xm = drive(comp, delayed(0.95, 8))
+    g, tau, _ = comp.coefficients[0]
+    assert g == pytest.approx(1 / 0.95, rel=0.01)
+    assert 1.5e-3 < tau < 2.1e-3  # 1.95 ms less what the near-identity first stage leads
+    late = slice(len(xd) // 2, None)
+    rms = lambda e: np.sqrt(np.mean(e ** 2))  # noqa: E731
+    assert rms(xm[late] - xd[late]) / rms(xd[late]) < 0.005
+    fixed_xd, fixed_xm = drive(near_identity(AdaptationSettings(min_rms=1.0)),
+                               delayed(0.95, 8))  # never excited enough: the fixed stages
+    assert rms(fixed_xm[late] - fixed_xd[late]) / rms(fixed_xd[late]) > 0.05
+    assert not comp.frozen[0] and comp.updates[0] > 0
+
+
+def test_below_the_excitation_floor_it_holds():
+    comp = near_identity()
+    drive(comp, delayed(0.95, 8), duration=5.0, amplitude=2e-5)  # RMS far below 0.1 mm
+    assert comp.updates[0] == 0
+    np.testing.assert_array_equal(comp.coefficients[0], [1.0, 0.0, 0.0])
+
+
+def test_a_correction_beyond_its_bounds_is_clipped_then_frozen():
+    """Half the gain needs g = 2: it is held at 1.1 and, after a window there, frozen."""
+    comp = near_identity(AdaptationSettings(window=1.0))
+    drive(comp, delayed(0.5, 4), duration=6.0)
+    assert comp.coefficients[0, 0] == pytest.approx(1.1)
+    assert comp.frozen[0] and 'bounds' in comp.frozen_reason[0]
+    state = comp.diagnostics(['actuator_1'])
+    assert 'bounds' in state['actuator_1.adaptive_frozen']
+    assert state['actuator_1.adaptive_gain'] == pytest.approx(1.1)
+
+
+def test_a_fit_that_explains_nothing_freezes():
+    """A response unrelated to the command (a broken sensor cable picking up a 2.3 Hz hum):
+    the fit's residual is near 100 %, the correction freezes at identity."""
+    comp = near_identity()
+    drive(comp, lambda k, u: 1e-3 * np.sin(2 * np.pi * 2.3 * k * DT), duration=5.0)
+    assert comp.frozen[0] and 'residual' in comp.frozen_reason[0]
+    assert abs(comp.coefficients[0, 0] - 1) < 0.1
+
+
+def two_stage_parameters(tmp_path, **adaptation):
+    """The nominal benchmark first stage with a known second stage and lead, as a file."""
+    params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    model = ErrorModel((SecondOrderSection(500.0, 0.6, 420.0, 0.45),), DT)
+    params.update({'algorithm': 'adaptive_two_stage',
+                   'second_stage.actuator_1.sos': [float(v) for v in
+                                                   model.inverse_sos().ravel()],
+                   'second_stage.actuator_1.lead': 1.0e-3,
+                   **{f'adaptation.{k}': v for k, v in adaptation.items()}})
+    path = tmp_path / 'adaptive.yaml'
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': nest(params)}}))
+    return params, path
+
+
+def test_parameters_are_checked(tmp_path):
+    params, _ = two_stage_parameters(tmp_path)
+    for key, value, words in (('adaptation.window', 0.0, 'window'),
+                              ('adaptation.gain_range', 1.5, 'gain_range'),
+                              ('adaptation.max_lead', 'soon', 'max_lead'),
+                              ('second_stage.actuator_1.lead', 1.0, 'lead')):
+        with pytest.raises(CompensatorConfigError, match=words):
+            make_compensator('adaptive_two_stage', {**params, key: value}, ['actuator_1'], DT)
+
+
+def config_with(path, duration=1.5, **plant):
+    """Benchmark case 1 under band-limited ground noise (0.3-10 Hz), which excites the
+    adaptation from the start (El Centro's record starts after 5 s)."""
+    values = dict(short_config('benchmark_el_centro', duration=duration,
+                               ground_motion__source='blwn', ground_motion__f_min=0.3,
+                               ground_motion__f_max=10.0, ground_motion__rms=2.0,
+                               ground_motion__seed=7).values)
+    values['compensator'] = {'algorithm': 'adaptive_two_stage', 'parameters': str(path)}
+    values['plant'] = {**values['plant'], **plant}
+    return validate(values, 'adaptive test')
+
+
+def test_batch_rows_equal_single_offline_runs(tmp_path):
+    params, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0)
+    cfg = config_with(path)
+    comps = {alg: {**params, 'algorithm': alg} for alg in ('two_stage', 'adaptive_two_stage')}
+    rows = run_batch(cfg, comps, [None, 5], keep_signals=True, progress=False)
+    for row in rows:
+        values = dict(cfg.values)
+        values['compensator'] = {'algorithm': row.algorithm, 'parameters': str(path)}
+        values['plant'] = {**values['plant'], 'perturbation_seed': row.perturbation_seed}
+        rec = run_offline(validate(values, 'single'), progress=False)
+        for mine, theirs in ((row.command, rec.command), (row.measured, rec.measured_position),
+                             (row.true_position, rec.true_position)):
+            assert np.max(np.abs(mine - theirs)) <= 1e-9 * np.max(np.abs(theirs))
+    # the adaptation did act
+    assert np.max(np.abs(rows[2].command - rows[0].command)) > 0
+
+
+def test_ros_lockstep_equals_offline_and_reports_the_adaptation(tmp_path, domain_id):
+    _, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0)
+    cfg = config_with(path)
+    result = run_graph(cfg, tmp_path / 'run', domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0, \
+        result.logs['numerical_substructure'].read_text()
+    recorded = read_recording(result.recording)
+    assert_same_run(recorded, run_offline(cfg, progress=False))
+    reports = [d['values'] for d in recorded.diagnostics if d['name'].endswith('compensator')]
+    assert reports and int(reports[-1]['actuator_1.adaptive_updates']) > 0
+
+
+def test_a_frozen_adaptation_is_a_report_warning(tmp_path):
+    _, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0, max_residual=1e-6)
+    rec = run_offline(config_with(path, duration=1.0), progress=False)
+    warnings = run_warnings(rec)
+    assert any('actuator_1: the adaptive correction froze' in w for w in warnings), warnings
