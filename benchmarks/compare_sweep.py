@@ -59,9 +59,11 @@ def main() -> None:
     wall = time.monotonic() - t0
     runs = len(results['runs'])
     steps = sum(r['steps'] for r in results['runs'])
-    single, batch, n = batch_speedup(Path(results['parameters']['benchmark']))
+    single, batch, n = batch_speedup(Path(results['parameters']['benchmark'][0]))
     print(f'robustness sweep: 4 cases x 3 records x {args.plants + 1} plants x '
-          f'{len(settings.algorithms)} compensators = {runs} runs, {steps / 1e6:.0f} M run-steps')
+          f'{len(settings.algorithms)} compensators, and the nominal plant for '
+          f'{settings.noise_realizations - 1} more identifications = {runs} runs, '
+          f'{steps / 1e6:.0f} M run-steps')
     print(f'  wall time {wall:.0f} s ({wall / 60:.1f} min) on {args.processes} process(es), '
           f'identification {results["identification_wall_time_s"]:.0f} s; '
           f'{steps / (wall - results["identification_wall_time_s"]):.0f} run-steps/s')

@@ -83,21 +83,30 @@ def test_reduced_comparison_writes_the_table(tmp_path):
         perturbed_plants=2, duration=8.0,
         generated={'duration': 8.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7},
         identification_duration=12.0, error_model_duration=12.0,
-        identification={'segment': 2.0}, error_model={'segment': 2.0})
+        identification={'segment': 2.0}, error_model={'segment': 2.0}, noise_realizations=2)
     results = run_comparison(settings, tmp_path)
     rows = results['summary']
     assert len(rows) == 2 * 2 * len(settings.algorithms)
-    assert len(results['runs']) == len(rows) * 3  # nominal + 2 perturbed each
+    # nominal + 2 perturbed with the first identification, the nominal with the second
+    assert len(results['runs']) == len(rows) * 4
+    assert all(len(files) == 2 for files in results['parameters'].values())
+    assert all(r['realizations'] == 2 for r in rows
+               if r['algorithm'] in ('feedforward', 'two_stage', 'adaptive_two_stage', 'ats'))
+    second = [r for r in results['runs'] if r['realization'] == 1]
+    assert {r['perturbation_seed'] for r in second} == {None}
     for name in ('results.md', 'results.json', 'two_story.png', 'benchmark_case_1.png'):
         assert (tmp_path / name).stat().st_size > 500, name
     table = (tmp_path / 'results.md').read_text()
     for alg in settings.algorithms:
         assert f'| {alg} |' in table
+    assert '2 identification noise realizations' in table and 'J2true' in table
+    ff = next(r for r in rows if r['algorithm'] == 'feedforward')
+    assert ff['realization_low']['J2'] <= ff['nominal']['J2'] <= ff['realization_high']['J2']
     by = {(r['case'], r['record'], r['algorithm']): r for r in rows}
     uncompensated = by[('two_story', 'generated', 'none')]
     assert uncompensated['unstable'] == 2 and uncompensated['first_unstable_time_s'] > 0
     for key, row in by.items():
-        if key[2] in ('feedforward', 'two_stage', 'ats'):
+        if key[2] in ('feedforward', 'two_stage', 'adaptive_two_stage', 'ats'):
             assert row['unstable'] == 0, key
             assert row['mean']['J2'] is not None and row['worst']['J2'] >= row['mean']['J2']
     assert by[('benchmark_case_1', 'el_centro', 'feedforward')]['mean']['J9'] is not None

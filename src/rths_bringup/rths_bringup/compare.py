@@ -2,13 +2,16 @@
 plant and on seeded perturbed plants (the RTHS benchmark's robustness study).
 
 Per rig (the two-story frame's, the benchmark's) the compensators' parameters are
-identified once, from recordings on the nominal plant, as ``rths validate`` does (W50 test
+identified from recordings on the nominal plant, as ``rths validate`` does (W50 test
 -> G_m, delay, ATS start; W40 first-stage test -> G_e): designed on the nominal plant,
 then run unchanged on every perturbed one. Each (partition case, record) is one offline
 batch (:mod:`rths_bringup.batch`) of every compensator on every plant; batches run in
-parallel processes. Output: ``results.json`` (every run), ``results.md`` (the table:
-compensator x record x J1-J9, nominal, mean and worst over the perturbed plants), and one
-PNG per partition case.
+parallel processes. The identification is repeated with ``noise_realizations`` draws of
+the sensor noise: the first realization's parameters run on every plant; the others on the
+nominal plant, so the tables can say how far a verdict moves with the noise the
+identification happened to see. Output: ``results.json`` (every run), ``results.md`` (the
+tables: compensator x record x criteria, nominal, mean and worst over the perturbed plants,
+and the spread over the realizations), and one PNG per partition case.
 """
 from __future__ import annotations
 
@@ -58,6 +61,8 @@ class ComparisonSettings:
     generated: dict = field(default_factory=lambda: {
         'duration': 40.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7})
     processes: int = 2
+    #: identifications of each rig, each with its own draw of sensor noise (>= 1)
+    noise_realizations: int = 3
     identification_duration: float = 20.0
     error_model_duration: float = 20.0
     identification: dict = field(default_factory=dict)   # IdentificationSettings fields
@@ -84,6 +89,9 @@ class ComparisonSettings:
                              f'{self.perturbed_plants}')
         if self.processes < 1:
             raise ValueError(f'compare: processes must be >= 1, got {self.processes}')
+        if self.noise_realizations < 1:
+            raise ValueError(f'compare: noise_realizations must be >= 1, got '
+                             f'{self.noise_realizations}')
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
@@ -126,33 +134,49 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
     return validate(values, f'compare/{case}/{record}')
 
 
-def _identify(settings: ComparisonSettings, out: Path) -> dict[str, Path]:
-    files = {}
+#: noise_seed step between identification realizations
+REALIZATION_SEED_STEP = 100
+
+
+def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
+    """Per rig, the parameter file of each identification realization (a given file: one)."""
+    files: dict[str, list[Path]] = {}
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
         if rig in settings.parameters:
-            files[rig] = Path(settings.parameters[rig])
+            files[rig] = [Path(settings.parameters[rig])]
             continue
         case = next(c for c in settings.cases if rig_of(c) == rig)
         values = yaml.safe_load(builtin_config_path(CASES[case][0]).read_text())
         plant = {k: v for k, v in values['plant'].items() if k != 'perturbation_seed'}
-        _log(f'identifying the {rig} rig on its nominal plant')
-        _, files[rig], _, _ = identify_rig(
-            float(values['dt']), plant, values.get('limits', {}), out / 'identification' / rig,
-            settings.identification_duration, settings.error_model_duration,
-            IdentificationSettings(**settings.identification),
-            ErrorModelSettings(**settings.error_model), log=lambda m: _log(f'  {rig}: {m}'))
+        files[rig] = []
+        for r in range(settings.noise_realizations):
+            noisy = {**plant, 'noise_seed': int(plant.get('noise_seed', 0))
+                     + REALIZATION_SEED_STEP * r}
+            _log(f'identifying the {rig} rig on its nominal plant, noise realization '
+                 f'{r + 1}/{settings.noise_realizations}')
+            _, ts_file, _, _ = identify_rig(
+                float(values['dt']), noisy, values.get('limits', {}),
+                out / 'identification' / rig / f'realization_{r}',
+                settings.identification_duration, settings.error_model_duration,
+                IdentificationSettings(**settings.identification),
+                ErrorModelSettings(**settings.error_model),
+                log=lambda m: _log(f'  {rig}: {m}'))
+            files[rig].append(ts_file)
     return files
 
 
 def _run_job(job: tuple) -> list[dict]:
-    settings, case, record, parameters = job
+    """One batch: (case, record) with one realization's parameters, on ``seeds``."""
+    settings, case, record, parameters, realization, seeds = job
     cfg = case_config(settings, case, record, parameters)
     params = read_parameter_file(parameters)
     compensators = {alg: {**params, 'algorithm': alg} for alg in settings.algorithms}
     t0 = time.monotonic()
-    results = run_batch(cfg, compensators, settings.seeds, label=f'{case}/{Path(record).stem}')
+    results = run_batch(cfg, compensators, seeds,
+                        label=f'{case}/{Path(record).stem}/realization {realization}')
     wall = time.monotonic() - t0
     return [{'case': case, 'record': Path(record).stem, 'algorithm': r.algorithm,
+             'realization': realization,
              'perturbation_seed': r.perturbation_seed, 'criteria': r.criteria['actuator_1'],
              'limits': r.limits, 'unstable_step': r.unstable_step,
              'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
@@ -162,10 +186,17 @@ def _run_job(job: tuple) -> list[dict]:
 
 def summarize(runs: list[dict]) -> list[dict]:
     """Per (case, record, algorithm): nominal, mean and worst over the perturbed plants of
-    :data:`SCORES` (unstable runs excluded from mean and worst, and counted)."""
+    :data:`SCORES` (unstable runs excluded from mean and worst, and counted), with the first
+    realization's parameters; and over the realizations, on the nominal plant, the lowest
+    and highest of each score (``realizations``: their count)."""
     groups: dict[tuple, list[dict]] = {}
+    spread: dict[tuple, list[dict]] = {}
     for r in runs:
-        groups.setdefault((r['case'], r['record'], r['algorithm']), []).append(r)
+        key = (r['case'], r['record'], r['algorithm'])
+        if r.get('realization', 0) == 0:
+            groups.setdefault(key, []).append(r)
+        if r['perturbation_seed'] is None and r['unstable_step'] is None:
+            spread.setdefault(key, []).append(r)
     rows = []
     for (case, record, algorithm), group in groups.items():
         nominal = next((r for r in group if r['perturbation_seed'] is None), None)
@@ -178,12 +209,21 @@ def summarize(runs: list[dict]) -> list[dict]:
                'first_unstable_time_s': min((r['unstable_time_s'] for r in group
                                              if r['unstable_time_s'] is not None), default=None),
                'limited_runs': sum(1 for r in group if any(v for v in r['limits'].values())),
-               'mean': {}, 'worst': {}}
+               'mean': {}, 'worst': {}, 'realizations': len(spread.get((case, record,
+                                                                         algorithm), [])),
+               'realization_low': {}, 'realization_high': {}}
         for key in SCORES:
             values = [r['criteria'].get(key) for r in stable]
             values = [v for v in values if v is not None]
             row['mean'][key] = float(np.mean(values)) if values else None
             row['worst'][key] = float(np.max(values)) if values else None
+            nominal_values = [r['criteria'].get(key) for r in spread.get((case, record,
+                                                                          algorithm), [])]
+            nominal_values = [v for v in nominal_values if v is not None]
+            row['realization_low'][key] = float(np.min(nominal_values)) if nominal_values \
+                else None
+            row['realization_high'][key] = float(np.max(nominal_values)) if nominal_values \
+                else None
         rows.append(row)
     return rows
 
@@ -233,8 +273,23 @@ def overview_table(rows: list[dict], key: str = 'J2') -> str:
     return '\n'.join(lines)
 
 
+def realization_table(rows: list[dict], keys: tuple[str, ...] = ('J2', 'J2true', 'J4')) -> str:
+    """Markdown: per (case, record, compensator), each of ``keys`` on the nominal plant as the
+    lowest and highest over the identification's noise realizations."""
+    lines = ['| case | record | compensator | realizations | ' +
+             ' | '.join(f'{k} low-high' for k in keys) + ' |',
+             '|' + ' --- |' * (len(keys) + 4)]
+    for r in rows:
+        cells = [f'{_cell(r["realization_low"].get(k), k)}-{_cell(r["realization_high"].get(k), k)}'
+                 for k in keys]
+        lines.append(f'| {r["case"]} | {r["record"]} | {r["algorithm"]} | {r["realizations"]} | '
+                     + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
 def report_text(results: dict) -> str:
-    """results.md: the overview, then nominal, mean and worst tables."""
+    """results.md: the overview, then nominal, mean and worst tables, then the spread over
+    the identification's noise realizations."""
     s, rows = results['settings'], results['summary']
     return (f'# rths compare\n\nNominal plant and {s["perturbed_plants"]} perturbed plants '
             f'(seeds {s["first_seed"]}..); records x{s["scale"]} (the benchmark\'s scaling; the '
@@ -248,7 +303,11 @@ def report_text(results: dict) -> str:
             f'{overview_table(rows, "J4")}\n\n'
             f'## Nominal plant\n\n{results_table(rows, "nominal")}\n\n'
             f'## Perturbed plants: mean\n\n{results_table(rows, "mean")}\n\n'
-            f'## Perturbed plants: worst\n\n{results_table(rows, "worst")}\n')
+            f'## Perturbed plants: worst\n\n{results_table(rows, "worst")}\n\n'
+            f'## Nominal plant over {s["noise_realizations"]} identification noise '
+            f'realizations (lowest-highest)\n\nEach rig identified again with another draw of '
+            f'the sensor noise; every table above uses the first.\n\n'
+            f'{realization_table(rows)}\n')
 
 
 def _figures(rows: list[dict], out: Path) -> None:
@@ -300,10 +359,12 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     files = _identify(settings, out)
     t_ident = time.monotonic() - t0
-    jobs = [(settings, case, record, files[rig_of(case)])
-            for case in settings.cases for record in settings.records]
-    _log(f'{len(jobs)} batches of {len(settings.algorithms)} compensators x '
-         f'{len(settings.seeds)} plants, {settings.processes} process(es)')
+    jobs = [(settings, case, record, parameters, r, settings.seeds if r == 0 else [None])
+            for case in settings.cases for record in settings.records
+            for r, parameters in enumerate(files[rig_of(case)])]
+    _log(f'{len(jobs)} batches of {len(settings.algorithms)} compensators (x '
+         f'{len(settings.seeds)} plants with the first realization, the nominal plant with '
+         f'the others), {settings.processes} process(es)')
     runs: list[dict] = []
     if settings.processes == 1:
         for i, job in enumerate(jobs):
@@ -315,7 +376,8 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
                 runs += batch
                 _log(f'batch {i + 1}/{len(jobs)} done ({batch[0]["case"]}, {batch[0]["record"]})')
     rows = summarize(runs)
-    results = {'settings': asdict(settings), 'parameters': {k: str(v) for k, v in files.items()},
+    results = {'settings': asdict(settings),
+               'parameters': {k: [str(p) for p in v] for k, v in files.items()},
                'identification_wall_time_s': t_ident,
                'wall_time_s': time.monotonic() - t0, 'summary': rows, 'runs': runs}
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))

@@ -148,7 +148,11 @@ class ErrorModel:
             raise FitError('an error model with a lead needs the first stage that realizes it')
 
     def response(self, frequency: np.ndarray) -> np.ndarray:
-        s = 2j * np.pi * np.asarray(frequency, float)
+        """G_e(j 2 pi f) at ``frequency`` (Hz)."""
+        return self.at(2j * np.pi * np.asarray(frequency, float))
+
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """G_e(s) at the complex frequencies ``s`` (rad/s)."""
         out = np.full_like(s, self.static_gain) / lead_response(self.first_stage, self.lead, s)
         for sec in self.sections:
             out = out * sec.response(s)
@@ -263,19 +267,11 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
         theta[free] = x
         return theta
 
-    def response(model: ErrorModel, sv: np.ndarray) -> np.ndarray:
-        out = np.full_like(sv, model.static_gain) / lead_response(model.first_stage,
-                                                                  model.lead, sv)
-        for sec in model.sections:
-            out = out * sec.response(sv)
-        return out
-
     def residual(x: np.ndarray) -> np.ndarray:
         model = unpack(full(x))
-        r = (response(model, s) - h) / np.abs(h) * sqrt_w
+        r = (model.at(s) - h) / np.abs(h) * sqrt_w
         # the sections only: the lead's own gain is the first stage's, bounded below
-        r_out = (np.abs(response(replace(model, lead=0.0, first_stage=()), s_out)) - 1.0) \
-            * sqrt_w_out
+        r_out = (np.abs(replace(model, lead=0.0, first_stage=()).at(s_out)) - 1.0) * sqrt_w_out
         return np.concatenate([r.real, r.imag, r_out])
 
     if not free.any():
