@@ -170,3 +170,20 @@ def test_a_frozen_adaptation_is_a_report_warning(tmp_path):
     rec = run_offline(config_with(path, duration=1.0), progress=False)
     warnings = run_warnings(rec)
     assert any('actuator_1: the adaptive correction froze' in w for w in warnings), warnings
+
+
+def test_the_curvature_term_does_not_turn_acceleration_noise_into_command_rate():
+    """kappa's basis holds the first stage's jerk, the backward difference of a_d, which
+    carries the load cell's noise through the NS. At kappa's bound, unfiltered, it moved the
+    command by up to 0.2 m/s on the benchmark (the velocity limit is 0.3 m/s)."""
+    params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    noise = np.random.default_rng(3).normal(0.0, 2.2e-3, 8192)  # a_d of 2.18 N on ~1 t
+    rates = {}
+    for kappa in (0.0, 2.5e-5):
+        comp = make_compensator('adaptive_two_stage', params, ['actuator_1'], DT)
+        comp.coefficients[:] = [1.0, 0.0, kappa]
+        u = np.array([comp.step(InterfaceMotion(k, np.zeros(1), np.zeros(1), a[None]))[0]
+                      for k, a in enumerate(noise)])
+        rates[kappa] = np.std(np.diff(u)) / DT
+    assert rates[2.5e-5] < 1.1 * rates[0.0]

@@ -9,7 +9,8 @@ what differs in the specimen under test (a perturbed plant, a stiffer specimen):
 delay and a curvature about identity, theta = [1, 0, 0] at the start. It is realized with no
 derivative beyond the first stage's own: G_m^-1(s) (g + tau s + kappa s^2), truncated to
 G_m's order, is g P0 + tau P1 + kappa P2 with P_k = s^k G_m^-1 truncated, three polynomials
-of the same order; each drives the second stage, and u = sum_k theta_k G_e^-1 P_k x_d.
+of the same order; each drives the second stage, and u = sum_k theta_k G_e^-1 P_k x_d, the
+curvature's term low-passed at ``cutoff`` (its jerk is the noisiest signal of the three).
 
 theta is the inverse of the loop the fixed stages leave, L = X_m / X^_d: the windowed least
 squares fit of x^_d ~ theta0 x_m + theta1 x_m' + theta2 x_m'' (the estimator of the adaptive
@@ -32,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import Compensator
@@ -85,6 +87,11 @@ class AdaptiveTwoStageCompensator(Compensator):
         self._basis = PolynomialFeedforward(np.concatenate([c, shifted(c, 1), shifted(c, 2)],
                                                            axis=1), dt)
         self._second = SosFilter(np.concatenate([two_stage.second_stage.sos] * 3), (3 * m,))
+        # kappa's basis holds the first stage's jerk times its a1 / b0: the backward
+        # difference of a force-noisy a_d, which at kappa's bound alone moved the command by
+        # 0.2 m/s (the velocity limit is 0.3); its band is the structure's, so low-pass it
+        self._curvature_filter = SosFilter(scipy.signal.butter(
+            2, settings.cutoff, fs=1.0 / dt, output='sos'), (m,))
         self.window_steps = max(8, int(round(settings.window / dt)))
         self._fit = WindowedInverseFit(m, dt, self.window_steps, settings.cutoff)
         s = settings
@@ -96,6 +103,7 @@ class AdaptiveTwoStageCompensator(Compensator):
         m = self.channels
         self._basis.reset()
         self._second.reset()
+        self._curvature_filter.reset()
         self._fit.reset()
         self.coefficients = np.tile([1.0, 0.0, 0.0], (m, 1))  # (m, 3): g, tau, kappa
         self._asked = np.zeros(m)
@@ -110,7 +118,8 @@ class AdaptiveTwoStageCompensator(Compensator):
             desired.step, np.tile(x, 3), np.tile(v, 3), np.tile(a, 3)))).reshape(3, -1)
         th = self.coefficients
         self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * a
-        return th[:, 0] * basis[0] + th[:, 1] * basis[1] + th[:, 2] * basis[2]
+        return th[:, 0] * basis[0] + th[:, 1] * basis[1] + \
+            th[:, 2] * self._curvature_filter.step(basis[2])
 
     def prepare_next(self) -> None:
         self._basis.prepare_next()
