@@ -2,9 +2,9 @@
 
 Lock-step: each command of step n is applied over [t_{n-1}, t_n) and answered with the
 measurement at t_n, then (parameter ``publish_truth``, default on) the plant's true
-displacement and force at t_n on ``truth``, off the loop's critical path. Real-time: a timer at dt applies the latest command (holding the last one
-when none is new). Commands beyond the limits are clipped before they reach the plant and
-reported on diagnostics.
+displacement and force at t_n on ``truth``, off the loop's critical path. Real-time: a
+timer at dt applies the latest command (holding the last one when none is new). Commands
+beyond the limits are clipped before they reach the plant and reported on diagnostics.
 """
 from __future__ import annotations
 

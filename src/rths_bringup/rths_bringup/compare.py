@@ -40,7 +40,8 @@ CASES = {
     **{f'benchmark_case_{i}': ('benchmark_el_centro', f'benchmark_case_{i}', 1.0)
        for i in (1, 2, 3, 4)},
 }
-ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse', 'ats')
+ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse',
+              'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
 #: displacement, the noise-corrected J2 and the noise floor (metrics.NOISE_CRITERIA)
 SCORES = CRITERIA + NOISE_CRITERIA
@@ -200,6 +201,7 @@ def summarize(runs: list[dict]) -> list[dict]:
     rows = []
     for (case, record, algorithm), group in groups.items():
         nominal = next((r for r in group if r['perturbation_seed'] is None), None)
+        nominal_runs = spread.get((case, record, algorithm), [])  # one per realization
         perturbed = [r for r in group if r['perturbation_seed'] is not None]
         stable = [r for r in perturbed if r['unstable_step'] is None]
         row = {'case': case, 'record': record, 'algorithm': algorithm,
@@ -209,16 +211,14 @@ def summarize(runs: list[dict]) -> list[dict]:
                'first_unstable_time_s': min((r['unstable_time_s'] for r in group
                                              if r['unstable_time_s'] is not None), default=None),
                'limited_runs': sum(1 for r in group if any(v for v in r['limits'].values())),
-               'mean': {}, 'worst': {}, 'realizations': len(spread.get((case, record,
-                                                                         algorithm), [])),
+               'mean': {}, 'worst': {}, 'realizations': len(nominal_runs),
                'realization_low': {}, 'realization_high': {}}
         for key in SCORES:
             values = [r['criteria'].get(key) for r in stable]
             values = [v for v in values if v is not None]
             row['mean'][key] = float(np.mean(values)) if values else None
             row['worst'][key] = float(np.max(values)) if values else None
-            nominal_values = [r['criteria'].get(key) for r in spread.get((case, record,
-                                                                          algorithm), [])]
+            nominal_values = [r['criteria'].get(key) for r in nominal_runs]
             nominal_values = [v for v in nominal_values if v is not None]
             row['realization_low'][key] = float(np.min(nominal_values)) if nominal_values \
                 else None

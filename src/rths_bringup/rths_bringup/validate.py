@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 from rths_compensator.frequency_response import estimate_frf
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
-    identify_bag, identify_error_bag
+    band_report_lines, identify_bag, identify_error_bag
 from rths_msgs_py.bag import Recording, write_recording
 
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
@@ -194,7 +194,8 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         'plant_fit_errors': {p.name: [asdict(e) for e in p.errors] for p in plants},
         'error_model': {m.name: {'static_gain': m.model.static_gain, 'lead_s': m.model.lead,
                                  'sections': [asdict(s) for s in m.model.sections],
-                                 'bands': [asdict(b) for b in m.bands], 'warnings': m.warnings}
+                                 'bands': [asdict(b) for b in m.bands], 'warnings': m.warnings,
+                                 'report': band_report_lines(m)}
                         for m in errors},
         'cases': cases, 'closed_loop': closed, 'wall_time_s': time.monotonic() - t0,
     }
@@ -261,16 +262,8 @@ def _index_page(results: dict, out: Path) -> None:
                                                                  'J2corrected', 'J4'))
         + '</tr>' for m, v in closed.items())
     error_report = '\n'.join(
-        f'{name}: static gain {m["static_gain"]:.4f}, delay {1e3 * m["lead_s"]:.3f} ms; per band, '
-        'RMS deviations (magnitude %, phase deg): target vs data | fit vs target | first stage '
-        'alone | with the second stage\n' + '\n'.join(
-            f'  {b["f_min"]:g}-{b["f_max"]:g} Hz: {b["target_vs_data_percent"]:.2f} % '
-            f'{b["target_vs_data_deg"]:.2f} deg | {b["fit_vs_target_percent"]:.2f} % '
-            f'{b["fit_vs_target_deg"]:.2f} deg | {b["first_stage_percent"]:.2f} % '
-            f'{b["first_stage_deg"]:.2f} deg | {b["two_stage_percent"]:.2f} % '
-            f'{b["two_stage_deg"]:.2f} deg' for b in m['bands'])
-        + ''.join(f'\n  WARNING: {w}' for w in m['warnings'])
-        for name, m in results['error_model'].items())
+        f'{name}: static gain {m["static_gain"]:.4f}, delay {1e3 * m["lead_s"]:.3f} ms\n'
+        + '\n'.join(m['report']) for name, m in results['error_model'].items())
     html = f"""<!doctype html><html><head><meta charset="utf-8"><title>rths validate</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style>

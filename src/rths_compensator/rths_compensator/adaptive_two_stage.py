@@ -57,11 +57,10 @@ class AdaptationSettings:
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if not np.isfinite(value) or value < 0 or (value == 0 and name in (
-                    'window', 'cutoff', 'max_residual')):
+            positive = name in ('window', 'cutoff', 'max_residual')
+            if not np.isfinite(value) or value < 0 or (positive and value == 0):
                 raise ValueError(f'adaptation.{name} must be finite and '
-                                 f'{"positive" if name in ("window", "cutoff", "max_residual") else ">= 0"}'
-                                 f', got {value}')
+                                 f'{"positive" if positive else ">= 0"}, got {value}')
         if self.gain_range >= 1:
             raise ValueError(f'adaptation.gain_range must be below 1, got {self.gain_range}')
 

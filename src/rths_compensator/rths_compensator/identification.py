@@ -28,7 +28,7 @@ from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
 from rths_compensator.model_fit import BandError, FitError, all_pole_response, band_errors, \
     fit_all_pole, static_gain
 from rths_compensator.parameters import nest
-from rths_compensator.registry import MAX_LEAD
+from rths_compensator.registry import MAX_LEAD, CompensatorConfigError, feedforward_models
 
 
 @dataclass(frozen=True)
@@ -301,18 +301,11 @@ def band_report_lines(m: IdentifiedErrorModel) -> list[str]:
 
 def first_stage_models(params: dict[str, object], names: list[str],
                        source: Path | str) -> dict[str, AllPoleModel]:
-    """The G_m per actuator of a feedforward parameter file."""
-    models = {}
-    for name in names:
-        try:
-            models[name] = AllPoleModel(float(params[f'model.{name}.b0']),
-                                        tuple(float(v) for v in params[f'model.{name}.a']))
-        except KeyError as exc:
-            raise FitError(f'{source}: no first stage for {name} ({exc.args[0]} missing)') \
-                from None
-        except (TypeError, ValueError) as exc:
-            raise FitError(f'{source}: model.{name}: {exc}') from None
-    return models
+    """The G_m per actuator of a feedforward parameter file (``source``, for errors)."""
+    try:
+        return dict(zip(names, feedforward_models(params, names, 'first stage')))
+    except CompensatorConfigError as exc:
+        raise FitError(f'{source}: {exc}') from None
 
 
 def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],

@@ -15,7 +15,8 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
 ``adaptive_two_stage`` (:mod:`rths_compensator.adaptive_two_stage`)
     the two_stage parameters, and optional ``adaptation.window`` (s), ``.cutoff`` (Hz),
     ``.min_rms`` (m), ``.gain_range`` (-), ``.max_lead`` (s), ``.max_curvature`` (s^2),
-    ``.max_residual`` (-) (defaults: :class:`~rths_compensator.adaptive_two_stage.AdaptationSettings`).
+    ``.max_residual`` (-) (defaults:
+    :class:`~rths_compensator.adaptive_two_stage.AdaptationSettings`).
 ``polynomial`` (:mod:`rths_compensator.polynomial_extrapolation`, Horiuchi et al. 1999)
     ``delay.<actuator>`` (s); optional ``extrapolation.order`` (1-3, default 3) and
     ``extrapolation.spacing_steps`` (default 0: automatic).
@@ -63,9 +64,9 @@ def _required(algorithm: str, parameters: Parameters, keys: Sequence[str]) -> No
         raise CompensatorConfigError(f'{algorithm}: missing parameter(s) {missing}')
 
 
-def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
-                 algorithm: str = 'feedforward',
-                 leads: Sequence[float] | None = None) -> ModelFeedforward:
+def feedforward_models(parameters: Parameters, names: Sequence[str],
+                       algorithm: str = 'feedforward') -> list[AllPoleModel]:
+    """The G_m of each actuator in ``names`` from ``model.<name>.b0`` / ``.a``."""
     models = []
     for name in names:
         keys = (f'model.{name}.b0', f'model.{name}.a')
@@ -75,7 +76,13 @@ def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
                                        tuple(float(v) for v in parameters[keys[1]])))
         except (TypeError, ValueError) as exc:
             raise CompensatorConfigError(f'{algorithm}: model.{name}: {exc}') from None
-    return ModelFeedforward(models, dt, leads)
+    return models
+
+
+def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
+                 algorithm: str = 'feedforward',
+                 leads: Sequence[float] | None = None) -> ModelFeedforward:
+    return ModelFeedforward(feedforward_models(parameters, names, algorithm), dt, leads)
 
 
 def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoStageCompensator:
