@@ -144,3 +144,70 @@ def test_error_model_warnings_name_the_band():
     assert len(warnings) == 2
     assert 'a1 5-10 Hz' in warnings[0] and 'phase error in place' in warnings[0]
     assert 'a1 20-30 Hz' in warnings[1] and '-3.50 %' in warnings[1]
+
+
+def story_rig_error_response():
+    """H_e = G / G_m of the two-story rig, exact: G the simulated plant's transfer function
+    (the actuator loaded by the base-excited story, its 4 Hz mode), G_m the third-order fit
+    that identification makes of it over 0.5-50 Hz. No noise: what is tested is the model
+    structure of G_e."""
+    from rths_actuator_sim.specimens import base_excited_story
+    from rths_compensator.error_model import envelope_target
+    from rths_compensator.frequency_response import FrequencyResponse
+    from rths_compensator.model_fit import all_pole_response, fit_all_pole
+    dt = 1 / 1024
+    num, den = ServoHydraulicPlant(ServoHydraulicParameters(), base_excited_story(),
+                                   dt).transfer_function()
+    f = np.arange(0.25, 50.01, 0.125)
+    g = np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f)
+    model = fit_all_pole(FrequencyResponse(f, g, np.ones_like(f)), 3,
+                         static_gain=float(num[-1] / den[-1]))
+    band = (f >= 0.5) & (f <= 40.0)
+    h = FrequencyResponse(f[band], g[band] / all_pole_response(model, f[band]),
+                          np.ones(band.sum()))
+    return envelope_target(h, 'none', 'none'), h, model, dt
+
+
+def test_a_resonance_section_follows_the_specimen_mode_that_smooth_sections_smear():
+    """The story's mode puts a narrow bump in H_e near 4 Hz, inside the band where the
+    two-story structure responds (2.5 Hz). Sections damped at 0.3 cannot follow it and smear
+    it over 0-5 Hz; one lightly damped section does, at the mode, and the fit of the band
+    improves by more than half."""
+    from rths_compensator.error_model import error_model_bands, fit_error_model
+    target, h, model, dt = story_rig_error_response()
+    bump = h.frequency[np.argmax(np.abs(h.magnitude - 1))]
+    assert 3.5 < bump < 4.5 and np.abs(h.magnitude - 1).max() > 0.05
+    fits = {n: fit_error_model(target, dt, sections=2, weights=fit_weights(h, 'log'),
+                               first_stage=tuple(model.a), max_lead=0.005, resonances=n)
+            for n in (0, 1)}
+    assert len(fits[0].sections) == 2 and len(fits[1].sections) == 3
+    mode = fits[1].sections[-1]
+    assert mode.z_pole < 0.2 and 3.5 < mode.w_pole / (2 * np.pi) < 4.5
+    low = {n: error_model_bands(m, target, h)[0] for n, m in fits.items()}
+    assert low[1].fit_vs_target_percent < 0.5 * low[0].fit_vs_target_percent
+    assert low[1].two_stage_deg < 0.5 * low[0].two_stage_deg
+    # at the structure's 2.5 Hz the two stages together are within 0.5 % and 0.2 deg
+    i = np.argmin(np.abs(h.frequency - 2.5))
+    residual = h.response[i] / fits[1].response(h.frequency[i:i + 1])[0]
+    assert abs(abs(residual) - 1) < 5e-3 and abs(np.degrees(np.angle(residual))) < 0.2
+
+
+def test_a_resonance_is_kept_only_where_it_helps():
+    """On the benchmark rig's smooth H_e a lightly damped section lowers the cost by less
+    than a tenth: the fit stays smooth."""
+    from rths_compensator.error_model import envelope_target, fit_error_model
+    from rths_compensator.frequency_response import FrequencyResponse
+    from rths_compensator.model_fit import all_pole_response, fit_all_pole
+    num, den = ServoHydraulicPlant(ServoHydraulicParameters(), spring_mass_damper(),
+                                   DT).transfer_function()
+    f = np.arange(0.25, 50.01, 0.25)
+    g = np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f)
+    model = fit_all_pole(FrequencyResponse(f, g, np.ones_like(f)), 3,
+                         static_gain=float(num[-1] / den[-1]))
+    band = (f >= 0.5) & (f <= 40.0)
+    h = FrequencyResponse(f[band], g[band] / all_pole_response(model, f[band]),
+                          np.ones(band.sum()))
+    fit = fit_error_model(envelope_target(h, 'none', 'none'), DT, sections=2,
+                          weights=fit_weights(h, 'log'), first_stage=tuple(model.a),
+                          max_lead=0.005, resonances=1)
+    assert len(fit.sections) == 2

@@ -198,7 +198,8 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
         sections=args.sections, min_damping=args.min_damping,
         max_inverse_gain=args.max_inverse_gain, weighting=args.weighting,
         static_gain_range=args.static_gain_range, out_of_band_weight=args.out_of_band_weight,
-        **_spectral(args))
+        max_lead=args.max_lead, resonances=args.resonances,
+        resonance_min_damping=args.resonance_min_damping, **_spectral(args))
     models = identify_error_bag(args.recording, args.first_stage, args.output, settings)
     for m in models:
         peak, where = m.model.inverse_peak_gain()
@@ -340,9 +341,13 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--output', default='two_stage_params.yaml')
     _add_spectral_options(err, ErrorModelSettings)
     err.add_argument('--magnitude-envelope', choices=TARGET_ENVELOPES,
-                     default=ErrorModelSettings.magnitude_envelope)
+                     default=ErrorModelSettings.magnitude_envelope,
+                     help="the fit's target: none = the measured |H_e| (default), lower = the "
+                     "paper's lower envelope")
     err.add_argument('--phase-envelope', choices=TARGET_ENVELOPES,
-                     default=ErrorModelSettings.phase_envelope)
+                     default=ErrorModelSettings.phase_envelope,
+                     help="none = the measured phase (default), upper = the paper's upper "
+                     'envelope')
     err.add_argument('--sections', type=int, default=ErrorModelSettings.sections)
     err.add_argument('--min-damping', type=float, default=ErrorModelSettings.min_damping)
     err.add_argument('--max-inverse-gain', type=float,
@@ -356,6 +361,15 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--out-of-band-weight', type=float,
                      default=ErrorModelSettings.out_of_band_weight,
                      help='weight of |G_e| = 1 above the band, relative to the in-band mean')
+    err.add_argument('--max-lead', type=float, default=ErrorModelSettings.max_lead,
+                     help='s: the largest delay G_e may hold, which the first stage absorbs '
+                     '(0: none; default %(default)s)')
+    err.add_argument('--resonances', type=int, default=ErrorModelSettings.resonances,
+                     help='lightly damped sections for a specimen mode that loads the actuator, '
+                     'kept where they lower the fit cost by a tenth (default %(default)s)')
+    err.add_argument('--resonance-min-damping', type=float,
+                     default=ErrorModelSettings.resonance_min_damping,
+                     help='damping floor of those sections (default %(default)s)')
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
                          'identify, build both stages, run the eight cases and a closed-loop check')

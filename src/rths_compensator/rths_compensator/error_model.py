@@ -4,8 +4,10 @@ With the first stage alone the loop from x_d to x_m is G_e = G / G_m, not 1. Fro
 test run with the first stage:
 
 1. H_e = X_m / X_d (H1 estimate);
-2. envelope points: second-order extrema, the extrema of the extrema, by default the lower
-   envelope of |H_e| and the upper envelope of its phase (the paper's choice);
+2. envelope points: second-order extrema, the extrema of the extrema, the lower envelope of
+   |H_e| and the upper envelope of its phase (the paper's choice; the project's default
+   target is H_e itself, whose noise the fit averages: the envelopes of a noisy estimate are
+   biased by it);
 3. a smooth curve through them (monotone cubic, PCHIP) is the target response of G_e;
 4. G_e is fitted as a product of biproper second-order sections with unit static gain,
 
@@ -204,7 +206,8 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
                     min_damping: float = 0.3, max_inverse_gain: float = 3.0,
                     weights: np.ndarray | None = None, static_gain_range: float = 0.03,
                     out_of_band_weight: float = 0.05,
-                    first_stage: tuple[float, ...] = (), max_lead: float = 0.0) -> ErrorModel:
+                    first_stage: tuple[float, ...] = (), max_lead: float = 0.0,
+                    resonances: int = 0, resonance_min_damping: float = 0.005) -> ErrorModel:
     """Step 4 and 5: fit G_e = k e^{-s tau} prod(sections) to ``target`` and check its
     inverse. 0 <= tau <= ``max_lead`` s (0: no delay), realized by the first stage whose
     denominator coefficients are ``first_stage`` (module docstring).
@@ -216,11 +219,24 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     |G_e| = 1 is asked, at ``out_of_band_weight`` times the mean weight: it rolls the
     inverse's gain off to unity where nothing was measured, without asking the phase to
     vanish there (which a minimum-phase model can only meet with an in-band magnitude error).
+    There |G_e^{-1}| above ``max_inverse_gain`` is penalized, so that the multi-start does
+    not settle on a section whose inverse rings near Nyquist.
+
+    ``resonances`` more sections, each damped down to ``resonance_min_damping``, follow the
+    smooth fit: each starts at the frequency, in the lower half of the band, where the
+    target departs most from the model so far, and is kept if the joint refit lowers the
+    cost by a tenth. They represent a lightly damped mode of the specimen that loads the
+    actuator (the two-story rig's story at 4 Hz: a 12 % bump of |H_e| 0.4 Hz wide), which
+    no section damped at ``min_damping`` can follow: a smooth fit smears it over the band
+    where the structure responds.
     """
-    if sections < 0:
-        raise FitError(f'sections must be >= 0, got {sections}')
+    if sections < 0 or resonances < 0:
+        raise FitError(f'sections and resonances must be >= 0, got {sections}, {resonances}')
     if not 0 <= static_gain_range < 1:
         raise FitError(f'static_gain_range must be in [0, 1), got {static_gain_range}')
+    if not 0 < resonance_min_damping <= min_damping:
+        raise FitError(f'resonance_min_damping must be in (0, min_damping = {min_damping:g}], '
+                       f'got {resonance_min_damping}')
     f = target.frequency
     keep = f > 0
     f, h = f[keep], target.response[keep]
@@ -228,70 +244,99 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     if len(f) < 4 * sections + 1:
         raise FitError(f'{len(f)} frequency points cannot determine {sections} error-model '
                        'section(s)')
+    if max_lead and not first_stage:
+        raise FitError('a delay in the error model needs the first stage (its denominator) '
+                       'that realizes its inverse')
     s = 2j * np.pi * f
     sqrt_w = np.sqrt(w / np.mean(w))
     top = 2 * np.pi * f.max()
     s_out = np.zeros(0, complex)
-    if out_of_band_weight > 0 and 1.5 * f.max() < 0.45 / dt:
+    if 1.5 * f.max() < 0.45 / dt:
         s_out = 2j * np.pi * np.geomspace(1.5 * f.max(), 0.45 / dt, 40)
     sqrt_w_out = np.sqrt(out_of_band_weight)
 
-    # theta: per section log w_p, log(w_z / w_p), log(z_z - min), log(z_p - min); then the
-    # static gain's log and the delay (ms). The ratio is bounded so the inverse's
+    # theta: per section log w_p, log(w_z / w_p), log(z_z - floor), log(z_p - floor); then
+    # the static gain's log and the delay (ms). The ratio is bounded so the inverse's
     # high-frequency gain (w_z / w_p)^2 / k respects the bound.
-    if max_lead and not first_stage:
-        raise FitError('a delay in the error model needs the first stage (its denominator) '
-                       'that realizes its inverse')
     k_bound = np.log1p(static_gain_range) if static_gain_range > 0 else 0.0
     ratio = 0.5 * (np.log(0.99 * max_inverse_gain) - k_bound)
     lead_ms = 1e3 * max_lead
-    lo = np.concatenate([np.tile([np.log(2 * np.pi * max(f.min(), 0.1)), -ratio, np.log(1e-3),
-                                  np.log(1e-3)], sections), [-k_bound, 0.0]])
-    hi = np.concatenate([np.tile([np.log(20 * top), ratio, np.log(5.0), np.log(5.0)],
-                                 sections), [k_bound, lead_ms]])
-    free = hi > lo
+    smooth_lo = [np.log(2 * np.pi * max(f.min(), 0.1)), -ratio, np.log(1e-3), np.log(1e-3)]
+    smooth_hi = [np.log(20 * top), ratio, np.log(5.0), np.log(5.0)]
+    # a resonance: inside the band, its zero and pole close (the bump, not a gain step)
+    res_lo = [np.log(2 * np.pi * f.min()), -0.3, np.log(1e-4), np.log(1e-4)]
+    res_hi = [np.log(top), 0.3, np.log(1.0), np.log(1.0)]
 
-    def unpack(theta: np.ndarray) -> ErrorModel:
+    def layout(n_res: int) -> tuple[np.ndarray, np.ndarray]:
+        lo = smooth_lo * sections + res_lo * n_res
+        hi = smooth_hi * sections + res_hi * n_res
+        return np.array(lo + [-k_bound, 0.0]), np.array(hi + [k_bound, lead_ms])
+
+    def unpack(theta: np.ndarray, n_res: int) -> ErrorModel:
         secs = []
-        for i in range(sections):
+        for i in range(sections + n_res):
+            floor = min_damping if i < sections else resonance_min_damping
             lwp, lr, lzz, lzp = theta[4 * i: 4 * i + 4]
             wp = float(np.exp(lwp))
-            secs.append(SecondOrderSection(wp * float(np.exp(lr)), float(min_damping + np.exp(lzz)),
-                                           wp, float(min_damping + np.exp(lzp))))
+            secs.append(SecondOrderSection(wp * float(np.exp(lr)), float(floor + np.exp(lzz)),
+                                           wp, float(floor + np.exp(lzp))))
         lead = 1e-3 * float(theta[-1])
         return ErrorModel(tuple(secs), dt, float(np.exp(theta[-2])), lead,
                           tuple(first_stage) if lead else ())
 
-    def full(x: np.ndarray) -> np.ndarray:
-        theta = lo.copy()
-        theta[free] = x
-        return theta
+    def solve(n_res: int, starts: list[np.ndarray]) -> tuple[np.ndarray, float]:
+        lo, hi = layout(n_res)
+        free = hi > lo
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        model = unpack(full(x))
-        r = (model.at(s) - h) / np.abs(h) * sqrt_w
-        # the sections only: the lead's own gain is the first stage's, bounded below
-        r_out = (np.abs(replace(model, lead=0.0, first_stage=()).at(s_out)) - 1.0) * sqrt_w_out
-        return np.concatenate([r.real, r.imag, r_out])
+        def full(x: np.ndarray) -> np.ndarray:
+            theta = lo.copy()
+            theta[free] = x
+            return theta
 
-    if not free.any():
-        return unpack(lo)
-    best = None
+        def residual(x: np.ndarray) -> np.ndarray:
+            model = unpack(full(x), n_res)
+            r = (model.at(s) - h) / np.abs(h) * sqrt_w
+            # the sections only: the lead's own gain is the first stage's, bounded below
+            g_out = np.abs(replace(model, lead=0.0, first_stage=()).at(s_out))
+            inverse = np.abs(1.0 / model.at(s_out))
+            return np.concatenate([r.real, r.imag, (g_out - 1.0) * sqrt_w_out,
+                                   10.0 * np.maximum(inverse - 0.95 * max_inverse_gain, 0.0)])
+
+        if not free.any():
+            return lo, 0.0
+        best = None
+        for theta0 in starts:
+            x0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)[free]
+            sol = scipy.optimize.least_squares(residual, x0, bounds=(lo[free], hi[free]),
+                                               method='trf', max_nfev=3000, ftol=1e-6, xtol=1e-6)
+            if best is None or sol.cost < best.cost:
+                best = sol
+        return full(best.x), float(best.cost)
+
     # A few starts: the fit is nonlinear and cheap. The delay starts from none and from the
     # target's phase slope below a fifth of the band (where a delay is most of the phase).
     low = f <= 0.2 * f.max()
     slope = -np.polyfit(2 * np.pi * f[low], np.unwrap(np.angle(h[low])), 1)[0] \
         if low.sum() >= 2 else 0.0
     delays = sorted({0.0, float(np.clip(1e3 * slope, 0.0, lead_ms))})
-    for scale, delay in ((sc, d) for sc in (0.5, 1.0, 2.0, 4.0) for d in delays):
-        theta0 = np.array([v for i in range(sections) for v in (
-            np.log(scale * top * (1 + 0.5 * i)), 0.0, np.log(0.2), np.log(0.2))] + [0.0, delay])
-        x0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)[free]
-        sol = scipy.optimize.least_squares(residual, x0, bounds=(lo[free], hi[free]),
-                                           method='trf', max_nfev=3000)
-        if best is None or sol.cost < best.cost:
-            best = sol
-    model = unpack(full(best.x))
+    starts = [np.array([v for i in range(sections) for v in (
+        np.log(scale * top * (1 + 0.5 * i)), 0.0, np.log(0.2), np.log(0.2))] + [0.0, delay])
+        for scale in (0.5, 1.0, 2.0, 4.0) for delay in delays]
+    theta, cost = solve(0, starts)
+    lower_half = f <= 0.5 * f.max()
+    n_res = 0
+    for _ in range(resonances):
+        model = unpack(theta, n_res)
+        departure = np.where(lower_half, np.abs(h / model.at(s) - 1.0) * sqrt_w, 0.0)
+        w0 = 2 * np.pi * f[int(np.argmax(departure))]
+        starts = [np.concatenate([theta[:-2], [np.log(w0), r, np.log(z), np.log(z)],
+                                  theta[-2:]])
+                  for r in (-0.05, 0.05) for z in (0.02, 0.05, 0.1)]
+        theta_r, cost_r = solve(n_res + 1, starts)
+        if not cost_r < 0.9 * cost:
+            break
+        theta, cost, n_res = theta_r, cost_r, n_res + 1
+    model = unpack(theta, n_res)
     peak, where = model.inverse_peak_gain()
     if not peak <= max_inverse_gain:
         raise FitError(f'the inverse error model has gain {peak:.3g} at {where:.1f} Hz, above '

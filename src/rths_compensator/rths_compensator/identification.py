@@ -208,8 +208,12 @@ class ErrorModelSettings(SpectralSettings):
     and inverse-gain bound."""
 
     f_max: float = 40.0
-    magnitude_envelope: str = 'lower'
-    phase_envelope: str = 'upper'
+    #: the target: the measured H_e itself ('none', the default), or the paper's envelopes
+    #: (magnitude 'lower', phase 'upper'). The least-squares fit averages the noise; the
+    #: envelope of a noisy estimate is biased by it (on the two-story rig's 20 s test the lower
+    #: envelope put G_e(0) at 0.98: 2 % of overshoot at the structure's 2.5 Hz)
+    magnitude_envelope: str = 'none'
+    phase_envelope: str = 'none'
     #: two sections bring X_m/X_d within +-5 deg to 30 Hz on the benchmark rig; one does not
     sections: int = 2
     min_damping: float = 0.3
@@ -222,6 +226,10 @@ class ErrorModelSettings(SpectralSettings):
     out_of_band_weight: float = 0.05
     #: s: G_e may hold a delay of at most this, which the first stage absorbs (0: none)
     max_lead: float = 0.005
+    #: lightly damped sections for a specimen mode that loads the actuator (kept only where
+    #: they lower the fit's cost by a tenth), and their damping floor
+    resonances: int = 1
+    resonance_min_damping: float = 0.005
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -234,6 +242,11 @@ class ErrorModelSettings(SpectralSettings):
             raise ValueError(f'out_of_band_weight must be >= 0, got {self.out_of_band_weight}')
         if self.sections < 0:
             raise ValueError(f'sections must be >= 0, got {self.sections}')
+        if self.resonances < 0:
+            raise ValueError(f'resonances must be >= 0, got {self.resonances}')
+        if not 0 < self.resonance_min_damping <= self.min_damping:
+            raise ValueError(f'resonance_min_damping must be in (0, min_damping = '
+                             f'{self.min_damping:g}], got {self.resonance_min_damping}')
         if not 0 <= self.max_lead <= MAX_LEAD:
             raise ValueError(f'max_lead must be in [0, {MAX_LEAD}] s, got {self.max_lead}')
 
@@ -276,7 +289,9 @@ def identify_error_recording(rec: Recording, settings: ErrorModelSettings,
                                 static_gain_range=settings.static_gain_range,
                                 out_of_band_weight=settings.out_of_band_weight,
                                 first_stage=tuple(first_stage[name].a) if first_stage else (),
-                                max_lead=settings.max_lead if first_stage else 0.0)
+                                max_lead=settings.max_lead if first_stage else 0.0,
+                                resonances=settings.resonances,
+                                resonance_min_damping=settings.resonance_min_damping)
         bands = error_model_bands(model, target, band)
         out.append(IdentifiedErrorModel(name, model, target, frf, bands,
                                         error_model_warnings(name, bands)))
