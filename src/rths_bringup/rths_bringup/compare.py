@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
 from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
@@ -117,7 +118,7 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
                 parameters: Path) -> RunConfig:
     """The run configuration of one (partition case, record)."""
     base, structure, relative_scale = CASES[case]
-    values = yaml.safe_load(builtin_config_path(base).read_text())
+    values = load_yaml(builtin_config_path(base).read_text())
     ground = dict(values.get('ground_motion') or {})
     scale = settings.scale * relative_scale
     if record == 'generated':
@@ -147,7 +148,7 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
             files[rig] = [Path(settings.parameters[rig])]
             continue
         case = next(c for c in settings.cases if rig_of(c) == rig)
-        values = yaml.safe_load(builtin_config_path(CASES[case][0]).read_text())
+        values = load_yaml(builtin_config_path(CASES[case][0]).read_text())
         plant = {k: v for k, v in values['plant'].items() if k != 'perturbation_seed'}
         files[rig] = []
         for r in range(settings.noise_realizations):

@@ -13,6 +13,8 @@ from importlib import resources
 from pathlib import Path
 
 import yaml
+
+from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
 from rths_compensator.registry import ALGORITHMS
@@ -254,7 +256,7 @@ def load_config(name_or_path: str) -> RunConfig:
             raise ConfigError(f'{name_or_path}: no such file, and not a built-in configuration '
                               f'({", ".join(BUILTIN_CONFIGS)})')
     try:
-        values = yaml.safe_load(path.read_text())
+        values = load_yaml(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from None
     return validate(values or {}, str(path), base=path.parent)
@@ -303,7 +305,7 @@ def settings_values(cls: type, path: Path | str) -> dict:
     """The keys of a settings YAML file (``rths validate``, ``rths compare``), checked against
     the fields of the dataclass ``cls``; unknown keys are named."""
     try:
-        values = yaml.safe_load(Path(path).read_text()) or {}
+        values = load_yaml(Path(path).read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f'{path}: cannot read settings: {exc}') from None
     if not isinstance(values, dict):

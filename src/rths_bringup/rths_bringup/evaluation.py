@@ -8,7 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import yaml
+
+from rths_msgs_py.yaml_files import load_yaml
 from rths_actuator_sim.actuator import build_plant
 from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
@@ -42,7 +43,7 @@ def recorded_config(rec: Recording, source: str) -> RunConfig:
     if not text:
         raise ConfigError(f'{source}: the recording does not carry its run configuration '
                           '(recorded elsewhere or by an older version); pass --config')
-    return validate(yaml.safe_load(text), f'{source} ({CUSTOM_RUN_CONFIG})')
+    return validate(load_yaml(text), f'{source} ({CUSTOM_RUN_CONFIG})')
 
 
 def reference_response(cfg: RunConfig) -> ReferenceResponse:

@@ -21,7 +21,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.frequency_response import estimate_frf
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
     band_report_lines, identify_bag, identify_error_bag
@@ -118,7 +119,7 @@ def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification
 
 
 def _closed_loop_config(s: ValidationSettings, algorithm: str, params: Path) -> RunConfig:
-    values = yaml.safe_load(builtin_config_path('benchmark_el_centro').read_text())
+    values = load_yaml(builtin_config_path('benchmark_el_centro').read_text())
     values.update({'name': f'closed_loop_{algorithm}', 'dt': s.dt,
                    'duration': s.closed_loop_duration, 'plant': dict(s.plant),
                    'compensator': {'algorithm': algorithm, 'parameters': str(params)}})

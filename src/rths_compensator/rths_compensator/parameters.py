@@ -15,6 +15,8 @@ from pathlib import Path
 
 import yaml
 
+from rths_msgs_py.yaml_files import load_yaml
+
 
 class ParameterFileError(ValueError):
     """A parameter file is missing or malformed; the message names the file."""
@@ -63,7 +65,7 @@ def read_parameter_file(path: Path | str) -> dict[str, object]:
     """Flat parameters (``model.actuator_1.b0``) of the first node section of a file."""
     path = Path(path)
     try:
-        tree = yaml.safe_load(path.read_text())
+        tree = load_yaml(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise ParameterFileError(f'{path}: cannot read the parameter file: {exc}') from exc
     if not isinstance(tree, dict) or not tree:

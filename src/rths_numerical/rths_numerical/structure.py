@@ -165,9 +165,11 @@ STRUCTURE_FILE_KEYS = {
 def structure_from_file(path: Path | str) -> Substructure:
     """The NS described by a YAML file with the keys of :data:`STRUCTURE_FILE_KEYS`."""
     import yaml
+
+    from rths_msgs_py.yaml_files import load_yaml
     path = Path(path)
     try:
-        values = yaml.safe_load(path.read_text())
+        values = load_yaml(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise StructureFileError(f'{path}: cannot read the structure file: {exc}') from None
     if not isinstance(values, dict):
