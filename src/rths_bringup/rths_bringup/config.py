@@ -8,6 +8,7 @@ configuration into the flat parameters of each node, the single translation both
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -17,7 +18,7 @@ import yaml
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
-from rths_compensator.registry import ALGORITHMS
+from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
 from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -90,6 +91,9 @@ CHOICES = {
     'compensator.algorithm': ALGORITHMS,
     'recording.storage': ('sqlite3', 'mcap'),
 }
+#: s: the finest loop period accepted (100 kHz); the most steps a run may hold
+MIN_DT = 1e-5
+MAX_STEPS = 10 ** 7  # 1024 Hz for 2.7 h; each step is held in memory and recorded
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
             'watchdog.stall_timeout', 'watchdog.startup_timeout', 'recording.segment_messages',
             'watchdog.max_missed_steps')
@@ -124,6 +128,8 @@ def _coerce(source: str, key: str, kind: type, value: object) -> object:
     if value is None:
         return None
     if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ConfigError(f'{source}: {key} must be a finite number, got {value!r}')
         return float(value)
     if kind is int and isinstance(value, int) and not isinstance(value, bool):
         return value
@@ -172,6 +178,13 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
                           f'{cfg["numerical.force_delay_steps"]}')
     if cfg['dt'] > 0.01:
         raise ConfigError(f'{source}: dt = {cfg["dt"]} s is too coarse for RTHS (at most 0.01 s)')
+    if cfg['dt'] < MIN_DT:
+        raise ConfigError(f'{source}: dt = {cfg["dt"]:g} s is finer than any loop can run '
+                          f'(at least {MIN_DT:g} s, {1 / MIN_DT:.0f} Hz)')
+    if cfg.n_steps > MAX_STEPS:
+        raise ConfigError(f'{source}: duration / dt = {cfg["duration"]:g} s / {cfg["dt"]:g} s = '
+                          f'{cfg.n_steps:.3g} steps, more than {MAX_STEPS:.0e} (every step is '
+                          'kept in memory and recorded): shorten the run or coarsen dt')
     names = cfg['actuators']
     if not names or not all(isinstance(n, str) and n.isidentifier() for n in names) or \
             len(set(names)) != len(names):
@@ -182,9 +195,16 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
             raise ConfigError(f'{source}: compensator.parameters must name a parameter file for '
                               f'algorithm {cfg["compensator.algorithm"]}')
         try:
-            resolve_parameter_file(cfg['compensator.parameters'])
+            path = resolve_parameter_file(cfg['compensator.parameters'])
         except ParameterFileError as exc:
             raise ConfigError(f'{source}: compensator.parameters: {exc}{_LOOKUP}') from None
+        # built once here, so that a bad coefficient stops the run before any node starts
+        try:
+            params = read_parameter_file(path)
+            params.pop('algorithm', None)
+            make_compensator(cfg['compensator.algorithm'], params, names, cfg['dt'])
+        except (ParameterFileError, CompensatorConfigError) as exc:
+            raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
     if cfg['trajectory.kind'] == 'none':
         _check_structure(cfg, source)
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():

@@ -32,6 +32,8 @@ file; ``rths identify-error`` adds the second stage.
 """
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import fields
 
@@ -134,7 +136,21 @@ def _adaptive_two_stage(parameters: Parameters, names: Sequence[str],
 def _delays(algorithm: str, parameters: Parameters, names: Sequence[str]) -> list[float]:
     keys = [f'delay.{name}' for name in names]
     _required(algorithm, parameters, keys)
-    return [float(parameters[k]) for k in keys]  # type: ignore[arg-type]
+    delays = [float(parameters[k]) for k in keys]  # type: ignore[arg-type]
+    for key, delay in zip(keys, delays):
+        if not delay >= 0:
+            raise CompensatorConfigError(f'{algorithm}: {key} must be >= 0 s (a delay to '
+                                         f'compensate), got {delay:g}')
+    return delays
+
+
+def _check_finite(algorithm: str, parameters: Parameters) -> None:
+    """Every number (and every number of a list) is finite: a NaN or infinite coefficient
+    would run to the end as NaN commands, or be clipped by the limits without a word."""
+    for key, value in parameters.items():
+        for v in value if isinstance(value, (list, tuple)) else (value,):
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v):
+                raise CompensatorConfigError(f'{algorithm}: {key} must be finite, got {value!r}')
 
 
 def _polynomial(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator:
@@ -183,6 +199,10 @@ def make_compensator(algorithm: str, parameters: Parameters, names: Sequence[str
     if algorithm not in BUILDERS:
         raise CompensatorConfigError(f'algorithm must be one of {list(ALGORITHMS)}, got '
                                      f'{algorithm!r}')
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise CompensatorConfigError(f'{algorithm}: dt must be a positive finite number of '
+                                     f'seconds, got {dt!r}')
+    _check_finite(algorithm, parameters)
     try:
         return BUILDERS[algorithm](parameters, names, dt)
     except CompensatorConfigError:
