@@ -330,7 +330,8 @@ def main(argv: list[str] | None = None) -> None:
     ident.add_argument('--output', default='compensator_params.yaml')
     ident.add_argument('--order', type=int, default=IdentificationSettings.order)
     _add_spectral_options(ident, IdentificationSettings)
-    ident.add_argument('--dt', type=float, help='s, for bags that do not record it')
+    ident.add_argument('--dt', type=float, help='s: the loop period (default: the bag\'s rths.dt, '
+                       'else the median spacing of the stamps; a dt they contradict is refused)')
     ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere')
     ident.add_argument('--measurement-topic', help='measurement topic in such a bag')
     ident.set_defaults(func=cmd_identify)

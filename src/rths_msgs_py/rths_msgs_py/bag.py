@@ -136,16 +136,15 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     """
     paths = bag_paths(path)
     custom = _custom_data(paths[0])
-    if dt is None:
-        if CUSTOM_DT not in custom:
-            raise RecordingError(f'{paths[0]}: no {CUSTOM_DT} in the bag metadata; pass dt')
-        dt = float(custom[CUSTOM_DT])
+    given = dt
+    if dt is not None and not (np.isfinite(dt) and dt > 0):
+        raise RecordingError(f'{path}: dt must be a positive number of seconds, got {dt}')
     names = json.loads(custom[CUSTOM_NAMES]) if CUSTOM_NAMES in custom else None
     wanted: dict[str, Topic] = {}
     for topic in RECORDED_TOPICS:
         name = (topic_names or {}).get(topic.key) or topic.name(namespace)
         wanted[name] = topic
-    rows: dict[str, dict[int, tuple]] = {t.key: {} for t in RECORDED_TOPICS}
+    stamped: dict[str, list[tuple[int, tuple]]] = {t.key: [] for t in RECORDED_TOPICS}
     structure_names: list[str] = []
     diagnostics: list[dict] = []
     try:
@@ -168,11 +167,10 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                                             'message': st.message,
                                             'values': {kv.key: kv.value for kv in st.values}})
                     continue
-                step = nanoseconds_to_step(msg.header.stamp.sec * 1_000_000_000
-                                           + msg.header.stamp.nanosec, dt)
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 if topic is STRUCTURE:
                     structure_names = structure_names or list(msg.name)
-                    rows['structure'][step] = (msg.position, msg.velocity)
+                    stamped['structure'].append((stamp, (msg.position, msg.velocity)))
                     continue
                 msg_names = list(msg.joint_names if topic is DESIRED else msg.name)
                 if names is None:
@@ -181,18 +179,46 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                     raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
                                          f'{names}')
                 if topic is TRUTH:
-                    rows['truth'][step] = (msg.position, msg.effort)
+                    values: tuple = (msg.position, msg.effort)
                 elif topic is DESIRED:
                     p = msg.points[0]
-                    rows['desired'][step] = (p.positions, p.velocities, p.accelerations)
+                    values = (p.positions, p.velocities, p.accelerations)
                 elif topic is COMMAND:
-                    rows['command'][step] = (msg.position,)
+                    values = (msg.position,)
                 else:
-                    rows['measurement'][step] = (msg.position, msg.effort)
+                    values = (msg.position, msg.effort)
+                stamped[topic.key].append((stamp, values))
     except RecordingError:
         raise
     except Exception as exc:  # rosbags raises several unrelated types for damaged bags
         raise RecordingError(f'cannot read {path}: {exc}') from exc
+    loop = [k for k in ('command', 'measurement', 'desired') if stamped[k]]
+    if not loop:
+        raise RecordingError(f'{path}: the bag holds no loop messages')
+    spacing = stamp_spacing([t for t, _ in stamped[loop[0]]])
+    if given is not None:
+        dt = given
+        source = 'the given dt'
+    elif CUSTOM_DT in custom:
+        dt = float(custom[CUSTOM_DT])
+        source = f'its {CUSTOM_DT}'
+    elif spacing is None:
+        raise RecordingError(f'{path}: one message per topic and no {CUSTOM_DT} in the bag '
+                             'metadata: pass dt')
+    else:
+        dt, source = spacing, None
+    if spacing is not None and source is not None and abs(spacing / dt - 1) > 0.01:
+        raise RecordingError(f'{path}: {source} = {dt:g} s contradicts the stamps, which are '
+                             f'{spacing:g} s apart on {loop[0]} (median spacing); '
+                             + ('omit dt to take it from the stamps' if given is not None
+                                else 'pass the right dt'))
+    # a bag of this contract stamps step k at k dt; another lab's clock starts anywhere
+    origin = 0 if CUSTOM_DT in custom else min(stamped[k][0][0] for k in loop)
+    rows: dict[str, dict[int, tuple]] = {}
+    for key, entries in stamped.items():
+        rows[key] = {}
+        for stamp, values in entries:
+            rows[key][nanoseconds_to_step(stamp - origin, dt)] = values
     all_steps = sorted(set().union(*(rows[k].keys() for k in ('desired', 'command',
                                                                'measurement'))))
     if not all_steps:
@@ -221,6 +247,28 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                      true_force=table('truth', 1) if has_truth else None,
                      metadata={k: v for k, v in custom.items()
                                if k not in (CUSTOM_DT, CUSTOM_NAMES)})
+
+
+def stamp_spacing(stamps_ns: Sequence[int]) -> float | None:
+    """s: the loop period of a topic's stamps (None for fewer than two distinct ones): the
+    median spacing, refined by a least-squares line through the stamps against their step
+    numbers at that spacing (a lab's clock jitters; a missed message leaves a gap, not a
+    shorter period)."""
+    distinct = np.unique(np.asarray(stamps_ns, dtype=np.int64))
+    if len(distinct) < 2:
+        return None
+    relative = (distinct - distinct[0]).astype(float)
+    period = float(np.median(np.diff(relative)))
+    # the fit grows 16-fold at a time, so that the period's error never adds up to half a
+    # step over the stamps it numbers
+    n = 64
+    while True:
+        steps = np.round(relative[:n] / period)
+        if steps[-1] > 0:
+            period = float(np.polyfit(steps, relative[:n], 1)[0])
+        if n >= len(relative):
+            return period * 1e-9
+        n *= 16
 
 
 def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
