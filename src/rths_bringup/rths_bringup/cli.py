@@ -61,6 +61,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg, run_dir = _run_folder(args)
     print(f'[rths] {cfg["name"]}: {cfg.n_steps} steps of {cfg["dt"]:g} s, {cfg["mode"]}, '
           f'backend {args.backend}; output in {run_dir}', file=sys.stderr, flush=True)
+    if cfg['trajectory.kind'] == 'none':
+        from rths_bringup.evaluation import ground_motion_notes, reference_response
+        for note in ground_motion_notes(cfg, reference_response(cfg)):
+            print(f'[rths] NOTE: {note}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
     if args.backend == 'offline':
         from rths_msgs_py.bag import write_recording
@@ -105,7 +109,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
               noise_sigma: float | None = None) -> dict:
     """Report with J1-J9 against the reference structure (when the run has one), the
     truth-based and noise-corrected tracking errors, and the figures printed."""
-    from rths_bringup.evaluation import reference_response
+    from rths_bringup.evaluation import ground_motion_notes, reference_response
     from rths_bringup.metrics import CRITERIA, show
     from rths_bringup.report import write_report
 
@@ -116,7 +120,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
                           'this configuration')
     reference = reference_response(cfg) if cfg is not None and \
         cfg['trajectory.kind'] == 'none' else None
-    metrics = write_report(rec, folder, title, extra, reference, noise_sigma)
+    notes = ground_motion_notes(cfg, reference) if reference is not None else []
+    metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
               f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '

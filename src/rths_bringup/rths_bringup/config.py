@@ -19,6 +19,7 @@ from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
 from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
+from rths_numerical.ground_motion import BUILTIN_RECORDS, GENERATED_SOURCES, load_ground_motion
 from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -207,6 +208,7 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
             raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
     if cfg['trajectory.kind'] == 'none':
         _check_structure(cfg, source)
+        _check_ground_motion(cfg, source)
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
         raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a '
                           f'file{_LOOKUP}')
@@ -222,6 +224,7 @@ FILE_KEYS: dict[str, tuple[str, ...]] = {
     'numerical.structure': tuple(BUILTIN_STRUCTURES),
     'compensator.parameters': (),  # the built-in parameter files: resolve_parameter_file
     'trajectory.path': (),
+    'ground_motion.source': tuple(BUILTIN_RECORDS) + GENERATED_SOURCES,
 }
 _LOOKUP = " (a relative path is looked up in the configuration file's folder, then in the " \
           'working directory)'
@@ -240,6 +243,18 @@ def _resolve_file(cfg: RunConfig, key: str, builtin: tuple[str, ...],
             section, leaf = key.split('.')
             cfg.values[section][leaf] = str(candidate.resolve())
             return
+
+
+def _check_ground_motion(cfg: RunConfig, source: str) -> None:
+    """A record file exists and reads, before a run folder exists."""
+    record = cfg['ground_motion.source']
+    if record in BUILTIN_RECORDS or record in GENERATED_SOURCES:
+        return
+    try:
+        load_ground_motion(record)
+    except (OSError, ValueError) as exc:
+        hint = '' if Path(record).is_file() else _LOOKUP
+        raise ConfigError(f'{source}: ground_motion.source: {exc}{hint}') from None
 
 
 def _check_structure(cfg: RunConfig, source: str) -> None:

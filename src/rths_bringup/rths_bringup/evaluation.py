@@ -9,11 +9,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rths_msgs_py.yaml_files import load_yaml
 from rths_actuator_sim.actuator import build_plant
+from rths_actuator_sim.factory import DEFAULTS as ACTUATOR_DEFAULTS
 from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
+from rths_msgs_py.yaml_files import load_yaml
 from rths_numerical.factory import ground_acceleration
+from rths_numerical.ground_motion import GENERATED_SOURCES, load_ground_motion
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
 from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
@@ -44,6 +46,29 @@ def recorded_config(rec: Recording, source: str) -> RunConfig:
         raise ConfigError(f'{source}: the recording does not carry its run configuration '
                           '(recorded elsewhere or by an older version); pass --config')
     return validate(load_yaml(text), f'{source} ({CUSTOM_RUN_CONFIG})')
+
+
+def ground_motion_notes(cfg: RunConfig, reference: ReferenceResponse) -> list[str]:
+    """What a careful lab says of a hybrid run's ground motion before trusting its figures: a
+    run longer than its record (the rest is free vibration), and a motion the sensors cannot
+    tell from their noise within the run (the reference's interface peak below three sigma
+    of the displacement noise)."""
+    notes = []
+    source = cfg['ground_motion.source']
+    if source not in GENERATED_SOURCES:
+        record = load_ground_motion(source).duration
+        if cfg['duration'] > record + cfg['dt']:
+            notes.append(f'the run lasts {cfg["duration"]:g} s, its ground motion {source!r} '
+                         f'{record:g} s: the last {cfg["duration"] - record:.3g} s are the '
+                         'structure\'s free vibration')
+    sigma = ACTUATOR_DEFAULTS['plant.displacement_noise'] if cfg['plant.noise'] else 0.0
+    peak = float(np.max(reference.interface_peak))
+    if sigma and peak < 3 * sigma:
+        notes.append(f'within the run\'s {cfg["duration"]:g} s the structure asks the actuators '
+                     f'for at most {peak * 1e3:.3g} mm, below three times the sensor noise '
+                     f'({sigma * 1e6:.3g} um): its tracking errors are the noise\'s; run longer '
+                     'or scale the record up')
+    return notes
 
 
 def reference_response(cfg: RunConfig) -> ReferenceResponse:

@@ -23,16 +23,17 @@ from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
 
 def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None,
                  reference: ReferenceResponse | None = None,
-                 noise_sigma: float | None = None) -> dict:
+                 noise_sigma: float | None = None, notes: list[str] | None = None) -> dict:
     """Write plots and metrics.json into ``folder``; returns the metrics. With the run's
     reference response, also the benchmark criteria J1-J9 and the floors plot; beside them
     J2true/J3true (if the truth is recorded) and the noise-corrected J2 (``noise_sigma`` m,
-    or estimated from a quiet stretch)."""
+    or estimated from a quiet stretch). ``notes`` (the run configuration's) lead the
+    warnings."""
     folder.mkdir(parents=True, exist_ok=True)
     rows = rec.complete_rows()
     t = rec.time[rows]
     metrics: dict = {'title': title, 'dt_s': rec.dt, 'steps': int(rows.sum()),
-                     'missing_steps': int((~rows).sum()), 'warnings': run_warnings(rec),
+                     'missing_steps': int((~rows).sum()), 'warnings': list(notes or []) + run_warnings(rec),
                      'real_time': real_time(rec),
                      'actuators': {}}
     fig, axes = plt.subplots(2 * len(rec.names), 1, figsize=(11, 6 * len(rec.names)),

@@ -173,6 +173,10 @@ def builtin_record(name: str) -> GroundMotion:
     return GroundMotion(name, gm.time, gm.acceleration)
 
 
+#: sources generated for the run's duration, not read from a record
+GENERATED_SOURCES = ('', 'none', 'blwn', 'chirp')
+
+
 def load_ground_motion(source: str, scale: float = 1.0, dt: float = 1e-3,
                        duration: float = 10.0, f_min: float = 0.0, f_max: float = 10.0,
                        rms: float = 1.0, amplitude: float = 1.0, seed: int = 0) -> GroundMotion | None:
