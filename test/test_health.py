@@ -62,12 +62,13 @@ def test_a_real_time_loop_that_fell_behind_is_named_once_with_each_late_node():
 
 
 def test_real_time_statistics_count_the_periods_without_a_tick(monkeypatch):
-    """rcl skips the periods an overrun missed: each is a missed deadline and puts the loop's
-    clock one more dt behind the wall clock; the NS's measurement lag is averaged."""
-    import rths_msgs_py.node_support as support
+    """The pacer skips the periods an overrun missed: each is a missed deadline and puts the
+    loop's clock one more dt behind the wall clock; the NS's measurement lag is summarized
+    (mean, 99th percentile, maximum, steps with any)."""
+    import rths_msgs_py.loop_schedule as schedule
     now = [100.0]
-    monkeypatch.setattr(support.time, 'monotonic', lambda: now[0])
-    stats = support.RealtimeStats(0.001)
+    monkeypatch.setattr(schedule.time, 'monotonic', lambda: now[0])
+    stats = schedule.RealtimeStats(0.001)
     for t in (0.0, 0.001, 0.002, 0.0051, 0.0061, 0.0069):  # 2 periods lost after 0.002
         now[0] = 100.0 + t
         stats.tick()
@@ -78,6 +79,12 @@ def test_real_time_statistics_count_the_periods_without_a_tick(monkeypatch):
     assert float(values['max_lateness_s']) == pytest.approx(0.0021, abs=1e-6)
     assert values['mean_measurement_lag_steps'] == '4.00'
     assert values['max_measurement_lag_steps'] == 7
+    assert values['p99_measurement_lag_steps'] == 7 and values['steps_with_lag'] == 3
+    for _ in range(997):
+        stats.lag(0)
+    values = stats.as_dict()
+    assert values['p99_measurement_lag_steps'] == 0 and values['steps_with_lag'] == 3
+    assert values['mean_measurement_lag_steps'] == '0.01'
 
 
 @pytest.mark.parametrize('count', [0, 1])
@@ -101,3 +108,19 @@ def test_over_dds_the_warnings_quote_the_final_counts(tmp_path, domain_id):
     assert result.exit_codes['numerical_substructure'] == 0
     offline = run_warnings(run_offline(cfg, progress=False))
     assert offline and run_warnings(read_recording(result.recording)) == offline
+
+
+def test_steps_a_recording_lacks_are_a_warning():
+    """Every step the NS took must hold its desired motion, command and measurement; a step
+    that lacks one is counted and named (issue 11, part 1)."""
+    from conftest import short_config
+    import numpy as np
+    from rths_bringup.health import run_warnings, step_ranges
+    from rths_bringup.offline import run_offline
+    rec = run_offline(short_config(duration=0.2), progress=False)
+    assert not [w for w in run_warnings(rec) if 'lack' in w]
+    rec.command[10:20] = np.nan
+    rec.measured_position[50] = np.nan
+    lacking, = [w for w in run_warnings(rec) if 'lack' in w]
+    assert lacking.startswith(f'11 of {len(rec.steps)} steps lack') and '(steps 10-19, 50)' in lacking
+    assert step_ranges([1, 2, 3, 7, 9, 10]) == [(1, 3), (7, 7), (9, 10)]

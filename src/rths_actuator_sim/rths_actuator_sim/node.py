@@ -1,10 +1,11 @@
 """ROS 2 node of the simulated actuator: command in, measured displacement and force out.
 
-Lock-step: each command of step n is applied over [t_{n-1}, t_n) and answered with the
+Each command of step n is applied on arrival over [t_{n-1}, t_n) and answered with the
 measurement at t_n, then (parameter ``publish_truth``, default on) the plant's true
-displacement and force at t_n on ``truth``, off the loop's critical path. Real-time: a
-timer at dt applies the latest command (holding the last one when none is new). Commands
-beyond the limits are clipped before they reach the plant and reported on diagnostics.
+displacement and force at t_n on ``truth``, off the loop's critical path: in lock step the
+commands of every step in order, in real time any newer step's (the NS's deadlines pace the
+loop: :mod:`rths_msgs_py.loop_schedule`). Commands beyond the limits are clipped before they
+reach the plant and reported on diagnostics.
 """
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
-from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+from rths_msgs_py.loop_schedule import StepGate
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
                                        read_parameters, report_at_run_end, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
@@ -27,6 +29,7 @@ NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, **DEFAULTS, 'publish_truth'
 
 
 class ActuatorNode(Node):
+    LOOP_NODE = True  # run_node gives it real-time scheduling in real time
     def __init__(self, **kwargs: object) -> None:
         super().__init__('actuator', **NODE_OPTIONS, **kwargs)
         params = read_parameters(self, NODE_DEFAULTS)
@@ -42,12 +45,8 @@ class ActuatorNode(Node):
             if params['publish_truth'] else None
         self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
                                             self._on_command, qos, raw=True)
-        self.next_step = 0
-        self._latest: tuple[int, np.ndarray] | None = None
+        self.gate = StepGate(self.loop.mode)
         self._reported_limits = 0
-        if self.loop.mode == 'realtime':
-            self.stats = RealtimeStats(self.loop.dt)
-            self.create_timer(self.loop.dt, self._tick)
         self.create_timer(1.0, self._report)
         report_at_run_end(self, self._report)
         self.get_logger().info(f'{self.bank.channels} actuator(s), specimen '
@@ -64,19 +63,8 @@ class ActuatorNode(Node):
 
     def _on_command(self, msg: bytes) -> None:
         step, command = self.codec.command(msg)
-        if self.loop.mode == 'realtime':
-            self._latest = (step, command)
-            return
-        if step != self.next_step:
-            return
-        self.next_step += 1
-        self._apply(step, command)
-
-    def _tick(self) -> None:
-        self.stats.tick()
-        if self._latest is None:
-            return  # no command yet: the plant rests, and the NS waits for the loop to close
-        self._apply(*self._latest)  # the newest command, or the last one held
+        if self.gate.admit(step):
+            self._apply(step, command)
 
     def limit_events(self) -> dict[str, object]:
         return limit_report(self.bank, self.loop.names)
@@ -84,8 +72,6 @@ class ActuatorNode(Node):
     def _report(self) -> None:
         total = int(self.bank.limiter.events.total.sum())
         values = self.limit_events()
-        if self.loop.mode == 'realtime':
-            values.update(self.stats.as_dict())
         level = cv.WARN if total else cv.OK
         if total > self._reported_limits:
             self.get_logger().warning(f'commands clipped by the safety limits on {total} steps '
@@ -93,7 +79,7 @@ class ActuatorNode(Node):
             self._reported_limits = total
         self.diag.publish(cv.diagnostic_array(self.get_fully_qualified_name(), level,
                                               'limits acted' if total else 'running', values,
-                                              self.next_step, self.loop.dt))
+                                              self.gate.next_step, self.loop.dt))
 
     def close(self) -> None:
         if not self.context.ok():  # stopped by a signal: the graph is gone

@@ -29,6 +29,7 @@ SCHEMA: dict[str, object] = {
     'dt': (float, 1.0 / 1024.0),
     'duration': (float, 20.0),
     'mode': (str, 'lockstep'),
+    'realtime_priority': (int, 50),  # realtime: SCHED_FIFO of the loop nodes where allowed
     'actuators': (list, ['actuator_1']),
     'numerical': {
         'structure': (str, 'two_story_frame'),
@@ -174,6 +175,9 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
     for key in POSITIVE:
         if not cfg[key] > 0:
             raise ConfigError(f'{source}: {key} must be positive, got {cfg[key]}')
+    if not 0 <= cfg['realtime_priority'] <= 99:
+        raise ConfigError(f'{source}: realtime_priority must be in 0..99 (0: default '
+                          f'scheduling), got {cfg["realtime_priority"]}')
     if cfg['numerical.force_delay_steps'] < 0:
         raise ConfigError(f'{source}: numerical.force_delay_steps must be >= 0, got '
                           f'{cfg["numerical.force_delay_steps"]}')
@@ -301,7 +305,8 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
     """Flat parameters of each node (numerical, compensator, actuator, recorder)."""
     common = {'dt': cfg['dt'], 'actuator_names': list(cfg['actuators']), 'mode': cfg['mode'],
               'stall_timeout': cfg['watchdog.stall_timeout'],
-              'max_missed_steps': cfg['watchdog.max_missed_steps']}
+              'max_missed_steps': cfg['watchdog.max_missed_steps'],
+              'realtime_priority': cfg['realtime_priority']}
     numerical = {**common, 'structure': cfg['numerical.structure'],
                  'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
                  'force_delay_steps': cfg['numerical.force_delay_steps'],

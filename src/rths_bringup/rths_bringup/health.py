@@ -1,6 +1,6 @@
 """What a run's own diagnostics say about whether its result can be trusted: real-time
 deadlines missed, commands the actuator's safety limits clipped, an adaptive compensator
-that froze.
+that froze, steps the recording lacks.
 
 Both change what was tested without stopping the run (a real-time loop that falls behind
 adds delay; a clipped command is not the NS's), so the report and the console state them
@@ -59,4 +59,22 @@ def run_warnings(rec: Recording) -> list[str]:
                 frozen[key[:-len('.adaptive_frozen')]] = value
     warnings += [f'{name}: the adaptive correction froze ({reason}); from there the fixed '
                  'stages ran with its last good value' for name, reason in frozen.items()]
+    incomplete = ~rec.complete_rows()
+    if incomplete.any():
+        ranges = step_ranges(rec.steps[incomplete])
+        shown = ', '.join(f'{a}-{b}' if b > a else f'{a}' for a, b in ranges[:3])
+        warnings.append(f'{int(incomplete.sum())} of {len(rec.steps)} steps lack a desired '
+                        f'motion, a command or a measurement (steps {shown}'
+                        f'{", ..." if len(ranges) > 3 else ""}): the scores leave them out')
     return warnings
+
+
+def step_ranges(steps) -> list[tuple[int, int]]:
+    """Consecutive runs of sorted step numbers as (first, last) pairs."""
+    out: list[tuple[int, int]] = []
+    for step in (int(s) for s in steps):
+        if out and step == out[-1][1] + 1:
+            out[-1] = (out[-1][0], step)
+        else:
+            out.append((step, step))
+    return out

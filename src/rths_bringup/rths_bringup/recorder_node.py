@@ -148,14 +148,13 @@ class RecorderNode(Node):
         if self.ended_at is None or self.done.done():
             return
         now = time.monotonic()
-        # Lock-step topics fall silent at the end; in real-time mode the actuator and the
-        # compensator keep publishing held values, so the wait after the end is bounded too.
-        if self.loop.mode == 'lockstep' and now - self.ended_at < self.end_timeout:
-            if self.missing_messages():
-                return
+        # The loop topics fall silent at the end (every node acts on arrival, in both modes):
+        # wait for each step's messages up to end_timeout, then a quiet grace period.
+        if now - self.ended_at < self.end_timeout and self.missing_messages():
+            return
         if now - self.ended_at > self.end_grace and (
                 now - self.last_message > self.end_grace or now - self.ended_at > 4 * self.end_grace):
-            missing = self.missing_messages() if self.loop.mode == 'lockstep' else {}
+            missing = self.missing_messages()
             if missing:
                 self.get_logger().error(f'closing without every step: missing {missing} '
                                         f'{self.end_timeout:g} s after the end of the run')

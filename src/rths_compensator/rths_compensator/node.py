@@ -1,12 +1,12 @@
 """ROS 2 node of the compensator: desired interface motion in, displacement command out.
 
 ``algorithm`` (see :data:`rths_compensator.registry.ALGORITHMS`) and the algorithm's
-parameters come from a ROS 2 parameter file (see :mod:`rths_compensator.registry`). Lock-step:
-one command per desired step, in order; an adaptive algorithm (one that learns from the
-measurement) computes command n + 1 only once measurement n has been observed, so the result
-does not depend on which message DDS delivers first. Real-time: a timer at dt compensates the
-latest desired motion; without a new one it holds the last command; an adaptive algorithm
-observes the latest measurement.
+parameters come from a ROS 2 parameter file (see :mod:`rths_compensator.registry`). Each
+desired step is compensated on arrival, in both modes (:mod:`rths_msgs_py.loop_schedule`).
+Lock-step: one command per desired step, in order; an adaptive algorithm (one that learns
+from the measurement) computes command n + 1 only once measurement n has been observed, so
+the result does not depend on which message DDS delivers first. Real-time: any newer step is
+compensated at once, and an adaptive algorithm observes the newest measurement.
 
 New parameters can be set on the running node (``ros2 param set``, or a whole file with
 ``AsyncParameterClient.load_parameter_file_atomically``). Every set request is validated by
@@ -26,7 +26,8 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
-from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+from rths_msgs_py.loop_schedule import StepGate
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
                                        read_parameters, report_at_run_end, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
@@ -41,6 +42,7 @@ FIXED_WHILE_RUNNING = ('dt', 'actuator_names', 'mode')
 
 
 class CompensatorNode(Node):
+    LOOP_NODE = True  # run_node gives it real-time scheduling in real time
     def __init__(self, **kwargs: object) -> None:
         super().__init__('compensator', **NODE_OPTIONS, **kwargs)
         params = read_parameters(self, NODE_DEFAULTS)
@@ -59,17 +61,13 @@ class CompensatorNode(Node):
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
         self.sub = self.create_subscription(cv.JointTrajectory, DESIRED.relative_name,
                                             self._on_desired, qos, raw=True)
-        self.next_step = 0
-        self._latest: InterfaceMotion | None = None
+        self.gate = StepGate(self.loop.mode)
         self._waiting: InterfaceMotion | None = None  # desired motion awaiting a measurement
         self._observed = -1  # last measurement step the compensator has seen
         self._measurement_sub = None
         self._subscribe_measurement_if_needed(self.compensator)
         self._last_command = np.zeros(len(self.loop.names))
         self._last_step = 0
-        self.stats = RealtimeStats(self.loop.dt) if self.loop.mode == 'realtime' else None
-        if self.stats is not None:
-            self.create_timer(self.loop.dt, self._tick)
         self.create_timer(1.0, self._report)
         report_at_run_end(self, self._report)
         self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
@@ -90,7 +88,7 @@ class CompensatorNode(Node):
         self._params = candidate
         self._pending = new
         self.get_logger().info(f'accepted new compensator parameters (algorithm '
-                               f'{candidate["algorithm"]}); active from step {self.next_step}')
+                               f'{candidate["algorithm"]}); active from step {self.gate.next_step}')
         return SetParametersResult(successful=True)
 
     def _subscribe_measurement_if_needed(self, compensator: object) -> None:
@@ -120,49 +118,35 @@ class CompensatorNode(Node):
 
     def _on_desired(self, msg: bytes) -> None:
         desired = self.codec.desired(msg)
-        if self.loop.mode == 'realtime':
-            self._latest = desired
-            return
-        if desired.step != self.next_step:
-            if desired.step > self.next_step:
+        expected = self.gate.next_step
+        if not self.gate.admit(desired.step):
+            if desired.step > expected:
                 self.get_logger().error(f'desired step {desired.step} arrived before step '
-                                        f'{self.next_step}; ignoring it')
+                                        f'{expected}; ignoring it')
             return
-        self.next_step += 1
-        if self.compensator.uses_measurement and self._observed < desired.step - 1:
+        if self.compensator.uses_measurement and self.gate.waits_for_measurement and \
+                self._observed < desired.step - 1:
             self._waiting = desired
             return
         self._compensate(desired)
 
     def _on_measurement(self, msg: bytes) -> None:
         measured = self.codec.measurement(msg)
-        if self.loop.mode == 'realtime':
-            if measured.step > self._observed:
-                self._observed = measured.step
-                self.compensator.observe(measured)
-            return
-        if measured.step != self._observed + 1 or measured.step > self._last_step:
-            return  # not the measurement of the step last commanded
+        if self.gate.waits_for_measurement:
+            if measured.step != self._observed + 1 or measured.step > self._last_step:
+                return  # not the measurement of the step last commanded
+        elif measured.step <= self._observed:
+            return  # older than one observed already
         self._observed = measured.step
         self.compensator.observe(measured)
         waiting, self._waiting = self._waiting, None
         if waiting is not None:
             self._compensate(waiting)
 
-    def _tick(self) -> None:
-        self.stats.tick()
-        latest = self._latest
-        if latest is not None and latest.step >= self.next_step:
-            self.next_step = latest.step + 1
-            self._compensate(latest)
-        elif latest is not None:  # no new desired motion: hold the last command
-            self.pub.publish(self.codec.command_cdr(self._last_step, self._last_command))
-
     def _report(self) -> None:
-        """Real-time statistics and what an adaptive compensator says of itself, once a
-        second and at the end of the run (nothing for a fixed one in lock step)."""
-        values = self.stats.as_dict() if self.stats is not None else {}
-        values.update(self.compensator.diagnostics(self.loop.names))
+        """What an adaptive compensator says of itself, once a second and at the end of the
+        run (nothing for a fixed one)."""
+        values = dict(self.compensator.diagnostics(self.loop.names))
         if not values:
             return
         frozen = any(key.endswith('_frozen') for key in values)

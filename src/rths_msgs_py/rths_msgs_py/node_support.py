@@ -1,6 +1,6 @@
 """What every loop node process shares: its common parameters, reading parameters into a
-flat dict, the entry point (:func:`run_node`: signals, spin, shutdown), the stall watchdog,
-real-time loop statistics and the end-of-run report hook."""
+flat dict, the entry point (:func:`run_node`: signals, spin, shutdown), the stall watchdog
+and the end-of-run report hook. How the loop is paced: :mod:`rths_msgs_py.loop_schedule`."""
 from __future__ import annotations
 
 import signal
@@ -18,9 +18,8 @@ from rclpy.publisher import Publisher
 from rclpy.task import Future
 
 from rths_msgs_py.loop_executor import LoopExecutor
+from rths_msgs_py.loop_schedule import MODES, DeadlinePacer, realtime_priority
 from rths_msgs_py.topics import DEFAULT_NAMESPACE
-
-MODES = ('lockstep', 'realtime')
 
 #: Parameters of every loop node, with defaults.
 LOOP_DEFAULTS: dict[str, object] = {
@@ -29,6 +28,7 @@ LOOP_DEFAULTS: dict[str, object] = {
     'mode': 'lockstep',                 # lockstep | realtime
     'stall_timeout': 5.0,               # s without progress before a lockstep run is stalled
     'max_missed_steps': 100,            # realtime: ticks without a newer measurement
+    'realtime_priority': 50,            # realtime: SCHED_FIFO priority where allowed (0: none)
 }
 
 
@@ -39,6 +39,7 @@ class LoopSettings:
     mode: str
     stall_timeout: float
     max_missed_steps: int
+    realtime_priority: int = 0
 
     @classmethod
     def from_parameters(cls, p: Mapping[str, object]) -> LoopSettings:
@@ -54,8 +55,11 @@ class LoopSettings:
             raise ValueError(f'stall_timeout must be positive, got {p["stall_timeout"]}')
         if not int(p['max_missed_steps']) >= 1:
             raise ValueError(f'max_missed_steps must be >= 1, got {p["max_missed_steps"]}')
+        priority = int(p.get('realtime_priority', 0))
+        if not 0 <= priority <= 99:
+            raise ValueError(f'realtime_priority must be in 0..99, got {priority}')
         return cls(dt, names, str(p['mode']), float(p['stall_timeout']),
-                   int(p['max_missed_steps']))
+                   int(p['max_missed_steps']), priority)
 
 
 #: Node options of every RTHS node: it accepts every parameter its params file sets.
@@ -139,7 +143,13 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         executor = LoopExecutor()  # first: a signal in its constructor leaves
         node = node_factory()      # rclpy's Executor.__del__ complaining
         executor.add_node(node)
-        spin_until_done(executor, node.done)
+        loop = getattr(node, 'loop', None)
+        if getattr(node, 'LOOP_NODE', False) and loop.mode == 'realtime' and \
+                loop.realtime_priority > 0:
+            # the thread that spins serves the loop; DDS's own threads keep their priority
+            node.scheduling = realtime_priority(loop.realtime_priority)
+            node.get_logger().info(f'real-time scheduling: {node.scheduling}')
+        spin_until_done(executor, node.done, getattr(node, 'pacer', None))
         code = node.done.result() if node.done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
@@ -161,9 +171,10 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
     return code
 
 
-def spin_until_done(executor: Executor, future: Future) -> None:
+def spin_until_done(executor: Executor, future: Future,
+                    pacer: DeadlinePacer | None = None) -> None:
     """Spin ``executor`` until ``future`` completes, the context shuts down or :data:`STOP`
-    is set.
+    is set; with a ``pacer`` (the real-time NS), call its deadlines meanwhile.
 
     What ``Executor.spin_until_future_complete`` does, without its cost in the Jazzy wheels:
     there it adds a done callback to the future on every spin (ros2/rclpy#1374, #1702), so a
@@ -171,7 +182,10 @@ def spin_until_done(executor: Executor, future: Future) -> None:
     """
     future.add_done_callback(lambda _: executor.wake())
     while executor.context.ok() and not future.done() and not STOP.is_set():
-        executor.spin_once()
+        if pacer is None:
+            executor.spin_once()
+        else:
+            pacer.spin_once(executor)
 
 
 def flush_publishers(node: Node, publishers: Sequence[Publisher | None],
@@ -255,54 +269,3 @@ class Watchdog:
 
     def idle_for(self) -> float:
         return time.monotonic() - self.last_progress
-
-
-class RealtimeStats:
-    """Timing of a timer-driven loop of period ``dt`` (s).
-
-    A period in which the timer did not fire is a missed deadline (after an overrun rcl skips
-    the periods it missed instead of firing late). Lateness is how far the loop's own clock
-    (ticks x dt) runs behind the wall clock since the first tick: each missed deadline adds
-    dt. The NS also records how many steps older than in lock step the measurement it used
-    was: the loop's own latency, on top of the actuator's, which a lab's compensator covers.
-    """
-
-    def __init__(self, dt: float) -> None:
-        self.dt = dt
-        self.start: float | None = None
-        self.last = 0.0
-        self.ticks = 0
-        self.misses = 0
-        self.max_lateness = 0.0
-        self.sum_lateness = 0.0
-        self.lags = 0
-        self.sum_lag = 0
-        self.max_lag = 0
-
-    def tick(self) -> None:
-        now = time.monotonic()
-        if self.start is None:
-            self.start = now
-        else:
-            self.misses += max(round((now - self.last) / self.dt) - 1, 0)
-        self.last = now
-        lateness = max(now - (self.start + self.ticks * self.dt), 0.0)
-        self.ticks += 1
-        self.max_lateness = max(self.max_lateness, lateness)
-        self.sum_lateness += lateness
-
-    def lag(self, steps: int) -> None:
-        """The input used at this tick is ``steps`` steps older than in lock step."""
-        self.lags += 1
-        self.sum_lag += steps
-        self.max_lag = max(self.max_lag, steps)
-
-    def as_dict(self) -> dict[str, object]:
-        mean = self.sum_lateness / self.ticks if self.ticks else 0.0
-        values: dict[str, object] = {
-            'ticks': self.ticks, 'deadline_misses': self.misses,
-            'mean_lateness_s': f'{mean:.6f}', 'max_lateness_s': f'{self.max_lateness:.6f}'}
-        if self.lags:
-            values.update({'mean_measurement_lag_steps': f'{self.sum_lag / self.lags:.2f}',
-                           'max_measurement_lag_steps': self.max_lag})
-        return values

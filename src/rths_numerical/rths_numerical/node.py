@@ -1,11 +1,13 @@
 """ROS 2 node of the numerical substructure: publishes the desired interface motion each step
 and consumes the measured force.
 
-Lock-step: step n+1 is computed when the measurement of step n arrives. Real-time: a timer
-at dt advances the NS with the latest measured force, from the first measurement on (until
-the loop has closed once, it holds step 0). Either way a measurement missing too long ends
-the run with a clear message (exit code 3); the recorder keeps what it has. A second graph
-in the ROS domain (more than one publisher on a loop topic) ends it too (exit code 4).
+Lock-step: step n+1 is computed when the measurement of step n arrives. Real-time: at the
+absolute deadlines of :class:`~rths_msgs_py.loop_schedule.DeadlinePacer` the NS advances with
+the newest measured force, from the first measurement on (until the loop has closed once, it
+holds step 0); when the chain answers within the period that is the measurement of the step
+before, as in lock step. Either way a measurement missing too long ends the run with a clear
+message (exit code 3); the recorder keeps what it has. A second graph in the ROS domain (more
+than one publisher on a loop topic) ends it too (exit code 4).
 """
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
-from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, RealtimeStats,
+from rths_msgs_py.loop_schedule import DeadlinePacer, RealtimeStats
+from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
                                        Watchdog, read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
@@ -40,6 +43,7 @@ STRUCTURE_CHECK_EVERY = 256
 
 
 class NumericalSubstructureNode(Node):
+    LOOP_NODE = True  # run_node gives it real-time scheduling in real time
     def __init__(self, **kwargs: object) -> None:
         super().__init__('numerical_substructure', **NODE_OPTIONS, **kwargs)
         params = read_parameters(self, NODE_DEFAULTS)
@@ -74,6 +78,9 @@ class NumericalSubstructureNode(Node):
         self._seen_step = -1  # the newest measurement step a tick has seen
         self._missed = 0
         self.stats = RealtimeStats(self.loop.dt)
+        self.pacer = DeadlinePacer(self.loop.dt, self._tick) \
+            if self.loop.mode == 'realtime' else None
+        self.scheduling: dict[str, str] = {}  # run_node's, in real time
         self._startup_timer = self.create_timer(0.02, self._check_startup)
         self.get_logger().info(
             f'{self.ns.name}, {self.ns.n_steps} steps of {self.loop.dt:g} s, '
@@ -139,12 +146,13 @@ class NumericalSubstructureNode(Node):
             self.destroy_subscription(self._recorder_sub)
         self.started = True
         self.watchdog.progress()
-        self._publish(self.ns.start())
-        if self.loop.mode == 'lockstep':
+        if self.pacer is None:
+            self._publish(self.ns.start())
             self.create_timer(0.05, self._check_stall)
-        else:
-            self.create_timer(self.loop.dt, self._tick)
-            self.create_timer(1.0, self._report_stats)
+            return
+        self.create_timer(1.0, self._report_stats)
+        self._publish(self.ns.start())
+        self.pacer.start()
 
     # -- loop ------------------------------------------------------------------------------
     def _publish(self, motion: InterfaceMotion) -> None:
@@ -222,7 +230,8 @@ class NumericalSubstructureNode(Node):
     def _report_stats(self) -> None:
         if self._other_graph_found():
             return
-        self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self.stats.as_dict()})
+        self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self.stats.as_dict(),
+                                          **self.scheduling})
 
     # -- end -------------------------------------------------------------------------------
     def _diagnose(self, level: bytes, message: str, values: dict) -> None:
@@ -235,8 +244,8 @@ class NumericalSubstructureNode(Node):
             return
         values = {'state': 'finished' if code == 0 else 'failed', 'last_step': self.ns.step,
                   'exit_code': code}
-        if self.loop.mode == 'realtime':
-            values.update(self.stats.as_dict())
+        if self.pacer is not None:
+            values.update({**self.stats.as_dict(), **self.scheduling})
         self._diagnose(level, message, values)
         log = self.get_logger().info if code == 0 else self.get_logger().error
         log(message)

@@ -1,0 +1,175 @@
+"""How the loop nodes are scheduled, in one place (lock step and real time).
+
+The compensator and the actuator act on arrival in both modes: each input of the next step
+is answered at once (:class:`StepGate` says which inputs count). What differs is the NS's
+pacing. In lock step it advances when the measurement of its current step arrives, as fast
+as the chain answers: exact, not real time. In real time it advances at absolute deadlines
+t0 + k dt of the monotonic clock (:class:`DeadlinePacer`), with the newest measurement: when
+the chain answers within the period, that is the measurement of the step it published at
+the deadline before, exactly as in lock step; latency appears only when the loop falls
+behind, and is counted per step (:class:`RealtimeStats`).
+
+rclpy timers are not used for the pace: an rcl timer fires from the executor's wait with
+0.1-1 ms of jitter and skips periods after an overrun. The pacer sleeps in the executor's
+wait (so messages are served meanwhile) until ``margin`` before the deadline, then polls.
+Where the process may (``SCHED_FIFO`` needs root or CAP_SYS_NICE), the spinning thread of
+each loop node runs at a real-time priority (:func:`realtime_priority`, parameter
+``realtime_priority``); the NS's diagnostics say whether it did.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+MODES = ('lockstep', 'realtime')
+
+
+class StepGate:
+    """Which inputs a node that acts on arrival answers: in lock step only the next step
+    (a duplicate or an early one is not it); in real time any newer step (one lost on the
+    way is not waited for)."""
+
+    def __init__(self, mode: str) -> None:
+        if mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+        self.lockstep = mode == 'lockstep'
+        self.next_step = 0
+
+    @property
+    def waits_for_measurement(self) -> bool:
+        """Whether a compensator that observes the measurement waits for that of the step
+        before (lock step: the NS already did; real time: the deadline does not wait)."""
+        return self.lockstep
+
+    def admit(self, step: int) -> bool:
+        ok = step == self.next_step if self.lockstep else step >= self.next_step
+        if ok:
+            self.next_step = step + 1
+        return ok
+
+
+class DeadlinePacer:
+    """Calls ``on_deadline()`` at t0 + k dt (s, monotonic) while spinning an executor.
+
+    Between deadlines it waits in ``executor.spin_once`` (served messages return early) until
+    ``margin`` s before the next one, then polls. A deadline passed by more than a period
+    skips the periods missed (counted in ``missed``): the NS's steps stay whole, its clock
+    falls behind the wall clock by them.
+    """
+
+    def __init__(self, dt: float, on_deadline: Callable[[], None], margin: float = 2e-4) -> None:
+        if not dt > 0:
+            raise ValueError(f'dt must be positive, got {dt}')
+        self.dt = dt
+        self.on_deadline = on_deadline
+        self.margin = min(margin, 0.5 * dt)
+        self.t0: float | None = None
+        self.k = 0
+        self.missed = 0
+        self.last_deadline = 0.0  # s: the deadline of the current call
+
+    @property
+    def running(self) -> bool:
+        return self.t0 is not None
+
+    def start(self, t0: float | None = None) -> None:
+        """The first deadline is one period after ``t0`` (default: now)."""
+        self.t0 = time.monotonic() if t0 is None else t0
+        self.k = 1
+
+    def deadline(self) -> float:
+        return self.t0 + self.k * self.dt
+
+    def spin_once(self, executor) -> None:
+        """Serve the executor until the next deadline, or call it if it has come."""
+        if self.t0 is None:
+            executor.spin_once(0.05)
+            return
+        remaining = self.deadline() - time.monotonic()
+        if remaining > self.margin:
+            executor.spin_once(remaining - self.margin)
+        elif remaining > 0:
+            executor.spin_once(0.0)
+        else:
+            late = int(-remaining // self.dt)
+            self.missed += late
+            self.last_deadline = self.deadline() + late * self.dt
+            self.k += late + 1
+            self.on_deadline()
+
+
+def realtime_priority(priority: int = 50, cpu: int | None = None) -> dict[str, str]:
+    """Put the calling thread under SCHED_FIFO at ``priority`` and, if given, on ``cpu``,
+    where the process may; returns what was done, for the run's diagnostics."""
+    used = {}
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        used['scheduling'] = f'SCHED_FIFO priority {priority}'
+    except (AttributeError, OSError) as exc:
+        used['scheduling'] = f'default (SCHED_FIFO refused: {exc.__class__.__name__})'
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            used['cpu_affinity'] = str(cpu)
+        except (AttributeError, OSError) as exc:
+            used['cpu_affinity'] = f'any (refused: {exc.__class__.__name__})'
+    return used
+
+
+class RealtimeStats:
+    """Timing of a loop of period ``dt`` (s).
+
+    A period in which the loop did not tick is a missed deadline. Lateness is how far the
+    loop's own clock (ticks x dt) runs behind the wall clock since the first tick: each
+    missed deadline adds dt. The NS also records, per step, how many steps older than in
+    lock step the measurement it used was (0 while the chain answers within the period): its
+    distribution (mean, 99th percentile, maximum) is the loop's own latency, on top of the
+    actuator's, which a lab's compensator covers.
+    """
+
+    MAX_LAG = 1024  # steps: the histogram's last bin holds everything beyond
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self.start: float | None = None
+        self.last = 0.0
+        self.ticks = 0
+        self.misses = 0
+        self.max_lateness = 0.0
+        self.sum_lateness = 0.0
+        self.lag_counts = np.zeros(self.MAX_LAG + 1, dtype=np.int64)
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self.start is None:
+            self.start = now
+        else:
+            self.misses += max(round((now - self.last) / self.dt) - 1, 0)
+        self.last = now
+        lateness = max(now - (self.start + self.ticks * self.dt), 0.0)
+        self.ticks += 1
+        self.max_lateness = max(self.max_lateness, lateness)
+        self.sum_lateness += lateness
+
+    def lag(self, steps: int) -> None:
+        """The input used at this tick is ``steps`` steps older than in lock step."""
+        self.lag_counts[min(max(int(steps), 0), self.MAX_LAG)] += 1
+
+    def as_dict(self) -> dict[str, object]:
+        mean = self.sum_lateness / self.ticks if self.ticks else 0.0
+        values: dict[str, object] = {
+            'ticks': self.ticks, 'deadline_misses': self.misses,
+            'mean_lateness_s': f'{mean:.6f}', 'max_lateness_s': f'{self.max_lateness:.6f}'}
+        n = int(self.lag_counts.sum())
+        if n:
+            bins = np.arange(self.MAX_LAG + 1)
+            cumulative = np.cumsum(self.lag_counts)
+            values.update({
+                'mean_measurement_lag_steps': f'{float(bins @ self.lag_counts) / n:.2f}',
+                'p99_measurement_lag_steps': int(np.searchsorted(cumulative, 0.99 * n)),
+                'max_measurement_lag_steps': int(bins[self.lag_counts > 0][-1]),
+                'steps_with_lag': int(n - self.lag_counts[0])})
+        return values
