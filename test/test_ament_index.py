@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory, \
     get_resource
-from rths_bringup.graph import NODES, executable
+from rths_bringup.graph import CONTAINER, NODES, executable
 
 PACKAGES = ['rths_msgs_py', 'rths_numerical', 'rths_actuator_sim', 'rths_compensator',
             'rths_bringup']
@@ -18,9 +18,9 @@ def test_package_is_registered_in_the_ament_index(package):
     assert (Path(get_package_share_directory(package)) / 'package.xml').is_file()
 
 
-@pytest.mark.parametrize('node', sorted(NODES))
+@pytest.mark.parametrize('node', sorted(NODES) + ['loop_container'])
 def test_ros2_run_resolves_each_node_executable(node):
-    package, name = NODES[node]
+    package, name = NODES[node] if node in NODES else CONTAINER
     # what ros2run does: <prefix>/lib/<package>/<executable>, executable bit set
     path = Path(get_package_prefix(package)) / 'lib' / package / name
     assert path.is_file() and os.access(path, os.X_OK)

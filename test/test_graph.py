@@ -185,19 +185,18 @@ def test_a_recorder_stopped_mid_run_keeps_every_message_it_took(tmp_path, domain
 
 
 def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
-    """Wall-clock timers at dt with the latest inputs; loop statistics on diagnostics. The
-    loop's latency keeps the measurement a few steps behind the NS: that is no missed step
-    (0.1 s without a newer measurement is, here)."""
+    """The NS at absolute deadlines with the newest measurement, the rest on arrival; loop
+    statistics on diagnostics, the measurement's lag among them (0.1 s without a newer
+    measurement would be a stall, here)."""
     cfg = short_config(mode='realtime', duration=1.0, watchdog__max_missed_steps=100)
     t0 = time.monotonic()
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0, \
         result.logs['numerical_substructure'].read_text()
     rec = read_recording(result.recording)
-    # the NS publishes every step; the other nodes sample the latest value on their own
-    # timers, so they skip or repeat steps as the machine's timing dictates
     assert not np.isnan(rec.desired_position).any() and len(rec.steps) == cfg.n_steps + 1
-    assert rec.complete_rows().sum() > 0.1 * cfg.n_steps, result.logs['recorder'].read_text()
+    # every node acts on arrival: every step the NS took is whole in the recording
+    assert rec.complete_rows().all(), result.logs['recorder'].read_text()
     end = [d for d in rec.diagnostics if d['values'].get('state') == 'finished']
     assert end and int(end[0]['values']['ticks']) >= cfg.n_steps
     assert 'deadline_misses' in end[0]['values']
@@ -336,3 +335,24 @@ def test_ctrl_c_stops_the_run_and_keeps_the_recording(tmp_path, domain_id, whole
     assert (run / 'report' / 'metrics.json').exists()
     left = subprocess.run(['pgrep', '-f', str(run / 'params')], capture_output=True, text=True)
     assert left.stdout == '', left.stdout
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_the_composed_loop_records_the_same_run(tmp_path, domain_id, mode):
+    """processes: composed runs the three loop nodes in one process under one executor (the
+    same classes, topics and parameter files): lock step gives the offline run's numbers;
+    real time completes every step, paced by the NS's deadlines."""
+    cfg = short_config(mode=mode, processes='composed', duration=1.0)
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    log = result.logs['numerical_substructure'].read_text()
+    assert set(result.exit_codes) == {'recorder', 'loop_container', 'actuator', 'compensator',
+                                      'numerical_substructure'}
+    assert result.exit_codes['numerical_substructure'] == 0, log
+    rec = read_recording(result.recording)
+    if mode == 'lockstep':
+        assert_same_run(rec, run_offline(cfg, progress=False))
+    else:
+        assert rec.complete_rows().all() and len(rec.steps) == cfg.n_steps + 1
+        end, = [d for d in rec.diagnostics if d['values'].get('state') == 'finished']
+        assert int(end['values']['ticks']) == cfg.n_steps + 1
+        assert 'p99_measurement_lag_steps' in end['values'] and 'scheduling' in end['values']

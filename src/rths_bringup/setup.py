@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder=rths_bringup.recorder_node:main',
+            'loop_container=rths_bringup.container:main',
             'rths=rths_bringup.cli:main',
         ],
     },

@@ -30,6 +30,7 @@ SCHEMA: dict[str, object] = {
     'duration': (float, 20.0),
     'mode': (str, 'lockstep'),
     'realtime_priority': (int, 50),  # realtime: SCHED_FIFO of the loop nodes where allowed
+    'processes': (str, 'separate'),  # separate: a process per node; composed: the loop in one
     'actuators': (list, ['actuator_1']),
     'numerical': {
         'structure': (str, 'two_story_frame'),
@@ -87,6 +88,7 @@ SCHEMA: dict[str, object] = {
 
 CHOICES = {
     'mode': ('lockstep', 'realtime'),
+    'processes': ('separate', 'composed'),
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),

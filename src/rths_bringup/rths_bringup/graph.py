@@ -28,6 +28,10 @@ NODES = {
 }
 
 
+#: The loop nodes in one process (``processes: composed``): rths_bringup.container.
+CONTAINER = ('rths_bringup', 'loop_container')
+LOOP = ('actuator', 'compensator', 'numerical_substructure')
+
 #: What the recorder logs once it records (an error about the output names "recording" too).
 RECORDER_READY = ']: recording ['
 
@@ -99,8 +103,9 @@ def _follow(proc: subprocess.Popen, log: Path, echo_prefix: str | None) -> threa
 
 def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
               quiet: bool = False, record: bool = True) -> GraphResult:
-    """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks); returns
-    exit codes and where the recording is."""
+    """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks), or with
+    ``processes: composed`` the recorder and one container of the loop nodes; returns exit
+    codes (per node: a container's is each of its nodes') and where the recording is."""
     files = write_run_parameters(cfg, run_dir, record)
     recording = run_dir / 'recording'
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
@@ -115,10 +120,15 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     t0 = time.monotonic()
     interrupted = False
 
+    composed = cfg['processes'] == 'composed'
+
     def start(node: str) -> None:
-        pkg, exe = NODES[node]
-        cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
-               '--params-file', str(files[node])]
+        if node == 'loop_container':
+            cmd = [str(executable(*CONTAINER)), str(run_dir / 'params')]
+        else:
+            pkg, exe = NODES[node]
+            cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
+                   '--params-file', str(files[node])]
         procs[node] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, text=True)
         logs[node] = run_dir / 'logs' / f'{node}.log'
@@ -147,13 +157,14 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                         threads[-1].join(timeout=2.0)  # the whole of its last words
                         raise GraphError('the recorder did not start:\n' + _tail(log))
                     time.sleep(0.05)
-            for node in ('actuator', 'compensator', 'numerical_substructure'):
+            for node in ('loop_container',) if composed else LOOP:
                 start(node)
             # The NS ends the run (finished, stalled or failed); a loop node dying ends it
             # too, and the NS then reports the stall.
+            ns = 'loop_container' if composed else 'numerical_substructure'
             died: set[str] = set()
-            while procs['numerical_substructure'].poll() is None:
-                for node in procs.keys() - {'numerical_substructure'} - died:
+            while procs[ns].poll() is None:
+                for node in procs.keys() - {ns} - died:
                     code = procs[node].poll()
                     if code is not None and code != 0:
                         died.add(node)
@@ -174,8 +185,12 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
         stop(list(procs))
         for thread in threads:
             thread.join(timeout=2.0)
-    return GraphResult({n: p.returncode for n, p in procs.items()}, recording, logs,
-                       time.monotonic() - t0, interrupted)
+    codes = {n: p.returncode for n, p in procs.items()}
+    if 'loop_container' in procs:
+        for node in LOOP:
+            codes[node] = codes['loop_container']
+            logs[node] = logs['loop_container']
+    return GraphResult(codes, recording, logs, time.monotonic() - t0, interrupted)
 
 
 @contextlib.contextmanager

@@ -123,11 +123,18 @@ def _stop_on_signals() -> None:
 
 def run_node(node_factory, args: list[str] | None = None) -> int:
     """Entry point body shared by the node executables: init, build, spin until the node's
-    ``done`` future completes or a signal arrives, shut down. Returns the exit code.
+    ``done`` future completes or a signal arrives, shut down. Returns the exit code."""
+    return run_nodes([node_factory], args)
+
+
+def run_nodes(node_factories, args: list[str] | None = None) -> int:
+    """:func:`run_node` for several nodes in one process under one executor (the component
+    container pattern): built in order, spun together until the last one's ``done``
+    completes (with its pacer, if it has one: the real-time NS), closed in reverse order.
 
     SIGINT (what ``ros2 launch`` and ``rths run`` send) and SIGTERM shut the context down
     (:func:`_stop_on_signals`; rclpy's own handlers are not installed, see :func:`stop`): the
-    spin ends and the node closes (a recorder closes its bag); whatever failed because the
+    spin ends and the nodes close (a recorder closes its bag); whatever failed because the
     context went away is not an error.
     """
     import rclpy
@@ -137,20 +144,23 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
 
     _stop_on_signals()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    nodes: list = []
     code = 0
     try:
         executor = LoopExecutor()  # first: a signal in its constructor leaves
-        node = node_factory()      # rclpy's Executor.__del__ complaining
-        executor.add_node(node)
-        loop = getattr(node, 'loop', None)
-        if getattr(node, 'LOOP_NODE', False) and loop.mode == 'realtime' and \
-                loop.realtime_priority > 0:
+        for factory in node_factories:  # rclpy's Executor.__del__ complaining
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        loops = [n for n in nodes if getattr(n, 'LOOP_NODE', False)]
+        if loops and loops[0].loop.mode == 'realtime' and loops[0].loop.realtime_priority > 0:
             # the thread that spins serves the loop; DDS's own threads keep their priority
-            node.scheduling = realtime_priority(loop.realtime_priority)
-            node.get_logger().info(f'real-time scheduling: {node.scheduling}')
-        spin_until_done(executor, node.done, getattr(node, 'pacer', None))
-        code = node.done.result() if node.done.done() else 0
+            scheduling = realtime_priority(loops[0].loop.realtime_priority)
+            for node in loops:
+                node.scheduling = scheduling
+            loops[0].get_logger().info(f'real-time scheduling: {scheduling}')
+        last = nodes[-1]
+        spin_until_done(executor, last.done, getattr(last, 'pacer', None))
+        code = last.done.result() if last.done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except rclpy_implementation.RCLError:
@@ -164,7 +174,7 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
         # Closing (a recorder finishing its bag) is not to be cut short by a second SIGINT,
         # which Ctrl-C in a terminal and then rths stopping its nodes amount to.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
+        for node in reversed(nodes):
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()  # under the context's lock: the signal thread may do it too
