@@ -17,7 +17,10 @@ from. For information, the ring is measured once more forwarding serialized mess
 LoopExecutor, the fastest these parts pass a message around; the graph's rate is given as a
 fraction of that too. Last, a real-time run of the default graph (1024 Hz, recorder on) is
 measured against the wall clock: the share of its periods the NS ticked, and how many steps
-older than in lock step its measurements were.
+older than in lock step its measurements were. Then, for the loop nodes in separate
+processes and composed in one, the highest of 256, 512, 1024 and 2048 Hz at which the NS
+misses fewer than 0.1 % of its periods over 20 s with the recorder, and the measurement
+lag there (``--rates 0`` skips it).
 """
 from __future__ import annotations
 
@@ -129,18 +132,62 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
         return graph_rate(result.logs['numerical_substructure'])
 
 
-def measure_real_time(seconds: float, domain: int) -> dict[str, str]:
-    """The NS's timing statistics of a real-time run of the default graph, recorder on."""
+def measure_real_time(seconds: float, domain: int, rate: float = 1024.0,
+                      processes: str = 'separate') -> dict[str, str]:
+    """The NS's timing statistics of a real-time run of the default graph at ``rate`` Hz,
+    recorder on, its loop nodes in separate processes or ``composed`` in one; also how many
+    steps the recording lacks."""
     from rths_bringup import graph
     from rths_bringup.config import load_config, validate
     from rths_bringup.health import real_time
     from rths_msgs_py.bag import read_recording
 
     cfg = load_config('two_story_el_centro')
-    cfg = validate(dict(cfg.values, duration=seconds, mode='realtime'), 'benchmark')
+    cfg = validate(dict(cfg.values, duration=seconds, mode='realtime', dt=1.0 / rate,
+                        processes=processes), 'benchmark')
     with tempfile.TemporaryDirectory() as tmp:
         result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True)
-        return real_time(read_recording(result.recording))['numerical_substructure']
+        rec = read_recording(result.recording)
+        ns = dict(real_time(rec).get('numerical_substructure', {}))
+        ns['missing_steps'] = str(int((~rec.complete_rows()).sum()))
+        ns['exit_code'] = str(result.exit_codes.get('numerical_substructure'))
+        return ns
+
+
+#: Hz: the loop rates tried, and the share of missed periods a rate may have to be held
+RATES = (256.0, 512.0, 1024.0, 2048.0)
+HELD = 0.001
+
+
+def held_rates(seconds: float, domain: int) -> None:
+    """Per process layout, every rate of :data:`RATES` for ``seconds`` with the recorder,
+    and the highest at which the NS missed fewer than 0.1 % of its periods."""
+    for processes in ('separate', 'composed'):
+        best = None
+        for rate in RATES:
+            ns = measure_real_time(seconds, domain, rate, processes)
+            if 'ticks' not in ns:
+                print(f'  {processes:9s} {rate:6.0f} Hz: no timing (exit code '
+                      f'{ns["exit_code"]})', flush=True)
+                continue
+            ticks, misses = int(ns['ticks']), int(ns['deadline_misses'])
+            share = misses / (ticks + misses)
+            held = share < HELD and ns['exit_code'] == '0'
+            best = (rate, ns) if held else best
+            print(f'  {processes:9s} {rate:6.0f} Hz: missed {misses} of {ticks + misses} '
+                  f'periods ({100 * share:.2f} %), measurement lag mean '
+                  f'{ns.get("mean_measurement_lag_steps", "n/a")} / p99 '
+                  f'{ns.get("p99_measurement_lag_steps", "n/a")} / max '
+                  f'{ns.get("max_measurement_lag_steps", "n/a")} steps, '
+                  f'{ns["missing_steps"]} steps missing{"  held" if held else ""}', flush=True)
+        if best is None:
+            print(f'{processes}: no rate of {RATES} held below {100 * HELD:g} % missed periods')
+        else:
+            rate, ns = best
+            print(f'{processes}: highest rate held over {seconds:g} s with the recorder: '
+                  f'{rate:.0f} Hz (lag mean {ns.get("mean_measurement_lag_steps")}, p99 '
+                  f'{ns.get("p99_measurement_lag_steps")}, max '
+                  f'{ns.get("max_measurement_lag_steps")} steps; {ns.get("scheduling")})')
 
 
 def main() -> None:
@@ -153,6 +200,8 @@ def main() -> None:
                         help='(ring node) serialized messages, on the LoopExecutor')
     parser.add_argument('--real-time', type=float, default=5.0,
                         help='seconds of the real-time run (0: none)')
+    parser.add_argument('--rates', type=float, default=20.0,
+                        help='seconds of each real-time run of the rate sweep (0: none)')
     args = parser.parse_args()
     if args.ring_node is not None:
         ring_node(args.ring_node, args.steps, args.raw)
@@ -188,6 +237,10 @@ def main() -> None:
               f'of {ticks + misses}); its measurements were {ns["mean_measurement_lag_steps"]}'
               f' steps older than in lock step on average, {ns["max_measurement_lag_steps"]} '
               'at most')
+    if args.rates > 0:
+        print(f'real-time rates held (fewer than {100 * HELD:g} % of periods missed over '
+              f'{args.rates:g} s, recorder on):', flush=True)
+        held_rates(args.rates, domain)
 
 
 if __name__ == '__main__':
