@@ -31,6 +31,7 @@ SCHEMA: dict[str, object] = {
     'mode': (str, 'lockstep'),
     'realtime_priority': (int, 50),  # realtime: SCHED_FIFO of the loop nodes where allowed
     'processes': (str, 'separate'),  # separate: a process per node; composed: the loop in one
+    'actuator_node': (str, 'simulated'),  # external: the lab's node (README: the hardware path)
     'actuators': (list, ['actuator_1']),
     'numerical': {
         'structure': (str, 'two_story_frame'),
@@ -89,6 +90,7 @@ SCHEMA: dict[str, object] = {
 CHOICES = {
     'mode': ('lockstep', 'realtime'),
     'processes': ('separate', 'composed'),
+    'actuator_node': ('simulated', 'external'),
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),

@@ -121,6 +121,9 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     interrupted = False
 
     composed = cfg['processes'] == 'composed'
+    if composed and cfg['actuator_node'] == 'external':
+        raise GraphError('processes: composed holds the simulated actuator; with '
+                         'actuator_node: external use processes: separate')
 
     def start(node: str) -> None:
         if node == 'loop_container':
@@ -157,7 +160,9 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                         threads[-1].join(timeout=2.0)  # the whole of its last words
                         raise GraphError('the recorder did not start:\n' + _tail(log))
                     time.sleep(0.05)
-            for node in ('loop_container',) if composed else LOOP:
+            external = cfg['actuator_node'] == 'external'
+            loop = [n for n in LOOP if not (external and n == 'actuator')]
+            for node in ('loop_container',) if composed else loop:
                 start(node)
             # The NS ends the run (finished, stalled or failed); a loop node dying ends it
             # too, and the NS then reports the stall.

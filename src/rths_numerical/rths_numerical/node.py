@@ -37,6 +37,10 @@ NODE_DEFAULTS: dict[str, object] = {
 
 EXIT_STALLED = 3
 EXIT_CONFLICT = 4  # another graph in the ROS domain
+EXIT_BAD_INPUT = 5  # a measurement that is not of this run (names, sizes)
+#: what a measurement must carry, for the messages that refuse one (README: the hardware path)
+STAMP_RULE = ('a measurement carries the stamp of the step it answers (header.stamp = step x '
+              'dt, copied from that step\'s command), not the hardware\'s clock')
 #: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
 #: a viewer that joins later gets it within this many steps).
 STRUCTURE_CHECK_EVERY = 256
@@ -77,6 +81,7 @@ class NumericalSubstructureNode(Node):
         self._latest_step = -1
         self._seen_step = -1  # the newest measurement step a tick has seen
         self._missed = 0
+        self._foreign_stamp: str | None = None  # the first measurement of no published step
         self.stats = RealtimeStats(self.loop.dt)
         self.pacer = DeadlinePacer(self.loop.dt, self._tick) \
             if self.loop.mode == 'realtime' else None
@@ -108,7 +113,33 @@ class NumericalSubstructureNode(Node):
         if len(self._ready_recorders) < self.recorders:
             missing.append(f'{self.recorders} recorder(s) matched on every loop topic (have '
                            f'{len(self._ready_recorders)})')
+        if missing:
+            missing += self._qos_mismatches()
         return missing
+
+    def _qos_mismatches(self) -> list[str]:
+        """Publishers on the loop topics whose QoS the loop's readers cannot match (DDS only
+        warns on the reader's side, in another process's log)."""
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+        wanted = control_loop_qos()
+        found = []
+        for topic in (self.pub.topic_name, self._command_topic, self._measurement_topic):
+            for info in self.get_publishers_info_by_topic(topic):
+                qos = info.qos_profile
+                bad = []
+                if wanted.durability == DurabilityPolicy.TRANSIENT_LOCAL and \
+                        qos.durability == DurabilityPolicy.VOLATILE:
+                    bad.append('durability volatile')
+                if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
+                    bad.append('reliability best effort')
+                if bad:
+                    found.append(f'the publisher of {topic} in node {info.node_namespace}/'
+                                 f'{info.node_name} offers {" and ".join(bad)}, which the '
+                                 'loop\'s readers (reliable, transient local: '
+                                 'rths_msgs_py.qos.control_loop_qos) cannot match: publish '
+                                 'with that QoS')
+        return found
 
     def _on_diagnostics(self, msg: cv.DiagnosticArray) -> None:
         for status in msg.status:
@@ -173,7 +204,18 @@ class NumericalSubstructureNode(Node):
     def _on_measurement(self, msg: bytes) -> None:
         if self.done.done():
             return
-        m = self.codec.measurement(msg)
+        try:
+            m = self.codec.measurement(msg)
+        except ValueError as exc:  # not this run's: end it, with the end-of-run message
+            self.finish(EXIT_BAD_INPUT, cv.ERROR, f'refusing a measurement: {exc}; the '
+                        'actuator holds its last command')
+            return
+        if not 0 <= m.step <= self.ns.step:
+            if self._foreign_stamp is None:
+                self._foreign_stamp = f'a measurement stamped as step {m.step} answers no step ' \
+                    f'the NS published (it is at step {self.ns.step}): {STAMP_RULE}'
+                self.get_logger().error(self._foreign_stamp + '; ignoring such measurements')
+            return
         if self.loop.mode == 'realtime':
             if m.step > self._latest_step:
                 self._latest_step, self._latest_force = m.step, m.force
@@ -195,7 +237,8 @@ class NumericalSubstructureNode(Node):
         if not self.done.done() and self.watchdog.idle_for() > timeout:
             self.finish(EXIT_STALLED, cv.ERROR,
                         f'stalled: no measurement of step {self.ns.step} within '
-                        f'{timeout:g} s; the actuator holds its last command')
+                        f'{timeout:g} s; the actuator holds its last command'
+                        + (f' ({self._foreign_stamp})' if self._foreign_stamp else ''))
 
     def _tick(self) -> None:
         if self.done.done():
@@ -205,7 +248,8 @@ class NumericalSubstructureNode(Node):
             # matching may still be under way (the NS sees only its own). Hold step 0.
             if self.watchdog.idle_for() > self.startup_timeout:
                 self.finish(EXIT_STALLED, cv.ERROR, f'stalled: no measurement within '
-                            f'{self.startup_timeout:g} s of the start')
+                            f'{self.startup_timeout:g} s of the start'
+                            + (f' ({self._foreign_stamp})' if self._foreign_stamp else ''))
             return
         self.stats.tick()
         # The loop's latency keeps the latest measurement a few steps behind the NS; what

@@ -1,0 +1,83 @@
+"""The hardware path (issue 11, part 6): the loop runs, in lock step and in real time,
+against an actuator node written only from the README's contract
+(docs/examples/hardware_bridge/bridge.py, plain rclpy, another process); a lab's three
+classic mistakes each end the run with a message naming the cause."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import short_config
+from rths_bringup.graph import run_graph
+from rths_msgs_py.bag import read_recording
+
+BRIDGE = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware_bridge' / \
+    'bridge.py'
+ALPHA = 1.0 - np.exp(-(1 / 1024) / 0.002)
+
+
+def run_with_bridge(tmp_path, domain_id, *flags, **overrides):
+    bridge = subprocess.Popen([sys.executable, str(BRIDGE), *flags],
+                              env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        cfg = short_config(actuator_node='external', **overrides)
+        result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    finally:
+        if bridge.poll() is None:
+            bridge.terminate()
+        out = bridge.communicate(timeout=10)[0]
+    return cfg, result, out
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_the_loop_runs_against_a_node_written_from_the_contract(tmp_path, domain_id, mode):
+    cfg, result, out = run_with_bridge(tmp_path, domain_id, mode=mode, duration=0.5)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 0, log + out
+    assert 'actuator' not in result.exit_codes  # the lab's node, not started by rths
+    rec = read_recording(result.recording)
+    assert len(rec.steps) == cfg.n_steps + 1
+    whole = rec.complete_rows()
+    if mode == 'lockstep':
+        assert whole.all()
+    else:  # the run ends on the wall clock: the bridge stops with what it has not answered
+        last = int(np.flatnonzero(whole)[-1])
+        assert whole[:last + 1].all() and last > 0.8 * cfg.n_steps
+    u, x = rec.command[whole, 0], rec.measured_position[whole, 0]
+    # the bridge's own first-order lag, step by step: it answered each command it got
+    np.testing.assert_allclose(x[1:], x[:-1] + ALPHA * (u[1:] - x[:-1]), rtol=1e-9,
+                               atol=1e-15)
+    assert np.abs(x).max() > 1e-6  # it moved (El Centro is quiet in its first 0.5 s)
+
+
+def test_a_volatile_publisher_is_named(tmp_path, domain_id):
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--volatile', duration=0.5,
+                                   watchdog__startup_timeout=4.0)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 3, log
+    assert 'startup timed out' in log and \
+        'the publisher of /rths/measurement in node /rths/actuator offers durability ' \
+        'volatile' in log, log
+
+
+def test_stamps_from_the_hardware_clock_are_named(tmp_path, domain_id):
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--own-clock', duration=0.5,
+                                   watchdog__stall_timeout=1.0, watchdog__startup_timeout=4.0)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 3, log
+    assert 'stalled: no measurement of step 0' in log and 'answers no step the NS published' \
+        in log and "not the hardware's clock" in log, log
+
+
+def test_a_wrong_joint_name_ends_the_run_with_its_message(tmp_path, domain_id):
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--name', 'ram_1', duration=0.5)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 5, log
+    assert "refusing a measurement: measurement: actuator names ['ram_1'] do not match the " \
+           "configured ['actuator_1']" in log, log
+    # the end-of-run message reached the recorder, which closed its bag at once
+    assert result.exit_codes['recorder'] == 0 and result.wall_time < 30
+    assert 'closed' in result.logs['recorder'].read_text()
