@@ -81,3 +81,15 @@ def test_a_wrong_joint_name_ends_the_run_with_its_message(tmp_path, domain_id):
     # the end-of-run message reached the recorder, which closed its bag at once
     assert result.exit_codes['recorder'] == 0 and result.wall_time < 30
     assert 'closed' in result.logs['recorder'].read_text()
+
+
+def test_commands_beyond_the_limits_never_reach_a_lab_actuator(tmp_path, domain_id):
+    """The limits do not depend on the simulator: the compensator's safety stage clips every
+    command before it leaves, counts it and the report says so (issue 11, part 7)."""
+    from rths_bringup.health import run_warnings
+    _, result, _ = run_with_bridge(tmp_path, domain_id, duration=0.5, limits__stroke=2e-6)
+    assert result.exit_codes['numerical_substructure'] == 0
+    rec = read_recording(result.recording)
+    assert np.abs(rec.command).max() <= 2e-6 < np.abs(rec.desired_position).max()
+    stroke, = [w for w in run_warnings(rec) if 'stroke limit clipped' in w]
+    assert stroke.startswith('actuator_1: the stroke limit clipped the command on ')

@@ -28,10 +28,13 @@ def test_a_clean_run_has_no_warnings(tmp_path):
 def test_clipped_commands_are_named_with_their_count_and_first_step(tmp_path):
     rec = run_offline(short_config(ground_motion=GROUND, limits__stroke=2e-5),
                       progress=False)
-    limits = next(d['values'] for d in rec.diagnostics if d['name'].endswith('actuator'))
+    # the compensator's safety stage clips; the simulated plant's own limits find nothing
+    limits = next(d['values'] for d in rec.diagnostics if d['name'].endswith('compensator'))
     steps, first = int(limits['actuator_1.stroke_limited_steps']), \
         int(limits['actuator_1.stroke_first_step'])
-    assert steps > 0
+    assert steps > 0 and abs(rec.command).max() <= 2e-5
+    plant = next(d['values'] for d in rec.diagnostics if d['name'].endswith('actuator'))
+    assert plant['actuator_1.stroke_limited_steps'] == '0'
     warnings = run_warnings(rec)
     assert warnings == [f'actuator_1: the stroke limit clipped the command on {steps} steps, '
                         f'the first at step {first} ({first * rec.dt:.3f} s); from there the '

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.signal
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig, build_plant
-from rths_actuator_sim.limits import ActuatorLimits, CommandLimiter
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter
 from rths_actuator_sim.specimens import base_excited_story, spring_mass_damper

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import short_config
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
-from rths_actuator_sim.limits import ActuatorLimits
+from rths_msgs_py.limits import ActuatorLimits
 from rths_bringup.config import node_parameters
 from rths_compensator.registry import make_compensator
 from rths_numerical.factory import substructure_from_parameters

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rths_actuator_sim.limits import ActuatorLimits, CommandLimiter
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
-from rths_actuator_sim.limits import ActuatorLimits
+from rths_msgs_py.limits import ActuatorLimits, limit_values
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS
 
@@ -50,8 +50,7 @@ def actuator_configs(params: Mapping[str, object], channels: int) -> list[Actuat
         raise ValueError(f'plant.specimen must be one of {sorted(SPECIMENS)}, got {specimen!r}')
     props = {k[len(SPECIMEN_PREFIX):]: float(v) for k, v in p.items()
              if k.startswith(SPECIMEN_PREFIX)}
-    limits = ActuatorLimits(float(p['limits.stroke']), float(p['limits.velocity']),
-                            float(p['limits.force']))
+    limits = ActuatorLimits.from_parameters(p)
     seed = int(p['plant.perturbation_seed'])
     supply = float(p['plant.valve_supply_force'])
     configs = []
@@ -70,12 +69,5 @@ def actuator_configs(params: Mapping[str, object], channels: int) -> list[Actuat
 
 
 def limit_report(bank: ActuatorBank, names: Sequence[str]) -> dict[str, int]:
-    """``<name>.<kind>_limited_steps`` (and ``_first_step`` once it acted) per channel: what
-    the actuator reports on diagnostics."""
-    events, values = bank.limiter.events, {}
-    for i, name in enumerate(names):
-        for kind, counts in events.counts.items():
-            values[f'{name}.{kind}_limited_steps'] = int(counts[i])
-            if events.first_step[kind][i] >= 0:
-                values[f'{name}.{kind}_first_step'] = int(events.first_step[kind][i])
-    return values
+    """What the actuator reports on diagnostics of its own limits (:func:`limit_values`)."""
+    return limit_values(bank.limiter.events, names)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from rths_actuator_sim.actuator import ActuatorBank
 from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
-from rths_actuator_sim.limits import LIMIT_KINDS
+from rths_msgs_py.limits import LIMIT_KINDS, ActuatorLimits, CommandLimiter
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_numerical.factory import substructure_from_parameters
@@ -93,6 +93,9 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
         for seed in perturbation_seeds:
             configs += actuator_configs(with_perturbation_seed(params['actuator'], seed), m)
     bank = ActuatorBank(configs, dt)
+    # the compensator node's safety stage, per row (offline.run_offline's, in batch)
+    safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, rows * m)
+    measured_force = np.zeros(rows * m)
     channels = [f'run{p}_{j}' for p in range(n_plants) for j in range(m)]
     comps = [make_compensator(str(spec['algorithm']),
                               replicate_parameters(spec, names, channels), channels, dt)
@@ -119,8 +122,10 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 u[sl] = comp.step(InterfaceMotion(
                     k, motion.position[sl].ravel(), motion.velocity[sl].ravel(),
                     motion.acceleration[sl].ravel())).reshape(n_plants, m)
+            u = safety.apply(k, u.ravel(), measured_force)[0].reshape(rows, m)
             u[stopped] = 0.0
             result = bank.step(k, u.ravel())
+            measured_force = result.force
             meas, force = result.displacement.reshape(rows, m), result.force.reshape(rows, m)
             for a, comp in enumerate(comps):
                 if comp.uses_measurement:
@@ -151,7 +156,10 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 motion = ns.advance(force)
     floors = ns.displacement  # (n, rows, DOFs)
     dof_names = list(ns.structure.dof_names)
-    counts = bank.limiter.events.counts  # per channel: row * m + actuator
+    # per channel (row * m + actuator): what either stage clipped (with equal limits the
+    # safety stage clips and the plant's own finds nothing, but on a stopped row)
+    counts = {kind: np.maximum(bank.limiter.events.counts[kind], safety.events.counts[kind])
+              for kind in LIMIT_KINDS}
     results = []
     for a, name in enumerate(compensators):
         for p, seed in enumerate(perturbation_seeds):

@@ -97,8 +97,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             print(f'[rths] no report: {exc}', file=sys.stderr)
             return code or 1
-    extra['limits'] = next((d['values'] for d in reversed(rec.diagnostics)
-                            if d['name'].endswith('actuator')), {})
+    from rths_bringup.health import limit_counts
+    extra['limits'] = limit_counts(rec)
     _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')

@@ -327,7 +327,8 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                 **{f'plant.specimen_properties.{k}': float(v)
                    for k, v in plant['specimen_properties'].items()},
                 **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
-    compensator = {**common, 'algorithm': cfg['compensator.algorithm']}
+    compensator = {**common, 'algorithm': cfg['compensator.algorithm'],
+                   **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
     if cfg['compensator.parameters']:
         file_params = read_parameter_file(resolve_parameter_file(cfg['compensator.parameters']))
         file_params.pop('algorithm', None)  # the run configuration chooses the algorithm

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 from rths_actuator_sim.factory import actuators_from_parameters, limit_report
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, limit_values
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.signals import Measurement
@@ -24,12 +25,15 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     compensator = make_compensator(cfg['compensator.algorithm'], params['compensator'], names, dt)
     bank = actuators_from_parameters(params['actuator'], names, dt)
     n, m = ns.n_steps + 1, len(names)
+    # the compensator node's safety stage: no command beyond the limits leaves it
+    safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, m)
+    force = np.zeros(m)
     out = {key: np.empty((n, m)) for key in ('xd', 'vd', 'ad', 'u', 'xm', 'fm', 'xt', 'ft')}
     motion = ns.start()
     every = max(1, n // 10)
     t0 = time.monotonic()
     for k in range(n):
-        u = compensator.step(motion)
+        u = safety.apply(k, compensator.step(motion), force)[0]
         result = bank.step(k, u)
         force = result.force
         compensator.observe(Measurement(k, result.displacement, force))
@@ -44,10 +48,11 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
         if k < n - 1:
             motion = ns.advance(force)
     limits = {key: str(value) for key, value in limit_report(bank, names).items()}
-    state = compensator.diagnostics(names)
+    safety_limits = {key: str(value) for key, value in
+                     limit_values(safety.events, names).items()}
+    state = {**safety_limits, **{k: str(v) for k, v in compensator.diagnostics(names).items()}}
     compensator_diagnostics = [{'name': 'offline/compensator', 'level': 0,
-                                'message': 'running', 'values': {k: str(v) for k, v in
-                                                                 state.items()}}] if state else []
+                                'message': 'running', 'values': state}]
     structure = {}
     if isinstance(ns, NumericalSubstructure):
         structure = {'structure_names': list(ns.structure.dof_names),

@@ -26,6 +26,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, limit_values
 from rths_msgs_py.loop_schedule import StepGate
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
@@ -36,9 +37,14 @@ from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
 
 from rths_compensator.registry import make_compensator
 
-NODE_DEFAULTS: dict[str, object] = {**LOOP_DEFAULTS, 'algorithm': 'none'}
+NODE_DEFAULTS: dict[str, object] = {
+    **LOOP_DEFAULTS, 'algorithm': 'none',
+    # the safety stage: no command beyond these leaves the node (the benchmark actuator's)
+    'limits.stroke': ActuatorLimits.stroke, 'limits.velocity': ActuatorLimits.velocity,
+    'limits.force': ActuatorLimits.force}
 PRIME_STEPS = 256
-FIXED_WHILE_RUNNING = ('dt', 'actuator_names', 'mode')
+FIXED_WHILE_RUNNING = ('dt', 'actuator_names', 'mode', 'limits.stroke', 'limits.velocity',
+                       'limits.force')
 
 
 class CompensatorNode(Node):
@@ -50,11 +56,15 @@ class CompensatorNode(Node):
         self.compensator = make_compensator(str(params['algorithm']), params, self.loop.names,
                                             self.loop.dt)
         self.codec = cv.LoopCodec(self.loop.names, self.loop.dt)
+        self.safety = CommandLimiter(ActuatorLimits.from_parameters(params), self.loop.dt,
+                                     len(self.loop.names))
+        self._force = np.zeros(len(self.loop.names))  # the last measured force (N)
+        self._reported_limits = 0
         self._params = params
         self._pending = None
         self._recent: deque[InterfaceMotion] = deque(maxlen=PRIME_STEPS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.done = Future()  # completes only on shutdown: the compensator serves until stopped
+        self.done = Future()  # completes at the end of the run (or on shutdown)
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointState, COMMAND.relative_name, qos)
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
@@ -64,12 +74,14 @@ class CompensatorNode(Node):
         self.gate = StepGate(self.loop.mode)
         self._waiting: InterfaceMotion | None = None  # desired motion awaiting a measurement
         self._observed = -1  # last measurement step the compensator has seen
-        self._measurement_sub = None
-        self._subscribe_measurement_if_needed(self.compensator)
+        # the safety stage's force interlock reads the measured force: always subscribed
+        self._measurement_sub = self.create_subscription(
+            cv.JointState, MEASUREMENT.relative_name, self._on_measurement,
+            control_loop_qos(), raw=True)
         self._last_command = np.zeros(len(self.loop.names))
         self._last_step = 0
         self.create_timer(1.0, self._report)
-        report_at_run_end(self, self._report)
+        report_at_run_end(self, self._end_of_run)
         self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
 
     def _on_set_parameters(self, parameters: list) -> SetParametersResult:
@@ -91,25 +103,18 @@ class CompensatorNode(Node):
                                f'{candidate["algorithm"]}); active from step {self.gate.next_step}')
         return SetParametersResult(successful=True)
 
-    def _subscribe_measurement_if_needed(self, compensator: object) -> None:
-        if getattr(compensator, 'uses_measurement', False) and self._measurement_sub is None:
-            self._measurement_sub = self.create_subscription(
-                cv.JointState, MEASUREMENT.relative_name, self._on_measurement,
-                control_loop_qos(), raw=True)
-
     def _swap_in_pending(self) -> None:
         new, self._pending = self._pending, None
         for motion in self._recent:  # prime derivative history and filter states
             new.step(motion)
-        self._subscribe_measurement_if_needed(new)
-        if new.uses_measurement and not self.compensator.uses_measurement:
-            self._observed = self._last_step  # its measurement was not awaited: go on from here
         self.compensator = new
 
     def _compensate(self, desired: InterfaceMotion) -> None:
         if self._pending is not None:
             self._swap_in_pending()
-        self._last_command = self.compensator.step(desired)
+        # the safety stage, with the force of the measurement before: what leaves is safe
+        self._last_command = self.safety.apply(desired.step, self.compensator.step(desired),
+                                               self._force)[0]
         self._last_step = desired.step
         self.pub.publish(self.codec.command_cdr(desired.step, self._last_command))
         # off the loop's critical path: the actuator is already at work
@@ -124,8 +129,9 @@ class CompensatorNode(Node):
                 self.get_logger().error(f'desired step {desired.step} arrived before step '
                                         f'{expected}; ignoring it')
             return
-        if self.compensator.uses_measurement and self.gate.waits_for_measurement and \
-                self._observed < desired.step - 1:
+        # lock step: the measurement before first (the force interlock and an adaptive
+        # algorithm read it), so the result does not depend on which DDS delivers first
+        if self.gate.waits_for_measurement and self._observed < desired.step - 1:
             self._waiting = desired
             return
         self._compensate(desired)
@@ -138,22 +144,35 @@ class CompensatorNode(Node):
         elif measured.step <= self._observed:
             return  # older than one observed already
         self._observed = measured.step
-        self.compensator.observe(measured)
+        self._force = measured.force
+        if self.compensator.uses_measurement:
+            self.compensator.observe(measured)
         waiting, self._waiting = self._waiting, None
         if waiting is not None:
             self._compensate(waiting)
 
     def _report(self) -> None:
-        """What an adaptive compensator says of itself, once a second and at the end of the
-        run (nothing for a fixed one)."""
-        values = dict(self.compensator.diagnostics(self.loop.names))
-        if not values:
-            return
+        """What the safety stage clipped and what an adaptive compensator says of itself,
+        once a second and at the end of the run."""
+        values = {**limit_values(self.safety.events, self.loop.names),
+                  **self.compensator.diagnostics(self.loop.names)}
+        total = int(self.safety.events.total.sum())
+        if total > self._reported_limits:
+            self.get_logger().warning(f'commands clipped by the safety limits on {total} steps '
+                                      'so far')
+            self._reported_limits = total
         frozen = any(key.endswith('_frozen') for key in values)
         self.diag.publish(cv.diagnostic_array(
-            self.get_fully_qualified_name(), cv.WARN if frozen else cv.OK,
-            'adaptation frozen' if frozen else 'running', values, self._last_step,
-            self.loop.dt))
+            self.get_fully_qualified_name(), cv.WARN if frozen or total else cv.OK,
+            'adaptation frozen' if frozen else 'limits acted' if total else 'running', values,
+            self._last_step, self.loop.dt))
+
+    def _end_of_run(self) -> None:
+        """The NS ended the run (finished or failed): report, and command no more (the
+        actuator holds the last command; the node exits)."""
+        self._report()
+        if not self.done.done():
+            self.done.set_result(0)
 
     def close(self) -> None:
         flush_publishers(self, (self.pub, self.diag))

@@ -159,8 +159,9 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
                 node.scheduling = scheduling
             loops[0].get_logger().info(f'real-time scheduling: {scheduling}')
         last = nodes[-1]
-        spin_until_done(executor, last.done, getattr(last, 'pacer', None))
-        code = last.done.result() if last.done.done() else 0
+        done = getattr(last, 'done', None) or Future()  # a plain node: until stopped
+        spin_until_done(executor, done, getattr(last, 'pacer', None))
+        code = done.result() if done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except rclpy_implementation.RCLError:
@@ -175,7 +176,8 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
         # which Ctrl-C in a terminal and then rths stopping its nodes amount to.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         for node in reversed(nodes):
-            node.close()
+            if hasattr(node, 'close'):
+                node.close()
             node.destroy_node()
         rclpy.try_shutdown()  # under the context's lock: the signal thread may do it too
     return code

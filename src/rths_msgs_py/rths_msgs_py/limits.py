@@ -1,5 +1,9 @@
 """Safety limits between the compensator and the actuator: nothing beyond them is applied.
 
+Two stages use them: the compensator node's safety stage, which clips every command before it
+leaves for any actuator (the simulated one or a lab's), and the simulated actuator, whose
+limits are part of the rig it simulates (with the same limits it finds nothing left to clip).
+
 Per step, in this order (the order UI-SimCor and OpenFresco control points apply them):
 stroke (|u| <= stroke), velocity (|u_n - u_{n-1}| <= v_max dt), and a force interlock: while
 the measured force is at or beyond the limit, a command that would push further in that
@@ -10,6 +14,7 @@ Commands are arrays, one value per channel (actuator, or run of a batch).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +34,12 @@ class ActuatorLimits:
         for name in LIMIT_KINDS:
             if not getattr(self, name) > 0:
                 raise ValueError(f'limits.{name} must be positive, got {getattr(self, name)}')
+
+    @classmethod
+    def from_parameters(cls, p) -> ActuatorLimits:
+        """From flat parameters ``limits.stroke``, ``limits.velocity``, ``limits.force``
+        (each defaulting to the benchmark actuator's)."""
+        return cls(*(float(p.get(f'limits.{kind}', getattr(cls, kind))) for kind in LIMIT_KINDS))
 
 
 class LimitEvents:
@@ -110,3 +121,15 @@ class CommandLimiter:
             self.events.record(kind, step, acted[:, i])
         self.last = u
         return u, acted
+
+
+def limit_values(events: LimitEvents, names: Sequence[str]) -> dict[str, int]:
+    """``<name>.<kind>_limited_steps`` (and ``_first_step`` once it acted) per channel: what
+    a stage that clips reports on diagnostics."""
+    values = {}
+    for i, name in enumerate(names):
+        for kind, counts in events.counts.items():
+            values[f'{name}.{kind}_limited_steps'] = int(counts[i])
+            if events.first_step[kind][i] >= 0:
+                values[f'{name}.{kind}_first_step'] = int(events.first_step[kind][i])
+    return values
