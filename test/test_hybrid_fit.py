@@ -146,26 +146,23 @@ def test_error_model_warnings_name_the_band():
     assert 'a1 20-30 Hz' in warnings[1] and '-3.50 %' in warnings[1]
 
 
-def story_rig_error_response():
-    """H_e = G / G_m of the two-story rig, exact: G the simulated plant's transfer function
-    (the actuator loaded by the base-excited story, its 4 Hz mode), G_m the third-order fit
-    that identification makes of it over 0.5-50 Hz. No noise: what is tested is the model
-    structure of G_e."""
-    from rths_actuator_sim.specimens import base_excited_story
+def exact_error_response(specimen, dt: float, df: float):
+    """H_e = G / G_m of a rig, exact: G the simulated plant's transfer function with
+    ``specimen``, G_m the third-order fit that identification makes of it over 0.25-50 Hz
+    (static gain fixed to the plant's), on 0.5-40 Hz every ``df`` Hz. No noise: what is
+    tested is the model structure of G_e. Returns the target, H_e and G_m."""
     from rths_compensator.error_model import envelope_target
     from rths_compensator.frequency_response import FrequencyResponse
     from rths_compensator.model_fit import all_pole_response, fit_all_pole
-    dt = 1 / 1024
-    num, den = ServoHydraulicPlant(ServoHydraulicParameters(), base_excited_story(),
-                                   dt).transfer_function()
-    f = np.arange(0.25, 50.01, 0.125)
+    num, den = ServoHydraulicPlant(ServoHydraulicParameters(), specimen, dt).transfer_function()
+    f = np.arange(0.25, 50.01, df)
     g = np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f)
     model = fit_all_pole(FrequencyResponse(f, g, np.ones_like(f)), 3,
                          static_gain=float(num[-1] / den[-1]))
     band = (f >= 0.5) & (f <= 40.0)
     h = FrequencyResponse(f[band], g[band] / all_pole_response(model, f[band]),
                           np.ones(band.sum()))
-    return envelope_target(h, 'none', 'none'), h, model, dt
+    return envelope_target(h, 'none', 'none'), h, model
 
 
 def test_a_resonance_section_follows_the_specimen_mode_that_smooth_sections_smear():
@@ -173,8 +170,10 @@ def test_a_resonance_section_follows_the_specimen_mode_that_smooth_sections_smea
     two-story structure responds (2.5 Hz). Sections damped at 0.3 cannot follow it and smear
     it over 0-5 Hz; one lightly damped section does, at the mode, and the fit of the band
     improves by more than half."""
+    from rths_actuator_sim.specimens import base_excited_story
     from rths_compensator.error_model import error_model_bands, fit_error_model
-    target, h, model, dt = story_rig_error_response()
+    dt = 1 / 1024  # the two-story rig's loop (its upper story: the 4 Hz mode)
+    target, h, model = exact_error_response(base_excited_story(), dt, 0.125)
     bump = h.frequency[np.argmax(np.abs(h.magnitude - 1))]
     assert 3.5 < bump < 4.5 and np.abs(h.magnitude - 1).max() > 0.05
     fits = {n: fit_error_model(target, dt, sections=2, weights=fit_weights(h, 'log'),
@@ -195,19 +194,8 @@ def test_a_resonance_section_follows_the_specimen_mode_that_smooth_sections_smea
 def test_a_resonance_is_kept_only_where_it_helps():
     """On the benchmark rig's smooth H_e a lightly damped section lowers the cost by less
     than a tenth: the fit stays smooth."""
-    from rths_compensator.error_model import envelope_target, fit_error_model
-    from rths_compensator.frequency_response import FrequencyResponse
-    from rths_compensator.model_fit import all_pole_response, fit_all_pole
-    num, den = ServoHydraulicPlant(ServoHydraulicParameters(), spring_mass_damper(),
-                                   DT).transfer_function()
-    f = np.arange(0.25, 50.01, 0.25)
-    g = np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f)
-    model = fit_all_pole(FrequencyResponse(f, g, np.ones_like(f)), 3,
-                         static_gain=float(num[-1] / den[-1]))
-    band = (f >= 0.5) & (f <= 40.0)
-    h = FrequencyResponse(f[band], g[band] / all_pole_response(model, f[band]),
-                          np.ones(band.sum()))
-    fit = fit_error_model(envelope_target(h, 'none', 'none'), DT, sections=2,
-                          weights=fit_weights(h, 'log'), first_stage=tuple(model.a),
-                          max_lead=0.005, resonances=1)
+    from rths_compensator.error_model import fit_error_model
+    target, h, model = exact_error_response(spring_mass_damper(), DT, 0.25)
+    fit = fit_error_model(target, DT, sections=2, weights=fit_weights(h, 'log'),
+                          first_stage=tuple(model.a), max_lead=0.005, resonances=1)
     assert len(fit.sections) == 2

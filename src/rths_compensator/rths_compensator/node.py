@@ -2,11 +2,14 @@
 
 ``algorithm`` (see :data:`rths_compensator.registry.ALGORITHMS`) and the algorithm's
 parameters come from a ROS 2 parameter file (see :mod:`rths_compensator.registry`). Each
-desired step is compensated on arrival, in both modes (:mod:`rths_msgs_py.loop_schedule`).
-Lock-step: one command per desired step, in order; an adaptive algorithm (one that learns
-from the measurement) computes command n + 1 only once measurement n has been observed, so
-the result does not depend on which message DDS delivers first. Real-time: any newer step is
-compensated at once, and an adaptive algorithm observes the newest measurement.
+desired step is compensated on arrival, in both modes (:mod:`rths_msgs_py.loop_schedule`),
+then passes the safety stage (:mod:`rths_msgs_py.limits`: stroke, velocity and the force
+interlock on the last measured force), so no command beyond the run's limits leaves the node,
+whoever the actuator is. Lock-step: one command per desired step, in order, each computed
+once measurement n - 1 has been observed (the interlock and an adaptive algorithm read it),
+so the result does not depend on which message DDS delivers first. Real-time: any newer step
+is compensated at once, with the newest measurement. At the end of the run (the NS's end on
+diagnostics) the node commands no more and exits.
 
 New parameters can be set on the running node (``ros2 param set``, or a whole file with
 ``AsyncParameterClient.load_parameter_file_atomically``). Every set request is validated by
