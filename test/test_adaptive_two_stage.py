@@ -32,14 +32,15 @@ def near_identity(settings=AdaptationSettings()):
         TwoStageCompensator(ModelFeedforward([model], DT), [identity]), settings, DT)
 
 
-def drive(comp, plant, duration=20.0, amplitude=2e-3, noise=1.6e-5, seed=0):
-    """x_d a sum of three sines (0.7, 1.9, 3.7 Hz); ``plant(k, commands)`` gives x_m; the
+def drive(comp, plant, duration=20.0, amplitude=2e-3, noise=1.6e-5, seed=0,
+          frequencies=(0.7, 1.9, 3.7), weights=(1.0, 0.5, 0.25)):
+    """x_d a sum of sines (default 0.7, 1.9, 3.7 Hz); ``plant(k, commands)`` gives x_m; the
     sensor adds white noise. Returns x_d and the true x_m."""
     rng = np.random.default_rng(seed)
     n = int(duration / DT)
     t = np.arange(n) * DT
-    w = 2 * np.pi * np.array([0.7, 1.9, 3.7])
-    amp = amplitude * np.array([1.0, 0.5, 0.25])
+    w = 2 * np.pi * np.array(frequencies)
+    amp = amplitude * np.array(weights)
     x = (amp * np.sin(np.outer(t, w))).sum(axis=1)
     v = (amp * w * np.cos(np.outer(t, w))).sum(axis=1)
     a = -(amp * w ** 2 * np.sin(np.outer(t, w))).sum(axis=1)
@@ -187,3 +188,18 @@ def test_the_curvature_term_does_not_turn_acceleration_noise_into_command_rate()
                       for k, a in enumerate(noise)])
         rates[kappa] = np.std(np.diff(u)) / DT
     assert rates[2.5e-5] < 1.1 * rates[0.0]
+
+
+def test_a_broadband_motion_does_not_drive_the_adaptation_off():
+    """Motion up to 26 Hz, above the curvature term's low-pass (20 Hz), through a loop the
+    fixed stages already match: the correction stays at identity. The fit's target is the
+    motion the command realizes (curvature low-passed as in the command); with the
+    unfiltered a_d as target the filter's phase biased the fit and it ran to its bounds
+    (rths validate's W20-C30 cases froze there)."""
+    comp = near_identity()
+    drive(comp, delayed(1.0, 0), duration=12.0, amplitude=2.5e-4,
+          frequencies=(2.0, 9.0, 17.0, 26.0), weights=(1.0, 1.0, 1.0, 1.0))
+    assert not comp.frozen[0], comp.frozen_reason
+    g, tau, kappa = comp.coefficients[0]
+    # the old target left kappa at 1.0e-6 s^2 here (and ran it to its bound in validate)
+    assert abs(g - 1) < 0.01 and abs(tau) < 5e-4 and abs(kappa) < 3e-7

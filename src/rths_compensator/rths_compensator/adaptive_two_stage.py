@@ -89,8 +89,11 @@ class AdaptiveTwoStageCompensator(Compensator):
         # kappa's basis holds the first stage's jerk times its a1 / b0: the backward
         # difference of a force-noisy a_d, which at kappa's bound alone moved the command by
         # 0.2 m/s (the velocity limit is 0.3); its band is the structure's, so low-pass it
-        self._curvature_filter = SosFilter(scipy.signal.butter(
-            2, settings.cutoff, fs=1.0 / dt, output='sos'), (m,))
+        # (and a_d by the same filter in the motion asked: the fit's target is what the
+        # command realizes, or the filter's phase above the cutoff biases the fit)
+        lowpass = scipy.signal.butter(2, settings.cutoff, fs=1.0 / dt, output='sos')
+        self._curvature_filter = SosFilter(lowpass, (m,))
+        self._asked_filter = SosFilter(lowpass, (m,))
         self.window_steps = max(8, int(round(settings.window / dt)))
         self._fit = WindowedInverseFit(m, dt, self.window_steps, settings.cutoff)
         s = settings
@@ -103,6 +106,7 @@ class AdaptiveTwoStageCompensator(Compensator):
         self._basis.reset()
         self._second.reset()
         self._curvature_filter.reset()
+        self._asked_filter.reset()
         self._fit.reset()
         self.coefficients = np.tile([1.0, 0.0, 0.0], (m, 1))  # (m, 3): g, tau, kappa
         self._asked = np.zeros(m)
@@ -116,7 +120,7 @@ class AdaptiveTwoStageCompensator(Compensator):
         basis = self._second.step(self._basis.step(InterfaceMotion(
             desired.step, np.tile(x, 3), np.tile(v, 3), np.tile(a, 3)))).reshape(3, -1)
         th = self.coefficients
-        self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * a
+        self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * self._asked_filter.step(a)
         return th[:, 0] * basis[0] + th[:, 1] * basis[1] + \
             th[:, 2] * self._curvature_filter.step(basis[2])
 

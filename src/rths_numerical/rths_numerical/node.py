@@ -82,6 +82,8 @@ class NumericalSubstructureNode(Node):
         self._seen_step = -1  # the newest measurement step a tick has seen
         self._missed = 0
         self._foreign_stamp: str | None = None  # the first measurement of no published step
+        self._ending = False  # real time: the last step taken, its measurement awaited
+        self._end_wait = 0
         self.stats = RealtimeStats(self.loop.dt)
         self.pacer = DeadlinePacer(self.loop.dt, self._tick) \
             if self.loop.mode == 'realtime' else None
@@ -251,6 +253,15 @@ class NumericalSubstructureNode(Node):
                             f'{self.startup_timeout:g} s of the start'
                             + (f' ({self._foreign_stamp})' if self._foreign_stamp else ''))
             return
+        if self._ending:
+            # the last step's measurement, still on its way: the recording is to hold it
+            self._end_wait += 1
+            if self._latest_step >= self.ns.step:
+                self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
+            elif self._end_wait > self.loop.max_missed_steps:
+                self.finish(EXIT_STALLED, cv.ERROR, f'no measurement of the last step '
+                            f'{self.ns.step} within {self._end_wait} periods of the end')
+            return
         self.stats.tick()
         # The loop's latency keeps the latest measurement a few steps behind the NS; what
         # must not stop is its progress: a tick without a newer one is a missed step.
@@ -267,7 +278,10 @@ class NumericalSubstructureNode(Node):
                             'the actuator holds its last command')
                 return
         if self.ns.finished:
-            self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
+            if self._latest_step >= self.ns.step:
+                self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
+            else:
+                self._ending, self._end_wait = True, 0
             return
         self._publish(self.ns.advance(self._latest_force))
 
