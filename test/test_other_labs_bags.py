@@ -69,3 +69,79 @@ def test_a_dt_that_is_not_a_period_is_a_one_line_error(tmp_path, recording, bad)
     bag = lab_bag(tmp_path / 'lab', recording)
     with pytest.raises(RecordingError, match='dt must be a positive number of seconds'):
         read_recording(bag, topic_names=TOPICS, required=('command', 'measurement'), dt=bad)
+
+
+def test_a_topic_of_another_type_is_a_one_line_error(tmp_path):
+    t = TYPESTORE.types
+    Float64 = t['std_msgs/msg/Float64']
+    with Writer(tmp_path / 'bag', version=9) as writer:
+        conn = writer.add_connection(TOPICS['command'], 'std_msgs/msg/Float64',
+                                     typestore=TYPESTORE)
+        writer.write(conn, 1, TYPESTORE.serialize_cdr(Float64(data=1.0), 'std_msgs/msg/Float64'))
+    with pytest.raises(RecordingError, match='topic /lab/act0/command holds std_msgs/msg/Float64, '
+                                             'expected sensor_msgs/msg/JointState'):
+        read_recording(tmp_path / 'bag', topic_names=TOPICS, required=('command',))
+
+
+def test_identify_writes_the_response_as_csv_and_never_overwrites_without_force(tmp_path,
+                                                                                recording):
+    from rths_bringup.cli import main
+    bag = lab_bag(tmp_path / 'lab', recording)
+    out = tmp_path / 'p.yaml'
+    args = ['identify', str(bag), '--output', str(out), '--segment', '1', '--f-min', '1',
+            '--command-topic', TOPICS['command'], '--measurement-topic', TOPICS['measurement']]
+    def run(argv):
+        with pytest.raises(SystemExit) as end:
+            main(argv)
+        return end.value.code
+
+    assert run(args) == 0
+    rows = (tmp_path / 'p_frf.csv').read_text().splitlines()
+    assert rows[0] == 'actuator,frequency_hz,magnitude,phase_deg,coherence,real,imag'
+    first = rows[1].split(',')
+    assert first[0] == 'act0' and len(first) == 7 and len(rows) > 40
+    before = out.read_text()
+    assert run(args) != 0 and out.read_text() == before
+    assert run(args + ['--force']) == 0
+
+
+def test_every_identify_option_says_its_default(capsys):
+    from rths_bringup.cli import main
+    for command in ('identify', 'identify-error'):
+        with pytest.raises(SystemExit):
+            main([command, '--help'])
+        text = capsys.readouterr().out
+        options = [line.split()[0] for line in text.splitlines()
+                   if line.strip().startswith('--') and not line.strip().startswith('--help')]
+        assert len(options) >= 8
+        blocks = text.split('\n  --')[1:]
+        for block in blocks:
+            if block.startswith('help') or block.startswith('force'):
+                continue
+            assert '(default:' in ' '.join(block.split()), (command, block)
+
+
+def test_a_fit_that_misses_the_structures_band_is_warned_of_with_what_to_try():
+    """A third-order G_m of the two-story rig (its upper story's 4 Hz mode loads the
+    actuator) misses 0-10 Hz by more than 5 %: the fit says so and what to try; the
+    benchmark rig's fit does not warn."""
+    from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
+    from rths_actuator_sim.specimens import base_excited_story, spring_mass_damper
+    from rths_compensator.frequency_response import FrequencyResponse
+    from rths_compensator.identification import IdentificationSettings, IdentifiedPlant, \
+        fit_warnings
+    from rths_compensator.model_fit import band_errors, fit_all_pole
+    warned = {}
+    for label, specimen in (('two_story', base_excited_story()),
+                            ('benchmark', spring_mass_damper())):
+        num, den = ServoHydraulicPlant(ServoHydraulicParameters(), specimen,
+                                       DT).transfer_function()
+        f = np.arange(0.5, 50.01, 0.25)
+        frf = FrequencyResponse(f, np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f),
+                                np.ones_like(f))
+        model = fit_all_pole(frf, 3, static_gain=float(num[-1] / den[-1]))
+        warned[label] = fit_warnings(IdentifiedPlant('a1', model, frf, band_errors(model, frf)),
+                                     IdentificationSettings())
+    assert warned['benchmark'] == []
+    assert warned['two_story'] and warned['two_story'][0].startswith('a1 0-10 Hz: G_m misses')
+    assert '--order 5' in warned['two_story'][0]

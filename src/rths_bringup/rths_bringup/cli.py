@@ -97,8 +97,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             print(f'[rths] no report: {exc}', file=sys.stderr)
             return code or 1
-    from rths_bringup.health import limit_counts
-    extra['limits'] = limit_counts(rec)
+    extra['limits'] = rec.limit_counts()
     _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')
@@ -177,9 +176,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_identify(args: argparse.Namespace) -> int:
-    from rths_compensator.identification import IdentificationSettings, identify_bag
+def _refuse_overwrite(output: str, force: bool) -> None:
+    if Path(output).exists() and not force:
+        raise ConfigError(f'{output} exists: pass --force to overwrite it, or choose another '
+                          '--output')
 
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from rths_compensator.identification import IdentificationSettings, fit_warnings, \
+        identify_bag
+
+    _refuse_overwrite(args.output, args.force)
     settings = IdentificationSettings(order=args.order, **_spectral(args))
     topics = {k: v for k, v in (('command', args.command_topic),
                                 ('measurement', args.measurement_topic)) if v}
@@ -190,6 +197,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         for e in p.errors:
             print(f'  {e.f_min:4g}-{e.f_max:<4g} Hz: magnitude error {e.magnitude_percent:6.2f} %,'
                   f' phase error {e.phase_deg:6.2f} deg', file=sys.stderr)
+        for warning in fit_warnings(p, settings):
+            print(f'[rths] WARNING: {warning}', file=sys.stderr)
     print(args.output)
     return 0
 
@@ -198,6 +207,7 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
     from rths_compensator.identification import ErrorModelSettings, band_report_lines, \
         identify_error_bag
 
+    _refuse_overwrite(args.output, args.force)
     settings = ErrorModelSettings(
         magnitude_envelope=args.magnitude_envelope, phase_envelope=args.phase_envelope,
         sections=args.sections, min_damping=args.min_damping,
@@ -299,9 +309,11 @@ def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> No
     parser.add_argument('--f-max', type=float, default=defaults.f_max, help='Hz')
     parser.add_argument('--segment', type=float, default=defaults.segment,
                         help='Welch segment, s')
-    parser.add_argument('--window', default=defaults.window)
-    parser.add_argument('--overlap', type=float, default=defaults.overlap)
-    parser.add_argument('--min-coherence', type=float, default=defaults.min_coherence)
+    parser.add_argument('--window', default=defaults.window, help='Welch window')
+    parser.add_argument('--overlap', type=float, default=defaults.overlap,
+                        help='Welch segment overlap, fraction')
+    parser.add_argument('--min-coherence', type=float, default=defaults.min_coherence,
+                        help='refuse a band whose median coherence is below this')
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -330,21 +342,30 @@ def main(argv: list[str] | None = None) -> None:
                         '(default: estimated where x_d is still for 0.5 s or more)')
         ev.set_defaults(func=cmd_evaluate)
     ident = sub.add_parser('identify', help='identify G_m from a recording and write the '
-                           'compensator parameter file and a Bode plot')
-    ident.add_argument('recording')
-    ident.add_argument('--output', default='compensator_params.yaml')
-    ident.add_argument('--order', type=int, default=IdentificationSettings.order)
+                           'compensator parameter file, a Bode plot and the response as CSV',
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ident.add_argument('recording', help='a recording folder or a rosbag2 bag')
+    ident.add_argument('--output', default='compensator_params.yaml',
+                       help='the parameter file (the plot and the CSV go beside it)')
+    ident.add_argument('--force', action='store_true', help='overwrite an existing output')
+    ident.add_argument('--order', type=int, default=IdentificationSettings.order,
+                       help='order of the all-pole G_m')
     _add_spectral_options(ident, IdentificationSettings)
-    ident.add_argument('--dt', type=float, help='s: the loop period (default: the bag\'s rths.dt, '
+    ident.add_argument('--dt', type=float, help='s: the loop period (None: the bag\'s rths.dt, '
                        'else the median spacing of the stamps; a dt they contradict is refused)')
-    ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere')
-    ident.add_argument('--measurement-topic', help='measurement topic in such a bag')
+    ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere '
+                       '(None: /rths/command)')
+    ident.add_argument('--measurement-topic', help='measurement topic in such a bag '
+                       '(None: /rths/measurement)')
     ident.set_defaults(func=cmd_identify)
     err = sub.add_parser('identify-error', help='identify the error model G_e from a test run '
-                         'with the first stage and write a two_stage parameter file')
-    err.add_argument('recording')
+                         'with the first stage and write a two_stage parameter file',
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    err.add_argument('recording', help='a recording of a test run with the first stage')
     err.add_argument('--first-stage', required=True, help='the feedforward parameter file used')
-    err.add_argument('--output', default='two_stage_params.yaml')
+    err.add_argument('--output', default='two_stage_params.yaml',
+                     help='the parameter file (the plot goes beside it)')
+    err.add_argument('--force', action='store_true', help='overwrite an existing output')
     _add_spectral_options(err, ErrorModelSettings)
     err.add_argument('--magnitude-envelope', choices=TARGET_ENVELOPES,
                      default=ErrorModelSettings.magnitude_envelope,
@@ -354,10 +375,13 @@ def main(argv: list[str] | None = None) -> None:
                      default=ErrorModelSettings.phase_envelope,
                      help="none = the measured phase (default), upper = the paper's upper "
                      'envelope')
-    err.add_argument('--sections', type=int, default=ErrorModelSettings.sections)
-    err.add_argument('--min-damping', type=float, default=ErrorModelSettings.min_damping)
+    err.add_argument('--sections', type=int, default=ErrorModelSettings.sections,
+                     help='smooth second-order sections of G_e')
+    err.add_argument('--min-damping', type=float, default=ErrorModelSettings.min_damping,
+                     help='damping floor of those sections')
     err.add_argument('--max-inverse-gain', type=float,
-                     default=ErrorModelSettings.max_inverse_gain)
+                     default=ErrorModelSettings.max_inverse_gain,
+                     help='refuse an inverse with more gain at any frequency')
     err.add_argument('--weighting', choices=WEIGHTINGS, default=ErrorModelSettings.weighting,
                      help='weights per frequency: log = coherence / f (every decade alike), '
                      'linear = coherence (every hertz alike, the paper\'s)')
@@ -369,13 +393,13 @@ def main(argv: list[str] | None = None) -> None:
                      help='weight of |G_e| = 1 above the band, relative to the in-band mean')
     err.add_argument('--max-lead', type=float, default=ErrorModelSettings.max_lead,
                      help='s: the largest delay G_e may hold, which the first stage absorbs '
-                     '(0: none; default %(default)s)')
+                     '(0: none)')
     err.add_argument('--resonances', type=int, default=ErrorModelSettings.resonances,
                      help='lightly damped sections for a specimen mode that loads the actuator, '
-                     'kept where they lower the fit cost by a tenth (default %(default)s)')
+                     'kept where they lower the fit cost by a tenth')
     err.add_argument('--resonance-min-damping', type=float,
                      default=ErrorModelSettings.resonance_min_damping,
-                     help='damping floor of those sections (default %(default)s)')
+                     help='damping floor of those sections')
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
                          'identify, build both stages, run the eight cases and a closed-loop check')

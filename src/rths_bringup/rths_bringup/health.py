@@ -25,21 +25,6 @@ def real_time(rec: Recording) -> dict[str, dict[str, str]]:
     return dict(sorted(last.items(), key=lambda item: item[0] != 'numerical_substructure'))
 
 
-def limit_counts(rec: Recording) -> dict[str, str]:
-    """``<name>.<kind>_limited_steps`` (and ``_first_step``): the largest count of each limit
-    among the stages that clip (the compensator's safety stage, the simulated actuator's
-    own), over their reports, with that stage's first step."""
-    limits: dict[str, str] = {}
-    for status in rec.diagnostics:
-        for key, value in status['values'].items():
-            if key.endswith('_limited_steps') and int(value) > int(limits.get(key, -1)):
-                limits[key] = value
-                first = key[:-len('_limited_steps')] + '_first_step'
-                if first in status['values']:
-                    limits[first] = status['values'][first]
-    return limits
-
-
 def run_warnings(rec: Recording) -> list[str]:
     """Sentences a person must read before the metrics: one if a real-time node missed more
     than :data:`MAX_MISSED_FRACTION` of its periods, one for each safety limit that clipped
@@ -54,7 +39,7 @@ def run_warnings(rec: Recording) -> list[str]:
                         f'{1e3 * float(values["max_lateness_s"]):.0f} ms behind the wall clock')
     warnings = ['not real time: ' + ', '.join(late) + '; a slower loop adds delay a lab test '
                 'would not have'] if late else []
-    limits = limit_counts(rec)
+    limits = rec.limit_counts()
     for name in rec.names:
         for kind in LIMIT_KINDS:
             steps = int(limits.get(f'{name}.{kind}_limited_steps', 0))

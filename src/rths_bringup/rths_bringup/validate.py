@@ -30,7 +30,6 @@ from rths_msgs_py.bag import Recording, write_recording
 
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
 from rths_bringup.evaluation import reference_response, run_criteria
-from rths_bringup.health import limit_counts
 from rths_bringup.metrics import normalized_rms_error, show, tracking_metrics
 from rths_bringup.offline import run_offline
 
@@ -173,7 +172,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
                       'max_abs_phase_deg_to_30hz': float(np.max(np.abs(
                           to_30.phase_deg[coherent]))) if coherent.any() else None,
                       'phase_points_below_coherence': int((~coherent).sum())})
-            m['limited_steps'] = sum(int(v) for k, v in limit_counts(rec).items()
+            m['limited_steps'] = sum(int(v) for k, v in rec.limit_counts().items()
                                      if k.endswith('_limited_steps'))
             cases[case][method] = m
 
@@ -185,7 +184,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         closed[method] = tracking_metrics(rec.desired_position[:, 0],
                                           rec.measured_position[:, 0], rec.dt)
         closed[method]['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
-        closed[method]['limits'] = limit_counts(rec)
+        closed[method]['limits'] = rec.limit_counts()
 
     results = {
         'settings': asdict(settings), 'plant_model': {p.name: {'b0': p.model.b0,

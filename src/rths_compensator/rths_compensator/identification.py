@@ -69,13 +69,9 @@ class IdentifiedPlant:
 
 
 def limited_steps(rec: Recording) -> dict[str, int]:
-    """Non-zero ``*_limited_steps`` counts the actuator reported, last report per key."""
-    counts: dict[str, int] = {}
-    for d in rec.diagnostics:
-        for key, value in d['values'].items():
-            if key.endswith('_limited_steps'):
-                counts[key] = int(value)
-    return {k: v for k, v in counts.items() if v}
+    """Non-zero ``*_limited_steps`` counts of the stages that clip (Recording.limit_counts)."""
+    return {k: int(v) for k, v in rec.limit_counts().items()
+            if k.endswith('_limited_steps') and int(v)}
 
 
 def identify_recording(rec: Recording, settings: IdentificationSettings) -> list[IdentifiedPlant]:
@@ -124,6 +120,38 @@ def peer_parameters(models: Iterable[tuple[str, AllPoleModel]]) -> dict[str, dic
     return out
 
 
+#: a fit error beyond these (magnitude %, phase deg) in a band below ``FIT_WARNING_BAND`` Hz,
+#: where structures respond and the first stage must hold, is warned of with what to try
+FIT_WARNING = (5.0, 10.0)
+FIT_WARNING_BAND = 20.0
+
+
+def fit_warnings(plant: IdentifiedPlant, settings: IdentificationSettings) -> list[str]:
+    """Per band below 20 Hz, a sentence when G_m misses the data by more than 5 % or 10 deg
+    (a lightly damped mode of the specimen or the rig that the order cannot follow)."""
+    out = []
+    for e in plant.errors:
+        if e.f_max <= FIT_WARNING_BAND and (e.magnitude_percent > FIT_WARNING[0]
+                                             or e.phase_deg > FIT_WARNING[1]):
+            out.append(f'{plant.name} {e.f_min:g}-{e.f_max:g} Hz: G_m misses the measured '
+                       f'response by {e.magnitude_percent:.1f} % and {e.phase_deg:.1f} deg '
+                       f'(RMS); try a higher order (--order {settings.order + 2}: a mode of '
+                       'the specimen or the rig), a narrower band (--f-max), or rely on the '
+                       'second stage (rths identify-error) to absorb it')
+    return out
+
+
+def write_frf_csv(plants: list[IdentifiedPlant], path: Path) -> None:
+    """The measured X_m / U per actuator as data: frequency (Hz), magnitude (m/m), phase
+    (deg), coherence, real and imaginary parts."""
+    rows = ['actuator,frequency_hz,magnitude,phase_deg,coherence,real,imag']
+    for p in plants:
+        f = p.frf
+        rows += [f'{p.name},{fi:.6g},{abs(h):.9g},{ph:.6g},{c:.6g},{h.real:.9g},{h.imag:.9g}'
+                 for fi, h, ph, c in zip(f.frequency, f.response, f.phase_deg, f.coherence)]
+    path.write_text('\n'.join(rows) + '\n')
+
+
 def parameter_file_text(plants: list[IdentifiedPlant], source: str,
                         settings: IdentificationSettings) -> str:
     """ROS 2 parameter file of the feedforward compensator, with the fit report as comments."""
@@ -137,6 +165,7 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
     params = {'algorithm': 'feedforward', **peer_parameters((p.name, p.model) for p in plants)}
     for p in plants:
         lines.append(f'# {p.name}: delay {1e3 * params["delay"][p.name]:.2f} ms (a1 / a0)')
+    lines += [f'# WARNING: {w}' for p in plants for w in fit_warnings(p, settings)]
     return '\n'.join(lines) + '\n' + yaml.safe_dump({'/**': {'ros__parameters': params}},
                                                     sort_keys=False)
 
@@ -186,8 +215,9 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
 def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSettings,
                  topic_names: dict[str, str] | None = None, dt: float | None = None,
                  plot: Path | str | None = None, progress: bool = True) -> list[IdentifiedPlant]:
-    """Read ``bag``, identify every actuator, write the parameter file ``output`` and the Bode
-    plot (default: next to ``output``, ``<stem>_bode.png``)."""
+    """Read ``bag``, identify every actuator, write the parameter file ``output``, the Bode
+    plot (default: next to ``output``, ``<stem>_bode.png``) and the measured response as data
+    (``<stem>_frf.csv``)."""
     from rths_msgs_py.bag import read_recording
 
     rec = read_recording(bag, topic_names=topic_names, dt=dt,
@@ -199,6 +229,7 @@ def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSe
     output.write_text(parameter_file_text(plants, str(bag), settings))
     bode_plot(plants, Path(plot) if plot else output.with_name(f'{output.stem}_bode.png'),
               settings)
+    write_frf_csv(plants, output.with_name(f'{output.stem}_frf.csv'))
     return plants
 
 

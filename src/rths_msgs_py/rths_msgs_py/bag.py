@@ -116,6 +116,21 @@ class Recording:
         """Time of each row, s."""
         return self.steps * self.dt
 
+    def limit_counts(self) -> dict[str, str]:
+        """``<name>.<kind>_limited_steps`` (and ``_first_step``) from the diagnostics: the
+        largest count of each limit among the stages that clip (the compensator's safety
+        stage, the simulated actuator's own), over their reports, with that stage's first
+        step."""
+        limits: dict[str, str] = {}
+        for status in self.diagnostics:
+            for key, value in status['values'].items():
+                if key.endswith('_limited_steps') and int(value) > int(limits.get(key, -1)):
+                    limits[key] = value
+                    first = key[:-len('_limited_steps')] + '_first_step'
+                    if first in status['values']:
+                        limits[first] = status['values'][first]
+        return limits
+
     def complete_rows(self) -> np.ndarray:
         """Boolean mask of rows where desired, command and measurement are all present."""
         return ~(np.isnan(self.desired_position).any(axis=1) | np.isnan(self.command).any(axis=1)
@@ -150,6 +165,11 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     try:
         with AnyReader(paths, default_typestore=TYPESTORE) as reader:
             conns = [c for c in reader.connections if c.topic in wanted]
+            for c in conns:
+                if c.msgtype != wanted[c.topic].msgtype:
+                    raise RecordingError(f'{path}: topic {c.topic} holds {c.msgtype}, expected '
+                                         f'{wanted[c.topic].msgtype} (the {wanted[c.topic].key}'
+                                         ' of the recording contract)')
             missing = set(required) - {wanted[c.topic].key for c in conns}
             if missing:
                 raise RecordingError(f'{path}: no messages on {sorted(missing)} (topics in the bag: '
