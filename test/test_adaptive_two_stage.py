@@ -18,6 +18,7 @@ from rths_compensator.parameters import nest, read_parameter_file, resolve_param
 from rths_compensator.registry import CompensatorConfigError, make_compensator
 from rths_compensator.two_stage import SosFilter, TwoStageCompensator
 from rths_msgs_py.bag import read_recording
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from test_graph import assert_same_run
 
@@ -99,6 +100,46 @@ def test_a_fit_that_explains_nothing_freezes():
     drive(comp, lambda k, u: 1e-3 * np.sin(2 * np.pi * 2.3 * k * DT), duration=5.0)
     assert comp.frozen[0] and 'residual' in comp.frozen_reason[0]
     assert abs(comp.coefficients[0, 0] - 1) < 0.1
+
+
+def drive_through_the_stroke_limit(comp, notify, duration=16.0, seed=0):
+    """The loop 5 % weak and 8 steps late, x_d swelling to 2.5x its size around 8 s (a
+    record's strong-motion pulse) through a 4 mm stroke limit; the safety stage tells the
+    compensator what it clipped when ``notify``. Returns the gain of every step."""
+    limiter = CommandLimiter(ActuatorLimits(stroke=4e-3), DT)
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration / DT)) * DT
+    w = 2 * np.pi * np.array((0.7, 1.9, 3.7))
+    x = (1 + 1.5 * np.exp(-((t - 8) / 0.5) ** 2)) * \
+        (2e-3 * np.array((1, 0.5, 0.25)) * np.sin(np.outer(t, w))).sum(axis=1)
+    v = np.gradient(x, DT)
+    a = np.gradient(v, DT)
+    u, gain = np.zeros(len(t)), np.zeros(len(t))
+    for k in range(len(t)):
+        u[k:k + 1], acted = limiter.apply(
+            k, comp.step(InterfaceMotion(k, x[k:k + 1], v[k:k + 1], a[k:k + 1])), np.zeros(1))
+        if notify and acted.any():
+            comp.limited(acted.any(axis=1))
+        xm = 0.95 * u[k - 8] if k >= 8 else 0.0
+        comp.observe(Measurement(k, np.array([xm + 1.6e-5 * rng.standard_normal()]),
+                                 np.zeros(1)))
+        gain[k] = comp.coefficients[0, 0]
+    assert limiter.events.counts['stroke'][0] > 1000  # the pulse was clipped for 0.25 s+
+    return gain
+
+
+def test_it_holds_while_the_safety_stage_clips():
+    """A clipped stretch answers commands the correction did not ask for: told of it, the
+    correction holds through it and stays at the loop's inverse; not told, it is driven to
+    its bound and frozen there for the rest of the run."""
+    comp = near_identity()
+    gain = drive_through_the_stroke_limit(comp, notify=True)
+    assert np.abs(gain[int(6 / DT):] - 1 / 0.95).max() < 0.002
+    assert not comp.frozen[0] and comp.held_steps[0] > comp.window_steps
+    assert comp.diagnostics(['a'])['a.adaptive_held_steps'] == comp.held_steps[0]
+    blind = near_identity()
+    drive_through_the_stroke_limit(blind, notify=False)
+    assert blind.frozen[0] and abs(blind.coefficients[0, 0] - 1 / 0.95) > 0.02
 
 
 def two_stage_parameters(tmp_path, **adaptation):

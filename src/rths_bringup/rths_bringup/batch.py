@@ -122,7 +122,14 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
                 u[sl] = comp.step(InterfaceMotion(
                     k, motion.position[sl].ravel(), motion.velocity[sl].ravel(),
                     motion.acceleration[sl].ravel())).reshape(n_plants, m)
-            u = safety.apply(k, u.ravel(), measured_force)[0].reshape(rows, m)
+            u, acted = safety.apply(k, u.ravel(), measured_force)
+            u = u.reshape(rows, m)
+            if np.count_nonzero(acted):
+                changed = acted.reshape(rows, m, -1).any(axis=2)
+                for a, comp in enumerate(comps):
+                    mine = changed[a * n_plants:(a + 1) * n_plants]
+                    if mine.any():
+                        comp.limited(mine.ravel())
             u[stopped] = 0.0
             result = bank.step(k, u.ravel())
             measured_force = result.force

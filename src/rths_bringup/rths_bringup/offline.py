@@ -33,7 +33,9 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
     every = max(1, n // 10)
     t0 = time.monotonic()
     for k in range(n):
-        u = safety.apply(k, compensator.step(motion), force)[0]
+        u, acted = safety.apply(k, compensator.step(motion), force)
+        if np.count_nonzero(acted):
+            compensator.limited(acted.any(axis=1))
         result = bank.step(k, u)
         force = result.force
         compensator.observe(Measurement(k, result.displacement, force))

@@ -20,6 +20,11 @@ that the fit would be noise); it is clipped to 1 +- ``gain_range``, +-``max_lead
 +-``max_curvature`` s^2; and it freezes, per actuator and reported on diagnostics, when the
 fit's relative residual exceeds ``max_residual`` or a coefficient stays clipped for a whole
 window (the adaptation diverges; the fixed stages and the last good correction run on).
+While the safety stage clips a channel's command (:meth:`limited`), the response answers
+a command the correction did not ask for: that channel holds until the clipped steps have
+left its window and the low-pass has settled (on the benchmark's Kobe record, the stroke
+limit's 0.06-0.15 s of clipping had driven every run's curvature to its bound and frozen the
+correction at a gain of 1.03-1.06 for the rest of the run).
 
 What is new against ATS: ATS fits the whole inverse plant with three terms, which cannot
 hold a third-order plant's phase and amplitude across a band and must adapt from a guessed
@@ -95,6 +100,9 @@ class AdaptiveTwoStageCompensator(Compensator):
         self._curvature_filter = SosFilter(lowpass, (m,))
         self._asked_filter = SosFilter(lowpass, (m,))
         self.window_steps = max(8, int(round(settings.window / dt)))
+        # five time constants of the fit's 2nd-order Butterworth (damping 0.707)
+        settle = 5.0 / (2 * np.pi * settings.cutoff * np.sqrt(0.5))
+        self.hold_steps = self.window_steps + int(np.ceil(settle / dt))
         self._fit = WindowedInverseFit(m, dt, self.window_steps, settings.cutoff)
         s = settings
         self._lower = np.tile([1 - s.gain_range, -s.max_lead, -s.max_curvature], (m, 1))
@@ -111,6 +119,8 @@ class AdaptiveTwoStageCompensator(Compensator):
         self.coefficients = np.tile([1.0, 0.0, 0.0], (m, 1))  # (m, 3): g, tau, kappa
         self._asked = np.zeros(m)
         self._clipped_for = np.zeros(m, dtype=int)
+        self._since_limited = np.full(m, self.hold_steps + 1)
+        self.held_steps = np.zeros(m, dtype=int)  # steps held because the safety stage clipped
         self.frozen = np.zeros(m, dtype=bool)
         self.frozen_reason = [''] * m
         self.updates = np.zeros(m, dtype=int)
@@ -127,13 +137,20 @@ class AdaptiveTwoStageCompensator(Compensator):
     def prepare_next(self) -> None:
         self._basis.prepare_next()
 
+    def limited(self, changed: np.ndarray) -> None:
+        self._since_limited[changed] = 0
+
     def observe(self, measured: Measurement) -> None:
         self._fit.add(self._asked, measured.position)
+        self._since_limited += 1
         if self._fit.ready:
             self._refit()
 
     def _refit(self) -> None:
-        live = ~self.frozen & (self._fit.output_mean_square() >= self.settings.min_rms ** 2)
+        clean = self._since_limited > self.hold_steps
+        self.held_steps += ~clean & ~self.frozen
+        live = clean & ~self.frozen & \
+            (self._fit.output_mean_square() >= self.settings.min_rms ** 2)
         if not live.any():
             return
         fitted = self._fit.solve()
@@ -163,7 +180,8 @@ class AdaptiveTwoStageCompensator(Compensator):
             g, tau, kappa = (float(v) for v in self.coefficients[i])
             out.update({f'{name}.adaptive_gain': g, f'{name}.adaptive_lead_s': tau,
                         f'{name}.adaptive_curvature_s2': kappa,
-                        f'{name}.adaptive_updates': int(self.updates[i])})
+                        f'{name}.adaptive_updates': int(self.updates[i]),
+                        f'{name}.adaptive_held_steps': int(self.held_steps[i])})
             if self.frozen[i]:
                 out[f'{name}.adaptive_frozen'] = self.frozen_reason[i]
         return out

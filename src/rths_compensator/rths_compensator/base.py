@@ -39,6 +39,12 @@ class Compensator:
         a fixed one."""
         return {}
 
+    def limited(self, changed: np.ndarray) -> None:
+        """The safety stage changed the command this compensator returned last, on the
+        channels where ``changed`` (bool, one per channel) is true: the measurement to come
+        answers a command it did not ask for. Called only on such steps; an adaptive
+        compensator holds its fit, a fixed one ignores it."""
+
     def observe(self, measured: Measurement) -> None:
         """The measurement of the step last commanded (the command it answers is the one
         this compensator returned). Non-adaptive compensators ignore it."""

@@ -116,8 +116,10 @@ class CompensatorNode(Node):
         if self._pending is not None:
             self._swap_in_pending()
         # the safety stage, with the force of the measurement before: what leaves is safe
-        self._last_command = self.safety.apply(desired.step, self.compensator.step(desired),
-                                               self._force)[0]
+        self._last_command, acted = self.safety.apply(
+            desired.step, self.compensator.step(desired), self._force)
+        if np.count_nonzero(acted):
+            self.compensator.limited(acted.any(axis=1))
         self._last_step = desired.step
         self.pub.publish(self.codec.command_cdr(desired.step, self._last_command))
         # off the loop's critical path: the actuator is already at work
