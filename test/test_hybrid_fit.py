@@ -199,3 +199,30 @@ def test_a_resonance_is_kept_only_where_it_helps():
     fit = fit_error_model(target, DT, sections=2, weights=fit_weights(h, 'log'),
                           first_stage=tuple(model.a), max_lead=0.005, resonances=1)
     assert len(fit.sections) == 2
+
+
+def test_the_inverse_bound_holds_for_the_digital_inverse_up_to_nyquist():
+    """A measured H_e of the two-story rig (1024 Hz loop): checked at the analog frequencies
+    only, the fit's bound missed what Tustin maps near Nyquist (a gain of 20 at 418 Hz,
+    refused after the fit, which ended rths compare); penalized where the digital inverse
+    has it, the fit is within the bound and still holds the band."""
+    import json
+    from pathlib import Path
+
+    from rths_compensator.error_model import EnvelopeTarget, fit_error_model
+    data = json.loads((Path(__file__).parent / 'data' /
+                       'two_story_error_response_seed100.json').read_text())
+    f = np.array(data['frequency'])
+    h = np.array(data['real']) + 1j * np.array(data['imag'])
+    s = ErrorModelSettings()
+    target = EnvelopeTarget(f, (f, np.abs(h)), (f, np.angle(h)), h)
+    model = fit_error_model(target, data['dt'], s.sections, s.min_damping, s.max_inverse_gain,
+                            weights=np.array(data['weights']),
+                            static_gain_range=s.static_gain_range,
+                            out_of_band_weight=s.out_of_band_weight,
+                            first_stage=tuple(data['first_stage']), max_lead=s.max_lead,
+                            resonances=s.resonances,
+                            resonance_min_damping=s.resonance_min_damping)
+    assert model.inverse_peak_gain()[0] <= s.max_inverse_gain
+    low = (f > 0) & (f <= 5.0)
+    assert np.max(np.abs(model.response(f[low]) / h[low] - 1)) < 0.03

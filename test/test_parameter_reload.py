@@ -1,4 +1,5 @@
-"""A running compensator node takes a new parameter file whole, or rejects it whole."""
+"""A running compensator node refuses parameter changes unless its run allows them; where it
+allows them, it takes a new parameter file whole, or rejects it whole."""
 import threading
 
 import numpy as np
@@ -43,7 +44,8 @@ def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id, executor_cl
     rclpy.init(context=ctx, domain_id=domain_id)
     try:
         overrides = [Parameter(k, value=v) for k, v in
-                     {**ff, 'dt': 1 / 4096, 'actuator_names': ['actuator_1']}.items()]
+                     {**ff, 'dt': 1 / 4096, 'actuator_names': ['actuator_1'],
+                      'accept_parameter_changes': True}.items()]
         node = CompensatorNode(context=ctx, parameter_overrides=overrides)
         serving = executor_class(context=ctx)
         serving.add_node(node)
@@ -90,3 +92,41 @@ def test_reload_is_validated_and_rejected_whole(tmp_path, domain_id, executor_cl
         n.destroy_node()
     executor.shutdown()
     serving.shutdown()
+
+
+def test_by_default_a_running_test_refuses_parameter_changes(tmp_path, domain_id):
+    """Any node of the domain may call the parameter services: unless the run configuration
+    allows it, the request is refused with the reason, logged, and nothing changes."""
+    from rths_bringup.config import node_parameters
+    from conftest import short_config
+    ff = read_parameter_file(builtin_parameter_file('feedforward_benchmark_nominal.yaml'))
+    cfg = short_config('benchmark_el_centro', compensator__algorithm='feedforward',
+                       compensator__parameters='feedforward_benchmark_nominal.yaml')
+    params = node_parameters(cfg)['compensator']
+    assert params['accept_parameter_changes'] is False
+    other = write_params(tmp_path / 'other.yaml', {**ff, 'model.actuator_1.b0': 1.0e7})
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = CompensatorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        client_node = Node('intruder', context=ctx)
+        client = AsyncParameterClient(client_node, '/rths/compensator')
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in (node, client_node):
+            executor.add_node(n)
+        assert client.wait_for_services(timeout_sec=10.0)
+        original = node.compensator
+        future = client.load_parameter_file_atomically(other, use_wildcard=True)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        result = future.result().result
+        assert not result.successful
+        assert 'compensator.accept_parameter_changes' in result.reason
+        future = client.set_parameters([Parameter('accept_parameter_changes', value=True)])
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert not future.result().results[0].successful  # nor can the lock be lifted
+        assert node.compensator is original and node._pending is None
+        assert node.get_parameter('model.actuator_1.b0').value == ff['model.actuator_1.b0']
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    executor.shutdown()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import short_config
 from rths_bringup.evaluation import reference_response, run_criteria
-from rths_bringup.metrics import benchmark_criteria
+from rths_bringup.metrics import benchmark_criteria, tracking_delay
 from rths_bringup.offline import run_offline
 from rths_msgs_py.bag import write_recording
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_reference
@@ -110,6 +110,19 @@ def test_criteria_definitions_on_known_signals():
     assert j['J2'] == pytest.approx(10.0) and j['J3'] == pytest.approx(10.0)
     assert j['J4'] == pytest.approx(5.0) and j['J5'] == pytest.approx(5.0)
     assert all(j[k] is None for k in ('J6', 'J7', 'J8', 'J9'))  # floor 2 or 3 not in both
+
+
+def test_the_tracking_delay_resolves_a_fraction_of_a_step_and_zero():
+    """J1 (the benchmark's) never goes below one step; the reported delay is the
+    correlation peak to a fraction of a step: 0 for perfect tracking, negative for a lead."""
+    t = np.arange(8192) * DT
+    motion = lambda t: 1e-3 * np.sin(2 * np.pi * 2 * t) + 5e-4 * np.sin(2 * np.pi * 5.3 * t)  # noqa: E731
+    xd = motion(t)
+    assert benchmark_criteria(xd, xd, DT)['J1'] == pytest.approx(DT)
+    assert abs(tracking_delay(xd, xd, DT)) < 1e-3 * DT
+    assert tracking_delay(xd, motion(t - 2.4 * DT), DT) == pytest.approx(2.4 * DT, abs=0.05 * DT)
+    assert tracking_delay(xd, motion(t + 0.6 * DT), DT) == pytest.approx(-0.6 * DT, abs=0.05 * DT)
+    assert tracking_delay(xd, np.zeros_like(xd), DT) is None
 
 
 def test_evaluate_a_recording_from_its_own_configuration(tmp_path):

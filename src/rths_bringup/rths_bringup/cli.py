@@ -66,6 +66,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         for note in ground_motion_notes(cfg, reference_response(cfg)):
             print(f'[rths] NOTE: {note}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
+    failure = None
     if args.backend == 'offline':
         from rths_msgs_py.bag import write_recording
 
@@ -80,27 +81,41 @@ def cmd_run(args: argparse.Namespace) -> int:
         from rths_bringup.graph import run_graph
         result = run_graph(cfg, run_dir, domain_id=args.domain_id)
         code = EXIT_INTERRUPTED if result.interrupted else \
+            result.exit_codes[result.failed] if result.failed else \
             result.exit_codes.get('numerical_substructure') or 0
+        status = f'{result.failed} failed' if result.failed else EXIT_CODES.get(code, code)
         extra.update({'exit_codes': result.exit_codes, 'wall_time_s': round(result.wall_time, 2),
-                      'recording': str(result.recording),
-                      'run_status': EXIT_CODES.get(code, f'exit code {code}')})
-        print(f'[rths] graph ran in {result.wall_time:.1f} s: '
-              f'{EXIT_CODES.get(code, code)}; recording {result.recording}', file=sys.stderr)
+                      'recording': str(result.recording), 'ros_domain_id': result.domain_id,
+                      'run_status': status if result.failed else
+                      EXIT_CODES.get(code, f'exit code {code}')})
+        print(f'[rths] graph ran in {result.wall_time:.1f} s in ROS domain {result.domain_id}: '
+              f'{status}; recording {result.recording}', file=sys.stderr)
+        # a node that failed has the last word, after whatever report the recording allows
+        failure = f'[rths] {result.failed} exited with code {code}: {result.failure} ' \
+            f'(log: {result.logs[result.failed]})' if result.failed else None
         if result.interrupted:
             print('[rths] interrupted: the nodes are stopped and the recording is kept; the '
                   'report covers the steps it holds', file=sys.stderr)
-        elif code != 0:
+        elif code != 0 and not result.failed:
             print('[rths] numerical substructure log:\n'
                   + result.logs['numerical_substructure'].read_text()[-2000:], file=sys.stderr)
         try:
             rec = read_recording(result.recording)
         except RecordingError as exc:
             print(f'[rths] no report: {exc}', file=sys.stderr)
+            if failure:
+                print(failure, file=sys.stderr)
             return code or 1
+        if failure and not len(rec.steps):
+            print('[rths] no report: the recording holds no step', file=sys.stderr)
+            print(failure, file=sys.stderr)
+            return code
     extra['limits'] = rec.limit_counts()
     _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')
+    if failure:
+        print(failure, file=sys.stderr)
     return code
 
 
@@ -124,12 +139,15 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
               f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '
-              f'{show(m["peak_error_m"], 1e3, ".3f")} mm, delay {show(m["delay_s"], 1e3)} ms',
+              f'{show(m["peak_error_m"], 1e3, ".3f")} mm, x_m behind x_d by '
+              f'{show(m["delay_s"], 1e3, ".3f")} ms (correlation peak, to a fraction of a step)',
               file=sys.stderr)
         j = metrics['criteria'][name]
         print('[rths]   ' + '  '.join(f'{k} n/a' if j[k] is None else f'{k} {show(j[k], 1e3)} ms'
                                       if k == 'J1' else f'{k} {show(j[k])} %'
                                       for k in CRITERIA), file=sys.stderr)
+        print(f'[rths]   (J1 is the benchmark\'s delay: whole steps of 1-50, so never below '
+              f'one step, {show(cfg["dt"] if cfg else rec.dt, 1e3)} ms)', file=sys.stderr)
         noise = metrics['sensor_noise'][name]
         truth = f'J2true {show(j["J2true"])} %, J3true {show(j["J3true"])} % (against the ' \
             'plant\'s true displacement)' if j['J2true'] is not None else \

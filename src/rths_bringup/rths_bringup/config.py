@@ -75,6 +75,8 @@ SCHEMA: dict[str, object] = {
     'compensator': {
         'algorithm': (str, 'none'),
         'parameters': (str, None),
+        # whether a running compensator takes new parameters (ros2 param set, a file)
+        'accept_parameter_changes': (bool, False),
     },
     'watchdog': {
         'stall_timeout': (float, 5.0),
@@ -328,6 +330,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                    for k, v in plant['specimen_properties'].items()},
                 **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
     compensator = {**common, 'algorithm': cfg['compensator.algorithm'],
+                   'accept_parameter_changes': cfg['compensator.accept_parameter_changes'],
                    **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
     if cfg['compensator.parameters']:
         file_params = read_parameter_file(resolve_parameter_file(cfg['compensator.parameters']))

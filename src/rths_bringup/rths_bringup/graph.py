@@ -18,6 +18,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix
 
 from rths_bringup.config import RunConfig, node_parameters, write_parameter_file
+from rths_bringup.domains import DomainInUse, asked_domain, lease_domain
 
 #: node name -> (package, executable), in start order (the recorder first, the NS last).
 NODES = {
@@ -55,15 +56,21 @@ class GraphResult:
     logs: dict[str, Path] = field(default_factory=dict)
     wall_time: float = 0.0
     interrupted: bool = False  # by Ctrl-C (SIGINT): the nodes were stopped, the recording kept
+    domain_id: int = 0  # the ROS domain the graph ran in
+    #: the node whose exit (non-zero) ended the graph, and its last words
+    failed: str | None = None
+    failure: str = ''
 
 
-def ros_run_lines(run_dir: Path) -> list[str]:
+def ros_run_lines(run_dir: Path, domain_id: int | None = None) -> list[str]:
     """The equivalent ``ros2 run`` commands of a run, for the README and the run folder."""
-    return [f'ros2 run {pkg} {exe} --ros-args -r __ns:=/rths --params-file '
+    env = '' if domain_id is None else f'ROS_DOMAIN_ID={domain_id} '
+    return [f'{env}ros2 run {pkg} {exe} --ros-args -r __ns:=/rths --params-file '
             f'{run_dir / "params" / (node + ".yaml")}' for node, (pkg, exe) in NODES.items()]
 
 
-def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True) -> dict[str, Path]:
+def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True,
+                         domain_id: int | None = None) -> dict[str, Path]:
     """The ROS 2 parameter file of each node of ``cfg`` in ``run_dir/params`` (the recorder
     writing to ``run_dir/recording``), and ``run_dir/ros2_run.txt``; what ``rths run`` starts
     and what ``ros2 launch rths_bringup rths.launch.xml params_dir:=run_dir/params`` reads."""
@@ -77,7 +84,7 @@ def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True) -> 
             continue
         files[node] = run_dir / 'params' / f'{node}.yaml'
         write_parameter_file(files[node], node, params[node])
-    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir)) + '\n')
+    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir, domain_id)) + '\n')
     return files
 
 
@@ -86,6 +93,13 @@ def _tail(path: Path, lines: int = 15) -> str:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
     except OSError:
         return ''
+
+
+def last_words(path: Path) -> str:
+    """The line a failing node's log ends on: its last error, else its last line."""
+    lines = [line.strip() for line in _tail(path, 40).splitlines() if line.strip()]
+    errors = [line for line in lines if 'ERROR' in line or 'Error' in line]
+    return (errors or lines or ['(no output)'])[-1]
 
 
 def _follow(proc: subprocess.Popen, log: Path, echo_prefix: str | None) -> threading.Thread:
@@ -105,25 +119,42 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
               quiet: bool = False, record: bool = True) -> GraphResult:
     """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks), or with
     ``processes: composed`` the recorder and one container of the loop nodes; returns exit
-    codes (per node: a container's is each of its nodes') and where the recording is."""
-    files = write_run_parameters(cfg, run_dir, record)
+    codes (per node: a container's is each of its nodes') and where the recording is.
+
+    The graph runs in a ROS domain of its own on this machine (:mod:`rths_bringup.domains`):
+    ``domain_id``, else ROS_DOMAIN_ID, else the lowest free one (with an external actuator,
+    whose bridge was started on a domain of its own choosing: 0). A node that exits with an
+    error ends the graph at once; the result names it."""
+    composed = cfg['processes'] == 'composed'
+    external = cfg['actuator_node'] == 'external'
+    if composed and external:
+        raise GraphError('processes: composed holds the simulated actuator; with '
+                         'actuator_node: external use processes: separate')
+    asked = asked_domain(domain_id, dict(os.environ))
+    try:
+        lease = lease_domain(0 if asked is None and external else asked, str(run_dir))
+    except DomainInUse as exc:
+        raise GraphError(str(exc)) from None
+    with lease:
+        return _run_graph(cfg, run_dir, lease.domain_id, lease.fd, quiet, record)
+
+
+def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, quiet: bool,
+               record: bool) -> GraphResult:
+    files = write_run_parameters(cfg, run_dir, record, domain_id)
     recording = run_dir / 'recording'
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                                            'LOCALHOST'))
-    if domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(domain_id)
+                                                            'LOCALHOST'),
+               ROS_DOMAIN_ID=str(domain_id))
     procs: dict[str, subprocess.Popen] = {}
-    threads: list[threading.Thread] = []
+    threads: dict[str, threading.Thread] = {}
     logs: dict[str, Path] = {}
     t0 = time.monotonic()
     interrupted = False
-
+    failed: str | None = None
     composed = cfg['processes'] == 'composed'
-    if composed and cfg['actuator_node'] == 'external':
-        raise GraphError('processes: composed holds the simulated actuator; with '
-                         'actuator_node: external use processes: separate')
 
     def start(node: str) -> None:
         if node == 'loop_container':
@@ -132,11 +163,13 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
             pkg, exe = NODES[node]
             cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
                    '--params-file', str(files[node])]
+        # the nodes hold the domain's lease too: it lasts while any of them runs
         procs[node] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
-                                       stderr=subprocess.STDOUT, text=True)
+                                       stderr=subprocess.STDOUT, text=True,
+                                       pass_fds=(lease_fd,))
         logs[node] = run_dir / 'logs' / f'{node}.log'
         echo = None if quiet or node != 'numerical_substructure' else '  '
-        threads.append(_follow(procs[node], logs[node], echo))
+        threads[node] = _follow(procs[node], logs[node], echo)
 
     def stop(nodes: list[str], timeout: float = 5.0) -> None:
         for node in nodes:
@@ -157,29 +190,27 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                 log = logs['recorder']
                 while not (log.exists() and RECORDER_READY in log.read_text()):
                     if procs['recorder'].poll() is not None or time.monotonic() - t0 > 30:
-                        threads[-1].join(timeout=2.0)  # the whole of its last words
+                        threads['recorder'].join(timeout=2.0)  # the whole of its last words
                         raise GraphError('the recorder did not start:\n' + _tail(log))
                     time.sleep(0.05)
-            external = cfg['actuator_node'] == 'external'
-            loop = [n for n in LOOP if not (external and n == 'actuator')]
+            loop = [n for n in LOOP if not (cfg['actuator_node'] == 'external'
+                                            and n == 'actuator')]
             for node in ('loop_container',) if composed else loop:
                 start(node)
-            # The NS ends the run (finished, stalled or failed); a loop node dying ends it
-            # too, and the NS then reports the stall.
+            # The NS ends the run (finished, stalled or failed); any other node that exits
+            # with an error (a configuration it refuses, a crash) ends it at once: the
+            # others would wait for it until their start-up timeout or stall watchdog
             ns = 'loop_container' if composed else 'numerical_substructure'
-            died: set[str] = set()
-            while procs[ns].poll() is None:
-                for node in procs.keys() - {ns} - died:
-                    code = procs[node].poll()
-                    if code is not None and code != 0:
-                        died.add(node)
-                        print(f'[rths] {node} exited with code {code}:\n{_tail(logs[node])}',
-                              file=sys.stderr)
+            while procs[ns].poll() is None and failed is None:
+                failed = next((node for node in procs.keys() - {ns}
+                               if procs[node].poll() not in (None, 0)), None)
                 time.sleep(0.05)
         except KeyboardInterrupt:  # Ctrl-C: a terminal signals every node too; stop them all
             interrupted = True
         with _sigint_ignored():  # stopping the nodes is not to be interrupted
-            if record and not interrupted:
+            if failed is not None:  # the loop first, then the recorder closes its bag
+                stop([n for n in procs if n != 'recorder'], timeout=2.0)
+            elif record and not interrupted:
                 try:
                     procs['recorder'].wait(timeout=20.0)  # > the recorder's end_timeout
                 except subprocess.TimeoutExpired:
@@ -188,14 +219,15 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
                  [n for n in ('recorder', 'compensator', 'actuator') if n in procs])
     finally:
         stop(list(procs))
-        for thread in threads:
+        for thread in threads.values():
             thread.join(timeout=2.0)
     codes = {n: p.returncode for n, p in procs.items()}
     if 'loop_container' in procs:
         for node in LOOP:
             codes[node] = codes['loop_container']
             logs[node] = logs['loop_container']
-    return GraphResult(codes, recording, logs, time.monotonic() - t0, interrupted)
+    return GraphResult(codes, recording, logs, time.monotonic() - t0, interrupted, domain_id,
+                       failed, last_words(logs[failed]) if failed else '')
 
 
 @contextlib.contextmanager

@@ -53,31 +53,60 @@ def normalized_std_error(reference: np.ndarray, value: np.ndarray) -> float | No
     return _percent(np.std(value - reference), np.std(reference))
 
 
-def delay_by_correlation(desired: np.ndarray, measured: np.ndarray, dt: float,
-                         max_lag: int = 50, min_lag: int = 0) -> float | None:
-    """Seconds: the lag from ``min_lag`` to ``max_lag`` samples at which x_m correlates best
-    with x_d (None if either is constant)."""
-    desired, measured = np.asarray(desired, float), np.asarray(measured, float)
-    n = len(desired)
-    lags = np.arange(min_lag, min(max_lag, n - 2) + 1)
-    if not np.std(desired) > 0 or not np.std(measured) > 0:
-        return None
-    # Pearson r of x_d[0:n-L] with x_m[L:n] for every lag L, from running sums: one dot
-    # product per lag instead of a correlation matrix per lag (long sweeps call this a lot)
-    cd, cm = np.concatenate([[0.0], np.cumsum(desired)]), np.concatenate([[0.0], np.cumsum(measured)])
-    cd2 = np.concatenate([[0.0], np.cumsum(desired ** 2)])
-    cm2 = np.concatenate([[0.0], np.cumsum(measured ** 2)])
+def _lag_correlations(lead: np.ndarray, lag: np.ndarray, lags: np.ndarray) -> np.ndarray:
+    """Pearson r of lead[0:n-L] with lag[L:n] for every L in ``lags`` (>= 0), from running
+    sums: one dot product per lag instead of a correlation matrix per lag (long sweeps call
+    this a lot)."""
+    n = len(lead)
+    cd, cm = np.concatenate([[0.0], np.cumsum(lead)]), np.concatenate([[0.0], np.cumsum(lag)])
+    cd2 = np.concatenate([[0.0], np.cumsum(lead ** 2)])
+    cm2 = np.concatenate([[0.0], np.cumsum(lag ** 2)])
     count = n - lags
     sd, sm = cd[count], cm[n] - cm[lags]
     sdd, smm = cd2[count], cm2[n] - cm2[lags]
-    sdm = np.array([np.dot(desired[:n - lag], measured[lag:]) for lag in lags])
+    sdm = np.array([np.dot(lead[:n - k], lag[k:]) for k in lags])
     cov = sdm - sd * sm / count
     var = (sdd - sd ** 2 / count) * (smm - sm ** 2 / count)
     with np.errstate(invalid='ignore', divide='ignore'):
-        r = cov / np.sqrt(var)
+        return cov / np.sqrt(var)
+
+
+def delay_by_correlation(desired: np.ndarray, measured: np.ndarray, dt: float,
+                         max_lag: int = 50, min_lag: int = 0) -> float | None:
+    """Seconds: the whole number of samples from ``min_lag`` to ``max_lag`` at which x_m
+    correlates best with x_d (None if either is constant). With ``min_lag`` 1 it is the
+    benchmark's J1, whose floor is one sample even for perfect tracking."""
+    desired, measured = np.asarray(desired, float), np.asarray(measured, float)
+    lags = np.arange(min_lag, min(max_lag, len(desired) - 2) + 1)
+    if not np.std(desired) > 0 or not np.std(measured) > 0:
+        return None
+    r = _lag_correlations(desired, measured, lags)
     if not np.any(np.isfinite(r)):
         return None
     return int(lags[int(np.nanargmax(r))]) * dt
+
+
+def tracking_delay(desired: np.ndarray, measured: np.ndarray, dt: float,
+                   max_lag: int = 50) -> float | None:
+    """Seconds x_m lags x_d (negative: it leads), to a fraction of a sample: the peak of the
+    correlation over -``max_lag``..``max_lag`` samples, refined by the parabola through it
+    and its neighbours. Unlike J1, zero when the tracking has no delay."""
+    desired, measured = np.asarray(desired, float), np.asarray(measured, float)
+    if not np.std(desired) > 0 or not np.std(measured) > 0 or len(desired) < 4:
+        return None
+    k = np.arange(0, min(max_lag, len(desired) - 2) + 1)
+    r = np.concatenate([_lag_correlations(measured, desired, k[:0:-1]),
+                        _lag_correlations(desired, measured, k)])
+    lags = np.concatenate([-k[:0:-1], k])
+    if not np.any(np.isfinite(r)):
+        return None
+    i = int(np.nanargmax(r))
+    shift = 0.0
+    if 0 < i < len(r) - 1 and np.isfinite(r[i - 1:i + 2]).all():
+        curvature = r[i - 1] - 2 * r[i] + r[i + 1]
+        if curvature < 0:
+            shift = 0.5 * (r[i - 1] - r[i + 1]) / curvature
+    return (lags[i] + shift) * dt
 
 
 def tracking_metrics(desired: np.ndarray, measured: np.ndarray,
@@ -85,7 +114,7 @@ def tracking_metrics(desired: np.ndarray, measured: np.ndarray,
     return {'normalized_rms_error_percent': normalized_rms_error(desired, measured),
             'normalized_peak_error_percent': normalized_peak_error(desired, measured),
             'peak_error_m': float(np.max(np.abs(measured - desired))),
-            'delay_s': delay_by_correlation(desired, measured, dt)}
+            'delay_s': tracking_delay(desired, measured, dt)}
 
 
 #: (std criterion, peak criterion, floor DOF name)

@@ -274,7 +274,7 @@ recordings in <code>tests/</code>.</p>
 phase over the points of coherence &ge; {PHASE_MIN_COHERENCE}.</p>
 <table><tr><th>case</th>{head}</tr>{''.join(rows)}</table>
 <h2>Closed-loop check: RTHS benchmark case 1, El Centro x0.4</h2>
-<table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>delay ms</th><th>J2 %</th>
+<table><tr><th>method</th><th>RMSE %</th><th>peak error %</th><th>x_m behind x_d, ms</th><th>J2 %</th>
 <th>J2true %</th><th>noise floor %</th><th>J2 corrected %</th><th>J4 %</th></tr>
 {closed_rows}</table>
 <h2>X_m / X_d per case</h2><img src="cases_frequency_response.png">

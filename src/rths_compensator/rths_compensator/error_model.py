@@ -219,8 +219,9 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     |G_e| = 1 is asked, at ``out_of_band_weight`` times the mean weight: it rolls the
     inverse's gain off to unity where nothing was measured, without asking the phase to
     vanish there (which a minimum-phase model can only meet with an in-band magnitude error).
-    There |G_e^{-1}| above ``max_inverse_gain`` is penalized, so that the multi-start does
-    not settle on a section whose inverse rings near Nyquist.
+    Above the band, to Nyquist, the digital |G_e^{-1}| above ``max_inverse_gain`` is
+    penalized, so that the multi-start does not settle on a section whose inverse rings
+    near Nyquist.
 
     ``resonances`` more sections, each damped down to ``resonance_min_damping``, follow the
     smooth fit: each starts at the frequency, in the lower half of the band, where the
@@ -254,6 +255,11 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     if 1.5 * f.max() < 0.45 / dt:
         s_out = 2j * np.pi * np.geomspace(1.5 * f.max(), 0.45 / dt, 40)
     sqrt_w_out = np.sqrt(out_of_band_weight)
+    # the inverse's bound holds for the digital sections (Tustin): at f its gain is the analog
+    # one at tan(pi f dt) 2 / dt, which runs to infinity at Nyquist; a check at the analog f
+    # alone let a section above the band put a gain of 20 at 418 Hz into a 1024 Hz loop
+    f_pen = np.geomspace(min(1.5 * f.max(), 0.45 / dt), 0.499 / dt, 80)
+    s_pen, s_pen_warped = 2j * np.pi * f_pen, 2j * np.tan(np.pi * f_pen * dt) / dt
 
     # theta: per section log w_p, log(w_z / w_p), log(z_z - floor), log(z_p - floor); then
     # the static gain's log and the delay (ms). The ratio is bounded so the inverse's
@@ -262,7 +268,9 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     ratio = 0.5 * (np.log(0.99 * max_inverse_gain) - k_bound)
     lead_ms = 1e3 * max_lead
     smooth_lo = [np.log(2 * np.pi * max(f.min(), 0.1)), -ratio, np.log(1e-3), np.log(1e-3)]
-    smooth_hi = [np.log(20 * top), ratio, np.log(5.0), np.log(5.0)]
+    # a section's pole stays below 0.4 / dt: Tustin folds anything above into the last
+    # tenth below Nyquist, where the inverse would ring
+    smooth_hi = [np.log(min(20 * top, 2 * np.pi * 0.4 / dt)), ratio, np.log(5.0), np.log(5.0)]
     # a resonance: inside the band, its zero and pole close (the bump, not a gain step)
     res_lo = [np.log(2 * np.pi * f.min()), -0.3, np.log(1e-4), np.log(1e-4)]
     res_hi = [np.log(top), 0.3, np.log(1.0), np.log(1.0)]
@@ -297,8 +305,10 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
             model = unpack(full(x), n_res)
             r = (model.at(s) - h) / np.abs(h) * sqrt_w
             # the sections only: the lead's own gain is the first stage's, bounded below
-            g_out = np.abs(replace(model, lead=0.0, first_stage=()).at(s_out))
-            inverse = np.abs(1.0 / model.at(s_out))
+            sections_only = replace(model, lead=0.0, first_stage=())
+            g_out = np.abs(sections_only.at(s_out))
+            inverse = np.abs(lead_response(model.first_stage, model.lead, s_pen)
+                             / sections_only.at(s_pen_warped))
             return np.concatenate([r.real, r.imag, (g_out - 1.0) * sqrt_w_out,
                                    10.0 * np.maximum(inverse - 0.95 * max_inverse_gain, 0.0)])
 

@@ -12,7 +12,9 @@ is compensated at once, with the newest measurement. At the end of the run (the 
 diagnostics) the node commands no more and exits.
 
 New parameters can be set on the running node (``ros2 param set``, or a whole file with
-``AsyncParameterClient.load_parameter_file_atomically``). Every set request is validated by
+``AsyncParameterClient.load_parameter_file_atomically``) only where the run allows it
+(``accept_parameter_changes``, default false: any node of the domain could otherwise change a
+running test); a refused request is logged with the reason. Every set request is validated by
 building the compensator it describes; if anything is wrong the request is rejected whole
 and the running compensator is untouched. An accepted one takes effect at the next step,
 after the new compensator has been primed with the last ``PRIME_STEPS`` desired motions so
@@ -41,13 +43,13 @@ from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
 from rths_compensator.registry import make_compensator
 
 NODE_DEFAULTS: dict[str, object] = {
-    **LOOP_DEFAULTS, 'algorithm': 'none',
+    **LOOP_DEFAULTS, 'algorithm': 'none', 'accept_parameter_changes': False,
     # the safety stage: no command beyond these leaves the node (the benchmark actuator's)
     'limits.stroke': ActuatorLimits.stroke, 'limits.velocity': ActuatorLimits.velocity,
     'limits.force': ActuatorLimits.force}
 PRIME_STEPS = 256
 FIXED_WHILE_RUNNING = ('dt', 'actuator_names', 'mode', 'limits.stroke', 'limits.velocity',
-                       'limits.force')
+                       'limits.force', 'accept_parameter_changes')
 
 
 class CompensatorNode(Node):
@@ -89,6 +91,11 @@ class CompensatorNode(Node):
 
     def _on_set_parameters(self, parameters: list) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters}
+        if not self._params['accept_parameter_changes']:
+            reason = ('this run does not accept parameter changes while it runs '
+                      '(compensator.accept_parameter_changes: false in its configuration)')
+            self.get_logger().warning(f'refused a change of {sorted(changes)}: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
         fixed = [k for k in FIXED_WHILE_RUNNING if k in changes and changes[k] != self._params[k]]
         if fixed:
             return SetParametersResult(successful=False,
