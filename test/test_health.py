@@ -118,7 +118,8 @@ def test_steps_a_recording_lacks_are_a_warning():
     that lacks one is counted and named (issue 11, part 1)."""
     from conftest import short_config
     import numpy as np
-    from rths_bringup.health import run_warnings, step_ranges
+    from rths_bringup.health import run_warnings
+    from rths_msgs_py.bag import step_ranges
     from rths_bringup.offline import run_offline
     rec = run_offline(short_config(duration=0.2), progress=False)
     assert not [w for w in run_warnings(rec) if 'lack' in w]

@@ -176,7 +176,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from rths_msgs_py.progress import progress_bar
 
     from rths_bringup.evaluation import recorded_config
-    rec = read_recording(args.recording, progress=progress_bar(f'reading {args.recording}'))
+    rec = read_recording(args.recording, progress=progress_bar(f'reading {args.recording}'),
+                         partial=args.partial)
     if args.config:
         cfg = load_config(args.config)
     else:
@@ -188,8 +189,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else Path(args.recording).parent / 'report'
     title = (cfg['description'] or cfg['name']) if cfg is not None else str(args.recording)
     metrics = _evaluate(rec, cfg, out, title, noise_sigma=args.noise_sigma)
-    print(json.dumps({'tracking': metrics['actuators'], 'criteria': metrics['criteria']},
-                     indent=2))
+    print(json.dumps({'tracking': metrics['actuators'], 'criteria': metrics['criteria'],
+                      **({'partial': rec.gaps} if rec.gaps else {})}, indent=2))
     print(out)
     return 0
 
@@ -358,6 +359,10 @@ def main(argv: list[str] | None = None) -> None:
         ev.add_argument('--noise-sigma', type=_positive_float, metavar='M',
                         help='displacement-sensor noise sigma, m, for the noise-corrected J2 '
                         '(default: estimated where x_d is still for 0.5 s or more)')
+        ev.add_argument('--partial', action='store_true',
+                        help='score a recording with gaps (a segment missing or damaged, '
+                        'steps without messages) on the steps it holds, with a warning on '
+                        'every output (default: such a recording is an error naming the gap)')
         ev.set_defaults(func=cmd_evaluate)
     ident = sub.add_parser('identify', help='identify G_m from a recording and write the '
                            'compensator parameter file, a Bode plot and the response as CSV',

@@ -9,7 +9,7 @@ next to the metrics instead of leaving them in the recording.
 from __future__ import annotations
 
 from rths_msgs_py.limits import LIMIT_KINDS
-from rths_msgs_py.bag import Recording
+from rths_msgs_py.bag import Recording, step_ranges
 
 #: A real-time node that misses more than this fraction of its periods did not hold dt.
 MAX_MISSED_FRACTION = 0.01
@@ -56,6 +56,8 @@ def run_warnings(rec: Recording) -> list[str]:
                 frozen[key[:-len('.adaptive_frozen')]] = value
     warnings += [f'{name}: the adaptive correction froze ({reason}); from there the fixed '
                  'stages ran with its last good value' for name, reason in frozen.items()]
+    warnings += [f'partial evaluation: {gap}; the scores cover only what was read'
+                 for gap in rec.gaps]
     incomplete = ~rec.complete_rows()
     if incomplete.any():
         ranges = step_ranges(rec.steps[incomplete])
@@ -66,12 +68,3 @@ def run_warnings(rec: Recording) -> list[str]:
     return warnings
 
 
-def step_ranges(steps) -> list[tuple[int, int]]:
-    """Consecutive runs of sorted step numbers as (first, last) pairs."""
-    out: list[tuple[int, int]] = []
-    for step in (int(s) for s in steps):
-        if out and step == out[-1][1] + 1:
-            out[-1] = (out[-1][0], step)
-        else:
-            out.append((step, step))
-    return out

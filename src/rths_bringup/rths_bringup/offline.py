@@ -65,5 +65,8 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
                      command=out['u'], measured_position=out['xm'], measured_force=out['fm'],
                      true_position=out['xt'], true_force=out['ft'],
                      diagnostics=[{'name': 'offline/actuator', 'level': 0, 'message': 'limits',
-                                   'values': limits}] + compensator_diagnostics,
+                                   'values': limits}] + compensator_diagnostics + [
+                         {'name': 'offline/numerical_substructure', 'level': 0,
+                          'message': 'finished', 'values': {'state': 'finished',
+                                                            'last_step': str(n - 1)}}],
                      metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml()}, **structure)

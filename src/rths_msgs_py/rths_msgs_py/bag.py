@@ -110,6 +110,9 @@ class Recording:
     true_position: np.ndarray | None = None
     true_force: np.ndarray | None = None
     metadata: dict[str, str] = field(default_factory=dict)
+    #: what a partial read left out (:func:`read_recording` with ``partial``): one sentence
+    #: per gap, naming the topic and the steps, or the segment that could not be read
+    gaps: list[str] = field(default_factory=list)
 
     @property
     def time(self) -> np.ndarray:
@@ -137,10 +140,67 @@ class Recording:
                  | np.isnan(self.measured_position).any(axis=1))
 
 
+def _segment_gaps(paths: list[Path]) -> list[str]:
+    """The recorder's segments are numbered from 0: the numbers missing among them."""
+    numbers = []
+    for p in paths:
+        head, _, number = p.name.rpartition('_')
+        if head == 'segment' and number.isdigit():
+            numbers.append(int(number))
+    if not numbers:
+        return []
+    missing = sorted(set(range(max(numbers) + 1)) - set(numbers))
+    return [f'segment_{k:04d} is missing' for k in missing]
+
+
+def _unreadable(paths: list[Path]) -> list[tuple[Path, str]]:
+    """The segments that cannot be read on their own, with why."""
+    bad = []
+    for p in paths:
+        try:
+            with AnyReader([p], default_typestore=TYPESTORE) as reader:
+                for _ in reader.messages():
+                    pass
+        except Exception as exc:  # noqa: BLE001 - rosbags raises several types for damage
+            bad.append((p, str(exc) or type(exc).__name__))
+    return bad
+
+
+def step_ranges(steps: Iterable[int]) -> list[tuple[int, int]]:
+    """Consecutive runs of sorted step numbers as (first, last) pairs."""
+    out: list[tuple[int, int]] = []
+    for k in (int(s) for s in steps):
+        if out and k == out[-1][1] + 1:
+            out[-1] = (out[-1][0], k)
+        else:
+            out.append((k, k))
+    return out
+
+
+def step_gaps(present: dict[str, Iterable[int]], first: int, end: int | None,
+              keys: Sequence[str]) -> list[str]:
+    """Per topic in ``keys``, the runs of steps it has no message of from ``first`` to its
+    last message, or to ``end`` (the step a finished run ended on) where that is later, as
+    sentences ('command: steps 19481-20480 missing (1000 steps)'). A run that failed ends
+    where its messages do: what it never reached is not a gap."""
+    out = []
+    for key in keys:
+        have = np.fromiter(present.get(key, ()), dtype=np.int64)
+        last = max(int(have.max()) if len(have) else first - 1, -1 if end is None else end)
+        held = np.zeros(max(0, last - first + 1), dtype=bool)
+        held[have[(have >= first) & (have <= last)] - first] = True
+        missing = np.flatnonzero(~held) + first
+        for a, b in step_ranges(missing):
+            out.append(f'{key}: step{"s" if b > a else ""} {a}{f"-{b}" if b > a else ""} '
+                       f'missing ({b - a + 1} step{"s" if b > a else ""})')
+    return out
+
+
 def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                    topic_names: dict[str, str] | None = None, dt: float | None = None,
                    progress: Callable[[float], None] | None = None,
-                   required: Sequence[str] = ('desired', 'command', 'measurement')) -> Recording:
+                   required: Sequence[str] = ('desired', 'command', 'measurement'),
+                   partial: bool = False) -> Recording:
     """Read a recording (or any bag with the contract's message types) into aligned arrays.
 
     ``topic_names`` maps the contract keys ('desired', 'command', 'measurement',
@@ -148,8 +208,40 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     needed only if the bag does not carry it as custom data. ``progress`` is called with the
     fraction of messages read so far (for a progress bar on long bags). ``required`` are the
     contract keys that must have messages (identification needs only command and measurement).
+
+    No silent gaps: a segment missing from the numbered sequence or unreadable, or a run of
+    steps a loop topic has no message of (the desired motion is published every step; in
+    lock step the command and the measurement too; a recording of this contract starts at
+    step 0 and, where the NS reported its last step, ends there) is an error naming it,
+    unless ``partial``: then what is readable is returned and ``gaps`` says what is not.
+    Real-time runs may lack a step's command or measurement by design (counted and warned
+    of in the report), so only their desired motion is checked for gaps.
     """
     paths = bag_paths(path)
+    gaps = _segment_gaps(paths)
+    try:
+        return _read(path, paths, gaps, namespace, topic_names, dt, progress, required, partial)
+    except _Damaged as exc:
+        damaged = _unreadable(paths) if len(paths) > 1 else []
+        if not damaged:
+            raise RecordingError(f'cannot read {path}: {exc.__cause__}') from exc.__cause__
+        gaps += [f'{p.name} cannot be read ({why})' for p, why in damaged]
+        readable = [p for p in paths if p not in {d for d, _ in damaged}]
+        if not partial or not readable:
+            raise RecordingError(f'{path}: {"; ".join(gaps)}'
+                                 + (PARTIAL_HINT if readable else '')) from exc.__cause__
+        return _read(path, readable, gaps, namespace, topic_names, dt, progress, required,
+                     partial)
+
+
+class _Damaged(Exception):
+    """A bag of the recording could not be read (the cause is rosbags' exception)."""
+
+
+def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
+          topic_names: dict[str, str] | None, dt: float | None,
+          progress: Callable[[float], None] | None, required: Sequence[str],
+          partial: bool) -> Recording:
     custom = _custom_data(paths[0])
     given = dt
     if dt is not None and not (np.isfinite(dt) and dt > 0):
@@ -211,7 +303,7 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     except RecordingError:
         raise
     except Exception as exc:  # rosbags raises several unrelated types for damaged bags
-        raise RecordingError(f'cannot read {path}: {exc}') from exc
+        raise _Damaged() from exc
     loop = [k for k in ('command', 'measurement', 'desired') if stamped[k]]
     if not loop:
         raise RecordingError(f'{path}: the bag holds no loop messages')
@@ -243,7 +335,21 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                                                                'measurement'))))
     if not all_steps:
         raise RecordingError(f'{path}: the bag holds no loop messages')
-    steps = np.arange(all_steps[0], all_steps[-1] + 1)
+    first, last = (0 if CUSTOM_DT in custom else all_steps[0]), all_steps[-1]
+    finished = [int(d['values']['last_step']) for d in diagnostics
+                if d['name'].endswith('numerical_substructure') and 'last_step' in d['values']
+                and d['values'].get('state') == 'finished']
+    end = finished[-1] if finished else None
+    last = max(last, end or 0)
+    realtime = _run_mode(custom) == 'realtime'
+    gaps += step_gaps({k: rows[k].keys() for k in rows}, first, end,
+                      [k for k in (('desired',) if realtime else
+                                   ('desired', 'command', 'measurement')) if stamped[k]])
+    if gaps and not partial:
+        raise RecordingError(f'{path}: {"; ".join(gaps[:6])}'
+                             + (f'; and {len(gaps) - 6} more gaps' if len(gaps) > 6 else '')
+                             + PARTIAL_HINT)
+    steps = np.arange(first, last + 1)
     n, m = len(steps), len(names)
 
     def table(key: str, index: int, width: int = m) -> np.ndarray:
@@ -266,7 +372,20 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
                      true_position=table('truth', 0) if has_truth else None,
                      true_force=table('truth', 1) if has_truth else None,
                      metadata={k: v for k, v in custom.items()
-                               if k not in (CUSTOM_DT, CUSTOM_NAMES)})
+                               if k not in (CUSTOM_DT, CUSTOM_NAMES)}, gaps=gaps)
+
+
+#: what every gap error ends with
+PARTIAL_HINT = ('; a segment of the recording is missing or damaged. Nothing was evaluated: '
+                'find the segment, or score what is there with a warning (rths evaluate '
+                '--partial)')
+
+
+def _run_mode(custom: dict[str, str]) -> str | None:
+    try:
+        return (yaml.safe_load(custom.get(CUSTOM_RUN_CONFIG, '')) or {}).get('mode')
+    except yaml.YAMLError:
+        return None
 
 
 def stamp_spacing(stamps_ns: Sequence[int]) -> float | None:

@@ -1,0 +1,137 @@
+"""No silent gaps: a recording split in segments, one of them missing or damaged, or with steps
+a loop topic has no message of, is an error naming the gap, or, asked for, a partial
+evaluation with a warning on every output."""
+import dataclasses
+import json
+import shutil
+import sqlite3
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+from conftest import short_config
+from rths_bringup.health import run_warnings
+from rths_bringup.offline import run_offline
+from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, RecordingError, read_recording, \
+    write_recording
+
+ARRAYS = ('desired_position', 'desired_velocity', 'desired_acceleration', 'command',
+          'measured_position', 'measured_force', 'structure_position', 'structure_velocity',
+          'true_position', 'true_force')
+
+
+def rows_of(rec, keep, last):
+    """``rec`` with only the rows ``keep`` (a mask), the run's end status only if ``last``."""
+    parts = {name: getattr(rec, name)[keep] for name in ARRAYS if getattr(rec, name) is not None}
+    return dataclasses.replace(rec, steps=rec.steps[keep], **parts,
+                               diagnostics=rec.diagnostics if last else [])
+
+
+def split_recording(rec, folder, cuts=(500, 1000)):
+    """``rec`` as segment_0000.. of ``folder``, cut at ``cuts`` (the recorder's layout)."""
+    edges = [0, *cuts, len(rec.steps)]
+    for i, (a, b) in enumerate(zip(edges, edges[1:])):
+        keep = (rec.steps >= a) & (rec.steps < b)
+        write_recording(rows_of(rec, keep, b == edges[-1]), folder / f'part{i}')
+        (folder / f'part{i}' / 'segment_0000').rename(folder / f'segment_{i:04d}')
+        (folder / f'part{i}').rmdir()
+    return folder
+
+
+@pytest.fixture(scope='module')
+def run():
+    cfg = short_config(duration=1.5)
+    return cfg, run_offline(cfg, progress=False)
+
+
+def test_a_whole_split_recording_reads_as_one(tmp_path, run):
+    _, rec = run
+    back = read_recording(split_recording(rec, tmp_path / 'rec'))
+    assert back.gaps == [] and back.complete_rows().all()
+    np.testing.assert_array_equal(back.measured_position, rec.measured_position)
+
+
+@pytest.mark.parametrize('lost, steps', [(1, '500-999'), (0, '0-499')])
+def test_a_missing_segment_is_an_error_naming_it_and_the_steps(tmp_path, run, lost, steps):
+    _, rec = run
+    folder = split_recording(rec, tmp_path / 'rec')
+    shutil.rmtree(folder / f'segment_{lost:04d}')
+    with pytest.raises(RecordingError) as err:
+        read_recording(folder)
+    assert f'segment_{lost:04d} is missing' in str(err.value)
+    assert f'desired: steps {steps} missing (500 steps)' in str(err.value)
+    assert '--partial' in str(err.value)
+    partial = read_recording(folder, partial=True)
+    assert any(f'steps {steps}' in gap for gap in partial.gaps)
+    a, b = (int(v) for v in steps.split('-'))
+    assert np.isnan(partial.measured_position[a:b + 1]).all()
+    assert partial.steps[0] == 0 and partial.steps[-1] == rec.steps[-1]
+    warnings = run_warnings(partial)
+    assert any(w.startswith('partial evaluation: ') and f'steps {steps}' in w for w in warnings)
+
+
+def test_a_damaged_segment_is_named(tmp_path, run):
+    _, rec = run
+    folder = split_recording(rec, tmp_path / 'rec')
+    db = next((folder / 'segment_0001').glob('*.db3'))
+    db.write_bytes(db.read_bytes()[:2000])  # a disk that filled up mid-write
+    with pytest.raises(RecordingError, match='segment_0001 cannot be read'):
+        read_recording(folder)
+    partial = read_recording(folder, partial=True)
+    assert any('segment_0001 cannot be read' in gap for gap in partial.gaps)
+    assert np.isnan(partial.command[500:1000]).all() and not np.isnan(partial.command[:500]).any()
+
+
+def drop_messages(folder, topic, first, last, dt):
+    """Delete the messages of ``topic`` of steps ``first``..``last`` from a sqlite3 bag: what
+    a recorder that lost them leaves."""
+    db = next((folder / 'segment_0000').glob('*.db3'))
+    with sqlite3.connect(db) as con:
+        con.execute('DELETE FROM messages WHERE topic_id = (SELECT id FROM topics WHERE '
+                    'name = ?) AND timestamp BETWEEN ? AND ?',
+                    (topic, round(first * dt * 1e9), round(last * dt * 1e9)))
+
+
+def test_lost_messages_inside_a_segment_are_a_gap_in_lock_step_not_in_real_time(tmp_path, run):
+    cfg, rec = run
+    write_recording(rec, tmp_path / 'lockstep')
+    drop_messages(tmp_path / 'lockstep', '/rths/command', 700, 709, rec.dt)
+    with pytest.raises(RecordingError, match=r'command: steps 700-709 missing \(10 steps\)'):
+        read_recording(tmp_path / 'lockstep')
+    # in real time a step may lack a command by design (counted and warned of in the report)
+    values = yaml.safe_load(rec.metadata[CUSTOM_RUN_CONFIG])
+    values['mode'] = 'realtime'
+    write_recording(dataclasses.replace(rec, metadata={CUSTOM_RUN_CONFIG: yaml.safe_dump(values)}),
+                    tmp_path / 'realtime')
+    drop_messages(tmp_path / 'realtime', '/rths/command', 700, 709, rec.dt)
+    back = read_recording(tmp_path / 'realtime')
+    assert back.gaps == [] and (~back.complete_rows()).sum() == 10
+    drop_messages(tmp_path / 'realtime', '/rths/desired', 900, 900, rec.dt)
+    with pytest.raises(RecordingError, match='desired: step 900 missing'):
+        read_recording(tmp_path / 'realtime')  # the NS publishes every step, in both modes
+
+
+def test_a_finished_run_whose_end_is_missing_is_a_gap(tmp_path, run):
+    """The NS said where the run ended; the recording stops before that."""
+    _, rec = run
+    keep = rec.steps < 1200
+    write_recording(rows_of(rec, keep, True), tmp_path / 'rec')
+    with pytest.raises(RecordingError, match=f'steps 1200-{rec.steps[-1]} missing'):
+        read_recording(tmp_path / 'rec')
+
+
+def test_rths_evaluate_refuses_a_gap_and_scores_it_partially_when_asked(tmp_path, run):
+    _, rec = run
+    folder = split_recording(rec, tmp_path / 'rec')
+    shutil.rmtree(folder / 'segment_0001')
+    refused = subprocess.run(['rths', 'evaluate', str(folder)], capture_output=True, text=True)
+    assert refused.returncode != 0 and 'segment_0001 is missing' in refused.stderr
+    assert not (tmp_path / 'report').exists()
+    done = subprocess.run(['rths', 'evaluate', str(folder), '--partial'], capture_output=True,
+                          text=True)
+    assert done.returncode == 0, done.stderr
+    assert 'WARNING: partial evaluation: segment_0001 is missing' in done.stderr
+    assert json.loads(done.stdout[:done.stdout.rindex('}') + 1])['partial']
+    metrics = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
+    assert any(w.startswith('partial evaluation') for w in metrics['warnings'])
