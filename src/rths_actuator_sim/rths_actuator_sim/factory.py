@@ -8,8 +8,10 @@ gives the per-channel configurations, for banks the batch runner assembles itsel
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import fields
 
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
+from rths_actuator_sim.plant import ServoHydraulicParameters
 from rths_msgs_py.limits import ActuatorLimits, limit_values
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS
@@ -28,6 +30,8 @@ DEFAULTS: dict[str, object] = {
     'limits.stroke': 0.007,               # m
     'limits.velocity': 0.3,               # m/s
     'limits.force': 8900.0,               # N
+    # the servo-hydraulic actuator's (plant.ServoHydraulicParameters: units there)
+    **{f'plant.servo_hydraulic.{f.name}': f.default for f in fields(ServoHydraulicParameters)},
 }
 SPECIMEN_PREFIX = 'plant.specimen_properties.'
 
@@ -53,10 +57,12 @@ def actuator_configs(params: Mapping[str, object], channels: int) -> list[Actuat
     limits = ActuatorLimits.from_parameters(p)
     seed = int(p['plant.perturbation_seed'])
     supply = float(p['plant.valve_supply_force'])
+    servo = ServoHydraulicParameters(**{
+        f.name: float(p[f'plant.servo_hydraulic.{f.name}']) for f in fields(ServoHydraulicParameters)})
     configs = []
     for i in range(channels):
         configs.append(ActuatorConfig(
-            specimen=specimen, specimen_properties=props,
+            specimen=specimen, specimen_properties=props, servo=servo,
             perturbation_seed=seed + i if seed >= 0 else None,
             noise=bool(p['plant.noise']), noise_seed=int(p['plant.noise_seed']) + i,
             sensor_noise=SensorNoise(float(p['plant.displacement_noise']),

@@ -4,6 +4,8 @@ DOF 0 is the rod / specimen attachment point. ``force_*`` define what the load c
 """
 from __future__ import annotations
 
+import inspect
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +67,15 @@ def base_excited_story(mass: float = 150.0, stiffness: float = 9.47e4, damping_r
 
 
 SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story}
+#: the unit of every specimen property (a property's default is its function's)
+PROPERTY_UNITS = {'mass': 'kg', 'stiffness': 'N/m', 'damping_ratio': '-', 'base_mass': 'kg',
+                  'base_stiffness': 'N/m', 'base_damping_ratio': '-'}
+
+
+def specimen_properties(kind: str) -> dict[str, tuple[str, float]]:
+    """The properties of specimen ``kind``: name -> (unit, default)."""
+    return {name: (PROPERTY_UNITS[name], float(param.default))
+            for name, param in inspect.signature(SPECIMENS[kind]).parameters.items()}
 
 #: Standard deviation of the specimen stiffness for perturbed plants, relative to its nominal
 #: value: the benchmark's 5.0e4 N/m on its 1.19e6 N/m specimen (4.2 %), applied to any specimen.

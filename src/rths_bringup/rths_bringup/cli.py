@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builtin_config_path,
-                                 load_config)
+                                 config_notes, load_config)
 
 DEFAULT_CONFIG = 'two_story_el_centro'
 EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
@@ -61,10 +61,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg, run_dir = _run_folder(args)
     print(f'[rths] {cfg["name"]}: {cfg.n_steps} steps of {cfg["dt"]:g} s, {cfg["mode"]}, '
           f'backend {args.backend}; output in {run_dir}', file=sys.stderr, flush=True)
+    notes = config_notes(cfg)
     if cfg['trajectory.kind'] == 'none':
         from rths_bringup.evaluation import ground_motion_notes, reference_response
-        for note in ground_motion_notes(cfg, reference_response(cfg)):
-            print(f'[rths] NOTE: {note}', file=sys.stderr, flush=True)
+        notes += ground_motion_notes(cfg, reference_response(cfg))
+    for note in notes:
+        print(f'[rths] NOTE: {note}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
     failure = None
     if args.backend == 'offline':
@@ -134,7 +136,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
                           'this configuration')
     reference = reference_response(cfg) if cfg is not None and \
         cfg['trajectory.kind'] == 'none' else None
-    notes = ground_motion_notes(cfg, reference) if reference is not None else []
+    notes = (config_notes(cfg) if cfg is not None else []) + \
+        (ground_motion_notes(cfg, reference) if reference is not None else [])
     metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '

@@ -71,6 +71,9 @@ class ComparisonSettings:
     error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
     #: rig name ('two_story', 'benchmark') -> a parameter file to use instead of identifying
     parameters: dict = field(default_factory=dict)
+    #: run-configuration ``plant`` keys over each case's own (servo_hydraulic.*, noise, ...),
+    #: for the identification and every run: another lab's actuator
+    plant: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.cases, self.records = tuple(self.cases), tuple(self.records)
@@ -94,6 +97,12 @@ class ComparisonSettings:
         if self.noise_realizations < 1:
             raise ValueError(f'compare: noise_realizations must be >= 1, got '
                              f'{self.noise_realizations}')
+        if not isinstance(self.plant, dict) or 'perturbation_seed' in self.plant:
+            raise ValueError('compare: plant must be a mapping of run-configuration plant keys '
+                             'other than perturbation_seed (the sweep draws the plants), got '
+                             f'{self.plant!r}')
+        for case in self.cases:  # a bad plant key is refused now, not after the first batch
+            case_config(self, case, 'generated', Path('not read: algorithm none'))
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
@@ -133,7 +142,17 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
                    'ground_motion': ground,
                    'compensator': {'algorithm': 'none', 'parameters': str(parameters)}})
     values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
+    values['plant'] = merged_plant(values.get('plant') or {}, settings.plant)
     return validate(values, f'compare/{case}/{record}')
+
+
+def merged_plant(plant: dict, overrides: dict) -> dict:
+    """A run configuration's ``plant`` section with ``overrides`` (sections merged)."""
+    out = dict(plant)
+    for key, value in overrides.items():
+        out[key] = {**(out.get(key) or {}), **value} if isinstance(value, dict) and \
+            isinstance(out.get(key), dict) else value
+    return out
 
 
 #: noise_seed step between identification realizations
@@ -149,7 +168,8 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
             continue
         case = next(c for c in settings.cases if rig_of(c) == rig)
         values = load_yaml(builtin_config_path(CASES[case][0]).read_text())
-        plant = {k: v for k, v in values['plant'].items() if k != 'perturbation_seed'}
+        plant = {k: v for k, v in merged_plant(values['plant'], settings.plant).items()
+                 if k != 'perturbation_seed'}
         files[rig] = []
         for r in range(settings.noise_realizations):
             noisy = {**plant, 'noise_seed': int(plant.get('noise_seed', 0))

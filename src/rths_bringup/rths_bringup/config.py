@@ -15,6 +15,11 @@ from pathlib import Path
 
 import yaml
 
+from rths_actuator_sim.actuator import build_plant
+from rths_actuator_sim.factory import actuator_configs
+from rths_actuator_sim.plant import ServoHydraulicParameters
+from rths_actuator_sim.sensors import SensorNoise
+from rths_actuator_sim.specimens import specimen_properties
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
@@ -60,12 +65,23 @@ SCHEMA: dict[str, object] = {
     },
     'plant': {
         'specimen': (str, 'spring_mass_damper'),
-        'specimen_properties': (dict, {}),
+        'specimen_properties': (dict, {}),   # specimens.specimen_properties: names, units
+        # the servo-hydraulic actuator (Silva et al. 2020; rths_actuator_sim/plant.py)
+        'servo_hydraulic': {
+            'a1_beta0': (float, ServoHydraulicParameters.a1_beta0),  # N/(m s^3), valve gain
+            'a2': (float, ServoHydraulicParameters.a2),      # N/m, CSI force feedback
+            'a3': (float, ServoHydraulicParameters.a3),      # 1/s, actuator leakage pole
+            'beta1': (float, ServoHydraulicParameters.beta1),  # 1/s, valve damping
+            'beta2': (float, ServoHydraulicParameters.beta2),  # 1/s^2, valve stiffness
+            'gain': (float, ServoHydraulicParameters.gain),  # -, controller gain
+        },
         'perturbation_seed': (int, None),
         'noise': (bool, True),
         'noise_seed': (int, 0),
-        'transport_delay': (float, 0.0),
-        'valve_supply_force': (float, None),
+        'displacement_noise': (float, SensorNoise.displacement),  # m, sigma
+        'force_noise': (float, SensorNoise.force),                # N, sigma
+        'transport_delay': (float, 0.0),     # s, applied in whole loop steps
+        'valve_supply_force': (float, None),  # N; none: linear servo-valve
     },
     'limits': {
         'stroke': (float, 0.007),
@@ -103,6 +119,7 @@ CHOICES = {
 MIN_DT = 1e-5
 MAX_STEPS = 10 ** 7  # 1024 Hz for 2.7 h; each step is held in memory and recorded
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
+            *(f'plant.servo_hydraulic.{k}' for k in ('a1_beta0', 'beta1', 'beta2', 'gain')),
             'watchdog.stall_timeout', 'watchdog.startup_timeout', 'recording.segment_messages',
             'watchdog.max_missed_steps')
 
@@ -222,11 +239,52 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
         raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a '
                           f'file{_LOOKUP}')
-    for key, value in cfg['plant.specimen_properties'].items():
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a number, '
-                              f'got {value!r}')
+    _check_plant(cfg, source)
     return cfg
+
+
+def _check_plant(cfg: RunConfig, source: str) -> None:
+    """Specimen properties the specimen has, numbers in range; a plant that is stable."""
+    known = specimen_properties(cfg['plant.specimen'])
+    for key, value in cfg['plant.specimen_properties'].items():
+        if key not in known:
+            raise ConfigError(
+                f'{source}: plant.specimen_properties.{key}: the {cfg["plant.specimen"]} '
+                f'specimen has no property {key!r}; its properties: '
+                + ', '.join(f'{k} ({unit}, default {default:g})'
+                            for k, (unit, default) in known.items()))
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or \
+                not math.isfinite(value) or not value > 0:
+            raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a positive '
+                              f'number ({known[key][0]}), got {value!r}')
+    for key in ('a2', 'a3'):
+        if cfg[f'plant.servo_hydraulic.{key}'] < 0:
+            raise ConfigError(f'{source}: plant.servo_hydraulic.{key} must be >= 0, got '
+                              f'{cfg[f"plant.servo_hydraulic.{key}"]}')
+    for key in ('displacement_noise', 'force_noise', 'transport_delay'):
+        if cfg[f'plant.{key}'] < 0:
+            raise ConfigError(f'{source}: plant.{key} must be >= 0, got {cfg[f"plant.{key}"]}')
+    if cfg['plant.valve_supply_force'] is not None and not cfg['plant.valve_supply_force'] > 0:
+        raise ConfigError(f'{source}: plant.valve_supply_force must be positive (N) or left '
+                          f'out for a linear valve, got {cfg["plant.valve_supply_force"]}')
+    try:  # the nominal plant as the actuator node builds it: stable
+        build_plant(actuator_configs(actuator_parameters(cfg), 1)[0], cfg['dt'])
+    except ValueError as exc:
+        raise ConfigError(f'{source}: plant: {exc}') from None
+
+
+def config_notes(cfg: RunConfig) -> list[str]:
+    """What a person should know about how the configuration is realized (printed at the
+    start of a run and in its report)."""
+    notes = []
+    delay, dt = cfg['plant.transport_delay'], cfg['dt']
+    steps = delay / dt
+    if delay and abs(steps - round(steps)) > 1e-6:
+        used = round(steps)
+        notes.append(f'plant.transport_delay {1e3 * delay:g} ms is {steps:.3f} steps of '
+                     f'{1e3 * dt:.4g} ms; the simulated plant delays by whole steps: '
+                     f'{used} step{"s" if used != 1 else ""} = {1e3 * used * dt:.4g} ms')
+    return notes
 
 
 #: Keys that name a file, with the built-in names each also accepts.
@@ -307,6 +365,23 @@ def load_config(name_or_path: str) -> RunConfig:
     return validate(values or {}, str(path), base=path.parent)
 
 
+def actuator_parameters(cfg: RunConfig) -> dict[str, object]:
+    """The simulated actuator's flat ``plant.*`` and ``limits.*`` parameters."""
+    plant = cfg['plant']
+    return {'plant.specimen': plant['specimen'],
+            'plant.perturbation_seed': plant['perturbation_seed']
+            if plant['perturbation_seed'] is not None else -1,
+            'plant.noise': plant['noise'], 'plant.noise_seed': plant['noise_seed'],
+            'plant.displacement_noise': plant['displacement_noise'],
+            'plant.force_noise': plant['force_noise'],
+            **{f'plant.servo_hydraulic.{k}': v for k, v in plant['servo_hydraulic'].items()},
+            'plant.transport_delay': plant['transport_delay'],
+            'plant.valve_supply_force': plant['valve_supply_force'] or 0.0,
+            **{f'plant.specimen_properties.{k}': float(v)
+               for k, v in plant['specimen_properties'].items()},
+            **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
+
+
 def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
     """Flat parameters of each node (numerical, compensator, actuator, recorder)."""
     common = {'dt': cfg['dt'], 'actuator_names': list(cfg['actuators']), 'mode': cfg['mode'],
@@ -319,16 +394,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                  'startup_timeout': cfg['watchdog.startup_timeout'],
                  **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()},
                  **{f'trajectory.{k}': v for k, v in cfg['trajectory'].items()}}
-    plant = cfg['plant']
-    actuator = {**common, 'plant.specimen': plant['specimen'],
-                'plant.perturbation_seed': plant['perturbation_seed']
-                if plant['perturbation_seed'] is not None else -1,
-                'plant.noise': plant['noise'], 'plant.noise_seed': plant['noise_seed'],
-                'plant.transport_delay': plant['transport_delay'],
-                'plant.valve_supply_force': plant['valve_supply_force'] or 0.0,
-                **{f'plant.specimen_properties.{k}': float(v)
-                   for k, v in plant['specimen_properties'].items()},
-                **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
+    actuator = {**common, **actuator_parameters(cfg)}
     compensator = {**common, 'algorithm': cfg['compensator.algorithm'],
                    'accept_parameter_changes': cfg['compensator.accept_parameter_changes'],
                    **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
