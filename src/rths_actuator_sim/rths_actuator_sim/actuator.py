@@ -1,5 +1,20 @@
 """Simulated actuator channels: limits -> D/A -> transport delay -> plant -> sensors -> A/D.
 
+The plant may run faster than the loop, as a lab's servo-controller does (the benchmark's at
+4096 Hz): ``controller_rate`` = N / dt. Between loop commands the controller then applies N
+sub-step commands, each held for dt / N (``command_interpolation``: ``linear`` ramps from the
+last loop command to the new one, reaching it on the last sub-step; ``hold`` applies the new
+one at once), and the transport delay is resolved in sub-steps. For the linear plant that is
+still one matrix step per loop step, exactly: with the delay d = q N + r sub-steps, the state
+at the end of loop step n is
+
+    z_n = Phi z_{n-1} + G0 u_{n-q} + G1 u_{n-q-1} + G2 u_{n-q-2},   Phi = A_s^N
+
+where A_s, B_s are the plant's ZOH discretization at dt / N and each G sums A_s^(N-j) B_s
+over the sub-steps j whose command involves that loop command (with its interpolation
+weight). At the loop rate (N = 1) this is the loop-rate ZOH step, G1 = G2 = 0. The sensors
+sample at the loop steps.
+
 A step is split like the numerical substructure's: :meth:`ActuatorBank.prepare_next` does
 what does not need the command (a node calls it after publishing the measurement), and
 :meth:`ActuatorBank.step` the rest, preparing first if that was not done.
@@ -42,7 +57,11 @@ class ActuatorConfig:
     noise_seed: int = 0
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     converter: Converter = field(default_factory=Converter)
-    transport_delay: float = 0.0  # s, rounded to whole loop steps
+    transport_delay: float = 0.0  # s, rounded to whole controller sub-steps
+    #: Hz, the servo-controller's rate, a whole multiple of the loop rate (None: the loop's)
+    controller_rate: float | None = None
+    #: how the controller moves between loop commands: 'linear' or 'hold'
+    command_interpolation: str = 'linear'
     #: Supply-pressure force of the servo-valve orifice law, N; None: linear valve.
     valve_supply_force: float | None = None
     limits: ActuatorLimits = field(default_factory=ActuatorLimits)
@@ -92,12 +111,26 @@ class ActuatorBank:
         self.dt = dt
         first = self.configs[0]
         for label in ('specimen', 'converter', 'transport_delay', 'valve_supply_force',
-                      'limits'):
+                      'limits', 'controller_rate', 'command_interpolation'):
             if any(getattr(c, label) != getattr(first, label) for c in self.configs):
                 raise ValueError(f'the channels of one actuator bank must share {label}')
-        self.plants = [build_plant(c, dt) for c in self.configs]
-        self.Ad = np.array([p.Ad for p in self.plants])
-        self.Bd = np.array([p.Bd for p in self.plants])
+        self.substeps = controller_substeps(first.controller_rate, dt)
+        if first.command_interpolation not in INTERPOLATIONS:
+            raise ValueError(f'command_interpolation must be one of {INTERPOLATIONS}, got '
+                             f'{first.command_interpolation!r}')
+        self.sub_dt = dt / self.substeps
+        self.plants = [build_plant(c, self.sub_dt) for c in self.configs]
+        # the transport delay in sub-steps: q whole loop steps and r sub-steps
+        delay = int(round(first.transport_delay / self.sub_dt))
+        self.delay_steps, self._delay_substeps = divmod(delay, self.substeps)
+        weights = loop_step_weights(self.substeps, self._delay_substeps,
+                                    first.command_interpolation)
+        steps = [_loop_step(p.Ad, p.Bd, weights) for p in self.plants]
+        self.Ad = np.array([phi for phi, _ in steps])
+        gammas = np.array([gamma for _, gamma in steps])
+        self.Bd = gammas[:, 0]  # the command applied latest: u_{n-q}
+        self._older = gammas[:, 1:] if np.count_nonzero(gammas[:, 1:]) else None
+        self._weights = weights
         self.A = np.array([p.A for p in self.plants])
         self.B = np.array([p.B for p in self.plants])
         self.force_row = np.array([p.force_row() for p in self.plants])
@@ -112,7 +145,6 @@ class ActuatorBank:
                              'D/A converter cannot command the whole stroke')
         self.supply = first.valve_supply_force
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
-        self.delay_steps = int(round(first.transport_delay / dt))
         self._sigma = np.array([[c.sensor_noise.displacement, c.sensor_noise.force]
                                 if c.noise else [0.0, 0.0] for c in self.configs])
         self._noisy = any(c.noise for c in self.configs)
@@ -126,7 +158,9 @@ class ActuatorBank:
     def reset(self) -> None:
         n = self.channels
         self._state = np.zeros((n, self.A.shape[1]))
-        self._delay = deque([np.zeros(n)] * self.delay_steps)
+        # the quantized loop commands applied, newest last: u_{n-q}, and the two before
+        self._applied = deque([np.zeros(n)] * (self.delay_steps + 3),
+                              maxlen=self.delay_steps + 3)
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0
@@ -159,6 +193,10 @@ class ActuatorBank:
         free = clean = reading = None
         if self.supply is None:
             free = (self.Ad @ self._state[:, :, None])[:, :, 0]
+            if self._older is not None:  # sub-steps still on the loop commands before
+                q = self.delay_steps
+                free = free + self._older[:, 0] * self._applied[-1 - q][:, None] + \
+                    self._older[:, 1] * self._applied[-2 - q][:, None]
             clean = (self._outputs @ free[:, :, None])[:, :, 0]
             reading = clean + noise if noise is not None else clean
         self._next = (noise, free, clean, reading)
@@ -170,18 +208,23 @@ class ActuatorBank:
         dz[:, ServoHydraulicPlant.F] += (phi - 1.0) * q
         return dz
 
-    def _advance_valve_law(self, u: np.ndarray) -> None:
-        """Hold the commands u (m) for one dt through the nonlinear valve: RK4 sub-steps (the
-        linear plant's exact ZOH step is split between prepare_next and _settle)."""
+    def _advance_valve_law(self) -> None:
+        """One loop step through the nonlinear valve: each controller sub-step's command held
+        for its dt / N, RK4 steps in each (the linear plant's exact step is split between
+        prepare_next and _settle)."""
         substeps = self.plants[0].substeps
-        h = self.dt / substeps
+        h = self.sub_dt / substeps
+        q = self.delay_steps
+        loop = np.stack([self._applied[-1 - q], self._applied[-2 - q], self._applied[-3 - q]])
         z = self._state
-        for _ in range(substeps):
-            k1 = self._derivative(z, u)
-            k2 = self._derivative(z + 0.5 * h * k1, u)
-            k3 = self._derivative(z + 0.5 * h * k2, u)
-            k4 = self._derivative(z + h * k3, u)
-            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        for w in self._weights:  # (N, 3): each sub-step's weights of u_{n-q}, u_{n-q-1}, ...
+            u = w @ loop
+            for _ in range(substeps):
+                k1 = self._derivative(z, u)
+                k2 = self._derivative(z + 0.5 * h * k1, u)
+                k3 = self._derivative(z + 0.5 * h * k2, u)
+                k4 = self._derivative(z + h * k3, u)
+                z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         self._state = z
 
     def _draw_noise(self) -> np.ndarray:
@@ -201,22 +244,66 @@ class ActuatorBank:
         (noise, free, clean, reading), self._next = self._next, None
         applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
         u = self.converter.quantize(applied)  # within the stroke, so within full scale
-        if step > 0 and self.delay_steps:
-            self._delay.append(u)
-            u = self._delay.popleft()
+        if step > 0:
+            self._applied.append(u)
+            u = self._applied[-1 - self.delay_steps]
         if step > 0 and free is not None:
             y = reading + self._command_outputs * u[:, None]
             truth = clean + self._command_outputs * u[:, None] if noise is not None else y
             self._unsettled = (free, u)
         else:
             if step > 0:
-                self._advance_valve_law(u)
+                self._advance_valve_law()
             truth = (self._outputs @ self._state[:, :, None])[:, :, 0]
             y = truth + noise if noise is not None else truth
         x, f = self.converter(y[:, 0]), y[:, 1]
         self._last_force = f
         self.step_count += 1
         return ActuatorStep(x, f, applied, limited, truth[:, 0], truth[:, 1])
+
+
+INTERPOLATIONS = ('linear', 'hold')
+
+
+def controller_substeps(controller_rate: float | None, dt: float) -> int:
+    """N: controller sub-steps per loop step (1 without a controller rate)."""
+    if controller_rate is None:
+        return 1
+    n = controller_rate * dt
+    if not (np.isfinite(n) and n >= 1 - 1e-9 and abs(n - round(n)) < 1e-6):
+        raise ValueError(f'controller_rate {controller_rate:g} Hz must be a whole multiple of the '
+                         f'loop rate {1 / dt:g} Hz (1, 2, 4 ... times it)')
+    return int(round(n))
+
+
+def loop_step_weights(substeps: int, delay_substeps: int, interpolation: str) -> np.ndarray:
+    """(N, 3): the command of each sub-step j = 1..N of a loop step as weights of the loop
+    commands u_{n-q}, u_{n-q-1}, u_{n-q-2} (the delay's whole loop steps q aside; r =
+    ``delay_substeps`` sub-steps of it shift the sequence within the loop step)."""
+    n, r = substeps, delay_substeps
+    weights = np.zeros((n, 3))
+    for j in range(1, n + 1):
+        newer, i = (0, j - r) if j > r else (1, j - r + n)  # which pair, step in its ramp
+        if interpolation == 'hold':
+            weights[j - 1, newer] = 1.0
+        else:  # from the older of the pair to the newer, reached on its last sub-step
+            weights[j - 1, newer] = i / n
+            weights[j - 1, newer + 1] = 1.0 - i / n
+    return weights
+
+
+def _loop_step(ad: np.ndarray, bd: np.ndarray,
+               weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Phi = Ad^N and (3, states) G: the loop step of N sub-steps with these weights."""
+    n = len(weights)
+    if n == 1 and weights[0, 0] == 1.0:
+        return ad, np.stack([bd, np.zeros_like(bd), np.zeros_like(bd)])
+    gammas = np.zeros((3, len(bd)))
+    power = np.eye(len(ad))  # Ad^(N - j), j from N down; Ad^N at the end
+    for j in range(n, 0, -1):
+        gammas += weights[j - 1][:, None] * (power @ bd)[None]
+        power = ad @ power
+    return power, gammas
 
 
 def _default_stiffness(specimen: str) -> float:

@@ -27,6 +27,8 @@ DEFAULTS: dict[str, object] = {
     'plant.converter_step': 2.0 ** -18,
     'plant.transport_delay': 0.0,         # s
     'plant.valve_supply_force': 0.0,      # N; 0: linear servo-valve
+    'plant.controller_rate': 0.0,         # Hz, a multiple of the loop rate; 0: the loop's
+    'plant.command_interpolation': 'linear',  # between loop commands: linear or hold
     'limits.stroke': 0.007,               # m
     'limits.velocity': 0.3,               # m/s
     'limits.force': 8900.0,               # N
@@ -70,6 +72,8 @@ def actuator_configs(params: Mapping[str, object], channels: int) -> list[Actuat
             converter=Converter(float(p['plant.converter_full_scale']),
                                 float(p['plant.converter_step'])),
             transport_delay=float(p['plant.transport_delay']),
+            controller_rate=float(p['plant.controller_rate']) or None,
+            command_interpolation=str(p['plant.command_interpolation']),
             valve_supply_force=supply if supply > 0 else None, limits=limits))
     return configs
 

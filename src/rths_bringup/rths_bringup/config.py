@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from rths_actuator_sim.actuator import build_plant
+from rths_actuator_sim.actuator import INTERPOLATIONS, build_plant, controller_substeps
 from rths_actuator_sim.factory import actuator_configs
 from rths_actuator_sim.plant import ServoHydraulicParameters
 from rths_actuator_sim.sensors import SensorNoise
@@ -80,7 +80,11 @@ SCHEMA: dict[str, object] = {
         'noise_seed': (int, 0),
         'displacement_noise': (float, SensorNoise.displacement),  # m, sigma
         'force_noise': (float, SensorNoise.force),                # N, sigma
-        'transport_delay': (float, 0.0),     # s, applied in whole loop steps
+        'transport_delay': (float, 0.0),     # s, applied in whole controller sub-steps
+        # Hz: the servo-controller integrates the plant at this rate (a whole multiple of the
+        # loop's, e.g. the benchmark's 4096 Hz in a 1024 Hz loop); none: the loop rate
+        'controller_rate': (float, None),
+        'command_interpolation': (str, 'linear'),  # between loop commands: linear or hold
         'valve_supply_force': (float, None),  # N; none: linear servo-valve
     },
     'limits': {
@@ -112,6 +116,7 @@ CHOICES = {
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
+    'plant.command_interpolation': INTERPOLATIONS,
     'compensator.algorithm': ALGORITHMS,
     'recording.storage': ('sqlite3', 'mcap'),
 }
@@ -267,6 +272,11 @@ def _check_plant(cfg: RunConfig, source: str) -> None:
     if cfg['plant.valve_supply_force'] is not None and not cfg['plant.valve_supply_force'] > 0:
         raise ConfigError(f'{source}: plant.valve_supply_force must be positive (N) or left '
                           f'out for a linear valve, got {cfg["plant.valve_supply_force"]}')
+    if cfg['plant.controller_rate'] is not None:
+        try:
+            controller_substeps(cfg['plant.controller_rate'], cfg['dt'])
+        except ValueError as exc:
+            raise ConfigError(f'{source}: plant.{exc}') from None
     try:  # the nominal plant as the actuator node builds it: stable
         build_plant(actuator_configs(actuator_parameters(cfg), 1)[0], cfg['dt'])
     except ValueError as exc:
@@ -277,13 +287,21 @@ def config_notes(cfg: RunConfig) -> list[str]:
     """What a person should know about how the configuration is realized (printed at the
     start of a run and in its report)."""
     notes = []
-    delay, dt = cfg['plant.transport_delay'], cfg['dt']
+    rate = cfg['plant.controller_rate']
+    dt = cfg['dt'] / controller_substeps(rate, cfg['dt'])
+    delay = cfg['plant.transport_delay']
     steps = delay / dt
+    kind = 'controller sub-steps' if rate else 'steps'
     if delay and abs(steps - round(steps)) > 1e-6:
         used = round(steps)
-        notes.append(f'plant.transport_delay {1e3 * delay:g} ms is {steps:.3f} steps of '
-                     f'{1e3 * dt:.4g} ms; the simulated plant delays by whole steps: '
-                     f'{used} step{"s" if used != 1 else ""} = {1e3 * used * dt:.4g} ms')
+        notes.append(f'plant.transport_delay {1e3 * delay:g} ms is {steps:.3f} {kind} of '
+                     f'{1e3 * dt:.4g} ms; the simulated plant delays by whole {kind}: '
+                     f'{used} {kind if used != 1 else kind[:-1]} = {1e3 * used * dt:.4g} ms')
+    if rate:
+        notes.append(f'the simulated servo-controller runs at {rate:g} Hz, '
+                     f'{controller_substeps(rate, cfg["dt"])} sub-steps per loop step '
+                     f'({cfg["plant.command_interpolation"]} between loop commands); the '
+                     f'loop, its recording and the compensator run at {1 / cfg["dt"]:g} Hz')
     return notes
 
 
@@ -376,6 +394,8 @@ def actuator_parameters(cfg: RunConfig) -> dict[str, object]:
             'plant.force_noise': plant['force_noise'],
             **{f'plant.servo_hydraulic.{k}': v for k, v in plant['servo_hydraulic'].items()},
             'plant.transport_delay': plant['transport_delay'],
+            'plant.controller_rate': plant['controller_rate'] or 0.0,
+            'plant.command_interpolation': plant['command_interpolation'],
             'plant.valve_supply_force': plant['valve_supply_force'] or 0.0,
             **{f'plant.specimen_properties.{k}': float(v)
                for k, v in plant['specimen_properties'].items()},
