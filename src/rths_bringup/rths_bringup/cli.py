@@ -62,9 +62,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f'[rths] {cfg["name"]}: {cfg.n_steps} steps of {cfg["dt"]:g} s, {cfg["mode"]}, '
           f'backend {args.backend}; output in {run_dir}', file=sys.stderr, flush=True)
     notes = config_notes(cfg)
-    if cfg['trajectory.kind'] == 'none':
+    reference = None
+    if cfg['trajectory.kind'] == 'none':  # simulated once: for the notes and the report
         from rths_bringup.evaluation import ground_motion_notes, reference_response
-        notes += ground_motion_notes(cfg, reference_response(cfg))
+        reference = reference_response(cfg)
+        notes += ground_motion_notes(cfg, reference)
     for note in notes:
         print(f'[rths] NOTE: {note}', file=sys.stderr, flush=True)
     extra: dict = {'backend': args.backend, 'config': cfg['name']}
@@ -113,7 +115,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(failure, file=sys.stderr)
             return code
     extra['limits'] = rec.limit_counts()
-    _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra)
+    _evaluate(rec, cfg, run_dir / 'report', cfg['description'] or cfg['name'], extra,
+              reference=reference)
     print(f'[rths] report: {run_dir / "report"}', file=sys.stderr)
     print(run_dir / 'report')
     if failure:
@@ -122,9 +125,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
-              noise_sigma: float | None = None) -> dict:
-    """Report with J1-J9 against the reference structure (when the run has one), the
-    truth-based and noise-corrected tracking errors, and the figures printed."""
+              noise_sigma: float | None = None, reference=None) -> dict:
+    """Report with J1-J9 against the reference structure (when the run has one: simulated
+    here unless given), the truth-based and noise-corrected tracking errors, and the figures
+    printed."""
     from rths_bringup.evaluation import ground_motion_notes, reference_response
     from rths_bringup.metrics import CRITERIA, show
     from rths_bringup.report import write_report
@@ -134,8 +138,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         raise ConfigError(f'{cfg.source}: {cfg.n_steps} steps of {cfg["dt"]:g} s, but the '
                           f'recording has {rec.steps[-1]} steps of {rec.dt:g} s: not a run of '
                           'this configuration')
-    reference = reference_response(cfg) if cfg is not None and \
-        cfg['trajectory.kind'] == 'none' else None
+    if reference is None and cfg is not None and cfg['trajectory.kind'] == 'none':
+        reference = reference_response(cfg)
     notes = (config_notes(cfg) if cfg is not None else []) + \
         (ground_motion_notes(cfg, reference) if reference is not None else [])
     metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes)

@@ -360,7 +360,8 @@ def _check_structure(cfg: RunConfig, source: str) -> None:
                           f'{len(names)} {names}: one actuator per interface DOF, in order')
 
 
-BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_w50_identification')
+BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_realtime_1024',
+                   'benchmark_w50_identification')
 
 
 def builtin_config_path(name: str) -> Path:
