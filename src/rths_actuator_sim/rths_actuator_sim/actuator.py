@@ -144,6 +144,10 @@ class ActuatorBank:
                              f'plant.converter_full_scale ({first.converter.full_scale} m): the '
                              'D/A converter cannot command the whole stroke')
         self.supply = first.valve_supply_force
+        # the loop commands before the newest matter only with a delay, sub-steps that ramp
+        # or hold them, or the valve law (which reads them all); else the newest is all
+        self._keeps_history = bool(self.delay_steps or self.substeps > 1 or
+                                   self.supply is not None)
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
         self._sigma = np.array([[c.sensor_noise.displacement, c.sensor_noise.force]
                                 if c.noise else [0.0, 0.0] for c in self.configs])
@@ -244,7 +248,7 @@ class ActuatorBank:
         (noise, free, clean, reading), self._next = self._next, None
         applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
         u = self.converter.quantize(applied)  # within the stroke, so within full scale
-        if step > 0:
+        if step > 0 and self._keeps_history:
             self._applied.append(u)
             u = self._applied[-1 - self.delay_steps]
         if step > 0 and free is not None:
