@@ -84,9 +84,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         from rths_bringup.graph import run_graph
         result = run_graph(cfg, run_dir, domain_id=args.domain_id)
+        # the NS's own code where it has one (a stall it diagnosed), else the failed node's
         code = EXIT_INTERRUPTED if result.interrupted else \
-            result.exit_codes[result.failed] if result.failed else \
-            result.exit_codes.get('numerical_substructure') or 0
+            result.exit_codes.get('numerical_substructure') or \
+            (result.exit_codes[result.failed] if result.failed else 0)
         status = f'{result.failed} failed' if result.failed else EXIT_CODES.get(code, code)
         extra.update({'exit_codes': result.exit_codes, 'wall_time_s': round(result.wall_time, 2),
                       'recording': str(result.recording), 'ros_domain_id': result.domain_id,
@@ -95,12 +96,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f'[rths] graph ran in {result.wall_time:.1f} s in ROS domain {result.domain_id}: '
               f'{status}; recording {result.recording}', file=sys.stderr)
         # a node that failed has the last word, after whatever report the recording allows
-        failure = f'[rths] {result.failed} exited with code {code}: {result.failure} ' \
+        failure = f'[rths] {result.failed} exited with code ' \
+            f'{result.exit_codes.get(result.failed)}: {result.failure} ' \
             f'(log: {result.logs[result.failed]})' if result.failed else None
         if result.interrupted:
             print('[rths] interrupted: the nodes are stopped and the recording is kept; the '
                   'report covers the steps it holds', file=sys.stderr)
-        elif code != 0 and not result.failed:
+        elif result.exit_codes.get('numerical_substructure'):
             print('[rths] numerical substructure log:\n'
                   + result.logs['numerical_substructure'].read_text()[-2000:], file=sys.stderr)
         try:

@@ -35,6 +35,8 @@ LOOP = ('actuator', 'compensator', 'numerical_substructure')
 
 #: What the recorder logs once it records (an error about the output names "recording" too).
 RECORDER_READY = ']: recording ['
+#: What the NS logs once every peer has matched and the loop starts.
+LOOP_STARTED = 'every peer matched: the loop starts'
 
 
 class GraphError(RuntimeError):
@@ -124,7 +126,8 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     The graph runs in a ROS domain of its own on this machine (:mod:`rths_bringup.domains`):
     ``domain_id``, else ROS_DOMAIN_ID, else the lowest free one (with an external actuator,
     whose bridge was started on a domain of its own choosing: 0). A node that exits with an
-    error ends the graph at once; the result names it."""
+    error at start-up ends the graph at once, later the NS's watchdog ends it; the result
+    names that node."""
     composed = cfg['processes'] == 'composed'
     external = cfg['actuator_node'] == 'external'
     if composed and external:
@@ -197,19 +200,26 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
                                             and n == 'actuator')]
             for node in ('loop_container',) if composed else loop:
                 start(node)
-            # The NS ends the run (finished, stalled or failed); any other node that exits
-            # with an error (a configuration it refuses, a crash) ends it at once: the
-            # others would wait for it until their start-up timeout or stall watchdog
+            # The NS ends the run (finished, stalled or failed). A node that exits with an
+            # error before the loop starts (a configuration it refuses) ends it at once: the
+            # NS would wait for it until its start-up timeout. Once the loop runs, the NS's
+            # watchdog ends the run on the missing messages and says at which step.
             ns = 'loop_container' if composed else 'numerical_substructure'
-            while procs[ns].poll() is None and failed is None:
-                failed = next((node for node in procs.keys() - {ns}
-                               if procs[node].poll() not in (None, 0)), None)
+            started = False
+            while procs[ns].poll() is None:
+                if failed is None:
+                    failed = next((node for node in procs.keys() - {ns}
+                                   if procs[node].poll() not in (None, 0)), None)
+                started = started or (logs[ns].exists() and
+                                      LOOP_STARTED in logs[ns].read_text(errors='replace'))
+                if failed is not None and not started:
+                    break
                 time.sleep(0.05)
         except KeyboardInterrupt:  # Ctrl-C: a terminal signals every node too; stop them all
             interrupted = True
         with _sigint_ignored():  # stopping the nodes is not to be interrupted
-            if failed is not None:  # the loop first, then the recorder closes its bag
-                stop([n for n in procs if n != 'recorder'], timeout=2.0)
+            if failed is not None and procs[ns].poll() is None:  # at start-up: the loop
+                stop([n for n in procs if n != 'recorder'], timeout=2.0)  # then the recorder
             elif record and not interrupted:
                 try:
                     procs['recorder'].wait(timeout=20.0)  # > the recorder's end_timeout

@@ -179,6 +179,7 @@ class NumericalSubstructureNode(Node):
             self.destroy_subscription(self._recorder_sub)
         self.started = True
         self.watchdog.progress()
+        self.get_logger().info('every peer matched: the loop starts')  # graph.LOOP_STARTED
         if self.pacer is None:
             self._publish(self.ns.start())
             self.create_timer(0.05, self._check_stall)
