@@ -147,7 +147,7 @@ def measure_real_time(seconds: float, domain: int, rate: float = 1024.0,
                         processes=processes), 'benchmark')
     with tempfile.TemporaryDirectory() as tmp:
         result = graph.run_graph(cfg, Path(tmp), domain_id=domain, quiet=True)
-        rec = read_recording(result.recording)
+        rec = read_recording(result.recording, partial=True)  # what the recorder lost counts
         ns = dict(real_time(rec).get('numerical_substructure', {}))
         ns['missing_steps'] = str(int((~rec.complete_rows()).sum()))
         ns['exit_code'] = str(result.exit_codes.get('numerical_substructure'))

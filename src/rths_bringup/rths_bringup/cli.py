@@ -106,7 +106,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             print('[rths] numerical substructure log:\n'
                   + result.logs['numerical_substructure'].read_text()[-2000:], file=sys.stderr)
         try:
-            rec = read_recording(result.recording)
+            # the run's own recording, just made: reported whatever the recorder lost (a
+            # recorder that fell behind in real time), each gap a warning on every output
+            rec = read_recording(result.recording, partial=True)
         except RecordingError as exc:
             print(f'[rths] no report: {exc}', file=sys.stderr)
             if failure:
