@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from rths_bringup.batch import run_batch
+from rths_bringup.batch import batch_grid, run_batch
 from rths_bringup.compare import ComparisonSettings, case_config, run_comparison
 from rths_bringup.config import validate
 from rths_bringup.offline import run_offline
@@ -31,7 +31,7 @@ def batch_speedup(parameters: Path, seconds: float = 6.0) -> tuple[float, float,
     params = read_parameter_file(parameters)
     comps = {alg: {**params, 'algorithm': alg} for alg in settings.algorithms}
     t0 = time.monotonic()
-    run_batch(cfg, comps, settings.seeds, progress=False)
+    run_batch(cfg, batch_grid(comps, settings.seeds), progress=False)
     batch = time.monotonic() - t0
     t0 = time.monotonic()
     for alg in comps:

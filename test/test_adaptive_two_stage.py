@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import short_config
-from rths_bringup.batch import run_batch
+from rths_bringup.batch import batch_grid, run_batch
 from rths_bringup.config import validate
 from rths_bringup.graph import run_graph
 from rths_bringup.health import run_warnings
@@ -182,7 +182,7 @@ def test_batch_rows_equal_single_offline_runs(tmp_path):
     params, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0)
     cfg = config_with(path)
     comps = {alg: {**params, 'algorithm': alg} for alg in ('two_stage', 'adaptive_two_stage')}
-    rows = run_batch(cfg, comps, [None, 5], keep_signals=True, progress=False)
+    rows = run_batch(cfg, batch_grid(comps, [None, 5]), keep_signals=True, progress=False)
     for row in rows:
         values = dict(cfg.values)
         values['compensator'] = {'algorithm': row.algorithm, 'parameters': str(path)}

@@ -4,9 +4,10 @@ import json
 import numpy as np
 import pytest
 from conftest import short_config
-from rths_bringup.batch import CHECK_EVERY, replicate_parameters, run_batch
+from rths_bringup.batch import (CHECK_EVERY, BatchRun, batch_grid, replicate_parameters,
+                                run_batch)
 from rths_bringup.compare import ComparisonSettings, run_comparison
-from rths_bringup.config import validate
+from rths_bringup.config import validate, write_parameter_file
 from rths_bringup.graph import run_graph
 from rths_bringup.offline import run_offline
 from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
@@ -41,7 +42,7 @@ def test_batch_rows_equal_single_offline_runs():
     cfg = short_config('benchmark_el_centro', duration=6.0)  # the record starts after 5 s
     params = nominal()
     comps = {alg: {**params, 'algorithm': alg} for alg in ('feedforward', 'inverse', 'ats')}
-    rows = run_batch(cfg, comps, [None, 4, 9], keep_signals=True, progress=False)
+    rows = run_batch(cfg, batch_grid(comps, [None, 4, 9]), keep_signals=True, progress=False)
     assert [(r.algorithm, r.perturbation_seed) for r in rows] == \
         [(a, s) for a in comps for s in (None, 4, 9)]
     for row in rows[1::2]:  # a sample of the grid, every algorithm
@@ -51,11 +52,44 @@ def test_batch_rows_equal_single_offline_runs():
     assert rows[0].criteria['actuator_1']['J4'] is not None
 
 
+def test_runs_of_one_algorithm_with_their_own_parameters_equal_single_runs(tmp_path):
+    """Two identifications' feedforward parameters in one batch (the rows of one compensator
+    object): each row equals the single run with its own file."""
+    cfg = short_config('benchmark_el_centro', duration=6.0)
+    first = nominal()
+    second = {**first, 'model.actuator_1.b0': 1.04 * first['model.actuator_1.b0'],
+              'delay.actuator_1': 1.1 * first['delay.actuator_1']}
+    runs = [BatchRun('feedforward', {**first, 'algorithm': 'feedforward'}, 4),
+            BatchRun('polynomial', {**first, 'algorithm': 'polynomial'}, None),
+            BatchRun('feedforward', {**second, 'algorithm': 'feedforward'}, 4),
+            BatchRun('polynomial', {**second, 'algorithm': 'polynomial'}, None)]
+    rows = run_batch(cfg, runs, keep_signals=True, progress=False)
+    assert [(r.algorithm, r.perturbation_seed) for r in rows] == \
+        [(r.label, r.perturbation_seed) for r in runs]
+    assert np.max(np.abs(rows[0].command - rows[2].command)) > 1e-6  # they do differ
+    for run, row, params in zip(runs, rows, (first, first, second, second)):
+        path = tmp_path / f'{run.label}_{len(list(tmp_path.iterdir()))}.yaml'
+        write_parameter_file(path, 'compensator', params)
+        values = dict(single(cfg, run.label, run.perturbation_seed).values)
+        values['compensator'] = dict(values['compensator'], parameters=str(path))
+        assert_row_is_run(row, run_offline(validate(values, 'single'), progress=False))
+
+
+def test_runs_of_one_algorithm_must_share_what_is_not_per_actuator():
+    cfg = short_config('benchmark_el_centro', duration=0.1)
+    params = {**nominal(), 'algorithm': 'polynomial'}
+    runs = [BatchRun('a', {**params, 'extrapolation.order': 2}),
+            BatchRun('b', {**params, 'extrapolation.order': 3})]
+    with pytest.raises(ValueError, match="runs 'a' and 'b' of polynomial differ in "
+                                         "extrapolation.order"):
+        run_batch(cfg, runs, progress=False)
+
+
 def test_batch_row_equals_a_ros_lockstep_run(tmp_path, domain_id):
     cfg = short_config()  # two-story frame over DDS, perturbed plant 3
     params = nominal('feedforward_two_story_nominal.yaml')
-    rows = run_batch(cfg, {'feedforward': {**params, 'algorithm': 'feedforward'}}, [None, 3],
-                     keep_signals=True, progress=False)
+    rows = run_batch(cfg, batch_grid({'feedforward': {**params, 'algorithm': 'feedforward'}},
+                                     [None, 3]), keep_signals=True, progress=False)
     result = run_graph(single(cfg, 'feedforward', 3), tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0
     assert_row_is_run(rows[1], read_recording(result.recording))
@@ -66,8 +100,8 @@ def test_an_unstable_run_is_stopped_and_the_others_go_on():
     cfg = short_config(duration=8.0, ground_motion__source='blwn', ground_motion__scale=0.1,
                        ground_motion__f_min=0.3)
     params = nominal('feedforward_two_story_nominal.yaml')
-    rows = run_batch(cfg, {alg: {**params, 'algorithm': alg} for alg in ('none', 'ats')},
-                     [None], keep_signals=True, progress=False)
+    comps = {alg: {**params, 'algorithm': alg} for alg in ('none', 'ats')}
+    rows = run_batch(cfg, batch_grid(comps, [None]), keep_signals=True, progress=False)
     none, ats = rows
     assert not none.stable and 0 < none.unstable_step < cfg.n_steps
     assert 'tracking error' in none.unstable_reason

@@ -63,3 +63,72 @@ def test_a_deadline_passed_by_periods_skips_and_counts_them():
     pacer.start(time.monotonic() - 0.0105)  # 10.5 periods ago
     pacer.spin_once(FakeExecutor())
     assert len(calls) == 1 and pacer.missed == 9 and pacer.deadline() > time.monotonic()
+
+
+class ArrivingExecutor:
+    """A spin that serves a message ``arrives_after`` s after the deadline (it returns then,
+    as a wait set woken by a message does), or sleeps its whole timeout before that."""
+
+    def __init__(self, pacer, arrives_after):
+        self.pacer, self.arrives_after, self.arrived = pacer, arrives_after, False
+
+    def spin_once(self, timeout):
+        arrival = self.pacer.deadline() + self.arrives_after
+        now = time.monotonic()
+        if not self.arrived and now + timeout >= arrival:
+            time.sleep(max(arrival - now, 0.0))
+            self.arrived = True
+        else:
+            time.sleep(timeout)
+
+
+@pytest.mark.parametrize('arrives_after, waits', [(0.0012, True), (0.004, False)])
+def test_the_pacer_waits_a_grace_for_the_answer_then_goes_on(arrives_after, waits):
+    """dt 10 ms, grace 3 ms: an answer 1.2 ms after the deadline is waited for (the call comes
+    once it is there, still on the deadline's grid); one 4 ms late is not (the call comes at
+    the end of the grace, and the deadline after is not moved)."""
+    calls = []
+    pacer = DeadlinePacer(0.010, lambda: calls.append((time.monotonic(), executor.arrived)),
+                          ready=lambda: executor.arrived, grace=0.003)
+    executor = ArrivingExecutor(pacer, arrives_after)
+    pacer.start()
+    first = pacer.deadline()
+    while not calls:
+        pacer.spin_once(executor)
+    called, answered = calls[0]
+    assert answered is waits
+    late = called - first
+    assert (0.0012 if waits else 0.003) <= late < 0.010, late  # before the next deadline
+    assert pacer.deadline() == pytest.approx(first + 0.010, abs=1e-12) and pacer.missed == 0
+
+
+def test_a_grace_of_half_a_period_is_refused():
+    with pytest.raises(ValueError, match='grace must be in'):
+        DeadlinePacer(0.001, lambda: None, ready=lambda: True, grace=0.0005)
+
+
+def test_real_time_priority_covers_every_thread_of_the_process():
+    """In a child process (SCHED_FIFO is not for pytest's own): a thread started before, as
+    the middleware's receive threads are, gets the priority too."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent('''
+        import os, threading, time
+        from rths_msgs_py.loop_schedule import realtime_priority
+        stop = threading.Event()
+        threading.Thread(target=stop.wait, daemon=True).start()
+        used = realtime_priority(10)
+        policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir('/proc/self/task')}
+        stop.set()
+        print(used['scheduling'])
+        print(len(policies), sum(p == os.SCHED_FIFO for p in policies.values()))
+    ''')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split('\n')
+    if out[0].startswith('default'):
+        pytest.skip(f'this process may not use SCHED_FIFO: {out[0]}')
+    threads, fifo = map(int, out[1].split())
+    assert out[0] == 'SCHED_FIFO priority 10, every thread'
+    assert threads >= 2 and fifo == threads

@@ -1,8 +1,9 @@
 """Offline batch runs: one run configuration on many plants and with many compensators, all
 stepped together as rows of the same vectorized algorithm objects.
 
-A batch is the set of single runs that differ from ``cfg`` only in the compensator
-(algorithm and its parameters) and the plant's perturbation seed; row (a, p) equals
+A batch is a set of single runs (:class:`BatchRun`) that differ from ``cfg`` only in the
+compensator (algorithm and its parameters: the runs of one algorithm may each have their
+own, e.g. from another identification) and the plant's perturbation seed; each row equals
 :func:`rths_bringup.offline.run_offline` of that single run (and so the ROS lock-step run) to
 rounding, because every object computes each row with the row's own state. What a batch
 adds is speed (one numpy operation per step for all rows) and instability handling: a row
@@ -31,11 +32,33 @@ from rths_bringup.evaluation import reference_responses
 from rths_bringup.metrics import benchmark_criteria
 
 
+@dataclass(frozen=True)
+class BatchRun:
+    """One run of a batch: a compensator (``label``, and flat parameters holding 'algorithm'
+    and that algorithm's parameters) on a plant (perturbation seed; None: nominal)."""
+
+    label: str
+    parameters: Mapping[str, object]
+    perturbation_seed: int | None = None
+
+    @property
+    def algorithm(self) -> str:
+        return str(self.parameters['algorithm'])
+
+
+def batch_grid(compensators: Mapping[str, Mapping[str, object]],
+               perturbation_seeds: Sequence[int | None]) -> list[BatchRun]:
+    """Every compensator (name -> flat parameters with 'algorithm') on every plant, in that
+    order: compensator-major."""
+    return [BatchRun(name, params, seed) for name, params in compensators.items()
+            for seed in perturbation_seeds]
+
+
 @dataclass
 class RunResult:
     """One row of a batch: its criteria, limit counts and, if it went unstable, where."""
 
-    algorithm: str
+    algorithm: str                 # the run's label
     perturbation_seed: int | None
     criteria: dict[str, dict[str, float | None]]   # per actuator, J1..J9
     limits: dict[str, int]
@@ -69,6 +92,28 @@ def replicate_parameters(params: Mapping[str, object], names: Sequence[str],
     return out
 
 
+def merged_parameters(runs: Sequence[BatchRun], names: Sequence[str],
+                      channels: Sequence[Sequence[str]]) -> dict[str, object]:
+    """One compensator's parameters for the channels of several runs (``channels[i]``: run
+    i's, one per actuator): each run's per-actuator values under its own channels; the
+    values of no actuator (an adaptive window, say) must be the runs' common ones."""
+    out: dict[str, object] = {}
+    shared: dict[str, tuple[object, str]] = {}
+    for run, mine in zip(runs, channels):
+        for key, value in replicate_parameters(run.parameters, names, mine).items():
+            if any(part in mine for part in key.split('.')):
+                out[key] = value
+            elif key in shared and shared[key][0] != value:
+                raise ValueError(f'batch: runs {shared[key][1]!r} and {run.label!r} of '
+                                 f'{run.algorithm} differ in {key} ({shared[key][0]!r} vs '
+                                 f'{value!r}), which is not per actuator: run them in '
+                                 'separate batches')
+            else:
+                shared[key] = (value, run.label)
+                out[key] = value
+    return out
+
+
 #: m added to the reference interface peak: an error beyond both marks a run unstable
 DIVERGENCE_MARGIN = 1.0e-3
 #: steps between divergence checks (each checks every step since the last one); a row is
@@ -76,34 +121,42 @@ DIVERGENCE_MARGIN = 1.0e-3
 CHECK_EVERY = 16
 
 
-def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
-              perturbation_seeds: Sequence[int | None], keep_signals: bool = False,
+def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = False,
               progress: bool = True, label: str = '') -> list[RunResult]:
-    """Run ``cfg`` with every compensator on every plant (perturbation seed, None: nominal).
-    ``compensators`` maps a name to flat parameters holding 'algorithm' and that algorithm's
-    parameters. Returns one :class:`RunResult` per (compensator, plant), in that order."""
+    """Run ``cfg`` with each of ``runs`` (its compensator on its plant), all at once.
+    Returns one :class:`RunResult` per run, in the order given."""
     params = node_parameters(cfg)
     dt, names = cfg['dt'], list(cfg['actuators'])
-    m, n_plants, n_comp = len(names), len(perturbation_seeds), len(compensators)
-    rows = n_comp * n_plants
+    m = len(names)
+    # rows: the runs grouped by algorithm, one compensator object per group
+    groups: dict[str, list[int]] = {}
+    for i, run in enumerate(runs):
+        groups.setdefault(run.algorithm, []).append(i)
+    order = [i for members in groups.values() for i in members]   # row -> run
+    rows = len(order)
     ns = substructure_from_parameters(params['numerical_substructure'], dt, batch=rows,
                                       store_velocity=False)
     configs = []
-    for _ in compensators:
-        for seed in perturbation_seeds:
-            configs += actuator_configs(with_perturbation_seed(params['actuator'], seed), m)
+    for i in order:
+        configs += actuator_configs(
+            with_perturbation_seed(params['actuator'], runs[i].perturbation_seed), m)
     bank = ActuatorBank(configs, dt)
     # the compensator node's safety stage, per row (offline.run_offline's, in batch)
     safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, rows * m)
     measured_force = np.zeros(rows * m)
-    channels = [f'run{p}_{j}' for p in range(n_plants) for j in range(m)]
-    comps = [make_compensator(str(spec['algorithm']),
-                              replicate_parameters(spec, names, channels), channels, dt)
-             for spec in compensators.values()]
+    comps, slices, start = [], [], 0
+    for algorithm, members in groups.items():
+        channels = [[f'run{start + r}_{j}' for j in range(m)] for r in range(len(members))]
+        comps.append(make_compensator(
+            algorithm, merged_parameters([runs[i] for i in members], names, channels),
+            [c for mine in channels for c in mine], dt))
+        slices.append(slice(start, start + len(members)))
+        start += len(members)
     # the reference of each plant (its actual specimen) gives the divergence bound
-    references = reference_responses(cfg, perturbation_seeds)
-    bound = np.array([references[p].interface_peak for _ in compensators
-                      for p in range(n_plants)]) + DIVERGENCE_MARGIN  # (rows, actuators)
+    seeds = list(dict.fromkeys(run.perturbation_seed for run in runs))
+    references = dict(zip(seeds, reference_responses(cfg, seeds)))
+    bound = np.array([references[runs[i].perturbation_seed].interface_peak for i in order]) \
+        + DIVERGENCE_MARGIN  # (rows, actuators)
     n = ns.n_steps + 1
     xd = np.empty((n, rows, m))
     xm = np.empty((n, rows, m))
@@ -117,26 +170,24 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
     with np.errstate(all='ignore'):
         for k in range(n):
             u = np.empty((rows, m))
-            for a, comp in enumerate(comps):
-                sl = slice(a * n_plants, (a + 1) * n_plants)
+            for comp, sl in zip(comps, slices):
                 u[sl] = comp.step(InterfaceMotion(
                     k, motion.position[sl].ravel(), motion.velocity[sl].ravel(),
-                    motion.acceleration[sl].ravel())).reshape(n_plants, m)
+                    motion.acceleration[sl].ravel())).reshape(-1, m)
             u, acted = safety.apply(k, u.ravel(), measured_force)
             u = u.reshape(rows, m)
             if np.count_nonzero(acted):
                 changed = acted.reshape(rows, m, -1).any(axis=2)
-                for a, comp in enumerate(comps):
-                    mine = changed[a * n_plants:(a + 1) * n_plants]
+                for comp, sl in zip(comps, slices):
+                    mine = changed[sl]
                     if mine.any():
                         comp.limited(mine.ravel())
             u[stopped] = 0.0
             result = bank.step(k, u.ravel())
             measured_force = result.force
             meas, force = result.displacement.reshape(rows, m), result.force.reshape(rows, m)
-            for a, comp in enumerate(comps):
+            for comp, sl in zip(comps, slices):
                 if comp.uses_measurement:
-                    sl = slice(a * n_plants, (a + 1) * n_plants)
                     comp.observe(Measurement(k, meas[sl].ravel(), force[sl].ravel()))
             xd[k], xm[k], xt[k] = motion.position, meas, result.true_displacement.reshape(rows, m)
             if cmd is not None:
@@ -167,24 +218,23 @@ def run_batch(cfg: RunConfig, compensators: Mapping[str, Mapping[str, object]],
     # safety stage clips and the plant's own finds nothing, but on a stopped row)
     counts = {kind: np.maximum(bank.limiter.events.counts[kind], safety.events.counts[kind])
               for kind in LIMIT_KINDS}
-    results = []
-    for a, name in enumerate(compensators):
-        for p, seed in enumerate(perturbation_seeds):
-            row = a * n_plants + p
-            ref = references[p]
-            floor_map = {d: floors[:, row, i] for i, d in enumerate(dof_names)}
-            ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
-            crit = {names[j]: benchmark_criteria(xd[:, row, j], xm[:, row, j], dt, floor_map,
-                                                 ref_map, truth=xt[:, row, j])
-                    for j in range(m)}
-            limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
-                      for j in range(m) for kind in LIMIT_KINDS}
-            results.append(RunResult(
-                name, seed, crit, limits,
-                None if unstable_step[row] < 0 else int(unstable_step[row]), reasons[row],
-                xd[:, row].copy() if keep_signals else None,
-                xm[:, row].copy() if keep_signals else None,
-                xt[:, row].copy() if keep_signals else None,
-                cmd[:, row].copy() if keep_signals else None,
-                floors[:, row].copy() if keep_signals else None))
+    results: list[RunResult | None] = [None] * len(runs)
+    for row, i in enumerate(order):
+        run = runs[i]
+        ref = references[run.perturbation_seed]
+        floor_map = {d: floors[:, row, j] for j, d in enumerate(dof_names)}
+        ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
+        crit = {names[j]: benchmark_criteria(xd[:, row, j], xm[:, row, j], dt, floor_map,
+                                             ref_map, truth=xt[:, row, j])
+                for j in range(m)}
+        limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
+                  for j in range(m) for kind in LIMIT_KINDS}
+        results[i] = RunResult(
+            run.label, run.perturbation_seed, crit, limits,
+            None if unstable_step[row] < 0 else int(unstable_step[row]), reasons[row],
+            xd[:, row].copy() if keep_signals else None,
+            xm[:, row].copy() if keep_signals else None,
+            xt[:, row].copy() if keep_signals else None,
+            cmd[:, row].copy() if keep_signals else None,
+            floors[:, row].copy() if keep_signals else None)
     return results

@@ -8,10 +8,11 @@ then run unchanged on every perturbed one. Each (partition case, record) is one 
 batch (:mod:`rths_bringup.batch`) of every compensator on every plant; batches run in
 parallel processes. The identification is repeated with ``noise_realizations`` draws of
 the sensor noise: the first realization's parameters run on every plant; the others on the
-nominal plant, so the tables can say how far a verdict moves with the noise the
-identification happened to see. Output: ``results.json`` (every run), ``results.md`` (the
-tables: compensator x record x criteria, nominal, mean and worst over the perturbed plants,
-and the spread over the realizations), and one PNG per partition case.
+nominal plant (rows of the same batch), so the tables can say how far a verdict moves with
+the noise the identification happened to see. Output: ``results.json`` (every run),
+``results.md`` (the tables: compensator x record x criteria, nominal, mean and worst over
+the perturbed plants, and the spread over the realizations), and one PNG per partition
+case.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from rths_compensator.identification import ErrorModelSettings, IdentificationSe
 from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
-from rths_bringup.batch import run_batch
+from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.validate import identify_rig
@@ -188,14 +189,19 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
 
 
 def _run_job(job: tuple) -> list[dict]:
-    """One batch: (case, record) with one realization's parameters, on ``seeds``."""
-    settings, case, record, parameters, realization, seeds = job
-    cfg = case_config(settings, case, record, parameters)
-    params = read_parameter_file(parameters)
-    compensators = {alg: {**params, 'algorithm': alg} for alg in settings.algorithms}
+    """One batch: (case, record), every compensator with the first realization's parameters
+    on every plant and with the other realizations' on the nominal plant."""
+    settings, case, record, files = job
+    cfg = case_config(settings, case, record, files[0])
+    runs, realizations = [], []
+    for realization, parameters in enumerate(files):
+        params = read_parameter_file(parameters)
+        for alg in settings.algorithms:
+            for seed in settings.seeds if realization == 0 else [None]:
+                runs.append(BatchRun(alg, {**params, 'algorithm': alg}, seed))
+                realizations.append(realization)
     t0 = time.monotonic()
-    results = run_batch(cfg, compensators, seeds,
-                        label=f'{case}/{Path(record).stem}/realization {realization}')
+    results = run_batch(cfg, runs, label=f'{case}/{Path(record).stem}')
     wall = time.monotonic() - t0
     return [{'case': case, 'record': Path(record).stem, 'algorithm': r.algorithm,
              'realization': realization,
@@ -203,7 +209,7 @@ def _run_job(job: tuple) -> list[dict]:
              'limits': r.limits, 'unstable_step': r.unstable_step,
              'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
              'unstable_reason': r.unstable_reason, 'batch_wall_time_s': wall,
-             'steps': cfg.n_steps} for r in results]
+             'steps': cfg.n_steps} for r, realization in zip(results, realizations)]
 
 
 def summarize(runs: list[dict]) -> list[dict]:
@@ -380,9 +386,8 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     files = _identify(settings, out)
     t_ident = time.monotonic() - t0
-    jobs = [(settings, case, record, parameters, r, settings.seeds if r == 0 else [None])
-            for case in settings.cases for record in settings.records
-            for r, parameters in enumerate(files[rig_of(case)])]
+    jobs = [(settings, case, record, files[rig_of(case)])
+            for case in settings.cases for record in settings.records]
     _log(f'{len(jobs)} batches of {len(settings.algorithms)} compensators (x '
          f'{len(settings.seeds)} plants with the first realization, the nominal plant with '
          f'the others), {settings.processes} process(es)')

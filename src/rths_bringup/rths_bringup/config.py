@@ -35,6 +35,8 @@ SCHEMA: dict[str, object] = {
     'duration': (float, 20.0),
     'mode': (str, 'lockstep'),
     'realtime_priority': (int, 50),  # realtime: SCHED_FIFO of the loop nodes where allowed
+    # realtime: periods past a deadline the NS waits for the answer to its last step
+    'measurement_grace': (float, 0.4),
     'processes': (str, 'separate'),  # separate: a process per node; composed: the loop in one
     'actuator_node': (str, 'simulated'),  # external: the lab's node (README: the hardware path)
     'actuators': (list, ['actuator_1']),
@@ -206,6 +208,9 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
     if not 0 <= cfg['realtime_priority'] <= 99:
         raise ConfigError(f'{source}: realtime_priority must be in 0..99 (0: default '
                           f'scheduling), got {cfg["realtime_priority"]}')
+    if not 0 <= cfg['measurement_grace'] < 0.5:
+        raise ConfigError(f'{source}: measurement_grace must be in [0, 0.5) periods (0: the '
+                          f'NS never waits past a deadline), got {cfg["measurement_grace"]}')
     if cfg['numerical.force_delay_steps'] < 0:
         raise ConfigError(f'{source}: numerical.force_delay_steps must be >= 0, got '
                           f'{cfg["numerical.force_delay_steps"]}')
@@ -413,6 +418,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                  'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
                  'force_delay_steps': cfg['numerical.force_delay_steps'],
                  'startup_timeout': cfg['watchdog.startup_timeout'],
+                 'measurement_grace': cfg['measurement_grace'],
                  **{f'ground_motion.{k}': v for k, v in cfg['ground_motion'].items()},
                  **{f'trajectory.{k}': v for k, v in cfg['trajectory'].items()}}
     actuator = {**common, **actuator_parameters(cfg)}

@@ -6,8 +6,14 @@ pacing. In lock step it advances when the measurement of its current step arrive
 as the chain answers: exact, not real time. In real time it advances at absolute deadlines
 t0 + k dt of the monotonic clock (:class:`DeadlinePacer`), with the newest measurement: when
 the chain answers within the period, that is the measurement of the step it published at
-the deadline before, exactly as in lock step; latency appears only when the loop falls
-behind, and is counted per step (:class:`RealtimeStats`).
+the deadline before, exactly as in lock step. An answer still on its way at the deadline is
+waited for up to a grace (a fraction of the period, the NS's ``measurement_grace``): three
+processes' wake-ups on a busy machine make the chain's answer scatter around the period,
+and a step taken a little late with the right measurement is closer to lock step than one
+taken on time with the measurement a whole step old. The deadlines stay absolute (the next
+step's is not moved), so the loop keeps the wall clock's rate; latency appears only when the
+chain takes longer than the period and the grace, and is counted per step
+(:class:`RealtimeStats`).
 
 rclpy timers are not used for the pace: an rcl timer fires from the executor's wait with
 0.1-1 ms of jitter and skips periods after an overrun. The pacer sleeps in the executor's
@@ -19,6 +25,7 @@ each loop node runs at a real-time priority (:func:`realtime_priority`, paramete
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
 
@@ -55,17 +62,26 @@ class DeadlinePacer:
     """Calls ``on_deadline()`` at t0 + k dt (s, monotonic) while spinning an executor.
 
     Between deadlines it waits in ``executor.spin_once`` (served messages return early) until
-    ``margin`` s before the next one, then polls. A deadline passed by more than a period
-    skips the periods missed (counted in ``missed``): the NS's steps stay whole, its clock
-    falls behind the wall clock by them.
+    ``margin`` s before the next one, then polls. At a deadline, while ``ready()`` is false
+    (the NS: the answer to its last step has not arrived), it serves the executor up to
+    ``grace`` s more before it calls ``on_deadline()`` anyway. A deadline passed by more than
+    a period skips the periods missed (counted in ``missed``): the NS's steps stay whole, its
+    clock falls behind the wall clock by them.
     """
 
-    def __init__(self, dt: float, on_deadline: Callable[[], None], margin: float = 2e-4) -> None:
+    def __init__(self, dt: float, on_deadline: Callable[[], None], margin: float = 2e-4,
+                 ready: Callable[[], bool] | None = None, grace: float = 0.0) -> None:
         if not dt > 0:
             raise ValueError(f'dt must be positive, got {dt}')
+        if not 0.0 <= grace < 0.5 * dt:
+            # half a period or more would make a late step and the next on-time one look,
+            # by their interval, like a missed period between them
+            raise ValueError(f'grace must be in [0, dt/2) = [0, {0.5 * dt:g}) s, got {grace}')
         self.dt = dt
         self.on_deadline = on_deadline
         self.margin = min(margin, 0.5 * dt)
+        self.ready = ready
+        self.grace = grace
         self.t0: float | None = None
         self.k = 0
         self.missed = 0
@@ -93,6 +109,8 @@ class DeadlinePacer:
             executor.spin_once(remaining - self.margin)
         elif remaining > 0:
             executor.spin_once(0.0)
+        elif -remaining < self.grace and self.ready is not None and not self.ready():
+            executor.spin_once(self.grace + remaining)  # returns when a message is served
         else:
             late = int(-remaining // self.dt)
             self.missed += late
@@ -101,13 +119,32 @@ class DeadlinePacer:
             self.on_deadline()
 
 
+def _threads() -> list[int]:
+    """The ids of this process's threads (Linux), the calling one first."""
+    me = threading.get_native_id()
+    try:
+        others = [int(t) for t in os.listdir('/proc/self/task') if int(t) != me]
+    except OSError:
+        others = []
+    return [me] + others
+
+
 def realtime_priority(priority: int = 50, cpu: int | None = None) -> dict[str, str]:
-    """Put the calling thread under SCHED_FIFO at ``priority`` and, if given, on ``cpu``,
-    where the process may; returns what was done, for the run's diagnostics."""
+    """Put the process's threads under SCHED_FIFO at ``priority`` and, if given, on ``cpu``,
+    where the process may; returns what was done, for the run's diagnostics.
+
+    Every thread, not only the one that spins: a message reaches the spinning thread through
+    the middleware's receive threads (Fast DDS: one per transport), and one of those left at
+    the default priority waits behind any busy process (the recorder) before it wakes the
+    loop."""
     used = {}
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        used['scheduling'] = f'SCHED_FIFO priority {priority}'
+        for tid in _threads():
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:  # a thread that has ended meanwhile
+                pass
+        used['scheduling'] = f'SCHED_FIFO priority {priority}, every thread'
     except (AttributeError, OSError) as exc:
         used['scheduling'] = f'default (SCHED_FIFO refused: {exc.__class__.__name__})'
     if cpu is not None:
@@ -142,13 +179,17 @@ class RealtimeStats:
         self.sum_lateness = 0.0
         self.lag_counts = np.zeros(self.MAX_LAG + 1, dtype=np.int64)
 
-    def tick(self) -> None:
+    def tick(self, deadline: float | None = None) -> None:
+        """One tick, now; for a paced loop, at ``deadline`` (s, monotonic) of its grid: the
+        periods missed are then the deadlines skipped, whatever the tick's own lateness
+        (a step taken in the grace after its deadline is not a missed one)."""
         now = time.monotonic()
+        at = now if deadline is None else deadline
         if self.start is None:
             self.start = now
         else:
-            self.misses += max(round((now - self.last) / self.dt) - 1, 0)
-        self.last = now
+            self.misses += max(round((at - self.last) / self.dt) - 1, 0)
+        self.last = at
         lateness = max(now - (self.start + self.ticks * self.dt), 0.0)
         self.ticks += 1
         self.max_lateness = max(self.max_lateness, lateness)

@@ -153,7 +153,7 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
             executor.add_node(nodes[-1])
         loops = [n for n in nodes if getattr(n, 'LOOP_NODE', False)]
         if loops and loops[0].loop.mode == 'realtime' and loops[0].loop.realtime_priority > 0:
-            # the thread that spins serves the loop; DDS's own threads keep their priority
+            # the spinning thread and the middleware's, which wake it (realtime_priority)
             scheduling = realtime_priority(loops[0].loop.realtime_priority)
             for node in loops:
                 node.scheduling = scheduling

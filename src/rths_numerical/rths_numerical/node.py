@@ -4,10 +4,11 @@ and consumes the measured force.
 Lock-step: step n+1 is computed when the measurement of step n arrives. Real-time: at the
 absolute deadlines of :class:`~rths_msgs_py.loop_schedule.DeadlinePacer` the NS advances with
 the newest measured force, from the first measurement on (until the loop has closed once, it
-holds step 0); when the chain answers within the period that is the measurement of the step
-before, as in lock step. Either way a measurement missing too long ends the run with a clear
-message (exit code 3); the recorder keeps what it has. A second graph in the ROS domain (more
-than one publisher on a loop topic) ends it too (exit code 4).
+holds step 0); when the chain answers within the period (or the ``measurement_grace`` after
+it) that is the measurement of the step before, as in lock step. Either way a measurement
+missing too long ends the run with a clear message (exit code 3); the recorder keeps what it
+has. A second graph in the ROS domain (more than one publisher on a loop topic) ends it too
+(exit code 4).
 """
 from __future__ import annotations
 
@@ -33,6 +34,9 @@ NODE_DEFAULTS: dict[str, object] = {
     **LOOP_DEFAULTS, **DEFAULTS,
     'recorders': 0,             # recorders that must see every topic before step 0
     'startup_timeout': 30.0,    # s to wait for the rest of the graph
+    # real time: periods past a deadline to wait for the answer to the last step before
+    # going on with the newest measurement (loop_schedule.DeadlinePacer), in [0, 0.5)
+    'measurement_grace': 0.4,
 }
 
 EXIT_STALLED = 3
@@ -85,7 +89,11 @@ class NumericalSubstructureNode(Node):
         self._ending = False  # real time: the last step taken, its measurement awaited
         self._end_wait = 0
         self.stats = RealtimeStats(self.loop.dt)
-        self.pacer = DeadlinePacer(self.loop.dt, self._tick) \
+        grace = float(params['measurement_grace'])
+        if not 0.0 <= grace < 0.5:
+            raise ValueError(f'measurement_grace must be in [0, 0.5) periods, got {grace}')
+        self.pacer = DeadlinePacer(self.loop.dt, self._tick, ready=self._answered,
+                                   grace=grace * self.loop.dt) \
             if self.loop.mode == 'realtime' else None
         self.scheduling: dict[str, str] = {}  # run_node's, in real time
         self._startup_timer = self.create_timer(0.02, self._check_startup)
@@ -243,6 +251,10 @@ class NumericalSubstructureNode(Node):
                         f'{timeout:g} s; the actuator holds its last command'
                         + (f' ({self._foreign_stamp})' if self._foreign_stamp else ''))
 
+    def _answered(self) -> bool:
+        """Real time: whether the measurement of the step last published has arrived."""
+        return self._latest_step >= self.ns.step
+
     def _tick(self) -> None:
         if self.done.done():
             return
@@ -263,7 +275,7 @@ class NumericalSubstructureNode(Node):
                 self.finish(EXIT_STALLED, cv.ERROR, f'no measurement of the last step '
                             f'{self.ns.step} within {self._end_wait} periods of the end')
             return
-        self.stats.tick()
+        self.stats.tick(self.pacer.last_deadline)
         # The loop's latency keeps the latest measurement a few steps behind the NS; what
         # must not stop is its progress: a tick without a newer one is a missed step.
         self.stats.lag(self.ns.step - self._latest_step)

@@ -6,7 +6,7 @@ description: RTHS benchmark case 1, El Centro x0.4, real time, 1024 Hz loop, 409
 dt: 0.0009765625          # s, 1024 Hz
 duration: 30.0
 mode: realtime
-processes: composed       # the loop in one process: what holds 1024 Hz on a small machine
+processes: separate       # a process per node: each its own core's share (README)
 actuators: [actuator_1]
 numerical:
   structure: benchmark_case_1
