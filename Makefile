@@ -2,7 +2,7 @@
 # make demo  : set up if needed, run the default virtual RTHS, print where its report is
 # make test  : set up if needed, run the whole test suite
 # make bench : lock-step loop rate against a bare rclpy ring
-# make bench-sweep : wall time of the RTHS benchmark's robustness sweep
+# make bench-sweep : wall time of the rths compare defaults, the engine against the one before
 SHELL := /bin/bash
 SOURCES := $(shell find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.txt' -o -name '*.json' \)) requirements.txt colcon.meta
 

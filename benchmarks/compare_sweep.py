@@ -1,14 +1,17 @@
-"""Wall time of the RTHS benchmark's robustness sweep with every compensator, and the batch
-runner's speed against running the same runs one by one (measured in the same run).
+"""Wall time of the `rths compare` defaults, and what the sweep engine gains, measured in the
+same invocation.
 
-    source env.sh && python benchmarks/compare_sweep.py [--plants 20] [--processes 2]
+    source env.sh && python benchmarks/compare_sweep.py [--processes 2] [--sample 4]
+                                                        [--skip-sweep] [--output DIR]
 
-The sweep: the benchmark's four partition cases x El Centro, Kobe and Morgan Hill (x0.4, full
-length with their 5 s of zeros, ~44 s each at 4096 Hz) x (nominal + 20 perturbed plants) x
-every compensator, after identifying the benchmark rig from recordings: exactly what
-``rths compare`` runs for those cases and records. The baseline: the first few seconds of
-one case, every compensator on 3 plants, as single offline runs (rths_bringup.offline)
-against one batch.
+1. The defaults (every compensator on the two-story frame and the benchmark's four
+   partition cases x four records x 21 plants, each rig identified three times), into a
+   fresh folder: wall time, runs and runs per second.
+2. The engine against the one before it, on a sample (``--sample`` seconds of benchmark
+   case 1 under El Centro and Kobe, every compensator, 21 plants, three identifications'
+   parameters): today's one batch per (case, record) holding every identification's runs,
+   against one batch per (case, record, identification), as the engine ran them before; and
+   one local worker against two on the same sample's batches.
 """
 from __future__ import annotations
 
@@ -17,59 +20,77 @@ import tempfile
 import time
 from pathlib import Path
 
-from rths_bringup.batch import batch_grid, run_batch
+from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.compare import ComparisonSettings, case_config, run_comparison
-from rths_bringup.config import validate
-from rths_bringup.offline import run_offline
+from rths_bringup.sweep import run_batches
 from rths_compensator.parameters import read_parameter_file
 
 
-def batch_speedup(parameters: Path, seconds: float = 6.0) -> tuple[float, float, int]:
-    settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro',),
-                                  perturbed_plants=2, duration=seconds)
-    cfg = case_config(settings, 'benchmark_case_1', 'el_centro', parameters)
-    params = read_parameter_file(parameters)
-    comps = {alg: {**params, 'algorithm': alg} for alg in settings.algorithms}
-    t0 = time.monotonic()
-    run_batch(cfg, batch_grid(comps, settings.seeds), progress=False)
-    batch = time.monotonic() - t0
-    t0 = time.monotonic()
-    for alg in comps:
-        for seed in settings.seeds:
-            values = dict(cfg.values)
-            values['compensator'] = dict(values['compensator'], algorithm=alg)
-            values['plant'] = dict(values['plant'], perturbation_seed=seed)
-            run_offline(validate(values, 'baseline'), progress=False)
-    single = time.monotonic() - t0
-    return single, batch, len(comps) * len(settings.seeds)
+def _sample_job(job: tuple) -> list[dict]:
+    settings, record, runs = job
+    cfg = case_config(settings, 'benchmark_case_1', record)
+    return [{'J2': r.criteria['actuator_1']['J2']}
+            for r in run_batch(cfg, runs, progress=False)]
+
+
+def engine_sample(files: list[Path], seconds: float) -> None:
+    settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro', 'kobe'),
+                                  duration=seconds, noise_realizations=len(files))
+    params = [read_parameter_file(f) for f in files]
+
+    def runs(realizations) -> list[BatchRun]:
+        return [BatchRun(alg, {**params[r], 'algorithm': alg}, seed) for r in realizations
+                for alg in settings.algorithms
+                for seed in (settings.seeds if r == 0 else [None])]
+
+    merged = [(settings, rec, runs(range(len(files)))) for rec in settings.records]
+    split = [(settings, rec, runs([r])) for rec in settings.records for r in range(len(files))]
+    timings = {}
+    for label, jobs, processes in (('one batch per (case, record)', merged, 1),
+                                   ('one batch per (case, record, identification)', split, 1),
+                                   ('one batch per (case, record), 2 workers', merged, 2)):
+        t0 = time.monotonic()
+        run_batches(_sample_job, jobs, [f'{label} {i}' for i in range(len(jobs))],
+                    lambda i, result: None, processes=processes, log=lambda m: None)
+        timings[label] = time.monotonic() - t0
+        n = sum(len(j[2]) for j in jobs)
+        print(f'  {label}: {len(jobs)} batches, {n} runs of {seconds:g} s in '
+              f'{timings[label]:.1f} s ({n / timings[label]:.1f} runs/s)', flush=True)
+    merged_1, split_1, merged_2 = timings.values()
+    print(f'  engine: {split_1:.1f} s / {merged_1:.1f} s = {split_1 / merged_1:.2f}x faster '
+          f'than a batch per identification; 1 -> 2 local workers: {merged_1:.1f} s / '
+          f'{merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--plants', type=int, default=20, help='perturbed plants per case')
     parser.add_argument('--processes', type=int, default=2)
+    parser.add_argument('--sample', type=float, default=4.0,
+                        help='seconds of each sample run (the engine comparison)')
+    parser.add_argument('--skip-sweep', action='store_true',
+                        help='only the engine comparison (identifies the benchmark rig)')
     parser.add_argument('--output', help='report folder (default: a temporary one)')
     args = parser.parse_args()
     out = Path(args.output or tempfile.mkdtemp(prefix='rths_sweep_'))
-    settings = ComparisonSettings(cases=tuple(f'benchmark_case_{i}' for i in (1, 2, 3, 4)),
-                                  records=('el_centro', 'kobe', 'morgan_hill'),
-                                  perturbed_plants=args.plants, processes=args.processes)
+    if args.skip_sweep:
+        settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro',),
+                                      algorithms=('none',), perturbed_plants=0,
+                                      duration=0.5, processes=args.processes)
+    else:
+        settings = ComparisonSettings(processes=args.processes)
     t0 = time.monotonic()
     results = run_comparison(settings, out)
     wall = time.monotonic() - t0
     runs = len(results['runs'])
     steps = sum(r['steps'] for r in results['runs'])
-    single, batch, n = batch_speedup(Path(results['parameters']['benchmark'][0]))
-    print(f'robustness sweep: 4 cases x 3 records x {args.plants + 1} plants x '
-          f'{len(settings.algorithms)} compensators, and the nominal plant for '
-          f'{settings.noise_realizations - 1} more identifications = {runs} runs, '
-          f'{steps / 1e6:.0f} M run-steps')
-    print(f'  wall time {wall:.0f} s ({wall / 60:.1f} min) on {args.processes} process(es), '
-          f'identification {results["identification_wall_time_s"]:.0f} s; '
-          f'{steps / (wall - results["identification_wall_time_s"]):.0f} run-steps/s')
-    print(f'  batch vs one by one ({n} runs of 6 s): {single:.1f} s / {batch:.1f} s = '
-          f'{single / batch:.1f}x')
-    print(f'  report: {out / "results.md"}')
+    if not args.skip_sweep:
+        print(f'rths compare defaults: {runs} runs ({steps / 1e6:.0f} M run-steps) in '
+              f'{wall:.0f} s ({wall / 60:.1f} min) on {args.processes} process(es), '
+              f'identification {results["identification_wall_time_s"]:.0f} s: '
+              f'{runs / wall:.2f} runs/s; report {out / "results.md"}', flush=True)
+    print(f'engine sample ({args.sample:g} s of benchmark case 1, El Centro and Kobe, every '
+          'compensator, 21 plants, 3 identifications):', flush=True)
+    engine_sample([Path(p) for p in results['parameters']['benchmark']], args.sample)
 
 
 if __name__ == '__main__':

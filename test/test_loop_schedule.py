@@ -1,5 +1,6 @@
 """How the loop nodes are scheduled (issue 11, parts 1-2): which inputs a node acting on
 arrival answers, and the NS's absolute-deadline pacing."""
+import re
 import time
 
 import pytest
@@ -107,28 +108,32 @@ def test_a_grace_of_half_a_period_is_refused():
         DeadlinePacer(0.001, lambda: None, ready=lambda: True, grace=0.0005)
 
 
-def test_real_time_priority_covers_every_thread_of_the_process():
-    """In a child process (SCHED_FIFO is not for pytest's own): a thread started before, as
-    the middleware's receive threads are, gets the priority too."""
+def test_real_time_priority_raises_the_spinning_thread_and_the_middlewares():
+    """In a child process (SCHED_FIFO is not for pytest's own): the calling thread gets
+    SCHED_FIFO, a thread started before (as the middleware's receive threads are) SCHED_RR at
+    the same priority: one that spins yields its core after its time slice."""
     import subprocess
     import sys
     import textwrap
 
     code = textwrap.dedent('''
-        import os, threading, time
+        import os, threading
         from rths_msgs_py.loop_schedule import realtime_priority
         stop = threading.Event()
-        threading.Thread(target=stop.wait, daemon=True).start()
+        helper = threading.Thread(target=stop.wait, daemon=True)
+        helper.start()
         used = realtime_priority(10)
-        policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir('/proc/self/task')}
-        stop.set()
+        tid = helper.native_id
         print(used['scheduling'])
-        print(len(policies), sum(p == os.SCHED_FIFO for p in policies.values()))
+        print(os.sched_getscheduler(0) == os.SCHED_FIFO,
+              os.sched_getscheduler(tid) == os.SCHED_RR,
+              os.sched_getparam(tid).sched_priority)
+        stop.set()
     ''')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=60, check=True).stdout.split('\n')
     if out[0].startswith('default'):
         pytest.skip(f'this process may not use SCHED_FIFO: {out[0]}')
-    threads, fifo = map(int, out[1].split())
-    assert out[0] == 'SCHED_FIFO priority 10, every thread'
-    assert threads >= 2 and fifo == threads
+    assert re.fullmatch(r'SCHED_FIFO priority 10; \d+ middleware thread\(s\) SCHED_RR '
+                        r'priority 10', out[0])
+    assert out[1] == 'True True 10'

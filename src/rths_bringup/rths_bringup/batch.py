@@ -222,10 +222,13 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     for row, i in enumerate(order):
         run = runs[i]
         ref = references[run.perturbation_seed]
-        floor_map = {d: floors[:, row, j] for j, d in enumerate(dof_names)}
+        # each row's signals contiguous: the criteria's dot products over a column strided
+        # by the batch's width were most of their time
+        floor_map = {d: np.ascontiguousarray(floors[:, row, j]) for j, d in enumerate(dof_names)}
         ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
-        crit = {names[j]: benchmark_criteria(xd[:, row, j], xm[:, row, j], dt, floor_map,
-                                             ref_map, truth=xt[:, row, j])
+        crit = {names[j]: benchmark_criteria(
+                    np.ascontiguousarray(xd[:, row, j]), np.ascontiguousarray(xm[:, row, j]), dt,
+                    floor_map, ref_map, truth=np.ascontiguousarray(xt[:, row, j]))
                 for j in range(m)}
         limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
                   for j in range(m) for kind in LIMIT_KINDS}

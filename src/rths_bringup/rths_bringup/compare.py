@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
+from rths_bringup.sweep import BatchStore, fingerprint, run_batches
 from rths_bringup.validate import identify_rig
 
 #: partition case -> (base built-in configuration, structure, record scale relative to the
@@ -64,6 +64,9 @@ class ComparisonSettings:
     generated: dict = field(default_factory=lambda: {
         'duration': 40.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7})
     processes: int = 2
+    #: where the batches run: None (this machine's process pool, ``processes`` wide), 'local'
+    #: (a local Dask cluster of ``processes`` workers) or a Dask scheduler's address
+    scheduler: str | None = None
     #: identifications of each rig, each with its own draw of sensor noise (>= 1)
     noise_realizations: int = 3
     identification_duration: float = 20.0
@@ -95,6 +98,11 @@ class ComparisonSettings:
                              f'{self.perturbed_plants}')
         if self.processes < 1:
             raise ValueError(f'compare: processes must be >= 1, got {self.processes}')
+        if self.scheduler is not None and not (
+                self.scheduler == 'local' or '://' in str(self.scheduler)):
+            raise ValueError(f'compare: scheduler must be none (a local process pool), local (a '
+                             f'local Dask cluster) or a Dask scheduler address such as '
+                             f'tcp://host:8786, got {self.scheduler!r}')
         if self.noise_realizations < 1:
             raise ValueError(f'compare: noise_realizations must be >= 1, got '
                              f'{self.noise_realizations}')
@@ -103,7 +111,7 @@ class ComparisonSettings:
                              'other than perturbation_seed (the sweep draws the plants), got '
                              f'{self.plant!r}')
         for case in self.cases:  # a bad plant key is refused now, not after the first batch
-            case_config(self, case, 'generated', Path('not read: algorithm none'))
+            case_config(self, case, 'generated')
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
@@ -125,8 +133,9 @@ def _log(message: str) -> None:
 
 
 def case_config(settings: ComparisonSettings, case: str, record: str,
-                parameters: Path) -> RunConfig:
-    """The run configuration of one (partition case, record)."""
+                parameters: Path | None = None) -> RunConfig:
+    """The run configuration of one (partition case, record); its compensator is 'none'
+    (a batch sets each run's own)."""
     base, structure, relative_scale = CASES[case]
     values = load_yaml(builtin_config_path(base).read_text())
     ground = dict(values.get('ground_motion') or {})
@@ -141,7 +150,8 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
         duration = load_ground_motion(record).duration
     values.update({'name': f'{case}_{Path(record).stem}', 'duration': settings.duration or duration,
                    'ground_motion': ground,
-                   'compensator': {'algorithm': 'none', 'parameters': str(parameters)}})
+                   'compensator': {'algorithm': 'none',
+                                   'parameters': str(parameters) if parameters else None}})
     values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
     values['plant'] = merged_plant(values.get('plant') or {}, settings.plant)
     return validate(values, f'compare/{case}/{record}')
@@ -160,56 +170,106 @@ def merged_plant(plant: dict, overrides: dict) -> dict:
 REALIZATION_SEED_STEP = 100
 
 
-def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
-    """Per rig, the parameter file of each identification realization (a given file: one)."""
-    files: dict[str, list[Path]] = {}
+def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[tuple]:
+    """Per rig without a given parameter file, one job per noise realization."""
+    jobs = []
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
         if rig in settings.parameters:
-            files[rig] = [Path(settings.parameters[rig])]
             continue
         case = next(c for c in settings.cases if rig_of(c) == rig)
         values = load_yaml(builtin_config_path(CASES[case][0]).read_text())
         plant = {k: v for k, v in merged_plant(values['plant'], settings.plant).items()
                  if k != 'perturbation_seed'}
-        files[rig] = []
         for r in range(settings.noise_realizations):
             noisy = {**plant, 'noise_seed': int(plant.get('noise_seed', 0))
                      + REALIZATION_SEED_STEP * r}
-            _log(f'identifying the {rig} rig on its nominal plant, noise realization '
-                 f'{r + 1}/{settings.noise_realizations}')
-            _, ts_file, _, _ = identify_rig(
-                float(values['dt']), noisy, values.get('limits', {}),
-                out / 'identification' / rig / f'realization_{r}',
-                settings.identification_duration, settings.error_model_duration,
-                IdentificationSettings(**settings.identification),
-                ErrorModelSettings(**settings.error_model),
-                log=lambda m: _log(f'  {rig}: {m}'))
-            files[rig].append(ts_file)
+            jobs.append((rig, r, float(values['dt']), noisy, values.get('limits', {}),
+                         out / 'identification' / rig / f'realization_{r}',
+                         settings.identification_duration, settings.error_model_duration,
+                         settings.identification, settings.error_model))
+    return jobs
+
+
+def _identify_job(job: tuple) -> list[dict]:
+    """One rig's identification with one realization of the sensor noise, in ``folder``;
+    what it found there with the same inputs, if it did (a resumed study)."""
+    rig, r, dt, plant, limits, folder, ident_s, error_s, ident, error = job
+    inputs = fingerprint(dt, plant, limits, ident_s, error_s, ident, error)
+    stamp, ts_file = folder / 'inputs.sha', folder / 'two_stage.yaml'
+    if ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs:
+        return [{'rig': rig, 'realization': r, 'file': str(ts_file), 'found': True}]
+    _, ts_file, _, _ = identify_rig(dt, plant, limits, folder, ident_s, error_s,
+                                    IdentificationSettings(**ident),
+                                    ErrorModelSettings(**error),
+                                    log=lambda m: _log(f'  {rig} realization {r + 1}: {m}'))
+    stamp.write_text(inputs)
+    return [{'rig': rig, 'realization': r, 'file': str(ts_file), 'found': False}]
+
+
+def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
+    """Per rig, the parameter file of each identification realization (a given file: one).
+    The identifications run side by side on this machine (they write their recordings and
+    plots here); one already in ``out`` with the same inputs is taken as it is."""
+    jobs = _identification_jobs(settings, out)
+    found: dict[tuple[str, int], Path] = {}
+
+    def done(i: int, result: list[dict]) -> None:
+        found[(result[0]['rig'], result[0]['realization'])] = Path(result[0]['file'])
+        if result[0]['found']:
+            _log(f'  {jobs[i][0]} realization {jobs[i][1] + 1}: found in {jobs[i][5]}')
+
+    _log(f'identifying {len(jobs)} rig(s) x noise realization(s) on the nominal plant')
+    run_batches(_identify_job, jobs, [f'identification {j[0]}/{j[1] + 1}' for j in jobs], done,
+                processes=min(settings.processes, max(len(jobs), 1)), log=_log)
+    files: dict[str, list[Path]] = {}
+    for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
+        if rig in settings.parameters:
+            files[rig] = [Path(settings.parameters[rig])]
+        else:
+            files[rig] = [found[(rig, r)] for r in range(settings.noise_realizations)]
     return files
 
 
+def _run_key(base: dict, algorithm: str, params: dict, seed: int | None) -> str:
+    return fingerprint(base, algorithm, params, seed)
+
+
+def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> list[dict]:
+    """Every run the settings ask for, in table order: (case, record, realization,
+    algorithm, seed) with its fingerprint; ``parameters``: per rig, each realization's."""
+    planned = []
+    for case in settings.cases:
+        params = parameters[rig_of(case)]
+        for record in settings.records:
+            cfg = case_config(settings, case, record)
+            base = {k: v for k, v in cfg.values.items() if k != 'compensator'}
+            for r, realization in enumerate(params):
+                for alg in settings.algorithms:
+                    for seed in settings.seeds if r == 0 else [None]:
+                        planned.append({'case': case, 'record': record, 'realization': r,
+                                        'algorithm': alg, 'perturbation_seed': seed,
+                                        'fingerprint': _run_key(base, alg, realization, seed)})
+    return planned
+
+
 def _run_job(job: tuple) -> list[dict]:
-    """One batch: (case, record), every compensator with the first realization's parameters
-    on every plant and with the other realizations' on the nominal plant."""
-    settings, case, record, files = job
-    cfg = case_config(settings, case, record, files[0])
-    runs, realizations = [], []
-    for realization, parameters in enumerate(files):
-        params = read_parameter_file(parameters)
-        for alg in settings.algorithms:
-            for seed in settings.seeds if realization == 0 else [None]:
-                runs.append(BatchRun(alg, {**params, 'algorithm': alg}, seed))
-                realizations.append(realization)
+    """One batch: the runs of one (case, record) that a study still lacks (any compensator,
+    plant and identification realization), on the realizations' parameters."""
+    settings, case, record, params, wanted = job
+    cfg = case_config(settings, case, record)
+    runs = [BatchRun(w['algorithm'], {**params[w['realization']], 'algorithm': w['algorithm']},
+                     w['perturbation_seed']) for w in wanted]
     t0 = time.monotonic()
     results = run_batch(cfg, runs, label=f'{case}/{Path(record).stem}')
     wall = time.monotonic() - t0
     return [{'case': case, 'record': Path(record).stem, 'algorithm': r.algorithm,
-             'realization': realization,
+             'realization': w['realization'],
              'perturbation_seed': r.perturbation_seed, 'criteria': r.criteria['actuator_1'],
              'limits': r.limits, 'unstable_step': r.unstable_step,
              'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
              'unstable_reason': r.unstable_reason, 'batch_wall_time_s': wall,
-             'steps': cfg.n_steps} for r, realization in zip(results, realizations)]
+             'steps': cfg.n_steps, 'fingerprint': w['fingerprint']}
+            for r, w in zip(results, wanted)]
 
 
 def summarize(runs: list[dict]) -> list[dict]:
@@ -381,31 +441,48 @@ def _figures(rows: list[dict], out: Path) -> None:
 
 
 def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
-    """The whole sweep into ``out``; returns what results.json holds."""
+    """The whole sweep into ``out``; returns what results.json holds. Each finished batch is
+    kept in ``out/batches`` as it completes: run again into the same folder (interrupted,
+    or with more plants, records or compensators), only the runs not found there run."""
     t0 = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     files = _identify(settings, out)
     t_ident = time.monotonic() - t0
-    jobs = [(settings, case, record, files[rig_of(case)])
-            for case in settings.cases for record in settings.records]
-    _log(f'{len(jobs)} batches of {len(settings.algorithms)} compensators (x '
-         f'{len(settings.seeds)} plants with the first realization, the nominal plant with '
-         f'the others), {settings.processes} process(es)')
-    runs: list[dict] = []
-    if settings.processes == 1:
-        for i, job in enumerate(jobs):
-            runs += _run_job(job)
-            _log(f'batch {i + 1}/{len(jobs)} done')
-    else:
-        with ProcessPoolExecutor(settings.processes) as pool:
-            for i, batch in enumerate(pool.map(_run_job, jobs)):
-                runs += batch
-                _log(f'batch {i + 1}/{len(jobs)} done ({batch[0]["case"]}, {batch[0]["record"]})')
+    parameters = {rig: [read_parameter_file(f) for f in rig_files]
+                  for rig, rig_files in files.items()}
+    planned = _plan(settings, parameters)
+    store = BatchStore(out / 'batches')
+    on_disk = store.runs()
+    missing = [p for p in planned if p['fingerprint'] not in on_disk]
+    jobs, names = [], []
+    for case in settings.cases:
+        for record in settings.records:
+            wanted = [p for p in missing if p['case'] == case and p['record'] == record]
+            if wanted:
+                jobs.append((settings, case, record, parameters[rig_of(case)], wanted))
+                names.append(f'{case}_{Path(record).stem}_'
+                             f'{fingerprint([w["fingerprint"] for w in wanted])[:10]}')
+    _log(f'{len(planned)} runs: {len(planned) - len(missing)} found in {store.folder}, '
+         f'{len(missing)} to run in {len(jobs)} batch(es) (one per case and record: every '
+         f'compensator on every plant with the first identification, on the nominal plant '
+         f'with the others), on '
+         + (f'Dask ({settings.scheduler})' if settings.scheduler else
+            f'{settings.processes} process(es)'))
+
+    def keep(i: int, batch: list[dict]) -> None:
+        store.write(names[i], batch)
+        # as read back: a resumed study's tables are built from the same values
+        on_disk.update({r['fingerprint']: r for r in json.loads(json.dumps(batch, default=str))})
+
+    run_batches(_run_job, jobs, names, keep, processes=settings.processes,
+                scheduler=settings.scheduler, log=_log)
+    runs = [on_disk[p['fingerprint']] for p in planned]
     rows = summarize(runs)
     results = {'settings': asdict(settings),
                'parameters': {k: [str(p) for p in v] for k, v in files.items()},
                'identification_wall_time_s': t_ident,
-               'wall_time_s': time.monotonic() - t0, 'summary': rows, 'runs': runs}
+               'wall_time_s': time.monotonic() - t0, 'runs_found': len(planned) - len(missing),
+               'summary': rows, 'runs': runs}
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
     (out / 'results.md').write_text(report_text(results))
     _figures(rows, out)

@@ -128,7 +128,8 @@ class AdaptiveTwoStageCompensator(Compensator):
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         x, v, a = desired.position, desired.velocity, desired.acceleration
         basis = self._second.step(self._basis.step(InterfaceMotion(
-            desired.step, np.tile(x, 3), np.tile(v, 3), np.tile(a, 3)))).reshape(3, -1)
+            desired.step, np.concatenate((x, x, x)), np.concatenate((v, v, v)),
+            np.concatenate((a, a, a))))).reshape(3, -1)
         th = self.coefficients
         self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * self._asked_filter.step(a)
         return th[:, 0] * basis[0] + th[:, 1] * basis[1] + \

@@ -119,34 +119,45 @@ class DeadlinePacer:
             self.on_deadline()
 
 
-def _threads() -> list[int]:
-    """The ids of this process's threads (Linux), the calling one first."""
+def realtime_priority(priority: int = 50, cpu: int | None = None,
+                      spinning_thread: bool = True) -> dict[str, str]:
+    """Put the calling thread (the one that spins the executor) under SCHED_FIFO at
+    ``priority``, and the process's other threads under SCHED_RR at the same priority, where
+    the process may; and, if given, the calling thread on ``cpu``. Returns what was done,
+    for the run's diagnostics. ``spinning_thread`` False leaves the calling thread as it is
+    (the recorder: its writing must not take a core from the loop, but its middleware
+    threads must take the loop's messages as they come, or its queues overflow).
+
+    A message reaches the spinning thread through the middleware's threads (Fast DDS: a
+    receive thread per transport, an event thread): left at the default priority they
+    waited behind the recorder before they woke the loop (a third of a step of lag at
+    1024 Hz here, and 0.1 % missed periods; at a nice of -10 still as much, since a waiting
+    real-time thread keeps its core from them). They are round-robin, not FIFO: Fast DDS's
+    asynchronous writer thread retries a reader that is behind (the recorder) in a loop, and
+    under SCHED_FIFO two of them took both cores of this machine for good, from the reader
+    that was to catch up and from the NS's watchdog; round-robin, each yields its core after
+    its time slice. (Synchronous publishing, RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS, has
+    no such thread, but there the recorder lost messages in 2 of 6 runs here: a sample its
+    queue could not take waited for the reliable protocol's repair, by when the writer's
+    history had dropped it.)
+    """
+    used = {'scheduling': 'default'}
     me = threading.get_native_id()
     try:
+        if spinning_thread:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            used['scheduling'] = f'SCHED_FIFO priority {priority}'
         others = [int(t) for t in os.listdir('/proc/self/task') if int(t) != me]
-    except OSError:
-        others = []
-    return [me] + others
-
-
-def realtime_priority(priority: int = 50, cpu: int | None = None) -> dict[str, str]:
-    """Put the process's threads under SCHED_FIFO at ``priority`` and, if given, on ``cpu``,
-    where the process may; returns what was done, for the run's diagnostics.
-
-    Every thread, not only the one that spins: a message reaches the spinning thread through
-    the middleware's receive threads (Fast DDS: one per transport), and one of those left at
-    the default priority waits behind any busy process (the recorder) before it wakes the
-    loop."""
-    used = {}
-    try:
-        for tid in _threads():
+        raised = 0
+        for tid in others:
             try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-            except ProcessLookupError:  # a thread that has ended meanwhile
+                os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(priority))
+                raised += 1
+            except ProcessLookupError:  # ended meanwhile
                 pass
-        used['scheduling'] = f'SCHED_FIFO priority {priority}, every thread'
+        used['scheduling'] += f'; {raised} middleware thread(s) SCHED_RR priority {priority}'
     except (AttributeError, OSError) as exc:
-        used['scheduling'] = f'default (SCHED_FIFO refused: {exc.__class__.__name__})'
+        used['scheduling'] = f'default (real-time scheduling refused: {exc.__class__.__name__})'
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})

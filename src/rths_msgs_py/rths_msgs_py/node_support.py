@@ -62,6 +62,9 @@ class LoopSettings:
                    int(p['max_missed_steps']), priority)
 
 
+#: A real-time run's recorder: its middleware threads this far below the loop's priority
+RECORDER_PRIORITY_BELOW = 10
+
 #: Node options of every RTHS node: it accepts every parameter its params file sets.
 NODE_OPTIONS: dict[str, object] = {
     'namespace': DEFAULT_NAMESPACE,
@@ -153,11 +156,18 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
             executor.add_node(nodes[-1])
         loops = [n for n in nodes if getattr(n, 'LOOP_NODE', False)]
         if loops and loops[0].loop.mode == 'realtime' and loops[0].loop.realtime_priority > 0:
-            # the spinning thread and the middleware's, which wake it (realtime_priority)
+            # the spinning thread, and the middleware's that wake it (realtime_priority)
             scheduling = realtime_priority(loops[0].loop.realtime_priority)
             for node in loops:
                 node.scheduling = scheduling
             loops[0].get_logger().info(f'real-time scheduling: {scheduling}')
+        timed = [n for n in nodes if getattr(n, 'loop', None) is not None]
+        if not loops and timed and timed[0].loop.mode == 'realtime' and \
+                timed[0].loop.realtime_priority > RECORDER_PRIORITY_BELOW:
+            # a recorder of a real-time run: below the loop's, its middleware threads only
+            scheduling = realtime_priority(
+                timed[0].loop.realtime_priority - RECORDER_PRIORITY_BELOW, spinning_thread=False)
+            timed[0].get_logger().info(f'real-time scheduling: {scheduling}')
         last = nodes[-1]
         done = getattr(last, 'done', None) or Future()  # a plain node: until stopped
         spin_until_done(executor, done, getattr(last, 'pacer', None))

@@ -1,0 +1,161 @@
+"""Where a sweep's batches run, and what of a study is already on disk.
+
+A sweep (``rths compare``) is a list of independent batches. :func:`run_batches` runs them
+in this process (one process), in a local process pool (today's default), or on a Dask
+cluster (``dask.distributed``): ``scheduler: local`` starts a local one with ``processes``
+workers, an address (``tcp://host:8786``) uses a running one, whose workers must have this
+workspace installed (``source env.sh`` before ``dask worker``). A batch's function gets
+everything it needs in its arguments and returns data, so a worker needs no file of the
+client's. The results are the same whichever runs them: each batch is computed the same
+way, and the caller orders them.
+
+:class:`BatchStore` keeps each finished batch as a JSON file as soon as it completes, so an
+interrupted or extended study runs only the runs it does not find there: a run is found by
+its :func:`fingerprint`, a digest of everything that makes it (run configuration,
+compensator parameters, plant), so a run of changed settings is never taken for an old one.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+#: more tries of a batch on a Dask cluster after its worker died under it or it raised
+RETRIES = 2
+
+
+class SweepError(RuntimeError):
+    """A batch failed; the message names it and what it raised."""
+
+
+def fingerprint(*parts: object) -> str:
+    """A digest of ``parts`` (JSON-serializable: configuration values, parameters, seeds)."""
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+class BatchStore:
+    """A study's finished runs: ``<folder>/<batch name>.json`` each holding a list of run
+    dicts with their ``fingerprint``. Written whole or not at all (a temporary file renamed),
+    so an interrupted study leaves no half batch."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def runs(self) -> dict[str, dict]:
+        """Every run on disk, by fingerprint (a batch file that cannot be read is named and
+        left out: its runs are run again)."""
+        found: dict[str, dict] = {}
+        for path in sorted(self.folder.glob('*.json')):
+            try:
+                batch = json.loads(path.read_text())
+            except (OSError, ValueError) as exc:
+                print(f'[sweep] WARNING: {path} cannot be read ({exc}); its runs are run again',
+                      file=sys.stderr, flush=True)
+                continue
+            for run in batch:
+                found[run['fingerprint']] = run
+        return found
+
+    def write(self, name: str, runs: Sequence[dict]) -> Path:
+        path = self.folder / f'{name}.json'
+        partial = path.with_suffix('.json.part')
+        partial.write_text(json.dumps(list(runs), default=str))
+        os.replace(partial, path)
+        return path
+
+
+def _dask_client(scheduler: str, workers: int):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - dask is in requirements.txt
+        raise SweepError('scheduler is set but dask.distributed is not installed '
+                         '(pip install "distributed")') from None
+    if scheduler == 'local':
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout='30s'), None
+    except (OSError, TimeoutError) as exc:
+        raise SweepError(f'scheduler {scheduler!r}: cannot connect ({exc})') from None
+
+
+def run_batches(function: Callable[[object], list[dict]], jobs: Sequence[object],
+                names: Sequence[str], on_done: Callable[[int, list[dict]], None],
+                processes: int = 1, scheduler: str | None = None,
+                log: Callable[[str], None] = print) -> None:
+    """Run ``function(job)`` for every job; call ``on_done(i, result)`` in this process as
+    each completes (in completion order), with a line of progress. ``scheduler``: None (this
+    process if ``processes`` is 1, else a process pool), ``local`` or a Dask address."""
+    if not jobs:
+        return
+    t0, done = time.monotonic(), 0
+
+    def finished(i: int, result: list[dict]) -> None:
+        nonlocal done
+        done += 1
+        on_done(i, result)
+        elapsed = time.monotonic() - t0
+        left = elapsed / done * (len(jobs) - done)
+        log(f'batch {done}/{len(jobs)} done ({names[i]}, {len(result)} runs); '
+            f'{elapsed:.0f} s so far, about {left:.0f} s to go')
+
+    if scheduler is not None:
+        _run_on_dask(function, jobs, names, finished, processes, scheduler, log)
+    elif processes == 1:
+        for i, job in enumerate(jobs):
+            finished(i, _named(function, job, names[i]))
+    else:
+        with ProcessPoolExecutor(processes) as pool:
+            pending = {pool.submit(function, job): i for i, job in enumerate(jobs)}
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    i = pending.pop(future)
+                    try:
+                        result = future.result()
+                    except Exception as exc:  # noqa: BLE001 - named, with the cause
+                        for other in pending:
+                            other.cancel()
+                        raise SweepError(f'batch {names[i]} failed: {exc.__class__.__name__}: '
+                                         f'{exc}') from exc
+                    finished(i, result)
+
+
+def _named(function: Callable[[object], list[dict]], job: object, name: str) -> list[dict]:
+    try:
+        return function(job)
+    except Exception as exc:  # noqa: BLE001 - named, with the cause
+        raise SweepError(f'batch {name} failed: {exc.__class__.__name__}: {exc}') from exc
+
+
+def _run_on_dask(function, jobs, names, finished, processes, scheduler, log) -> None:
+    from dask.distributed import as_completed
+
+    client, cluster = _dask_client(scheduler, processes)
+    try:
+        log(f'Dask scheduler {client.scheduler.address}: '
+            f'{len(client.scheduler_info()["workers"])} worker(s)')
+        futures = {client.submit(function, job, key=f'rths-batch-{names[i]}-{time.time_ns()}',
+                                 retries=RETRIES, pure=False): i
+                   for i, job in enumerate(jobs)}
+        for future in as_completed(list(futures)):
+            i = futures[future]
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - named, with the cause
+                client.cancel(list(futures))
+                raise SweepError(f'batch {names[i]} failed on the Dask cluster: '
+                                 f'{exc.__class__.__name__}: {exc}') from exc
+            finished(i, result)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,101 @@
+"""Sweeps that resume and grow, and the same sweep on a Dask cluster."""
+import json
+
+import pytest
+from rths_bringup import batch, compare
+from rths_bringup.compare import ComparisonSettings, run_comparison
+from rths_bringup.sweep import BatchStore, SweepError
+from rths_compensator.parameters import resolve_parameter_file
+
+
+def settings(**overrides):
+    """The two-story rig with its nominal parameter file (no identification), 3 s records."""
+    values = dict(cases=('two_story',), records=('el_centro', 'generated'),
+                  algorithms=('none', 'feedforward', 'ats'), perturbed_plants=1, duration=3.0,
+                  generated={'duration': 3.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5,
+                             'seed': 7},
+                  noise_realizations=1, processes=1,
+                  parameters={'two_story': str(resolve_parameter_file(
+                      'feedforward_two_story_nominal.yaml'))})
+    return ComparisonSettings(**{**values, **overrides})
+
+
+def without_wall_times(results):
+    return [{k: v for k, v in r.items() if k != 'batch_wall_time_s'} for r in results['runs']]
+
+
+class CountingBatches:
+    """run_batch, counting the runs it is given; ``fail_on`` (a record) raises instead."""
+
+    def __init__(self, monkeypatch, fail_on=None):
+        self.runs, self.fail_on, real = [], fail_on, batch.run_batch
+
+        def counted(cfg, runs, **kwargs):
+            if self.fail_on and self.fail_on in cfg['name']:
+                raise RuntimeError('the machine went down')
+            self.runs += [(cfg['name'], r.label, r.perturbation_seed) for r in runs]
+            return real(cfg, runs, **kwargs)
+
+        monkeypatch.setattr(compare, 'run_batch', counted)
+
+
+def test_an_interrupted_study_resumes_without_redoing_finished_batches(tmp_path, monkeypatch):
+    fresh = run_comparison(settings(), tmp_path / 'fresh')
+    study = tmp_path / 'study'
+    first = CountingBatches(monkeypatch, fail_on='generated')
+    with pytest.raises(SweepError, match='batch two_story_generated_.* failed: RuntimeError: '
+                                         'the machine went down'):
+        run_comparison(settings(), study)
+    assert {name for name, _, _ in first.runs} == {'two_story_el_centro'}
+    assert len(list((study / 'batches').glob('*.json'))) == 1  # what finished is kept
+    again = CountingBatches(monkeypatch)
+    resumed = run_comparison(settings(), study)
+    assert {name for name, _, _ in again.runs} == {'two_story_generated'}
+    assert resumed['runs_found'] == 3 * 2
+    assert without_wall_times(resumed) == without_wall_times(fresh)
+    assert resumed['summary'] == fresh['summary']
+    assert (study / 'results.md').read_text().split('Wall time')[1].split('\n', 1)[1] == \
+        (tmp_path / 'fresh' / 'results.md').read_text().split('Wall time')[1].split('\n', 1)[1]
+
+
+def test_a_study_grows_by_what_it_lacks_only(tmp_path, monkeypatch):
+    study = tmp_path / 'study'
+    run_comparison(settings(records=('el_centro',)), study)
+    grown = CountingBatches(monkeypatch)
+    results = run_comparison(settings(records=('el_centro',), perturbed_plants=2,
+                                      algorithms=('none', 'feedforward', 'ats', 'polynomial')),
+                             study)
+    # the new plant with every compensator, and the new compensator on the old plants
+    assert sorted(grown.runs, key=str) == sorted(
+        [('two_story_el_centro', alg, 2) for alg in ('none', 'feedforward', 'ats')]
+        + [('two_story_el_centro', 'polynomial', seed) for seed in (None, 1, 2)], key=str)
+    assert len(results['runs']) == 4 * 3 and results['runs_found'] == 3 * 2
+    # a changed setting is a new run, not an old one found
+    changed = CountingBatches(monkeypatch)
+    run_comparison(settings(records=('el_centro',), duration=2.0), study)
+    assert len(changed.runs) == 3 * 2
+
+
+def test_an_unreadable_batch_file_is_run_again(tmp_path, capsys):
+    store = BatchStore(tmp_path)
+    store.write('good', [{'fingerprint': 'a', 'value': 1}])
+    (tmp_path / 'broken.json').write_text('[{"fingerprint": "b", ')  # cut off mid-write
+    assert store.runs() == {'a': {'fingerprint': 'a', 'value': 1}}
+    assert 'broken.json cannot be read' in capsys.readouterr().err
+
+
+def test_a_reduced_sweep_on_a_two_worker_dask_cluster_equals_the_local_one(tmp_path):
+    distributed = pytest.importorskip('dask.distributed')
+    local = run_comparison(settings(processes=2), tmp_path / 'local')
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        on_dask = run_comparison(settings(processes=2, scheduler=cluster.scheduler_address),
+                                 tmp_path / 'dask')
+    assert without_wall_times(on_dask) == without_wall_times(local)
+    assert json.loads((tmp_path / 'dask' / 'results.json').read_text())['summary'] == \
+        json.loads((tmp_path / 'local' / 'results.json').read_text())['summary']
+
+
+def test_a_scheduler_that_is_not_one_is_named():
+    with pytest.raises(ValueError, match='scheduler must be none'):
+        settings(scheduler='my-laptop')
