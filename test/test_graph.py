@@ -114,6 +114,36 @@ def test_mcap_recording_reads_the_same(tmp_path, domain_id):
     assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
 
 
+def test_a_real_time_run_whose_ns_gets_no_cpu_is_ended_by_the_graph(tmp_path, domain_id):
+    """The NS's watchdog runs on the NS's own thread: an NS that gets no CPU (here: stopped
+    by SIGSTOP once the loop runs, as real-time threads that spin did once) cannot end the
+    run, so the graph does, watchdog.realtime_overrun after the run's duration, and keeps
+    the recording."""
+    cfg = short_config(mode='realtime', duration=2.0, watchdog__realtime_overrun=2.0)
+    log = tmp_path / 'logs' / 'numerical_substructure.log'
+
+    def stop_ns_once_running():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and ' %)' in log.read_text():  # the first progress line
+                subprocess.run(['pkill', '-STOP', '-f',
+                                str(tmp_path / 'params' / 'numerical_substructure.yaml')],
+                               check=False)
+                return
+            time.sleep(0.05)
+
+    stopper = threading.Thread(target=stop_ns_once_running)
+    stopper.start()
+    t0 = time.monotonic()
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    stopper.join()
+    assert 'had not ended 4 s after the loop started' in result.overrun
+    assert 'watchdog.realtime_overrun' in result.overrun
+    assert time.monotonic() - t0 < 40
+    rec = read_recording(result.recording, partial=True)
+    assert 0 < len(rec.steps) < cfg.n_steps
+
+
 @pytest.mark.parametrize('mode, message', [('lockstep', 'stalled: no measurement of step'),
                                            ('realtime', 'no new measurement for 101 steps')])
 def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, domain_id, mode,

@@ -25,7 +25,8 @@ from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builti
 
 DEFAULT_CONFIG = 'two_story_el_centro'
 EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
-EXIT_CODES = {0: 'finished', 2: 'configuration error', 3: 'stalled',
+EXIT_STALLED = 3
+EXIT_CODES = {0: 'finished', 2: 'configuration error', EXIT_STALLED: 'stalled',
               4: 'another graph in the ROS domain', EXIT_INTERRUPTED: 'interrupted'}
 
 
@@ -86,6 +87,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         result = run_graph(cfg, run_dir, domain_id=args.domain_id)
         # the NS's own code where it has one (a stall it diagnosed), else the failed node's
         code = EXIT_INTERRUPTED if result.interrupted else \
+            EXIT_STALLED if result.overrun else \
             result.exit_codes.get('numerical_substructure') or \
             (result.exit_codes[result.failed] if result.failed else 0)
         status = f'{result.failed} failed' if result.failed else EXIT_CODES.get(code, code)
@@ -98,7 +100,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         # a node that failed has the last word, after whatever report the recording allows
         failure = f'[rths] {result.failed} exited with code ' \
             f'{result.exit_codes.get(result.failed)}: {result.failure} ' \
-            f'(log: {result.logs[result.failed]})' if result.failed else None
+            f'(log: {result.logs[result.failed]})' if result.failed else \
+            f'[rths] {result.overrun}' if result.overrun else None
         if result.interrupted:
             print('[rths] interrupted: the nodes are stopped and the recording is kept; the '
                   'report covers the steps it holds', file=sys.stderr)

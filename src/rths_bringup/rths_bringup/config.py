@@ -104,6 +104,9 @@ SCHEMA: dict[str, object] = {
         'stall_timeout': (float, 5.0),
         'max_missed_steps': (int, 100),  # realtime; rclpy on a shared machine has 10 ms gaps
         'startup_timeout': (float, 30.0),
+        # realtime: s past the run's duration (from the loop's start) after which rths run
+        # ends a run the NS has not ended (an NS starved of the CPU cannot watch itself)
+        'realtime_overrun': (float, 30.0),
     },
     'recording': {
         'storage': (str, 'sqlite3'),
@@ -128,7 +131,7 @@ MAX_STEPS = 10 ** 7  # 1024 Hz for 2.7 h; each step is held in memory and record
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
             *(f'plant.servo_hydraulic.{k}' for k in ('a1_beta0', 'beta1', 'beta2', 'gain')),
             'watchdog.stall_timeout', 'watchdog.startup_timeout', 'recording.segment_messages',
-            'watchdog.max_missed_steps')
+            'watchdog.max_missed_steps', 'watchdog.realtime_overrun')
 
 
 class ConfigError(ValueError):

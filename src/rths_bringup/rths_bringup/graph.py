@@ -62,6 +62,8 @@ class GraphResult:
     #: the node whose exit (non-zero) ended the graph, and its last words
     failed: str | None = None
     failure: str = ''
+    #: why the graph ended a real-time run the NS did not end (watchdog.realtime_overrun)
+    overrun: str = ''
 
 
 def ros_run_lines(run_dir: Path, domain_id: int | None = None) -> list[str]:
@@ -157,6 +159,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
     t0 = time.monotonic()
     interrupted = False
     failed: str | None = None
+    overrun = ''
     composed = cfg['processes'] == 'composed'
 
     def start(node: str) -> None:
@@ -204,21 +207,32 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
             # error before the loop starts (a configuration it refuses) ends it at once: the
             # NS would wait for it until its start-up timeout. Once the loop runs, the NS's
             # watchdog ends the run on the missing messages and says at which step.
+            # In real time the NS's watchdog runs on the NS's own thread: if the machine
+            # starves that (real-time threads that spin), the graph ends the run itself.
             ns = 'loop_container' if composed else 'numerical_substructure'
-            started = False
+            started_at: float | None = None
+            limit = cfg['duration'] + cfg['watchdog.realtime_overrun']
             while procs[ns].poll() is None:
                 if failed is None:
                     failed = next((node for node in procs.keys() - {ns}
                                    if procs[node].poll() not in (None, 0)), None)
-                started = started or (logs[ns].exists() and
-                                      LOOP_STARTED in logs[ns].read_text(errors='replace'))
-                if failed is not None and not started:
+                if started_at is None and logs[ns].exists() and \
+                        LOOP_STARTED in logs[ns].read_text(errors='replace'):
+                    started_at = time.monotonic()
+                if failed is not None and started_at is None:
+                    break
+                if cfg['mode'] == 'realtime' and started_at is not None and \
+                        time.monotonic() - started_at > limit:
+                    overrun = (f'the real-time run of {cfg["duration"]:g} s had not ended '
+                               f'{limit:g} s after the loop started (watchdog.realtime_overrun '
+                               f'{cfg["watchdog.realtime_overrun"]:g} s): the NS, whose watchdog '
+                               'ends a stalled loop, got no CPU to end it; stopped')
                     break
                 time.sleep(0.05)
         except KeyboardInterrupt:  # Ctrl-C: a terminal signals every node too; stop them all
             interrupted = True
         with _sigint_ignored():  # stopping the nodes is not to be interrupted
-            if failed is not None and procs[ns].poll() is None:  # at start-up: the loop
+            if (failed is not None or overrun) and procs[ns].poll() is None:  # the loop first
                 stop([n for n in procs if n != 'recorder'], timeout=2.0)  # then the recorder
             elif record and not interrupted:
                 try:
@@ -237,7 +251,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
             codes[node] = codes['loop_container']
             logs[node] = logs['loop_container']
     return GraphResult(codes, recording, logs, time.monotonic() - t0, interrupted, domain_id,
-                       failed, last_words(logs[failed]) if failed else '')
+                       failed, last_words(logs[failed]) if failed else '', overrun)
 
 
 @contextlib.contextmanager
