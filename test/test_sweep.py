@@ -99,3 +99,14 @@ def test_a_reduced_sweep_on_a_two_worker_dask_cluster_equals_the_local_one(tmp_p
 def test_a_scheduler_that_is_not_one_is_named():
     with pytest.raises(ValueError, match='scheduler must be none'):
         settings(scheduler='my-laptop')
+
+
+def test_a_sweep_without_a_single_score_still_writes_its_figures(tmp_path):
+    """0.5 s of El Centro, which starts with 5 s of zeros: no run has a J4, and the figure
+    says so instead of failing on a log axis with nothing to show (J4 here)."""
+    nominal = str(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    results = run_comparison(settings(cases=('benchmark_case_1',), records=('el_centro',),
+                                      duration=0.5, perturbed_plants=0, algorithms=('none',),
+                                      parameters={'benchmark': nominal}), tmp_path)
+    assert results['summary'][0]['nominal']['J4'] is None  # the reference has not moved
+    assert (tmp_path / 'benchmark_case_1.png').stat().st_size > 500

@@ -6,13 +6,14 @@ identified from recordings on the nominal plant, as ``rths validate`` does (W50 
 -> G_m, delay, ATS start; W40 first-stage test -> G_e): designed on the nominal plant,
 then run unchanged on every perturbed one. Each (partition case, record) is one offline
 batch (:mod:`rths_bringup.batch`) of every compensator on every plant; batches run in
-parallel processes. The identification is repeated with ``noise_realizations`` draws of
-the sensor noise: the first realization's parameters run on every plant; the others on the
-nominal plant (rows of the same batch), so the tables can say how far a verdict moves with
-the noise the identification happened to see. Output: ``results.json`` (every run),
-``results.md`` (the tables: compensator x record x criteria, nominal, mean and worst over
-the perturbed plants, and the spread over the realizations), and one PNG per partition
-case.
+parallel processes or on a Dask cluster, and each finished one is kept on disk, so a study
+resumes and grows (:mod:`rths_bringup.sweep`). The identification is repeated with
+``noise_realizations`` draws of the sensor noise: the first realization's parameters run on
+every plant; the others on the nominal plant (rows of the same batch), so the tables can
+say how far a verdict moves with the noise the identification happened to see. Output:
+``results.json`` (every run), ``results.md`` (the tables: compensator x record x criteria,
+nominal, mean and worst over the perturbed plants, and the spread over the realizations),
+and one PNG per partition case.
 """
 from __future__ import annotations
 
@@ -170,7 +171,23 @@ def merged_plant(plant: dict, overrides: dict) -> dict:
 REALIZATION_SEED_STEP = 100
 
 
-def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[tuple]:
+@dataclass(frozen=True)
+class IdentificationJob:
+    """One rig's identification with one draw of the sensor noise, into ``folder``."""
+
+    rig: str
+    realization: int
+    dt: float
+    plant: dict
+    limits: dict
+    folder: Path
+    identification_duration: float
+    error_model_duration: float
+    identification: dict
+    error_model: dict
+
+
+def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[IdentificationJob]:
     """Per rig without a given parameter file, one job per noise realization."""
     jobs = []
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
@@ -183,27 +200,29 @@ def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[tuple]
         for r in range(settings.noise_realizations):
             noisy = {**plant, 'noise_seed': int(plant.get('noise_seed', 0))
                      + REALIZATION_SEED_STEP * r}
-            jobs.append((rig, r, float(values['dt']), noisy, values.get('limits', {}),
-                         out / 'identification' / rig / f'realization_{r}',
-                         settings.identification_duration, settings.error_model_duration,
-                         settings.identification, settings.error_model))
+            jobs.append(IdentificationJob(
+                rig, r, float(values['dt']), noisy, values.get('limits', {}),
+                out / 'identification' / rig / f'realization_{r}',
+                settings.identification_duration, settings.error_model_duration,
+                settings.identification, settings.error_model))
     return jobs
 
 
-def _identify_job(job: tuple) -> list[dict]:
-    """One rig's identification with one realization of the sensor noise, in ``folder``;
-    what it found there with the same inputs, if it did (a resumed study)."""
-    rig, r, dt, plant, limits, folder, ident_s, error_s, ident, error = job
-    inputs = fingerprint(dt, plant, limits, ident_s, error_s, ident, error)
-    stamp, ts_file = folder / 'inputs.sha', folder / 'two_stage.yaml'
-    if ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs:
-        return [{'rig': rig, 'realization': r, 'file': str(ts_file), 'found': True}]
-    _, ts_file, _, _ = identify_rig(dt, plant, limits, folder, ident_s, error_s,
-                                    IdentificationSettings(**ident),
-                                    ErrorModelSettings(**error),
-                                    log=lambda m: _log(f'  {rig} realization {r + 1}: {m}'))
-    stamp.write_text(inputs)
-    return [{'rig': rig, 'realization': r, 'file': str(ts_file), 'found': False}]
+def _identify_job(job: IdentificationJob) -> list[dict]:
+    """Run ``job``, or take what it finds in its folder from the same inputs (a resumed
+    study); returns the two-stage parameter file and whether it was found."""
+    inputs = fingerprint(job.dt, job.plant, job.limits, job.identification_duration,
+                         job.error_model_duration, job.identification, job.error_model)
+    stamp, ts_file = job.folder / 'inputs.sha', job.folder / 'two_stage.yaml'
+    found = ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs
+    if not found:
+        _, ts_file, _, _ = identify_rig(
+            job.dt, job.plant, job.limits, job.folder, job.identification_duration,
+            job.error_model_duration, IdentificationSettings(**job.identification),
+            ErrorModelSettings(**job.error_model),
+            log=lambda m: _log(f'  {job.rig} realization {job.realization + 1}: {m}'))
+        stamp.write_text(inputs)
+    return [{'file': str(ts_file), 'found': found}]
 
 
 def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
@@ -214,12 +233,14 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
     found: dict[tuple[str, int], Path] = {}
 
     def done(i: int, result: list[dict]) -> None:
-        found[(result[0]['rig'], result[0]['realization'])] = Path(result[0]['file'])
+        job = jobs[i]
+        found[(job.rig, job.realization)] = Path(result[0]['file'])
         if result[0]['found']:
-            _log(f'  {jobs[i][0]} realization {jobs[i][1] + 1}: found in {jobs[i][5]}')
+            _log(f'  {job.rig} realization {job.realization + 1}: found in {job.folder}')
 
-    _log(f'identifying {len(jobs)} rig(s) x noise realization(s) on the nominal plant')
-    run_batches(_identify_job, jobs, [f'identification {j[0]}/{j[1] + 1}' for j in jobs], done,
+    _log(f'{len(jobs)} identification(s) (rigs x noise realizations) on the nominal plant')
+    run_batches(_identify_job, jobs,
+                [f'identification {j.rig}/{j.realization + 1}' for j in jobs], done,
                 processes=min(settings.processes, max(len(jobs), 1)), log=_log)
     files: dict[str, list[Path]] = {}
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
@@ -228,10 +249,6 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
         else:
             files[rig] = [found[(rig, r)] for r in range(settings.noise_realizations)]
     return files
-
-
-def _run_key(base: dict, algorithm: str, params: dict, seed: int | None) -> str:
-    return fingerprint(base, algorithm, params, seed)
 
 
 def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> list[dict]:
@@ -248,7 +265,7 @@ def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> li
                     for seed in settings.seeds if r == 0 else [None]:
                         planned.append({'case': case, 'record': record, 'realization': r,
                                         'algorithm': alg, 'perturbation_seed': seed,
-                                        'fingerprint': _run_key(base, alg, realization, seed)})
+                                        'fingerprint': fingerprint(base, alg, realization, seed)})
     return planned
 
 
@@ -431,7 +448,11 @@ def _figures(rows: list[dict], out: Path) -> None:
                         ax.text(xi, 0.02, 'unstable', rotation=90, ha='center', va='bottom',
                                 fontsize=7, color=f'C{i}', transform=ax.get_xaxis_transform())
             ax.set_xticks(np.arange(len(records)), records)
-            ax.set_yscale('log')
+            heights = [b.get_height() for b in ax.patches]
+            if any(np.isfinite(h) and h > 0 for h in heights):
+                ax.set_yscale('log')
+            else:  # no run scored (too short for its record, or every one unstable)
+                ax.text(0.5, 0.5, 'no scores', ha='center', transform=ax.transAxes)
             ax.set_title(title)
         axes[0].legend(fontsize=8)
         fig.suptitle(f'{case}: mean over the perturbed plants (bars), worst (whiskers)')

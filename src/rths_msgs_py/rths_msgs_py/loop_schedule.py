@@ -19,8 +19,9 @@ rclpy timers are not used for the pace: an rcl timer fires from the executor's w
 0.1-1 ms of jitter and skips periods after an overrun. The pacer sleeps in the executor's
 wait (so messages are served meanwhile) until ``margin`` before the deadline, then polls.
 Where the process may (``SCHED_FIFO`` needs root or CAP_SYS_NICE), the spinning thread of
-each loop node runs at a real-time priority (:func:`realtime_priority`, parameter
-``realtime_priority``); the NS's diagnostics say whether it did.
+each loop node and its middleware threads run at a real-time priority
+(:func:`realtime_priority`, parameter ``realtime_priority``); the NS's diagnostics say
+whether they did.
 """
 from __future__ import annotations
 
@@ -74,8 +75,7 @@ class DeadlinePacer:
         if not dt > 0:
             raise ValueError(f'dt must be positive, got {dt}')
         if not 0.0 <= grace < 0.5 * dt:
-            # half a period or more would make a late step and the next on-time one look,
-            # by their interval, like a missed period between them
+            # the chain needs the rest of the period to answer the step taken late
             raise ValueError(f'grace must be in [0, dt/2) = [0, {0.5 * dt:g}) s, got {grace}')
         self.dt = dt
         self.on_deadline = on_deadline
