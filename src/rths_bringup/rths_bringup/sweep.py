@@ -16,8 +16,10 @@ compensator parameters, plant), so a run of changed settings is never taken for 
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import multiprocessing
 import os
 import sys
 import time
@@ -27,6 +29,27 @@ from pathlib import Path
 
 #: more tries of a batch on a Dask cluster after its worker died under it or it raised
 RETRIES = 2
+#: a worker's environment: a batch is small-array numpy, where a BLAS thread pool per worker
+#: only fights the other workers for the cores (2 workers ran 4.9x slower with OpenBLAS's
+#: default pools than with one thread each, here)
+WORKER_ENVIRONMENT = {'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1',
+                      'MKL_NUM_THREADS': '1'}
+
+
+@contextlib.contextmanager
+def _worker_environment():
+    """:data:`WORKER_ENVIRONMENT` for the processes started in the block (the workers read
+    it when they load numpy: they are spawned, not forked from a process that has)."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENVIRONMENT}
+    os.environ.update(WORKER_ENVIRONMENT)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 class SweepError(RuntimeError):
@@ -78,8 +101,9 @@ def _dask_client(scheduler: str, workers: int):
         raise SweepError('scheduler is set but dask.distributed is not installed '
                          '(pip install "distributed")') from None
     if scheduler == 'local':
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        with _worker_environment():
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
         return Client(cluster), cluster
     try:
         return Client(scheduler, timeout='30s'), None
@@ -113,7 +137,9 @@ def run_batches(function: Callable[[object], list[dict]], jobs: Sequence[object]
         for i, job in enumerate(jobs):
             finished(i, _named(function, job, names[i]))
     else:
-        with ProcessPoolExecutor(processes) as pool:
+        with _worker_environment(), \
+                ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context('spawn')) \
+                as pool:
             pending = {pool.submit(function, job): i for i, job in enumerate(jobs)}
             while pending:
                 ready, _ = wait(pending, return_when=FIRST_COMPLETED)
