@@ -271,9 +271,11 @@ class NumericalSubstructureNode(Node):
             self._end_wait += 1
             if self._latest_step >= self.ns.step:
                 self.finish(0, cv.OK, f'finished {self.ns.n_steps} steps')
-            elif self._end_wait > self.loop.max_missed_steps:
+            elif self._end_wait * self.loop.dt > self.loop.stall_timeout:
+                # past the last step nothing is paced: the lab's node has the stall timeout
                 self.finish(EXIT_STALLED, cv.ERROR, f'no measurement of the last step '
-                            f'{self.ns.step} within {self._end_wait} periods of the end')
+                            f'{self.ns.step} within {self._end_wait} periods of the end '
+                            f'(watchdog.stall_timeout {self.loop.stall_timeout:g} s)')
             return
         self.stats.tick(self.pacer.last_deadline)
         # The loop's latency keeps the latest measurement a few steps behind the NS; what
