@@ -17,7 +17,7 @@ demo: setup
 	source env.sh && rths run two_story_el_centro
 
 test: setup
-	source env.sh && python -m pytest -q test
+	source env.sh && python -m pytest -q --durations=30 test
 
 bench: setup
 	source env.sh && python benchmarks/loop_rate.py

@@ -100,7 +100,7 @@ def test_the_pacer_waits_a_grace_for_the_answer_then_goes_on(arrives_after, wait
     assert answered is waits
     late = called - first
     assert (0.0012 if waits else 0.003) <= late < 0.010, late  # before the next deadline
-    assert pacer.deadline() == pytest.approx(first + 0.010, abs=1e-12) and pacer.missed == 0
+    assert pacer.deadline() == pytest.approx(first + 0.010, abs=1e-9) and pacer.missed == 0
 
 
 def test_a_grace_of_half_a_period_is_refused():

@@ -31,7 +31,7 @@ fit models that realized lead, R(s) = trunc(D(s) e^{s tau}) / D(s), exactly.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.interpolate
@@ -43,6 +43,9 @@ from rths_compensator.frequency_response import FrequencyResponse
 from rths_compensator.model_fit import FitError
 
 ENVELOPES = ('lower', 'upper')
+#: relative cost and step change at which each start of the G_e fit stops before the best
+#: one is refined to 1e-6
+SCREEN_TOLERANCE = 1e-4
 #: Envelope choices for the target: ``none`` uses the measured curve itself (clean data).
 TARGET_ENVELOPES = ENVELOPES + ('none',)
 
@@ -260,6 +263,13 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     # alone let a section above the band put a gain of 20 at 418 Hz into a 1024 Hz loop
     f_pen = np.geomspace(min(1.5 * f.max(), 0.45 / dt), 0.499 / dt, 80)
     s_pen, s_pen_warped = 2j * np.pi * f_pen, 2j * np.tan(np.pi * f_pen * dt) / dt
+    # where the residual evaluates the model: the sections on the band, above it and (the
+    # digital inverse's bound) at the warped frequencies; the lead on the band and at f_pen
+    s_all = np.concatenate([s, s_out, s_pen_warped])
+    s_all2 = s_all ** 2
+    s_lead = np.concatenate([s, s_pen])
+    d_lead = np.polyval(np.concatenate([np.asarray(first_stage, float), [1.0]])[::-1],
+                        s_lead) if first_stage else None
 
     # theta: per section log w_p, log(w_z / w_p), log(z_z - floor), log(z_p - floor); then
     # the static gain's log and the delay (ms). The ratio is bounded so the inverse's
@@ -301,26 +311,52 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
             theta[free] = x
             return theta
 
+        floors = np.array([min_damping] * sections + [resonance_min_damping] * n_res)
+
         def residual(x: np.ndarray) -> np.ndarray:
-            model = unpack(full(x), n_res)
-            r = (model.at(s) - h) / np.abs(h) * sqrt_w
+            # ErrorModel.at on the band, and its sections alone above it, with the same
+            # operations in the same order (so the same numbers), without building the
+            # model: its construction was most of a residual's time
+            theta = full(x)
+            per = theta[:-2].reshape(-1, 4)
+            wp = np.exp(per[:, 0])
+            wz, zz, zp = wp * np.exp(per[:, 1]), floors + np.exp(per[:, 2]), \
+                floors + np.exp(per[:, 3])
+            k, lead = float(np.exp(theta[-2])), 1e-3 * float(theta[-1])
+            out = np.full(len(s_all), k, complex)
+            if lead and first_stage:
+                r_lead = np.polyval(lead_polynomial(first_stage, lead)[::-1], s_lead) / d_lead
+                out[:len(s)] = out[:len(s)] / r_lead[:len(s)]
+                r_pen = r_lead[len(s):]
+            else:
+                r_pen = np.ones(len(s_pen))
+            for i in range(len(wp)):
+                num = s_all2 + 2 * zz[i] * wz[i] * s_all + wz[i] ** 2
+                den = s_all2 + 2 * zp[i] * wp[i] * s_all + wp[i] ** 2
+                out = out * ((wp[i] / wz[i]) ** 2 * num / den)
+            r = (out[:len(s)] - h) / np.abs(h) * sqrt_w
             # the sections only: the lead's own gain is the first stage's, bounded below
-            sections_only = replace(model, lead=0.0, first_stage=())
-            g_out = np.abs(sections_only.at(s_out))
-            inverse = np.abs(lead_response(model.first_stage, model.lead, s_pen)
-                             / sections_only.at(s_pen_warped))
+            g_out = np.abs(out[len(s):len(s) + len(s_out)])
+            inverse = np.abs(r_pen / out[len(s) + len(s_out):])
             return np.concatenate([r.real, r.imag, (g_out - 1.0) * sqrt_w_out,
                                    10.0 * np.maximum(inverse - 0.95 * max_inverse_gain, 0.0)])
 
         if not free.any():
             return lo, 0.0
+        def fit(x0: np.ndarray, tolerance: float) -> scipy.optimize.OptimizeResult:
+            return scipy.optimize.least_squares(residual, x0, bounds=(lo[free], hi[free]),
+                                                method='trf', max_nfev=3000, ftol=tolerance,
+                                                xtol=tolerance, x_scale='jac')
+
+        # every start to SCREEN_TOLERANCE, then the best of them to the final one: the
+        # starts that reach the same valley crawl along its floor (a damping towards its
+        # bound) for hundreds of iterations, each to a cost a few 1e-4 apart
         best = None
         for theta0 in starts:
-            x0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)[free]
-            sol = scipy.optimize.least_squares(residual, x0, bounds=(lo[free], hi[free]),
-                                               method='trf', max_nfev=3000, ftol=1e-6, xtol=1e-6)
+            sol = fit(np.clip(theta0, lo + 1e-9, hi - 1e-9)[free], SCREEN_TOLERANCE)
             if best is None or sol.cost < best.cost:
                 best = sol
+        best = fit(best.x, 1e-6)
         return full(best.x), float(best.cost)
 
     # A few starts: the fit is nonlinear and cheap. The delay starts from none and from the

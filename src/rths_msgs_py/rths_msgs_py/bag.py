@@ -10,6 +10,11 @@ Every segment stores the loop ``dt`` and the actuator names as rosbag2 ``custom_
 reader can turn stamps back into steps, and a run's recording also stores its run
 configuration (``rths.run_config``, YAML) so it can be evaluated from the bag alone. This
 module needs ``rosbags`` only, no ROS.
+
+The loop messages of a bag are written and read in place (a
+:class:`~rths_msgs_py.fixed_layout.FixedLayout` per topic, on rosbags' serializer): a
+message of another layout (another lab's frame id, names or lengths) is deserialized field by
+field, and both give the same arrays.
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
 from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
                                  RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
@@ -38,6 +44,70 @@ CUSTOM_RUN_CONFIG = 'rths.run_config'
 
 class RecordingError(RuntimeError):
     """A recording is missing, unreadable or does not hold what a run needs."""
+
+
+#: rosbags' ROS 2 base types as ROS field types
+_BASE_KINDS = {'float64': 'double', 'float32': 'float', 'bool': 'boolean', 'byte': 'octet'}
+
+
+def _rosbags_fields(msg: object) -> list[tuple[str, object]]:
+    """(ROS field type, value) of a rosbags message, from the typestore's definition."""
+    def kind(node: int, spec: object) -> str:
+        if node == 1:    # base type: (name, string bound)
+            return _BASE_KINDS.get(spec[0], spec[0]) if not spec[1] else 'bounded string'
+        if node == 2:    # a message type
+            return str(spec)
+        if node == 4 and not spec[1]:   # unbounded sequence: ((node, spec), 0)
+            return f'sequence<{kind(*spec[0])}>'
+        return 'array or bounded sequence'   # not in a fixed layout: refused there
+    _, fields = TYPESTORE.fielddefs[msg.__msgtype__]
+    return [(kind(node, spec), getattr(msg, name)) for name, (node, spec) in fields]
+
+
+def _rosbags_serialize(msg: object) -> bytes:
+    return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+
+ROSBAGS_CODEC = CdrCodec(
+    _rosbags_serialize, lambda raw, like: TYPESTORE.deserialize_cdr(raw, like.__msgtype__),
+    _rosbags_fields, lambda a, b: _rosbags_serialize(a) == _rosbags_serialize(b))
+
+#: per recorded topic key: where its float64 arrays sit (the message, or its first point)
+#: and their fields, in the order the reader returns them
+_ARRAYS: dict[str, tuple[Callable[[object], object], tuple[str, ...]]] = {
+    'desired': (lambda msg: msg.points[0], ('positions', 'velocities', 'accelerations')),
+    'command': (lambda msg: msg, ('position',)),
+    'measurement': (lambda msg: msg, ('position', 'effort')),
+    'truth': (lambda msg: msg, ('position', 'effort')),
+    'structure': (lambda msg: msg, ('position', 'velocity')),
+}
+
+
+def _arrays(msg: object, key: str) -> tuple:
+    holder, names = _ARRAYS[key]
+    return tuple(getattr(holder(msg), name) for name in names)
+
+
+def _fill(msg: object, key: str, rows: np.ndarray) -> None:
+    holder, names = _ARRAYS[key]
+    for name, row in zip(names, rows):
+        setattr(holder(msg), name, np.array(row, dtype=float))
+
+
+def _layout(msg: object, key: str) -> FixedLayout | None:
+    """The in-place layout of messages like ``msg`` (which it overwrites), or None if they
+    have none (arrays of unequal lengths, a trajectory of several points ...)."""
+    if key == 'desired' and len(msg.points) != 1:
+        return None
+    widths = {len(a) for a in _arrays(msg, key)}
+    if len(widths) != 1 or not min(widths):
+        return None
+    try:
+        return FixedLayout(msg, len(_ARRAYS[key][1]), widths.pop(),
+                           lambda m, rows: _fill(m, key, rows), lambda m: _arrays(m, key),
+                           ROSBAGS_CODEC)
+    except ValueError:   # a serialization the layout does not support
+        return None
 
 
 def open_segment(path: Path, storage: str, dt: float, names: Sequence[str],
@@ -268,11 +338,20 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                                      f'{sorted({c.topic for c in reader.connections})})')
             total = max(1, sum(c.msgcount for c in conns))
             every = max(1, total // 100)
+            layouts: dict[int, FixedLayout | None] = {}
             for count, (conn, _, raw) in enumerate(reader.messages(connections=conns), 1):
                 if progress is not None and (count % every == 0 or count == total):
                     progress(count / total)
                 topic = wanted[conn.topic]
+                layout = layouts.get(conn.id)
+                fast = layout.read(raw) if layout is not None else None
+                if fast is not None:   # the layout of this topic's first message, names too
+                    (sec, nanosec), values = fast
+                    stamped[topic.key].append((sec * 1_000_000_000 + nanosec, tuple(values)))
+                    continue
                 msg = reader.deserialize(raw, conn.msgtype)
+                if conn.id not in layouts and topic is not DIAGNOSTICS:
+                    layouts[conn.id] = _layout(reader.deserialize(raw, conn.msgtype), topic.key)
                 if topic is DIAGNOSTICS:
                     for st in msg.status:
                         diagnostics.append({'name': st.name, 'level': int(st.level),
@@ -282,7 +361,7 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 if topic is STRUCTURE:
                     structure_names = structure_names or list(msg.name)
-                    stamped['structure'].append((stamp, (msg.position, msg.velocity)))
+                    stamped['structure'].append((stamp, _arrays(msg, 'structure')))
                     continue
                 msg_names = list(msg.joint_names if topic is DESIRED else msg.name)
                 if names is None:
@@ -290,16 +369,7 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                 elif msg_names != names:
                     raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
                                          f'{names}')
-                if topic is TRUTH:
-                    values: tuple = (msg.position, msg.effort)
-                elif topic is DESIRED:
-                    p = msg.points[0]
-                    values = (p.positions, p.velocities, p.accelerations)
-                elif topic is COMMAND:
-                    values = (msg.position,)
-                else:
-                    values = (msg.position, msg.effort)
-                stamped[topic.key].append((stamp, values))
+                stamped[topic.key].append((stamp, _arrays(msg, topic.key)))
     except RecordingError:
         raise
     except Exception as exc:  # rosbags raises several unrelated types for damaged bags
@@ -427,37 +497,48 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
         t['trajectory_msgs/msg/JointTrajectory']
     Point = t['trajectory_msgs/msg/JointTrajectoryPoint']
     empty = np.zeros(0)
-    loop = (DESIRED, COMMAND, MEASUREMENT)
+    m = len(rec.names)
+
+    def header() -> object:
+        return Header(stamp=Time(sec=0, nanosec=0), frame_id='')
+
+    def joint_state(names: Sequence[str]) -> object:
+        return JointState(header=header(), name=list(names), position=empty, velocity=empty,
+                          effort=empty)
+
+    # per topic: a message of the recording's layout (arrays filled per step) and its rows
+    topics = [(DESIRED, JointTrajectory(header=header(), joint_names=list(rec.names), points=[
+                  Point(positions=empty, velocities=empty, accelerations=empty, effort=empty,
+                        time_from_start=Duration(sec=0, nanosec=0))]),
+               (rec.desired_position, rec.desired_velocity, rec.desired_acceleration)),
+              (COMMAND, joint_state(rec.names), (rec.command,)),
+              (MEASUREMENT, joint_state(rec.names), (rec.measured_position, rec.measured_force))]
+    if rec.structure_position is not None:
+        topics.append((STRUCTURE, joint_state(rec.structure_names),
+                       (rec.structure_position, rec.structure_velocity)))
+    if rec.true_position is not None:
+        topics.append((TRUTH, joint_state(rec.names), (rec.true_position, rec.true_force)))
     writer, conns = open_segment(path / 'segment_0000', storage, rec.dt, rec.names,
                                  [(tp.name(namespace), tp.msgtype) for tp in RECORDED_TOPICS],
                                  rec.metadata)
     try:
+        layouts = []
+        for topic, template, arrays in topics:
+            width = arrays[0].shape[1] if arrays[0].ndim == 2 else m
+            _fill(template, topic.key, np.zeros((len(arrays), width)))
+            layout = _layout(template, topic.key)
+            if layout is None:
+                raise RecordingError(f'{path}: cannot lay out {topic.key} messages of width '
+                                     f'{width}')
+            layouts.append((conns[topic.name(namespace)], layout, np.stack(arrays, axis=1)))
+        ns = 0
         for i, step in enumerate(rec.steps):
             ns = step_to_nanoseconds(int(step), rec.dt)
-            header = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-                            frame_id='')
-            msgs = (
-                JointTrajectory(header=header, joint_names=list(rec.names), points=[Point(
-                    positions=rec.desired_position[i], velocities=rec.desired_velocity[i],
-                    accelerations=rec.desired_acceleration[i], effort=empty,
-                    time_from_start=Duration(sec=0, nanosec=0))]),
-                JointState(header=header, name=list(rec.names), position=rec.command[i],
-                           velocity=empty, effort=empty),
-                JointState(header=header, name=list(rec.names), position=rec.measured_position[i],
-                           velocity=empty, effort=rec.measured_force[i]))
-            if rec.structure_position is not None:
-                msgs += (JointState(header=header, name=list(rec.structure_names),
-                                    position=rec.structure_position[i],
-                                    velocity=rec.structure_velocity[i], effort=empty),)
-            if rec.true_position is not None:
-                msgs += (JointState(header=header, name=list(rec.names),
-                                    position=rec.true_position[i], velocity=empty,
-                                    effort=rec.true_force[i]),)
-            topics = loop + ((STRUCTURE,) if rec.structure_position is not None else ()) + \
-                ((TRUTH,) if rec.true_position is not None else ())
-            for topic, msg in zip(topics, msgs):
-                writer.write(conns[topic.name(namespace)], ns,
-                             TYPESTORE.serialize_cdr(msg, topic.msgtype))
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            for conn, layout, values in layouts:
+                writer.write(conn, ns, layout.write(sec, nanosec, values[i]))
+        last = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+                      frame_id='')
         Status, KeyValue = t['diagnostic_msgs/msg/DiagnosticStatus'], \
             t['diagnostic_msgs/msg/KeyValue']
         for d in rec.diagnostics:  # after the loop, stamped with the last step
@@ -465,7 +546,7 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                             hardware_id='rths',
                             values=[KeyValue(key=k, value=str(v)) for k, v in d['values'].items()])
             writer.write(conns[DIAGNOSTICS.name(namespace)], ns, TYPESTORE.serialize_cdr(
-                t['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=[status]),
+                t['diagnostic_msgs/msg/DiagnosticArray'](header=last, status=[status]),
                 DIAGNOSTICS.msgtype))
     finally:
         writer.close()

@@ -9,7 +9,9 @@ nodes publish and take the bytes and :class:`FixedLayout` writes and reads them 
 
 The offsets of the stamp and the arrays are not worked out by hand: a template message with
 marker values is serialized by the middleware's own serializer (``rclpy.serialization``) and
-the markers are located; the result is checked both ways against rclpy before it is used.
+the markers are located; the result is checked both ways against that serializer before it
+is used. The serializer is a :class:`CdrCodec`: rclpy's for the nodes (the default), rosbags'
+for the recordings (:mod:`rths_msgs_py.bag` writes and reads a bag's loop messages in place).
 What must match for those offsets to hold is every byte of the template but the stamp, the
 arrays and the alignment padding (which the serializer leaves uninitialized, so it differs
 from message to message); the padding is found by walking the template along its field types
@@ -22,14 +24,36 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
-from rclpy.serialization import deserialize_message, serialize_message
 
 _STAMP = struct.Struct('<iI')
 # Marker values, chosen so that their bytes cannot occur in the ASCII names or in lengths.
 _MARK_SEC, _MARK_NANOSEC = 0x5A3C5A3C, 0x3A5C3A5C
 _MARK_BASE = -1.2345678912345678e300
+
+
+@dataclass(frozen=True)
+class CdrCodec:
+    """A serializer of one kind of message objects: ``serialize(msg)`` gives its CDR bytes
+    (content first; bytes past it are cut), ``deserialize(raw, like)`` a message of ``like``'s
+    type, ``fields(msg)`` its (ROS field type, value) pairs in order (``double``,
+    ``string``, ``sequence<double>``, ``pkg/Msg`` ...), ``equal`` compares two messages."""
+
+    serialize: Callable[[object], bytes]
+    deserialize: Callable[[bytes, object], object]
+    fields: Callable[[object], list[tuple[str, object]]]
+    equal: Callable[[object, object], bool]
+
+
+def rclpy_codec() -> CdrCodec:
+    """rclpy's serializer (the middleware's own: what a node publishes and takes)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    return CdrCodec(serialize_message, lambda raw, like: deserialize_message(raw, type(like)),
+                    lambda msg: [(kind, getattr(msg, name))
+                                 for name, kind in msg.get_fields_and_field_types().items()],
+                    lambda a, b: a == b)
 
 
 class FixedLayout:
@@ -39,18 +63,20 @@ class FixedLayout:
     ``fill(msg, values)`` puts the rows of ``values`` (shape ``(rows, width)``) into a message
     that already holds everything else (names, frame id); ``extract(msg)`` returns them. Both
     are used only here, to build and check the layout, never per step; ``template`` is
-    overwritten by them.
+    overwritten by them. ``codec``: the serializer (default rclpy's).
     """
 
     def __init__(self, template: object, rows: int, width: int,
                  fill: Callable[[object, np.ndarray], None],
-                 extract: Callable[[object], Sequence[Sequence[float]]]) -> None:
+                 extract: Callable[[object], Sequence[Sequence[float]]],
+                 codec: CdrCodec | None = None) -> None:
         self.msgtype = type(template)
+        self.codec = codec = codec or rclpy_codec()
         self.shape = (rows, width)
         marks = _MARK_BASE * (1.0 + np.arange(rows * width).reshape(rows, width) * 2.0 ** -40)
         fill(template, marks)
         template.header.stamp.sec, template.header.stamp.nanosec = _MARK_SEC, _MARK_NANOSEC
-        raw = serialize_message(template)
+        raw = bytes(codec.serialize(template))
         self._stamp_at = _find_once(raw, _STAMP.pack(_MARK_SEC, _MARK_NANOSEC), 'stamp')
         starts = [_find_once(raw, row.astype('<f8').tobytes(), f'array {i}')
                   for i, row in enumerate(marks)]
@@ -61,7 +87,7 @@ class FixedLayout:
             raise ValueError(f'{self.msgtype.__name__}: float64 arrays not on one 8-byte grid '
                              f'(offsets {starts}); this serialization is not supported')
         self._index = np.array([(s - self._origin) // 8 + np.arange(width) for s in starts])
-        padding, end = _cdr_padding(template)
+        padding, end = _cdr_padding(template, codec.fields)
         self._end = end
         self._count = (end - self._origin) // 8
         significant = np.zeros(len(raw), bool)
@@ -76,23 +102,23 @@ class FixedLayout:
         zeroed = bytearray(raw)
         for i in padding:
             zeroed[i] = 0
-        if deserialize_message(bytes(zeroed), self.msgtype) != deserialize_message(raw,
-                                                                                 self.msgtype):
+        if not codec.equal(codec.deserialize(bytes(zeroed), template),
+                           codec.deserialize(raw, template)):
             raise ValueError(f'{self.msgtype.__name__}: the alignment padding found is not '
                              'padding; this serialization is not supported')
-        # serialize_message appends 8 bytes past the content (its size estimate); a publisher
-        # sends the content only, and rosbags refuses anything longer
+        # rclpy's serialize_message appends 8 bytes past the content (its size estimate); a
+        # publisher sends the content only, and rosbags refuses anything longer
         self._buffer = bytearray(raw[:end])
         self._values = np.frombuffer(self._buffer, '<f8', self._count, self._origin)
         self._check(fill, extract, template)
 
     def _check(self, fill: Callable, extract: Callable, template: object) -> None:
-        """Both ways against rclpy's serializer, with values unlike the markers."""
+        """Both ways against the codec's serializer, with values unlike the markers."""
         values = np.arange(1.0, 1.0 + self.shape[0] * self.shape[1]).reshape(self.shape) / 7.0
-        back = deserialize_message(self.write(123_456, 789, values), self.msgtype)
+        back = self.codec.deserialize(self.write(123_456, 789, values), template)
         fill(template, values)
         template.header.stamp.sec, template.header.stamp.nanosec = 123_456, 789
-        read = self.read(serialize_message(template))
+        read = self.read(bytes(self.codec.serialize(template)))
         if (back.header.stamp.sec, back.header.stamp.nanosec) != (123_456, 789) or \
                 not np.array_equal(np.array(extract(back), dtype=float), values) or \
                 read is None or read[0] != (123_456, 789) or not np.array_equal(read[1], values):
@@ -123,9 +149,11 @@ _CDR_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1, 'int16
 _CDR_HEADER = 4  # encapsulation; alignment counts from its end
 
 
-def _cdr_padding(msg: object) -> tuple[list[int], int]:
+def _cdr_padding(msg: object, fields: Callable[[object], list[tuple[str, object]]]
+                 ) -> tuple[list[int], int]:
     """Byte offsets of the alignment padding in ``msg``'s CDR (XCDR1: every primitive aligned
-    to its size; strings and sequences led by a uint32 length), and the end of its content."""
+    to its size; strings and sequences led by a uint32 length), and the end of its content;
+    ``fields(m)``: a message's (field type, value) pairs."""
     padding: list[int] = []
     pos = 0
 
@@ -154,8 +182,8 @@ def _cdr_padding(msg: object) -> tuple[list[int], int]:
             raise ValueError(f'field type {kind} is not supported in a fixed layout')
 
     def message(m: object) -> None:
-        for name, kind in m.get_fields_and_field_types().items():
-            field(kind, getattr(m, name))
+        for kind, value in fields(m):
+            field(kind, value)
 
     message(msg)
     return padding, _CDR_HEADER + pos
