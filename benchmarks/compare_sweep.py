@@ -10,12 +10,17 @@ same invocation.
 2. The engine against the one before it, on a sample (``--sample`` seconds of benchmark
    case 1 under El Centro and Kobe, every compensator, 21 plants, three identifications'
    parameters): today's one batch per (case, record) holding every identification's runs,
-   against one batch per (case, record, identification), as the engine ran them before; and
-   one local worker against two on the same sample's batches.
+   against one batch per (case, record, identification), as the engine ran them before;
+   the compiled kernels against the numpy path (the sample in a child process with
+   ``RTHS_COMPILED=0``); and one local worker against two on the same sample's batches.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,7 +38,9 @@ def _sample_job(job: tuple) -> list[dict]:
             for r in run_batch(cfg, runs, progress=False)]
 
 
-def engine_sample(files: list[Path], seconds: float) -> None:
+def sample_jobs(files: list[Path], seconds: float, merged: bool = True) -> list[tuple]:
+    """The sample's batches: one per record holding every identification's runs, or one
+    per (record, identification)."""
     settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro', 'kobe'),
                                   duration=seconds, noise_realizations=len(files))
     params = [read_parameter_file(f) for f in files]
@@ -43,23 +50,47 @@ def engine_sample(files: list[Path], seconds: float) -> None:
                 for alg in settings.algorithms
                 for seed in (settings.seeds if r == 0 else [None])]
 
-    merged = [(settings, rec, runs(range(len(files)))) for rec in settings.records]
-    split = [(settings, rec, runs([r])) for rec in settings.records for r in range(len(files))]
+    if merged:
+        return [(settings, rec, runs(range(len(files)))) for rec in settings.records]
+    return [(settings, rec, runs([r])) for rec in settings.records for r in range(len(files))]
+
+
+def timed(jobs: list[tuple], processes: int) -> float:
+    t0 = time.monotonic()
+    run_batches(_sample_job, jobs, [f'sample {i}' for i in range(len(jobs))],
+                lambda i, result: None, processes=processes, log=lambda m: None)
+    return time.monotonic() - t0
+
+
+def numpy_path_seconds(files: list[Path], seconds: float) -> float:
+    """The merged sample on one process without the compiled kernels (a child process:
+    whether kernels are used is settled at import)."""
+    done = subprocess.run(
+        [sys.executable, __file__, '--numpy-path', json.dumps([str(f) for f in files]),
+         '--sample', str(seconds)], env={**os.environ, 'RTHS_COMPILED': '0'},
+        check=True, capture_output=True, text=True)
+    return float(done.stdout.strip().splitlines()[-1])
+
+
+def engine_sample(files: list[Path], seconds: float) -> None:
     timings = {}
-    for label, jobs, processes in (('one batch per (case, record)', merged, 1),
-                                   ('one batch per (case, record, identification)', split, 1),
-                                   ('one batch per (case, record), 2 workers', merged, 2)):
-        t0 = time.monotonic()
-        run_batches(_sample_job, jobs, [f'{label} {i}' for i in range(len(jobs))],
-                    lambda i, result: None, processes=processes, log=lambda m: None)
-        timings[label] = time.monotonic() - t0
+    for label, jobs, processes in (
+            ('one batch per (case, record)', sample_jobs(files, seconds), 1),
+            ('one batch per (case, record, identification)',
+             sample_jobs(files, seconds, merged=False), 1),
+            ('one batch per (case, record), 2 workers', sample_jobs(files, seconds), 2)):
+        timings[label] = timed(jobs, processes)
         n = sum(len(j[2]) for j in jobs)
         print(f'  {label}: {len(jobs)} batches, {n} runs of {seconds:g} s in '
               f'{timings[label]:.1f} s ({n / timings[label]:.1f} runs/s)', flush=True)
     merged_1, split_1, merged_2 = timings.values()
+    numpy_1 = numpy_path_seconds(files, seconds)
+    print(f'  one batch per (case, record), numpy path (RTHS_COMPILED=0): {numpy_1:.1f} s',
+          flush=True)
     print(f'  engine: {split_1:.1f} s / {merged_1:.1f} s = {split_1 / merged_1:.2f}x faster '
-          f'than a batch per identification; 1 -> 2 local workers: {merged_1:.1f} s / '
-          f'{merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
+          f'than a batch per identification; compiled kernels: {numpy_1:.1f} s / '
+          f'{merged_1:.1f} s = {numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 '
+          f'local workers: {merged_1:.1f} s / {merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
 
 
 def main() -> None:
@@ -70,7 +101,14 @@ def main() -> None:
     parser.add_argument('--skip-sweep', action='store_true',
                         help='only the engine comparison (identifies the benchmark rig)')
     parser.add_argument('--output', help='report folder (default: a temporary one)')
+    parser.add_argument('--numpy-path', help=argparse.SUPPRESS)  # numpy_path_seconds' child
     args = parser.parse_args()
+    if args.numpy_path:
+        from rths_msgs_py.compiled import ENABLED
+        assert not ENABLED, 'the numpy path was asked for with the kernels on'
+        print(timed(sample_jobs([Path(f) for f in json.loads(args.numpy_path)], args.sample),
+                    1))
+        return
     out = Path(args.output or tempfile.mkdtemp(prefix='rths_sweep_'))
     if args.skip_sweep:
         settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro',),

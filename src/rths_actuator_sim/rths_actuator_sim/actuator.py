@@ -35,12 +35,36 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rths_msgs_py.compiled import kernel
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness
 
 NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
+
+
+def _free_response(ad: np.ndarray, state: np.ndarray, outputs: np.ndarray,
+                   noise: np.ndarray, free: np.ndarray, clean: np.ndarray,
+                   reading: np.ndarray) -> None:
+    """The linear plant's free step per channel, free = Ad z, and what the sensors read of
+    it: clean = outputs free, reading = clean + noise (``noise`` (channels, 2), zeros for
+    none); sums in index order."""
+    for c in range(state.shape[0]):
+        for i in range(state.shape[1]):
+            total = 0.0
+            for j in range(state.shape[1]):
+                total += ad[c, i, j] * state[c, j]
+            free[c, i] = total
+        for r in range(2):
+            total = 0.0
+            for j in range(state.shape[1]):
+                total += outputs[c, r, j] * free[c, j]
+            clean[c, r] = total
+            reading[c, r] = total + noise[c, r]
+
+
+_FREE_RESPONSE = kernel(_free_response)
 
 
 @dataclass(frozen=True)
@@ -152,8 +176,12 @@ class ActuatorBank:
         self._sigma = np.array([[c.sensor_noise.displacement, c.sensor_noise.force]
                                 if c.noise else [0.0, 0.0] for c in self.configs])
         self._noisy = any(c.noise for c in self.configs)
+        self._no_noise = np.zeros((len(self.configs), 2))
         self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
         self.reset()
+        if _FREE_RESPONSE is not None:  # compiled now, not in a loop's first step
+            _FREE_RESPONSE(self.Ad, self._state, self._outputs, self._no_noise,
+                           np.empty_like(self._state), *np.empty((2, self.channels, 2)))
 
     @property
     def channels(self) -> int:
@@ -196,6 +224,14 @@ class ActuatorBank:
         noise = self._draw_noise() if self._noisy else None
         free = clean = reading = None
         if self.supply is None:
+            if _FREE_RESPONSE is not None and self._older is None:
+                free, clean = np.empty_like(self._state), np.empty((self.channels, 2))
+                reading = np.empty_like(clean) if noise is not None else clean
+                _FREE_RESPONSE(self.Ad, self._state, self._outputs,
+                               noise if noise is not None else self._no_noise, free, clean,
+                               reading)
+                self._next = (noise, free, clean, reading)
+                return
             free = (self.Ad @ self._state[:, :, None])[:, :, 0]
             if self._older is not None:  # sub-steps still on the loop commands before
                 q = self.delay_steps

@@ -158,43 +158,44 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     bound = np.array([references[runs[i].perturbation_seed].interface_peak for i in order]) \
         + DIVERGENCE_MARGIN  # (rows, actuators)
     n = ns.n_steps + 1
-    xd = np.empty((n, rows, m))
-    xm = np.empty((n, rows, m))
-    xt = np.empty((n, rows, m))  # the plant's true displacement: J2true, J3true
-    cmd = np.empty((n, rows, m)) if keep_signals else None
+    # signals per step as (rows * actuators): each group's channels are one slice of them
+    xd = np.empty((n, rows * m))
+    xm = np.empty((n, rows * m))
+    xt = np.empty((n, rows * m))  # the plant's true displacement: J2true, J3true
+    cmd = np.empty((n, rows * m)) if keep_signals else None
+    channels = [slice(sl.start * m, sl.stop * m) for sl in slices]
+    observers = [(comp, ch) for comp, ch in zip(comps, channels) if comp.uses_measurement]
     stopped = np.zeros(rows, dtype=bool)
+    stopped_channels = np.zeros(rows * m, dtype=bool)
     unstable_step = np.full(rows, -1)
     reasons = [''] * rows
     motion = ns.start()
+    u = np.empty(rows * m)
     every, t0 = max(1, n // 10), time.monotonic()
     with np.errstate(all='ignore'):
         for k in range(n):
-            u = np.empty((rows, m))
-            for comp, sl in zip(comps, slices):
-                u[sl] = comp.step(InterfaceMotion(
-                    k, motion.position[sl].ravel(), motion.velocity[sl].ravel(),
-                    motion.acceleration[sl].ravel())).reshape(-1, m)
-            u, acted = safety.apply(k, u.ravel(), measured_force)
-            u = u.reshape(rows, m)
+            x, v, a = (motion.position.reshape(-1), motion.velocity.reshape(-1),
+                       motion.acceleration.reshape(-1))
+            for comp, ch in zip(comps, channels):
+                u[ch] = comp.step(InterfaceMotion(k, x[ch], v[ch], a[ch]))
+            applied, acted = safety.apply(k, u, measured_force)
             if np.count_nonzero(acted):
-                changed = acted.reshape(rows, m, -1).any(axis=2)
-                for comp, sl in zip(comps, slices):
-                    mine = changed[sl]
+                changed = acted.any(axis=1)
+                for comp, ch in zip(comps, channels):
+                    mine = changed[ch]
                     if mine.any():
-                        comp.limited(mine.ravel())
-            u[stopped] = 0.0
-            result = bank.step(k, u.ravel())
+                        comp.limited(mine)
+            applied[stopped_channels] = 0.0
+            result = bank.step(k, applied)
             measured_force = result.force
-            meas, force = result.displacement.reshape(rows, m), result.force.reshape(rows, m)
-            for comp, sl in zip(comps, slices):
-                if comp.uses_measurement:
-                    comp.observe(Measurement(k, meas[sl].ravel(), force[sl].ravel()))
-            xd[k], xm[k], xt[k] = motion.position, meas, result.true_displacement.reshape(rows, m)
+            for comp, ch in observers:
+                comp.observe(Measurement(k, result.displacement[ch], result.force[ch]))
+            xd[k], xm[k], xt[k] = x, result.displacement, result.true_displacement
             if cmd is not None:
-                cmd[k] = u
+                cmd[k] = applied
             if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
                 window = slice(k + 1 - ((k % CHECK_EVERY) + 1), k + 1)
-                error = np.abs(xm[window] - xd[window])           # (steps, rows, actuators)
+                error = np.abs(xm[window] - xd[window]).reshape(-1, rows, m)
                 bad = ~np.isfinite(error).all(axis=2)
                 far = (error > bound).any(axis=2)
                 hit = (bad | far) & ~stopped
@@ -204,14 +205,18 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
                     reasons[row] = 'non-finite response' if bad[first, row] else \
                         'tracking error beyond the reference interface peak'
                     stopped[row] = True
+                    stopped_channels[row * m:(row + 1) * m] = True
             if progress and k % every == 0 and k:
                 rate = k / (time.monotonic() - t0)
                 print(f'  {label} step {k}/{n - 1} ({100 * k // (n - 1)} %), {rate:.0f} steps/s '
                       f'x {rows} runs, {int(stopped.sum())} stopped', file=sys.stderr,
                       flush=True)
             if k < n - 1:
-                force[stopped] = 0.0
-                motion = ns.advance(force)
+                # in place: the safety stage and the plant's limiter see it too
+                result.force[stopped_channels] = 0.0
+                motion = ns.advance(result.force.reshape(rows, m))
+    xd, xm, xt = (s.reshape(n, rows, m) for s in (xd, xm, xt))
+    cmd = cmd.reshape(n, rows, m) if cmd is not None else None
     floors = ns.displacement  # (n, rows, DOFs)
     dof_names = list(ns.structure.dof_names)
     # per channel (row * m + actuator): what either stage clipped (with equal limits the

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from rths_msgs_py.compiled import kernel
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
@@ -18,6 +19,23 @@ from rths_compensator.feedforward import ModelFeedforward
 
 
 IDENTITY_SECTION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+
+
+def _sos_step(coefficients: np.ndarray, z: np.ndarray, x: np.ndarray,
+              out: np.ndarray) -> None:
+    """SosFilter.step's numpy code, signal by signal: ``coefficients`` (sections, 5,
+    signals) b0 b1 b2 a1 a2, ``z`` (sections, 2, signals) updated, ``x`` in, ``out`` out."""
+    for j in range(x.shape[0]):
+        v = x[j]
+        for i in range(coefficients.shape[0]):
+            y = coefficients[i, 0, j] * v + z[i, 0, j]
+            z[i, 0, j] = coefficients[i, 1, j] * v - coefficients[i, 3, j] * y + z[i, 1, j]
+            z[i, 1, j] = coefficients[i, 2, j] * v - coefficients[i, 4, j] * y
+            v = y
+        out[j] = v
+
+
+_SOS_STEP = kernel(_sos_step)
 
 
 class SosFilter:
@@ -47,7 +65,14 @@ class SosFilter:
         # per section: (b0, b1, b2, a1, a2), scalars or one per signal
         self._sections = [tuple(sos[..., i, j] for j in (0, 1, 2, 4, 5))
                           for i in range(sos.shape[-2])]
+        self._signals = int(np.prod(self.shape, dtype=int))
+        # the kernel's (sections, 5, signals), every coefficient per signal
+        self._coefficients = np.array([[np.broadcast_to(c, self.shape).ravel() for c in sec]
+                                       for sec in self._sections])
         self.reset()
+        if _SOS_STEP is not None:  # compiled now, not in a loop's first step
+            self.step(np.zeros(self.shape))
+            self.reset()
 
     @classmethod
     def bank(cls, filters: Sequence[SosFilter]) -> SosFilter:
@@ -60,8 +85,16 @@ class SosFilter:
 
     def reset(self) -> None:
         self._z = np.zeros((len(self._sections), 2, *self.shape))
+        self._z_signals = self._z.reshape(len(self._sections), 2, -1)   # the kernel's view
 
     def step(self, x: float | np.ndarray) -> float | np.ndarray:
+        if _SOS_STEP is not None:
+            x = np.asarray(x, dtype=float)
+            if x.shape != self.shape:
+                x = np.broadcast_to(x, self.shape)
+            out = np.empty(self._signals)
+            _SOS_STEP(self._coefficients, self._z_signals, x.reshape(-1), out)
+            return out.reshape(self.shape) if self.shape else out[0]
         for i, (b0, b1, b2, a1, a2) in enumerate(self._sections):
             z = self._z[i]
             y = b0 * x + z[0]

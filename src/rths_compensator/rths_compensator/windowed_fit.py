@@ -17,8 +17,39 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.signal
+from rths_msgs_py.compiled import kernel
 
-from rths_compensator.two_stage import SosFilter
+from rths_compensator.two_stage import _SOS_STEP, SosFilter
+
+
+def _window_add(coefficients: np.ndarray, z: np.ndarray, pair: np.ndarray,
+                filtered: np.ndarray, uf: np.ndarray, xf: np.ndarray, rows: np.ndarray,
+                targets: np.ndarray, xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray,
+                slot: int, two_dt: float, dt2: float) -> None:
+    """WindowedInverseFit.add's numpy code, channel by channel, in its operation order
+    (``pair``: the step's input and output, (2 * channels,); ``filtered`` a buffer)."""
+    m = uf.shape[1]
+    for k in range(2, 0, -1):
+        for c in range(m):
+            uf[k, c], xf[k, c] = uf[k - 1, c], xf[k - 1, c]
+    _SOS_STEP(coefficients, z, pair, filtered)
+    for c in range(m):
+        uf[0, c], xf[0, c] = filtered[c], filtered[m + c]
+        x_next, x, x_prev = xf[0, c], xf[1, c], xf[2, c]
+        row = ((x, (x_next - x_prev) / two_dt, (x_next - 2 * x + x_prev) / dt2))
+        target, old_target = uf[1, c], targets[slot, c]
+        for i in range(3):
+            old_i = rows[slot, c, i]
+            for j in range(3):
+                xtx[c, i, j] += row[i] * row[j] - old_i * rows[slot, c, j]
+            xty[c, i] += row[i] * target - old_i * old_target
+        yty[c] += target * target - old_target * old_target
+        for i in range(3):
+            rows[slot, c, i] = row[i]
+        targets[slot, c] = target
+
+
+_WINDOW_ADD = kernel(_window_add) if _SOS_STEP is not None else None
 
 
 class WindowedInverseFit:
@@ -34,11 +65,15 @@ class WindowedInverseFit:
         sos = scipy.signal.butter(2, cutoff, fs=1.0 / dt, output='sos')
         self._filter = SosFilter(sos, (2, channels))  # row 0: inputs, row 1: outputs
         self.reset()
+        if _WINDOW_ADD is not None:  # compiled now, not in a loop's first step
+            self.add(np.zeros(channels), np.zeros(channels))
+            self.reset()
 
     def reset(self) -> None:
         m, n = self.channels, self.window_steps
         self._filter.reset()
         self._pair = np.zeros((2, m))
+        self._filtered = np.zeros(2 * m)
         self._uf = np.zeros((3, m))  # filtered inputs, newest first
         self._xf = np.zeros((3, m))  # filtered outputs, newest first
         self._rows = np.zeros((n, m, 3))
@@ -50,6 +85,15 @@ class WindowedInverseFit:
 
     def add(self, value_in: np.ndarray, value_out: np.ndarray) -> None:
         """The input and the output of one step, per channel."""
+        if _WINDOW_ADD is not None:
+            self._pair[0], self._pair[1] = value_in, value_out
+            f = self._filter
+            _WINDOW_ADD(f._coefficients, f._z_signals,
+                        self._pair.reshape(-1), self._filtered, self._uf, self._xf, self._rows,
+                        self._targets, self._xtx, self._xty, self._yty,
+                        self._count % self.window_steps, 2 * self.dt, self.dt ** 2)
+            self._resum()
+            return
         self._uf[1:] = self._uf[:-1]
         self._xf[1:] = self._xf[:-1]
         self._pair[0], self._pair[1] = value_in, value_out
@@ -66,6 +110,9 @@ class WindowedInverseFit:
         self._xty += row * target[:, None] - old_row * old_target[:, None]
         self._yty += target ** 2 - old_target ** 2
         self._rows[slot], self._targets[slot] = row, target
+        self._resum()
+
+    def _resum(self) -> None:
         self._count += 1
         if self._count % self.window_steps == 0:  # drop the roundoff of the running sums
             self._xtx = np.einsum('nmi,nmj->mij', self._rows, self._rows)

@@ -19,7 +19,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rths_msgs_py.compiled import kernel
+
 LIMIT_KINDS = ('stroke', 'velocity', 'force')
+
+
+def _clip(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
+          stroke: float, force_limit: float, out: np.ndarray) -> int:
+    """CommandLimiter.prepare and apply's clip, channel by channel: ``out`` = the command
+    within its interval; returns how many channels it changed (a NaN command counts)."""
+    changed = 0
+    for c in range(command.shape[0]):
+        lower, upper = max(last[c] - increment, -stroke), min(last[c] + increment, stroke)
+        if abs(force[c]) >= force_limit:
+            if force[c] > 0:
+                upper = last[c]
+            elif force[c] < 0:
+                lower = last[c]
+        u = command[c]
+        if u == u:  # NaN stays NaN, as through np.maximum and np.minimum
+            u = min(max(u, lower), upper)
+        out[c] = u
+        if u != command[c]:
+            changed += 1
+    return changed
+
+
+_CLIP = kernel(_clip)
 
 
 @dataclass(frozen=True)
@@ -76,9 +102,17 @@ class CommandLimiter:
         self._bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._none_acted = np.zeros((channels, 3), dtype=bool)
         self._none_acted.flags.writeable = False
+        if _CLIP is not None:  # compiled now, not in a loop's first step
+            _CLIP(self.last, self.last, self.last, 1.0, 1.0, 1.0, np.empty(channels))
 
     def prepare(self, measured_force: np.ndarray) -> None:
         """The interval of the next command, from the last applied one and the force (N)."""
+        if _CLIP is not None:  # the kernel finds it as it clips
+            force = np.ascontiguousarray(measured_force, dtype=float)
+            if force.shape != self.last.shape:
+                force = np.ascontiguousarray(np.broadcast_to(force, self.last.shape))
+            self._bounds = (None, None, force)
+            return
         lim, inc = self.limits, self.max_increment
         lower = np.maximum(self.last - inc, -lim.stroke)
         upper = np.minimum(self.last + inc, lim.stroke)
@@ -97,6 +131,14 @@ class CommandLimiter:
             raise ValueError('CommandLimiter.apply needs the measured force, or prepare() '
                              'with it first: the force interlock depends on it')
         (lower, upper, force), self._bounds = self._bounds, None
+        if _CLIP is not None:
+            command = np.ascontiguousarray(command, dtype=float)
+            u = np.empty_like(command)
+            if not _CLIP(self.last, command, force, self.max_increment, self.limits.stroke,
+                         self.limits.force, u):
+                self.last = u
+                return u, self._none_acted
+            return self._limited(step, command, u, force)
         # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
         # answers at a third of the cost, every step of every channel
         u = np.minimum(np.maximum(command, lower), upper)

@@ -1,0 +1,35 @@
+"""Inner loops compiled with numba, where it is installed.
+
+A step of a batch run is many small numpy operations per algorithm object, each costing a
+few microseconds of interpreter and dispatch whatever the number of rows; a kernel does one
+object's step in one compiled call. Each kernel is plain Python over numpy arrays, written
+in the operation order of the numpy code it stands in for (and numba compiles IEEE
+arithmetic as written: no fastmath, no fused multiply-add), so both paths give the same
+numbers; the tests hold them to bit equality. The numpy code stays as the reference and
+runs where numba is missing or ``RTHS_COMPILED=0`` is set.
+
+Kernels are compiled on first use and cached on disk beside their module (numba's cache):
+an object that uses one calls it once when it is built, so that a real-time loop never
+compiles in its first step.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+try:
+    import numba
+except ImportError:  # the numpy path
+    numba = None
+
+#: kernels are used (numba imports and RTHS_COMPILED is not 0)
+ENABLED = numba is not None and os.environ.get('RTHS_COMPILED', '1') != '0'
+
+
+def kernel(function: Callable) -> Callable | None:
+    """``function`` compiled (cached, releasing the GIL), or None where kernels are not
+    used: the caller then runs its numpy code."""
+    if not ENABLED:
+        return None
+    return numba.njit(cache=True, nogil=True)(function)
+

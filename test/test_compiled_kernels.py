@@ -1,0 +1,147 @@
+"""The compiled kernels (rths_msgs_py.compiled) give the numpy code's numbers, bit for bit,
+and are what runs where numba is installed (it is, from requirements.txt)."""
+import numpy as np
+import pytest
+import scipy.signal
+from rths_actuator_sim import actuator as actuator_module
+from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
+from rths_compensator import two_stage, windowed_fit
+from rths_compensator.two_stage import SosFilter
+from rths_compensator.windowed_fit import WindowedInverseFit
+from rths_msgs_py import compiled
+from rths_msgs_py import limits as limits_module
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
+
+
+def test_the_kernels_are_compiled_here():
+    pytest.importorskip('numba')
+    assert compiled.ENABLED, 'numba imports but RTHS_COMPILED=0 turned the kernels off'
+    assert two_stage._SOS_STEP is not None and windowed_fit._WINDOW_ADD is not None
+    WindowedInverseFit(2, 1 / 1024, 16, 20.0)   # compiles both kernels when it is built
+    assert two_stage._SOS_STEP.signatures and windowed_fit._WINDOW_ADD.signatures
+
+
+def random_cascade(rng, sections, leading=()):
+    """Stable normalized sections: poles and zeros inside the unit circle."""
+    out = np.empty(leading + (sections, 6))
+    for index in np.ndindex(*leading, sections):
+        zr, pr = rng.uniform(0.1, 0.95, 2)
+        zt, pt = rng.uniform(0, np.pi, 2)
+        b = rng.uniform(0.5, 2.0) * np.poly([zr * np.exp(1j * zt), zr * np.exp(-1j * zt)]).real
+        a = np.poly([pr * np.exp(1j * pt), pr * np.exp(-1j * pt)]).real
+        out[index] = np.concatenate([b, a])
+    return out
+
+
+def run_both(monkeypatch, module, name, fast_step, reference_step, inputs):
+    """Each input through the object built with the kernel and the one built without, the
+    module's kernel set accordingly for each call."""
+    kernel = getattr(module, name)
+    assert kernel is not None or not compiled.ENABLED
+    out = []
+    for x in inputs:
+        monkeypatch.setattr(module, name, kernel)
+        a = fast_step(x)
+        monkeypatch.setattr(module, name, None)
+        out.append((a, reference_step(x)))
+    return out
+
+
+@pytest.mark.parametrize('sections, shape, per_signal', [
+    (1, (), False), (2, (5,), False), (3, (2, 3), False), (3, (4,), True)])
+def test_a_filter_steps_the_same_compiled_and_in_numpy(monkeypatch, sections, shape,
+                                                       per_signal):
+    rng = np.random.default_rng(sections)
+    sos = random_cascade(rng, sections, shape if per_signal else ())
+    fast, reference = SosFilter(sos, shape), SosFilter(sos, shape)
+    inputs = rng.standard_normal((300,) + shape) * 10.0 ** rng.integers(-6, 3, (300,) + shape)
+    for y_fast, y_ref in run_both(monkeypatch, two_stage, '_SOS_STEP', fast.step,
+                                  reference.step, inputs):
+        assert np.shape(y_fast) == np.shape(y_ref)
+        np.testing.assert_array_equal(y_fast, y_ref)
+    np.testing.assert_array_equal(fast._z, reference._z)
+    assert np.abs(fast._z).max() > 0
+
+
+def test_the_windowed_fit_sums_the_same_compiled_and_in_numpy(monkeypatch):
+    dt, m, window = 1 / 1024, 3, 50
+    fast, reference = (WindowedInverseFit(m, dt, window, 20.0) for _ in range(2))
+    rng = np.random.default_rng(3)
+    t = np.arange(3 * window + 17) * dt
+    x = np.sin(2 * np.pi * np.outer(t, [1.0, 3.0, 7.0])) * [1e-3, 2e-3, 5e-4]
+    u = 1.02 * x + 1e-6 * rng.standard_normal(x.shape)
+    # the numpy path of add also filters in numpy: its filter's kernel off with it
+    sos_kernel = two_stage._SOS_STEP
+
+    def fast_add(pair):
+        monkeypatch.setattr(two_stage, '_SOS_STEP', sos_kernel)
+        fast.add(*pair)
+
+    def reference_add(pair):
+        monkeypatch.setattr(two_stage, '_SOS_STEP', None)
+        reference.add(*pair)
+
+    run_both(monkeypatch, windowed_fit, '_WINDOW_ADD', fast_add, reference_add, zip(u, x))
+    for name in ('_xtx', '_xty', '_yty', '_rows', '_targets', '_uf', '_xf'):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(reference, name),
+                                      err_msg=name)
+    assert fast.ready and np.all(np.isfinite(fast.solve()))
+    np.testing.assert_array_equal(fast.solve(), reference.solve())
+
+
+def test_a_butterworth_filters_like_scipy():
+    """The kernel is a filter at all: scipy's sosfilt on the same samples."""
+    sos = scipy.signal.butter(4, 30.0, fs=1024.0, output='sos')
+    x = np.random.default_rng(0).standard_normal((400, 2))
+    f = SosFilter(sos, (2,))
+    y = np.array([f.step(row) for row in x])
+    np.testing.assert_allclose(y, scipy.signal.sosfilt(sos, x, axis=0), rtol=1e-12, atol=1e-15)
+
+
+def test_the_limiter_clips_and_counts_the_same_compiled_and_in_numpy(monkeypatch):
+    limits = ActuatorLimits(stroke=5e-3, velocity=0.2, force=1000.0)
+    dt, n = 1 / 1024, 6
+    fast, reference = CommandLimiter(limits, dt, n), CommandLimiter(limits, dt, n)
+    rng = np.random.default_rng(5)
+    commands = np.cumsum(rng.standard_normal((400, n)) * 4e-4, axis=0)   # past the stroke
+    commands[rng.random(commands.shape) < 0.03] = np.nan
+    forces = rng.uniform(-1300.0, 1300.0, commands.shape)                 # past the force
+
+    def step(limiter):
+        return lambda k: limiter.apply(int(k), commands[k], forces[k])
+
+    acted_steps = 0
+    for (u_fast, acted_fast), (u_ref, acted_ref) in run_both(
+            monkeypatch, limits_module, '_CLIP', step(fast), step(reference),
+            range(len(commands))):
+        np.testing.assert_array_equal(u_fast, u_ref)
+        np.testing.assert_array_equal(acted_fast, acted_ref)
+        acted_steps += bool(acted_ref.any())
+    assert acted_steps > 50  # every limit had its turn
+    for kind in fast.events.counts:
+        assert fast.events.counts[kind].sum() > 0
+        np.testing.assert_array_equal(fast.events.counts[kind], reference.events.counts[kind])
+        np.testing.assert_array_equal(fast.events.first_step[kind],
+                                      reference.events.first_step[kind])
+
+
+def test_the_plant_bank_steps_the_same_compiled_and_in_numpy(monkeypatch):
+    configs = [ActuatorConfig(perturbation_seed=s, noise_seed=i)
+               for i, s in enumerate((None, 1, 2, 3))]
+    dt = 1 / 1024
+    fast, reference = ActuatorBank(configs, dt), ActuatorBank(configs, dt)
+    t = np.arange(600) * dt
+    commands = 2e-3 * np.sin(2 * np.pi * np.outer(t, [1.0, 2.0, 5.0, 11.0]))
+
+    def step(bank):
+        return lambda k: bank.step(int(k), commands[k])
+
+    for a, b in run_both(monkeypatch, actuator_module, '_FREE_RESPONSE', step(fast),
+                         step(reference), range(len(t))):
+        # one matrix product in a different summation order: equal to rounding, and the
+        # quantized displacement equal
+        np.testing.assert_array_equal(a.displacement, b.displacement)
+        np.testing.assert_allclose(a.true_displacement, b.true_displacement, rtol=1e-12,
+                                   atol=1e-18)
+        np.testing.assert_allclose(a.force, b.force, rtol=1e-12, atol=1e-9)
+    assert np.abs(fast.state).max() > 0
