@@ -5,12 +5,14 @@ import pytest
 import scipy.signal
 from rths_actuator_sim import actuator as actuator_module
 from rths_actuator_sim.actuator import ActuatorBank, ActuatorConfig
-from rths_compensator import two_stage, windowed_fit
+from rths_compensator import feedforward, two_stage, windowed_fit
+from rths_compensator.feedforward import PolynomialFeedforward
 from rths_compensator.two_stage import SosFilter
 from rths_compensator.windowed_fit import WindowedInverseFit
 from rths_msgs_py import compiled
 from rths_msgs_py import limits as limits_module
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
+from rths_msgs_py.signals import InterfaceMotion
 
 
 def test_the_kernels_are_compiled_here():
@@ -145,3 +147,24 @@ def test_the_plant_bank_steps_the_same_compiled_and_in_numpy(monkeypatch):
                                    atol=1e-18)
         np.testing.assert_allclose(a.force, b.force, rtol=1e-12, atol=1e-9)
     assert np.abs(fast.state).max() > 0
+
+
+@pytest.mark.parametrize('order', [1, 2, 3, 5])
+def test_the_polynomial_feedforward_steps_the_same_compiled_and_in_numpy(monkeypatch, order):
+    rng = np.random.default_rng(order)
+    c = rng.uniform(0.5, 2.0, (order + 1, 4)) * 10.0 ** rng.integers(-2, 6, (order + 1, 4))
+    dt = 1 / 4096
+    fast, reference = PolynomialFeedforward(c, dt), PolynomialFeedforward(c, dt)
+    motion = rng.standard_normal((200, 3, 4)) * [[1e-3], [1e-2], [1.0]]
+
+    def step(ff, prepare):
+        def go(k):
+            if prepare:        # a node prepares the next step ahead; the same numbers
+                ff.prepare_next()
+            return ff.step(InterfaceMotion(int(k), *motion[k]))
+        return go
+
+    for y_fast, y_ref in run_both(monkeypatch, feedforward, '_POLYNOMIAL_STEP',
+                                  step(fast, False), step(reference, True), range(200)):
+        np.testing.assert_array_equal(y_fast, y_ref)
+    assert np.abs(motion[:, 2]).max() > 0

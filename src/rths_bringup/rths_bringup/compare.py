@@ -475,14 +475,19 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     store = BatchStore(out / 'batches')
     on_disk = store.runs()
     missing = [p for p in planned if p['fingerprint'] not in on_disk]
-    jobs, names = [], []
+    batches = []
     for case in settings.cases:
         for record in settings.records:
             wanted = [p for p in missing if p['case'] == case and p['record'] == record]
             if wanted:
-                jobs.append((settings, case, record, parameters[rig_of(case)], wanted))
-                names.append(f'{case}_{Path(record).stem}_'
-                             f'{fingerprint([w["fingerprint"] for w in wanted])[:10]}')
+                cost = case_config(settings, case, record).n_steps * len(wanted)
+                batches.append((cost, (settings, case, record, parameters[rig_of(case)], wanted),
+                                f'{case}_{Path(record).stem}_'
+                                f'{fingerprint([w["fingerprint"] for w in wanted])[:10]}'))
+    # the longest first: the workers then finish together, not one waiting out a long
+    # batch begun last (the tables are built in plan order, whatever the order run)
+    batches.sort(key=lambda batch: -batch[0])
+    jobs, names = [b[1] for b in batches], [b[2] for b in batches]
     _log(f'{len(planned)} runs: {len(planned) - len(missing)} found in {store.folder}, '
          f'{len(missing)} to run in {len(jobs)} batch(es) (one per case and record: every '
          f'compensator on every plant with the first identification, on the nominal plant '

@@ -22,9 +22,32 @@ from dataclasses import dataclass
 from math import comb, factorial
 
 import numpy as np
+from rths_msgs_py.compiled import kernel
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
+
+
+def _polynomial_step(w_x: np.ndarray, w_v: np.ndarray, w_a: np.ndarray, acc: np.ndarray,
+                     latest: np.ndarray, shift: bool, x: np.ndarray, v: np.ndarray,
+                     a: np.ndarray, out: np.ndarray) -> None:
+    """PolynomialFeedforward's prepare_next and step in one, channel by channel, in the
+    numpy code's order: the past accelerations shifted (``latest`` in front, if ``shift``),
+    then out = w_x x + w_v v + w_a[0] a + sum_{j>=1} w_a[j] acc[j-1]."""
+    depth, channels = acc.shape
+    for c in range(channels):
+        if shift:
+            for j in range(depth - 1, 0, -1):
+                acc[j, c] = acc[j - 1, c]
+            acc[0, c] = latest[c]
+        history = 0.0
+        for j in range(1, depth):
+            term = w_a[j, c] * acc[j - 1, c]
+            history = term if j == 1 else history + term
+        out[c] = w_x[c] * x[c] + w_v[c] * v[c] + w_a[0, c] * a[c] + history
+
+
+_POLYNOMIAL_STEP = kernel(_polynomial_step)
 
 
 @dataclass(frozen=True)
@@ -85,6 +108,10 @@ class PolynomialFeedforward(Compensator):
             weights = np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
             self._w_a[:k + 1] += np.outer(weights, coefficients[2 + k])
         self.reset()
+        if _POLYNOMIAL_STEP is not None:  # compiled now, not in a loop's first step
+            zeros = np.zeros(channels)
+            self.step(InterfaceMotion(0, zeros, zeros, zeros))
+            self.reset()
 
     def reset(self) -> None:
         # The run starts from rest: past accelerations are zero.
@@ -102,6 +129,15 @@ class PolynomialFeedforward(Compensator):
             self._history_term = (self._w_a[1:] * self._acc[:-1]).sum(axis=0)
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
+        if _POLYNOMIAL_STEP is not None and self._history_term is None:
+            out = np.empty(self._w_x.shape)
+            shift = self._latest is not None
+            _POLYNOMIAL_STEP(self._w_x, self._w_v, self._w_a, self._acc,
+                             self._latest if shift else self._w_x, shift,
+                             *(np.ascontiguousarray(s, dtype=float) for s in
+                               (desired.position, desired.velocity, desired.acceleration)), out)
+            self._latest = desired.acceleration
+            return out
         self.prepare_next()
         history, self._history_term = self._history_term, None
         self._latest = desired.acceleration

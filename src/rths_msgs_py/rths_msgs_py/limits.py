@@ -45,7 +45,32 @@ def _clip(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: f
     return changed
 
 
-_CLIP = kernel(_clip)
+def _limited(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
+             stroke: float, force_limit: float, step: int, u: np.ndarray, acted: np.ndarray,
+             counts: np.ndarray, first_step: np.ndarray) -> None:
+    """CommandLimiter._limited channel by channel: which limit acted (``acted`` (channels,
+    3)), counted in ``counts`` and ``first_step`` ((3, channels), LIMIT_KINDS' order); a NaN
+    command holds the last value (``u``, the clipped command, updated)."""
+    for c in range(command.shape[0]):
+        nan = command[c] != command[c]
+        in_stroke = command[c] if nan else min(max(command[c], -stroke), stroke)
+        du = in_stroke - last[c]
+        velocity = abs(du) > increment and not nan
+        if not nan:
+            du = min(max(du, -increment), increment)
+        acted[c, 0] = in_stroke != command[c] or nan
+        acted[c, 1] = velocity
+        acted[c, 2] = abs(force[c]) >= force_limit and du * force[c] > 0
+        if nan:
+            u[c] = last[c]
+        for k in range(3):
+            if acted[c, k]:
+                counts[k, c] += 1
+                if first_step[k, c] < 0:
+                    first_step[k, c] = step
+
+
+_CLIP, _LIMITED = kernel(_clip), kernel(_limited)
 
 
 @dataclass(frozen=True)
@@ -72,8 +97,11 @@ class LimitEvents:
     """How often, and first at which step (-1: never), each limit acted on each channel."""
 
     def __init__(self, channels: int) -> None:
-        self.counts = {kind: np.zeros(channels, dtype=int) for kind in LIMIT_KINDS}
-        self.first_step = {kind: np.full(channels, -1) for kind in LIMIT_KINDS}
+        # (kinds, channels) arrays, viewed per kind
+        self.count_table = np.zeros((len(LIMIT_KINDS), channels), dtype=np.int64)
+        self.first_step_table = np.full((len(LIMIT_KINDS), channels), -1, dtype=np.int64)
+        self.counts = dict(zip(LIMIT_KINDS, self.count_table))
+        self.first_step = dict(zip(LIMIT_KINDS, self.first_step_table))
 
     def record(self, kind: str, step: int, acted: np.ndarray) -> None:
         self.counts[kind] += acted
@@ -104,6 +132,10 @@ class CommandLimiter:
         self._none_acted.flags.writeable = False
         if _CLIP is not None:  # compiled now, not in a loop's first step
             _CLIP(self.last, self.last, self.last, 1.0, 1.0, 1.0, np.empty(channels))
+            _LIMITED(self.last, self.last, self.last, 1.0, 1.0, 1.0, 0, np.empty(channels),
+                     np.zeros((channels, 3), dtype=bool),
+                     np.zeros((3, channels), dtype=np.int64),
+                     np.full((3, channels), -1, dtype=np.int64))
 
     def prepare(self, measured_force: np.ndarray) -> None:
         """The interval of the next command, from the last applied one and the force (N)."""
@@ -138,6 +170,13 @@ class CommandLimiter:
                          self.limits.force, u):
                 self.last = u
                 return u, self._none_acted
+            if _LIMITED is not None:
+                acted = np.zeros((len(u), 3), dtype=bool)
+                _LIMITED(self.last, command, force, self.max_increment, self.limits.stroke,
+                         self.limits.force, step, u, acted, self.events.count_table,
+                         self.events.first_step_table)
+                self.last = u
+                return u, acted
             return self._limited(step, command, u, force)
         # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
         # answers at a third of the cost, every step of every channel
