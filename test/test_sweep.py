@@ -2,9 +2,9 @@
 import json
 
 import pytest
-from rths_bringup import batch, compare
+from rths_bringup import batch, compare, sweep
 from rths_bringup.compare import ComparisonSettings, run_comparison
-from rths_bringup.sweep import BatchStore, SweepError
+from rths_bringup.sweep import BatchStore, SweepError, run_batches
 from rths_compensator.parameters import resolve_parameter_file
 
 
@@ -110,3 +110,13 @@ def test_a_sweep_without_a_single_score_still_writes_its_figures(tmp_path):
                                       parameters={'benchmark': nominal}), tmp_path)
     assert results['summary'][0]['nominal']['J4'] is None  # the reference has not moved
     assert (tmp_path / 'benchmark_case_1.png').stat().st_size > 500
+
+
+def test_the_time_to_go_weighs_the_jobs_by_their_cost(monkeypatch):
+    clock = iter([0.0, 30.0, 40.0])   # start, after the first job, after the second
+    monkeypatch.setattr(sweep.time, 'monotonic', lambda: next(clock))
+    lines = []
+    run_batches(lambda job: [job], [3, 1], ['long', 'short'], lambda i, r: None,
+                log=lines.append, costs=[3.0, 1.0], kind='identification')
+    assert lines == ['identification 1/2 done (long); 30 s so far, about 10 s to go',
+                     'identification 2/2 done (short); 40 s so far, about 0 s to go']

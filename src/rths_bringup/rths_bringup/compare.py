@@ -239,9 +239,9 @@ def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
             _log(f'  {job.rig} realization {job.realization + 1}: found in {job.folder}')
 
     _log(f'{len(jobs)} identification(s) (rigs x noise realizations) on the nominal plant')
-    run_batches(_identify_job, jobs,
-                [f'identification {j.rig}/{j.realization + 1}' for j in jobs], done,
-                processes=min(settings.processes, max(len(jobs), 1)), log=_log)
+    run_batches(_identify_job, jobs, [f'{j.rig}/{j.realization + 1}' for j in jobs], done,
+                processes=min(settings.processes, max(len(jobs), 1)), log=_log,
+                kind='identification')
     files: dict[str, list[Path]] = {}
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
         if rig in settings.parameters:
@@ -487,7 +487,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     # the longest first: the workers then finish together, not one waiting out a long
     # batch begun last (the tables are built in plan order, whatever the order run)
     batches.sort(key=lambda batch: -batch[0])
-    jobs, names = [b[1] for b in batches], [b[2] for b in batches]
+    costs, jobs, names = ([b[i] for b in batches] for i in range(3))
     _log(f'{len(planned)} runs: {len(planned) - len(missing)} found in {store.folder}, '
          f'{len(missing)} to run in {len(jobs)} batch(es) (one per case and record: every '
          f'compensator on every plant with the first identification, on the nominal plant '
@@ -501,7 +501,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
         on_disk.update({r['fingerprint']: r for r in json.loads(json.dumps(batch, default=str))})
 
     run_batches(_run_job, jobs, names, keep, processes=settings.processes,
-                scheduler=settings.scheduler, log=_log)
+                scheduler=settings.scheduler, log=_log, costs=costs)
     runs = [on_disk[p['fingerprint']] for p in planned]
     rows = summarize(runs)
     results = {'settings': asdict(settings),

@@ -114,21 +114,27 @@ def _dask_client(scheduler: str, workers: int):
 def run_batches(function: Callable[[object], list[dict]], jobs: Sequence[object],
                 names: Sequence[str], on_done: Callable[[int, list[dict]], None],
                 processes: int = 1, scheduler: str | None = None,
-                log: Callable[[str], None] = print) -> None:
+                log: Callable[[str], None] = print, costs: Sequence[float] | None = None,
+                kind: str = 'batch') -> None:
     """Run ``function(job)`` for every job; call ``on_done(i, result)`` in this process as
-    each completes (in completion order), with a line of progress. ``scheduler``: None (this
-    process if ``processes`` is 1, else a process pool), ``local`` or a Dask address."""
+    each completes (in completion order), with a line of progress (``kind`` names a job; the
+    time to go is from ``costs``, each job's expected work, if given, else from the count).
+    ``scheduler``: None (this process if ``processes`` is 1, else a process pool), ``local``
+    or a Dask address."""
     if not jobs:
         return
-    t0, done = time.monotonic(), 0
+    t0, done, done_cost = time.monotonic(), 0, 0.0
+    costs = [1.0] * len(jobs) if costs is None else [float(c) for c in costs]
 
     def finished(i: int, result: list[dict]) -> None:
-        nonlocal done
+        nonlocal done, done_cost
         done += 1
+        done_cost += costs[i]
         on_done(i, result)
         elapsed = time.monotonic() - t0
-        left = elapsed / done * (len(jobs) - done)
-        log(f'batch {done}/{len(jobs)} done ({names[i]}, {len(result)} runs); '
+        left = elapsed / max(done_cost, 1e-300) * (sum(costs) - done_cost)
+        runs = f', {len(result)} runs' if kind == 'batch' else ''
+        log(f'{kind} {done}/{len(jobs)} done ({names[i]}{runs}); '
             f'{elapsed:.0f} s so far, about {left:.0f} s to go')
 
     if scheduler is not None:

@@ -132,11 +132,11 @@ class PolynomialFeedforward(Compensator):
         if _POLYNOMIAL_STEP is not None and self._history_term is None:
             out = np.empty(self._w_x.shape)
             shift = self._latest is not None
+            x, v, a = (np.ascontiguousarray(s, dtype=float) for s in
+                       (desired.position, desired.velocity, desired.acceleration))
             _POLYNOMIAL_STEP(self._w_x, self._w_v, self._w_a, self._acc,
-                             self._latest if shift else self._w_x, shift,
-                             *(np.ascontiguousarray(s, dtype=float) for s in
-                               (desired.position, desired.velocity, desired.acceleration)), out)
-            self._latest = desired.acceleration
+                             self._latest if shift else self._w_x, shift, x, v, a, out)
+            self._latest = a
             return out
         self.prepare_next()
         history, self._history_term = self._history_term, None
