@@ -168,3 +168,28 @@ def test_the_polynomial_feedforward_steps_the_same_compiled_and_in_numpy(monkeyp
                                   step(fast, False), step(reference, True), range(200)):
         np.testing.assert_array_equal(y_fast, y_ref)
     assert np.abs(motion[:, 2]).max() > 0
+
+
+def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
+    """Each kernel has one argument type (compiled when its object is built): a strided
+    view, a read-only buffer or a list given to an object is converted, not compiled for in
+    the loop (in a real-time thread that compile took a core for a second)."""
+    pytest.importorskip('numba')
+    dt = 1 / 1024
+    sos = SosFilter(scipy.signal.butter(2, 20.0, fs=1 / dt, output='sos'), (3,))
+    ff = PolynomialFeedforward(np.ones((4, 3)), dt)
+    limiter = CommandLimiter(ActuatorLimits(), dt, 3)
+    bank = ActuatorBank([ActuatorConfig(noise_seed=i) for i in range(3)], dt)
+    fit = WindowedInverseFit(3, dt, 16, 20.0)
+    wide = np.arange(18.0).reshape(3, 6) * 1e-4
+    read_only = np.array([1e-4, 2e-4, 3e-4])
+    read_only.flags.writeable = False
+    for k, x in enumerate((wide[0, ::2], wide[:, 1], read_only, [1e-4, 0.0, -1e-4])):
+        sos.step(x)
+        ff.step(InterfaceMotion(k, x, x, x))
+        limiter.apply(k, x, x)
+        bank.step(k, x)
+        fit.add(x, x)
+    for kernel in (two_stage._SOS_STEP, feedforward._POLYNOMIAL_STEP, limits_module._CLIP,
+                   actuator_module._FREE_RESPONSE, windowed_fit._WINDOW_ADD):
+        assert len(kernel.signatures) == 1, (kernel, kernel.signatures)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from math import comb, factorial
 
 import numpy as np
-from rths_msgs_py.compiled import kernel
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
@@ -132,7 +132,7 @@ class PolynomialFeedforward(Compensator):
         if _POLYNOMIAL_STEP is not None and self._history_term is None:
             out = np.empty(self._w_x.shape)
             shift = self._latest is not None
-            x, v, a = (np.ascontiguousarray(s, dtype=float) for s in
+            x, v, a = (kernel_array(s) for s in
                        (desired.position, desired.velocity, desired.acceleration))
             _POLYNOMIAL_STEP(self._w_x, self._w_v, self._w_a, self._acc,
                              self._latest if shift else self._w_x, shift, x, v, a, out)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from rths_msgs_py.compiled import kernel
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
@@ -93,7 +93,7 @@ class SosFilter:
             if x.shape != self.shape:
                 x = np.broadcast_to(x, self.shape)
             out = np.empty(self._signals)
-            _SOS_STEP(self._coefficients, self._z_signals, x.reshape(-1), out)
+            _SOS_STEP(self._coefficients, self._z_signals, kernel_array(x).reshape(-1), out)
             return out.reshape(self.shape) if self.shape else out[0]
         for i, (b0, b1, b2, a1, a2) in enumerate(self._sections):
             z = self._z[i]

@@ -9,13 +9,18 @@ numbers; the tests hold them to bit equality. The numpy code stays as the refere
 runs where numba is missing or ``RTHS_COMPILED=0`` is set.
 
 Kernels are compiled on first use and cached on disk beside their module (numba's cache):
-an object that uses one calls it once when it is built, so that a real-time loop never
-compiles in its first step.
+an object that uses one calls it once when it is built, and passes every array through
+:func:`kernel_array`, so that a real-time loop never compiles in a step (numba compiles
+again for each new argument type: a strided view or a read-only buffer is one; in a
+real-time loop's thread, at real-time priority, that took a core for a second and starved
+the recorder).
 """
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
+
+import numpy as np
 
 try:
     import numba
@@ -33,3 +38,12 @@ def kernel(function: Callable) -> Callable | None:
         return None
     return numba.njit(cache=True, nogil=True)(function)
 
+
+
+def kernel_array(values: object) -> np.ndarray:
+    """``values`` as the type every kernel is compiled for: a writable C-contiguous float64
+    array (copied only if it is not one)."""
+    array = np.asarray(values, dtype=float)
+    if not (array.flags.c_contiguous and array.flags.writeable):
+        array = array.copy()
+    return array

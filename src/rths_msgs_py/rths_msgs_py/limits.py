@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rths_msgs_py.compiled import kernel
+from rths_msgs_py.compiled import kernel, kernel_array
 
 LIMIT_KINDS = ('stroke', 'velocity', 'force')
 
@@ -140,9 +140,9 @@ class CommandLimiter:
     def prepare(self, measured_force: np.ndarray) -> None:
         """The interval of the next command, from the last applied one and the force (N)."""
         if _CLIP is not None:  # the kernel finds it as it clips
-            force = np.ascontiguousarray(measured_force, dtype=float)
+            force = kernel_array(measured_force)
             if force.shape != self.last.shape:
-                force = np.ascontiguousarray(np.broadcast_to(force, self.last.shape))
+                force = kernel_array(np.broadcast_to(force, self.last.shape))
             self._bounds = (None, None, force)
             return
         lim, inc = self.limits, self.max_increment
@@ -164,7 +164,7 @@ class CommandLimiter:
                              'with it first: the force interlock depends on it')
         (lower, upper, force), self._bounds = self._bounds, None
         if _CLIP is not None:
-            command = np.ascontiguousarray(command, dtype=float)
+            command = kernel_array(command)
             u = np.empty_like(command)
             if not _CLIP(self.last, command, force, self.max_increment, self.limits.stroke,
                          self.limits.force, u):
