@@ -26,7 +26,8 @@ import time
 from pathlib import Path
 
 from rths_bringup.batch import BatchRun, run_batch
-from rths_bringup.compare import ComparisonSettings, case_config, run_comparison
+from rths_bringup.compare import ComparisonSettings, case_config, identify_rigs, \
+    run_comparison
 from rths_bringup.sweep import run_batches
 from rths_compensator.parameters import read_parameter_file
 
@@ -110,25 +111,23 @@ def main() -> None:
                     1))
         return
     out = Path(args.output or tempfile.mkdtemp(prefix='rths_sweep_'))
-    if args.skip_sweep:
-        settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro',),
-                                      algorithms=('none',), perturbed_plants=0,
-                                      duration=0.5, processes=args.processes)
+    if args.skip_sweep:  # the benchmark rig's identifications only (found again in --output)
+        files = identify_rigs(ComparisonSettings(cases=('benchmark_case_1',),
+                                                 processes=args.processes), out)
     else:
-        settings = ComparisonSettings(processes=args.processes)
-    t0 = time.monotonic()
-    results = run_comparison(settings, out)
-    wall = time.monotonic() - t0
-    runs = len(results['runs'])
-    steps = sum(r['steps'] for r in results['runs'])
-    if not args.skip_sweep:
+        t0 = time.monotonic()
+        results = run_comparison(ComparisonSettings(processes=args.processes), out)
+        wall = time.monotonic() - t0
+        runs = len(results['runs'])
+        steps = sum(r['steps'] for r in results['runs'])
         print(f'rths compare defaults: {runs} runs ({steps / 1e6:.0f} M run-steps) in '
               f'{wall:.0f} s ({wall / 60:.1f} min) on {args.processes} process(es), '
               f'identification {results["identification_wall_time_s"]:.0f} s: '
               f'{runs / wall:.2f} runs/s; report {out / "results.md"}', flush=True)
+        files = {rig: [Path(p) for p in found] for rig, found in results['parameters'].items()}
     print(f'engine sample ({args.sample:g} s of benchmark case 1, El Centro and Kobe, every '
           'compensator, 21 plants, 3 identifications):', flush=True)
-    engine_sample([Path(p) for p in results['parameters']['benchmark']], args.sample)
+    engine_sample(files['benchmark'], args.sample)
 
 
 if __name__ == '__main__':

@@ -225,7 +225,7 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
     return [{'file': str(ts_file), 'found': found}]
 
 
-def _identify(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
+def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
     """Per rig, the parameter file of each identification realization (a given file: one).
     The identifications run side by side on this machine (they write their recordings and
     plots here); one already in ``out`` with the same inputs is taken as it is."""
@@ -467,7 +467,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     or with more plants, records or compensators), only the runs not found there run."""
     t0 = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
-    files = _identify(settings, out)
+    files = identify_rigs(settings, out)
     t_ident = time.monotonic() - t0
     parameters = {rig: [read_parameter_file(f) for f in rig_files]
                   for rig, rig_files in files.items()}

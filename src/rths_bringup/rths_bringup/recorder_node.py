@@ -21,7 +21,8 @@ from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
 from rths_msgs_py.conversions import OK, diagnostic_array
 from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, \
     read_parameters, run_end, run_node
-from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
+from rths_msgs_py.qos import CONTROL_LOOP_DEPTH, RECORDER_BACKLOG, control_loop_qos, \
+    diagnostics_qos
 from rths_msgs_py.topics import DIAGNOSTICS, LOOP_TOPICS, RECORDED_TOPICS, SIDE_TOPICS
 
 NODE_DEFAULTS: dict[str, object] = {
@@ -68,8 +69,9 @@ class RecorderNode(Node):
         self.last_message = time.monotonic()
         self._open_next_segment()
         self._loop_subscriptions = []
+        backlog = max(CONTROL_LOOP_DEPTH, int(RECORDER_BACKLOG / self.loop.dt))
         for topic, (name, _) in zip(RECORDED_TOPICS, self.topics):
-            qos = diagnostics_qos() if topic is DIAGNOSTICS else control_loop_qos()
+            qos = diagnostics_qos() if topic is DIAGNOSTICS else control_loop_qos(backlog)
             sub = self.create_subscription(_message_class(topic.msgtype), name,
                                            self._callback(name), qos, raw=True)
             if topic in LOOP_TOPICS:
