@@ -193,3 +193,103 @@ def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
     for kernel in (two_stage._SOS_STEP, feedforward._POLYNOMIAL_STEP, limits_module._CLIP,
                    actuator_module._FREE_RESPONSE, windowed_fit._WINDOW_ADD):
         assert len(kernel.signatures) == 1, (kernel, kernel.signatures)
+
+
+def test_the_normal_equations_are_solved_as_lapack_would_and_the_same_compiled():
+    """One elimination in both paths (LAPACK's numbers change with its BLAS kernels, and
+    these systems are ill-conditioned enough that they do): the solution of well-posed
+    systems to LAPACK's rounding, singular ones NaN, and the kernel bit for bit."""
+    rng = np.random.default_rng(11)
+    a = rng.standard_normal((40, 3, 3))
+    xtx = a @ a.transpose(0, 2, 1) * np.array([1.0, 1e6, 1e12])[:, None] ** 0.5 \
+        * np.array([1.0, 1e6, 1e12])[None, :] ** 0.5
+    xty = rng.standard_normal((40, 3))
+    xtx[3] = 0.0                                        # no data at all
+    xtx[4, 2, :] = xtx[4, 1, :]                         # two equal rows
+    xtx[4, :, 2] = xtx[4, :, 1]
+    reference = windowed_fit.solve_normal_equations(xtx, xty)
+    good = np.setdiff1d(np.arange(40), [3, 4])
+    np.testing.assert_allclose(reference[good],
+                               np.linalg.solve(xtx[good], xty[good, :, None])[:, :, 0],
+                               rtol=1e-8)
+    assert not np.isfinite(reference[3]).any() and not np.isfinite(reference[4]).all()
+    if windowed_fit._SOLVE_CHANNEL is not None:
+        out = np.empty(3)
+        for c in range(40):
+            solved = windowed_fit._SOLVE_CHANNEL(xtx, xty, c, out)
+            if c in good:
+                assert solved
+                np.testing.assert_array_equal(out, reference[c])
+            else:
+                assert not solved or not np.isfinite(out).all()
+
+
+def test_the_adaptive_refits_are_the_same_compiled_and_in_numpy(monkeypatch):
+    """The adaptive two-stage and ATS refits, kernels against numpy, on channels that adapt,
+    hold under the safety stage, freeze at their bounds, freeze on their residual and stay
+    below the excitation floor: every coefficient, count and reason equal."""
+    from rths_compensator import adaptive_time_series, adaptive_two_stage
+    from rths_compensator.adaptive_time_series import (AdaptiveTimeSeriesCompensator,
+                                                       AtsSettings)
+    from rths_compensator.adaptive_two_stage import (AdaptationSettings,
+                                                     AdaptiveTwoStageCompensator)
+    from rths_compensator.feedforward import AllPoleModel, ModelFeedforward
+    from rths_compensator.two_stage import TwoStageCompensator
+    from rths_msgs_py.signals import Measurement
+    dt, m, n = 1 / 4096, 5, 4 * 4096
+    p = 2 * np.pi * 2000.0
+    model = AllPoleModel(p ** 3, (p ** 3, 3 * p ** 2, 3 * p))
+    identity = np.array([[1.0, 0, 0, 1.0, 0, 0]])
+
+    def ats2():
+        return AdaptiveTwoStageCompensator(TwoStageCompensator(
+            ModelFeedforward([model] * m, dt), [SosFilter(identity)] * m),
+            AdaptationSettings(window=0.5), dt)
+
+    def ats():
+        return AdaptiveTimeSeriesCompensator(
+            [AtsSettings((1.0, 0.0, 0.0), (0.5, 0.0, 0.0), (1.2, 0.004, 1e-4), window=0.5)] * m,
+            dt)
+
+    t = np.arange(n) * dt
+    x = 2e-3 * np.sin(2 * np.pi * np.outer(t, [0.7, 1.3, 1.9, 0.9, 2.3]))
+    x[:, 3] *= 1e-3                                           # below the excitation floor
+    v, acc = np.gradient(x, dt, axis=0), np.gradient(np.gradient(x, dt, axis=0), dt, axis=0)
+    gains, delays = np.array([0.95, 0.5, 1.0, 0.95, 0.9]), np.array([8, 4, 0, 8, 6])
+    hum = 1e-3 * np.sin(2 * np.pi * 2.3 * t)
+    noise = 1.6e-5 * np.random.default_rng(2).standard_normal((n, m))
+    for make, module in ((ats2, adaptive_two_stage), (ats, adaptive_time_series)):
+        fast, reference = make(), make()
+        commands = {id(fast): np.zeros((n, m)), id(reference): np.zeros((n, m))}
+
+        def step(comp):
+            def one(k):
+                u = commands[id(comp)]
+                u[k] = comp.step(InterfaceMotion(k, x[k], v[k], acc[k]))
+                late = np.maximum(k - delays, 0)
+                xm = gains * u[late, np.arange(m)] * (k >= delays)
+                xm[2] = hum[k]                                # a response unrelated to u
+                if k % 1500 < 40 and hasattr(comp, 'limited'):
+                    comp.limited(np.arange(m) == 4)           # the safety stage clips ch. 4
+                comp.observe(Measurement(k, xm + noise[k], np.zeros(m)))
+            return one
+
+        def both(k):
+            monkeypatch.setattr(windowed_fit, '_SOLVE_CHANNEL', solve_kernel)
+            step(fast)(k)
+            monkeypatch.setattr(windowed_fit, '_SOLVE_CHANNEL', None)
+            step(reference)(k)
+
+        solve_kernel = windowed_fit._SOLVE_CHANNEL
+        run_both(monkeypatch, module, '_REFIT', both, lambda k: None, range(n))
+        np.testing.assert_array_equal(fast.coefficients, reference.coefficients)
+        np.testing.assert_array_equal(commands[id(fast)], commands[id(reference)])
+        np.testing.assert_array_equal(fast.updates, reference.updates)
+        if module is adaptive_two_stage:
+            assert list(fast.frozen) == [False, True, True, False, False]
+            assert 'bounds' in fast.frozen_reason[1] and 'residual' in fast.frozen_reason[2]
+            assert fast.frozen_reason == reference.frozen_reason
+            np.testing.assert_array_equal(fast.held_steps, reference.held_steps)
+            assert fast.held_steps[4] > 0 and fast.updates[0] > 0 and fast.updates[3] == 0
+        else:
+            assert fast.updates > 0

@@ -74,6 +74,13 @@ def test_a_study_grows_by_what_it_lacks_only(tmp_path, monkeypatch):
     changed = CountingBatches(monkeypatch)
     run_comparison(settings(records=('el_centro',), duration=2.0), study)
     assert len(changed.runs) == 3 * 2
+    # and so is a run of other code (the study resumed after an upgrade)
+    assert len(sweep.code_version()) == 20
+    monkeypatch.setattr(sweep, 'code_version', lambda: 'another version')
+    upgraded = CountingBatches(monkeypatch)
+    assert run_comparison(settings(records=('el_centro',), duration=2.0), study)[
+        'runs_found'] == 0
+    assert len(upgraded.runs) == 3 * 2
 
 
 def test_an_unreadable_batch_file_is_run_again(tmp_path, capsys):

@@ -12,12 +12,15 @@ way, and the caller orders them.
 :class:`BatchStore` keeps each finished batch as a JSON file as soon as it completes, so an
 interrupted or extended study runs only the runs it does not find there: a run is found by
 its :func:`fingerprint`, a digest of everything that makes it (run configuration,
-compensator parameters, plant), so a run of changed settings is never taken for an old one.
+compensator parameters, plant, and the code that computes it: :func:`code_version`), so a
+run of changed settings, or one computed by other code, is never taken for an old one.
 """
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
+import importlib
 import json
 import multiprocessing
 import os
@@ -56,9 +59,28 @@ class SweepError(RuntimeError):
     """A batch failed; the message names it and what it raised."""
 
 
+#: the packages whose code computes a run or an identification
+COMPUTING_PACKAGES = ('rths_numerical', 'rths_compensator', 'rths_actuator_sim', 'rths_msgs_py',
+                      'rths_bringup')
+
+
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """A digest of the Python sources of :data:`COMPUTING_PACKAGES` as installed: a study
+    resumed after the code changed runs again rather than mix numbers of two versions."""
+    digest = hashlib.sha256()
+    for name in COMPUTING_PACKAGES:
+        folder = Path(importlib.import_module(name).__file__).parent
+        for path in sorted(folder.rglob('*.py')):
+            digest.update(path.relative_to(folder.parent).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:20]
+
+
 def fingerprint(*parts: object) -> str:
-    """A digest of ``parts`` (JSON-serializable: configuration values, parameters, seeds)."""
-    text = json.dumps(parts, sort_keys=True, default=str)
+    """A digest of ``parts`` (JSON-serializable: configuration values, parameters, seeds)
+    and of :func:`code_version`."""
+    text = json.dumps([code_version(), *parts], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 

@@ -25,10 +25,39 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from rths_msgs_py.compiled import kernel
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import Compensator
-from rths_compensator.windowed_fit import WindowedInverseFit
+from rths_compensator.windowed_fit import _SOLVE_CHANNEL, WindowedInverseFit
+
+
+def _refit_ats(xtx: np.ndarray, xty: np.ndarray, window_steps: int, min_ms: np.ndarray,
+               lower: np.ndarray, upper: np.ndarray, coefficients: np.ndarray,
+               fitted: np.ndarray) -> bool:
+    """AdaptiveTimeSeriesCompensator._refit's numpy code, channel by channel; True if it
+    updated the coefficients."""
+    excited = np.zeros(xtx.shape[0], dtype=np.bool_)
+    for c in range(xtx.shape[0]):
+        excited[c] = xtx[c, 0, 0] / window_steps >= min_ms[c]
+    if not excited.any():
+        return False
+    for c in range(xtx.shape[0]):
+        if excited[c] and _SOLVE_CHANNEL(xtx, xty, c, fitted[c]):
+            for i in range(3):
+                excited[c] = excited[c] and np.isfinite(fitted[c, i])
+        else:
+            excited[c] = False
+    if not excited.any():
+        return False
+    for c in range(xtx.shape[0]):
+        if excited[c]:
+            for i in range(3):
+                coefficients[c, i] = min(max(fitted[c, i], lower[c, i]), upper[c, i])
+    return True
+
+
+_REFIT = kernel(_refit_ats) if _SOLVE_CHANNEL is not None else None
 
 
 @dataclass(frozen=True)
@@ -75,11 +104,15 @@ class AdaptiveTimeSeriesCompensator(Compensator):
                              f'frequency {0.5 / dt:g} Hz')
         self.window_steps = max(8, int(round(first.window / dt)))
         self._fit = WindowedInverseFit(len(self.settings), dt, self.window_steps, first.cutoff)
-        self._initial = np.array([s.initial for s in self.settings])
-        self._lower = np.array([s.lower for s in self.settings])
-        self._upper = np.array([s.upper for s in self.settings])
-        self._min_ms = np.array([s.min_rms for s in self.settings]) ** 2
+        self._initial = np.array([s.initial for s in self.settings], dtype=float)
+        self._lower = np.array([s.lower for s in self.settings], dtype=float)
+        self._upper = np.array([s.upper for s in self.settings], dtype=float)
+        self._min_ms = np.array([s.min_rms for s in self.settings], dtype=float) ** 2
+        self._fitted = np.zeros((len(self.settings), 3))
         self.reset()
+        if _REFIT is not None:  # compiled now, not in a loop's first step
+            self._refit()
+            self.reset()
 
     def reset(self) -> None:
         self._fit.reset()
@@ -99,6 +132,11 @@ class AdaptiveTimeSeriesCompensator(Compensator):
             self._refit()
 
     def _refit(self) -> None:
+        if _REFIT is not None:
+            fit = self._fit
+            self.updates += _REFIT(fit._xtx, fit._xty, fit.window_steps, self._min_ms,
+                                   self._lower, self._upper, self.coefficients, self._fitted)
+            return
         excited = self._fit.output_mean_square() >= self._min_ms
         if not np.any(excited):
             return

@@ -39,12 +39,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
+from rths_msgs_py.compiled import kernel
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import Compensator
 from rths_compensator.feedforward import PolynomialFeedforward
 from rths_compensator.two_stage import SosFilter, TwoStageCompensator
-from rths_compensator.windowed_fit import WindowedInverseFit
+from rths_compensator.windowed_fit import (_RESIDUAL_CHANNEL, _SOLVE_CHANNEL,
+                                           WindowedInverseFit)
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,55 @@ def shifted(coefficients: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+#: why a channel froze (the refit kernel's codes)
+_RESIDUAL, _AT_BOUNDS = 1, 2
+
+
+def _refit_correction(xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray, window_steps: int,
+                      min_ms: float, since_limited: np.ndarray, hold_steps: int,
+                      lower: np.ndarray, upper: np.ndarray, max_residual: float,
+                      frozen: np.ndarray, held_steps: np.ndarray, clipped_for: np.ndarray,
+                      coefficients: np.ndarray, updates: np.ndarray, fitted: np.ndarray,
+                      residual: np.ndarray, froze: np.ndarray) -> None:
+    """AdaptiveTwoStageCompensator._refit's numpy code, channel by channel; ``froze`` is
+    set to _RESIDUAL or _AT_BOUNDS where a channel froze (the caller words why), else 0."""
+    m = frozen.shape[0]
+    live = np.zeros(m, dtype=np.bool_)
+    for c in range(m):
+        froze[c] = 0
+        clean = since_limited[c] > hold_steps
+        if not clean and not frozen[c]:
+            held_steps[c] += 1
+        live[c] = clean and not frozen[c] and xtx[c, 0, 0] / window_steps >= min_ms
+    if not live.any():
+        return
+    for c in range(m):
+        solved = live[c] and _SOLVE_CHANNEL(xtx, xty, c, fitted[c])
+        if solved:
+            for i in range(3):
+                solved = solved and np.isfinite(fitted[c, i])
+        if not solved:
+            clipped_for[c] = 0
+            continue
+        residual[c] = _RESIDUAL_CHANNEL(xtx, xty, yty, c, fitted[c])
+        clipped = np.empty(3)
+        at_bound = False
+        for i in range(3):
+            clipped[i] = min(max(fitted[c, i], lower[c, i]), upper[c, i])
+            at_bound = at_bound or clipped[i] != fitted[c, i]
+        clipped_for[c] = clipped_for[c] + 1 if at_bound else 0
+        if residual[c] > max_residual:
+            frozen[c], froze[c] = True, _RESIDUAL
+        elif clipped_for[c] >= window_steps:
+            frozen[c], froze[c] = True, _AT_BOUNDS
+        else:
+            coefficients[c] = clipped
+            updates[c] += 1
+
+
+_REFIT = kernel(_refit_correction) if _SOLVE_CHANNEL is not None else None
+
+
 class AdaptiveTwoStageCompensator(Compensator):
     """A :class:`TwoStageCompensator` (one channel per actuator or batch row) with the
     correction above; every channel adapts, holds and freezes on its own."""
@@ -105,9 +156,15 @@ class AdaptiveTwoStageCompensator(Compensator):
         self.hold_steps = self.window_steps + int(np.ceil(settle / dt))
         self._fit = WindowedInverseFit(m, dt, self.window_steps, settings.cutoff)
         s = settings
-        self._lower = np.tile([1 - s.gain_range, -s.max_lead, -s.max_curvature], (m, 1))
-        self._upper = np.tile([1 + s.gain_range, s.max_lead, s.max_curvature], (m, 1))
+        lower = np.array([1 - s.gain_range, -s.max_lead, -s.max_curvature], dtype=float)
+        upper = np.array([1 + s.gain_range, s.max_lead, s.max_curvature], dtype=float)
+        self._lower, self._upper = np.tile(lower, (m, 1)), np.tile(upper, (m, 1))
+        self._fitted, self._residual = np.zeros((m, 3)), np.zeros(m)
+        self._froze = np.zeros(m, dtype=np.int64)
         self.reset()
+        if _REFIT is not None:  # compiled now, not in a loop's first step
+            self._refit()
+            self.reset()
 
     def reset(self) -> None:
         m = self.channels
@@ -148,6 +205,17 @@ class AdaptiveTwoStageCompensator(Compensator):
             self._refit()
 
     def _refit(self) -> None:
+        if _REFIT is not None:
+            s, fit = self.settings, self._fit
+            _REFIT(fit._xtx, fit._xty, fit._yty, fit.window_steps, float(s.min_rms) ** 2,
+                   self._since_limited, self.hold_steps, self._lower, self._upper,
+                   float(s.max_residual), self.frozen, self.held_steps, self._clipped_for,
+                   self.coefficients, self.updates, self._fitted, self._residual,
+                   self._froze)
+            for i in np.flatnonzero(self._froze):
+                self.frozen_reason[i] = self._freeze_reason(
+                    self._froze[i], self._residual[i], self._fitted[i])
+            return
         clean = self._since_limited > self.hold_steps
         self.held_steps += ~clean & ~self.frozen
         live = clean & ~self.frozen & \
@@ -162,18 +230,20 @@ class AdaptiveTwoStageCompensator(Compensator):
         at_bound = (clipped != fitted).any(axis=1)
         self._clipped_for = np.where(live & at_bound, self._clipped_for + 1, 0)
         for i in np.flatnonzero(live & (residual > self.settings.max_residual)):
-            self._freeze(i, f'fit residual {residual[i]:.3g} above max_residual '
-                            f'{self.settings.max_residual:g}')
+            self.frozen[i] = True
+            self.frozen_reason[i] = self._freeze_reason(_RESIDUAL, residual[i], fitted[i])
         for i in np.flatnonzero(live & ~self.frozen & (self._clipped_for >= self.window_steps)):
-            self._freeze(i, f'held at its bounds for {self.settings.window:g} s: '
-                            f'{[round(float(v), 6) for v in fitted[i]]}')
+            self.frozen[i] = True
+            self.frozen_reason[i] = self._freeze_reason(_AT_BOUNDS, residual[i], fitted[i])
         live &= ~self.frozen
         self.coefficients = np.where(live[:, None], clipped, self.coefficients)
         self.updates += live
 
-    def _freeze(self, channel: int, reason: str) -> None:
-        self.frozen[channel] = True
-        self.frozen_reason[channel] = reason
+    def _freeze_reason(self, why: int, residual: float, fitted: np.ndarray) -> str:
+        if why == _RESIDUAL:
+            return f'fit residual {residual:.3g} above max_residual {self.settings.max_residual:g}'
+        return (f'held at its bounds for {self.settings.window:g} s: '
+                f'{[round(float(v), 6) for v in fitted]}')
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, object]:
         out: dict[str, object] = {}

@@ -52,6 +52,62 @@ def _window_add(coefficients: np.ndarray, z: np.ndarray, pair: np.ndarray,
 _WINDOW_ADD = kernel(_window_add) if _SOS_STEP is not None else None
 
 
+def _solve_channel(xtx: np.ndarray, xty: np.ndarray, c: int, out: np.ndarray) -> bool:
+    """WindowedInverseFit.solve of channel ``c`` into ``out`` (3,): the scaled normal
+    equations by Gaussian elimination with partial pivoting, as LAPACK's gesv (the row
+    swaps, then L, then U column by column); False where a pivot is zero (singular)."""
+    a, b, scale = np.empty((3, 3)), np.empty(3), np.empty(3)
+    for i in range(3):
+        scale[i] = np.sqrt(xtx[c, i, i]) + 1e-300
+    for i in range(3):
+        for j in range(3):
+            a[i, j] = xtx[c, i, j] / (scale[i] * scale[j])
+        b[i] = xty[c, i] / scale[i]
+    for k in range(3):
+        p = k
+        for i in range(k + 1, 3):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if a[p, k] == 0.0:
+            return False
+        if p != k:
+            for j in range(3):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, 3):
+            a[i, k] = a[i, k] / a[k, k]
+            for j in range(k + 1, 3):
+                a[i, j] -= a[i, k] * a[k, j]
+            b[i] -= a[i, k] * b[k]
+    for j in range(2, -1, -1):
+        b[j] = b[j] / a[j, j]
+        for i in range(j):
+            b[i] -= b[j] * a[i, j]
+    for i in range(3):
+        out[i] = b[i] / scale[i]
+    return True
+
+
+def _residual_channel(xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray, c: int,
+                      coefficients: np.ndarray) -> float:
+    """WindowedInverseFit.residual_ratio of channel ``c`` for ``coefficients`` (3,)."""
+    sse = yty[c]
+    cross = 0.0
+    for i in range(3):
+        cross += coefficients[i] * xty[c, i]
+    sse -= 2 * cross
+    quadratic = 0.0
+    for i in range(3):
+        for j in range(3):
+            quadratic += coefficients[i] * xtx[c, i, j] * coefficients[j]
+    sse += quadratic
+    return np.sqrt(max(sse, 0.0) / max(yty[c], 1e-300))
+
+
+_SOLVE_CHANNEL = kernel(_solve_channel)
+_RESIDUAL_CHANNEL = kernel(_residual_channel)
+
+
 class WindowedInverseFit:
     """The fit above for ``channels`` channels at ``dt``."""
 
@@ -131,23 +187,51 @@ class WindowedInverseFit:
     def solve(self) -> np.ndarray:
         """(channels, 3) least-squares coefficients [c0, c1, c2]; NaN for a channel whose
         normal equations are singular (the others are solved all the same)."""
-        scale = np.sqrt(np.einsum('mii->mi', self._xtx)) + 1e-300  # columns differ by 1e6
-        normal = self._xtx / (scale[:, :, None] * scale[:, None, :])
-        rhs = (self._xty / scale)[:, :, None]
-        try:
-            return np.linalg.solve(normal, rhs)[:, :, 0] / scale
-        except np.linalg.LinAlgError:
-            out = np.full((self.channels, 3), np.nan)
-            for i in range(self.channels):
-                try:
-                    out[i] = np.linalg.solve(normal[i], rhs[i])[:, 0] / scale[i]
-                except np.linalg.LinAlgError:
-                    pass
+        if _SOLVE_CHANNEL is not None:
+            out = np.empty((self.channels, 3))
+            for c in range(self.channels):
+                if not _SOLVE_CHANNEL(self._xtx, self._xty, c, out[c]):
+                    out[c] = np.nan
             return out
+        return solve_normal_equations(self._xtx, self._xty)
 
     def residual_ratio(self, coefficients: np.ndarray) -> np.ndarray:
         """RMS of input - rows @ coefficients over the RMS of the input, per channel."""
         c = coefficients
-        sse = self._yty - 2 * np.einsum('mi,mi->m', c, self._xty) + \
-            np.einsum('mi,mij,mj->m', c, self._xtx, c)
+        cross = c[:, 0] * self._xty[:, 0] + c[:, 1] * self._xty[:, 1] + \
+            c[:, 2] * self._xty[:, 2]
+        quadratic = np.zeros(self.channels)
+        for i in range(3):
+            for j in range(3):
+                quadratic = quadratic + c[:, i] * self._xtx[:, i, j] * c[:, j]
+        sse = self._yty - 2 * cross + quadratic
         return np.sqrt(np.maximum(sse, 0.0) / np.maximum(self._yty, 1e-300))
+
+
+def solve_normal_equations(xtx: np.ndarray, xty: np.ndarray) -> np.ndarray:
+    """x with xtx x = xty per channel ((channels, 3, 3), (channels, 3)), NaN where singular:
+    each scaled to a unit diagonal (its columns differ by 1e6), then Gaussian elimination
+    with partial pivoting, in the operation order of :func:`_solve_channel` (the same numbers
+    on every machine, where LAPACK's differ with its BLAS kernels: these systems are
+    ill-conditioned enough that they do)."""
+    m = len(xtx)
+    rows = np.arange(m)
+    singular = np.zeros(m, dtype=bool)
+    with np.errstate(all='ignore'):
+        scale = np.sqrt(np.einsum('mii->mi', xtx)) + 1e-300
+        a = xtx / (scale[:, :, None] * scale[:, None, :])
+        b = xty / scale
+        for k in range(3):
+            p = k + np.argmax(np.abs(a[:, k:, k]), axis=1)
+            singular |= a[rows, p, k] == 0.0
+            a[rows, k], a[rows, p] = a[rows, p], a[rows, k].copy()
+            b[rows, k], b[rows, p] = b[rows, p], b[rows, k].copy()
+            a[:, k + 1:, k] = a[:, k + 1:, k] / a[:, k:k + 1, k]
+            a[:, k + 1:, k + 1:] -= a[:, k + 1:, k:k + 1] * a[:, k:k + 1, k + 1:]
+            b[:, k + 1:] -= a[:, k + 1:, k] * b[:, k:k + 1]
+        for j in range(2, -1, -1):
+            b[:, j] = b[:, j] / a[:, j, j]
+            b[:, :j] -= b[:, j:j + 1] * a[:, :j, j]
+        out = b / scale
+    out[singular] = np.nan
+    return out

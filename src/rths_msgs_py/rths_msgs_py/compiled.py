@@ -32,12 +32,12 @@ ENABLED = numba is not None and os.environ.get('RTHS_COMPILED', '1') != '0'
 
 
 def kernel(function: Callable) -> Callable | None:
-    """``function`` compiled (cached, releasing the GIL), or None where kernels are not
-    used: the caller then runs its numpy code."""
+    """``function`` compiled (cached, releasing the GIL, dividing by zero as numpy does:
+    inf or NaN, not an exception), or None where kernels are not used: the caller then runs
+    its numpy code."""
     if not ENABLED:
         return None
-    return numba.njit(cache=True, nogil=True)(function)
-
+    return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
 
 
 def kernel_array(values: object) -> np.ndarray:

@@ -170,14 +170,12 @@ class CommandLimiter:
                          self.limits.force, u):
                 self.last = u
                 return u, self._none_acted
-            if _LIMITED is not None:
-                acted = np.zeros((len(u), 3), dtype=bool)
-                _LIMITED(self.last, command, force, self.max_increment, self.limits.stroke,
-                         self.limits.force, step, u, acted, self.events.count_table,
-                         self.events.first_step_table)
-                self.last = u
-                return u, acted
-            return self._limited(step, command, u, force)
+            acted = np.zeros((len(u), 3), dtype=bool)
+            _LIMITED(self.last, command, force, self.max_increment, self.limits.stroke,
+                     self.limits.force, step, u, acted, self.events.count_table,
+                     self.events.first_step_table)
+            self.last = u
+            return u, acted
         # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
         # answers at a third of the cost, every step of every channel
         u = np.minimum(np.maximum(command, lower), upper)
