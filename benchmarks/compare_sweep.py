@@ -97,7 +97,9 @@ def engine_sample(files: list[Path], seconds: float) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--processes', type=int, default=2)
-    parser.add_argument('--sample', type=float, default=4.0,
+    # 8 s: the adaptive compensators refit every step once their 1-2 s windows are full;
+    # a 4 s sample was mostly their filling, and hid what their refits cost
+    parser.add_argument('--sample', type=float, default=8.0,
                         help='seconds of each sample run (the engine comparison)')
     parser.add_argument('--skip-sweep', action='store_true',
                         help='only the engine comparison (identifies the benchmark rig)')
