@@ -11,7 +11,7 @@ from rths_compensator.two_stage import SosFilter
 from rths_compensator.windowed_fit import WindowedInverseFit
 from rths_msgs_py import compiled
 from rths_msgs_py import limits as limits_module
-from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
+from rths_msgs_py.limits import LIMIT_KINDS, ActuatorLimits, CommandLimiter
 from rths_msgs_py.signals import InterfaceMotion
 
 
@@ -131,7 +131,11 @@ def test_the_plant_bank_steps_the_same_compiled_and_in_numpy(monkeypatch):
     configs = [ActuatorConfig(perturbation_seed=s, noise_seed=i)
                for i, s in enumerate((None, 1, 2, 3))]
     dt = 1 / 1024
-    fast, reference = ActuatorBank(configs, dt), ActuatorBank(configs, dt)
+    fast, one_call = ActuatorBank(configs, dt), actuator_module._LINEAR_STEP
+    assert fast._one_call == compiled.ENABLED   # the one-call kernel against numpy
+    monkeypatch.setattr(actuator_module, '_LINEAR_STEP', None)
+    reference = ActuatorBank(configs, dt)
+    monkeypatch.setattr(actuator_module, '_LINEAR_STEP', one_call)
     t = np.arange(600) * dt
     commands = 2e-3 * np.sin(2 * np.pi * np.outer(t, [1.0, 2.0, 5.0, 11.0]))
 
@@ -147,6 +151,81 @@ def test_the_plant_bank_steps_the_same_compiled_and_in_numpy(monkeypatch):
                                    atol=1e-18)
         np.testing.assert_allclose(a.force, b.force, rtol=1e-12, atol=1e-9)
     assert np.abs(fast.state).max() > 0
+
+
+def test_the_plant_bank_in_one_call_is_its_prepared_path_bit_for_bit():
+    """The one-call step (offline, batches) and the prepared one (the node prepares the
+    next step after publishing) give the same numbers, limits acting and noise on."""
+    configs = [ActuatorConfig(perturbation_seed=s, noise_seed=i,
+                              limits=ActuatorLimits(stroke=2e-3, velocity=0.05, force=900.0))
+               for i, s in enumerate((None, 1, 2, 3, 4))]
+    dt = 1 / 1024
+    one_call, prepared = ActuatorBank(configs, dt), ActuatorBank(configs, dt)
+    rng = np.random.default_rng(4)
+    commands = np.cumsum(rng.standard_normal((900, 5)) * 2e-4, axis=0)
+    commands[rng.random(commands.shape) < 0.02] = np.nan
+    acted = 0
+    for k, command in enumerate(commands):
+        prepared.prepare_next()
+        a, b = one_call.step(k, command), prepared.step(k, command)
+        for name in ('displacement', 'force', 'applied_command', 'limited',
+                     'true_displacement', 'true_force'):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        acted += bool(a.limited.any())
+    np.testing.assert_array_equal(one_call.state, prepared.state)
+    assert acted > 100
+    for kind in LIMIT_KINDS:
+        assert one_call.limiter.events.counts[kind].sum() > 0, kind
+        np.testing.assert_array_equal(one_call.limiter.events.counts[kind],
+                                      prepared.limiter.events.counts[kind])
+        np.testing.assert_array_equal(one_call.limiter.events.first_step[kind],
+                                      prepared.limiter.events.first_step[kind])
+
+
+def test_a_batch_substructure_advances_in_one_call_as_in_numpy(monkeypatch):
+    """The batch NS's one-call advance against its numpy code (products summed in another
+    order: to rounding, which a closed loop carries on; the batch's 1e-9), relative and
+    absolute interface motion, a delayed force."""
+
+    def close(x, y):
+        assert np.max(np.abs(x - y)) <= 1e-9 * max(np.max(np.abs(y)), 1e-12)
+
+    from rths_numerical import substructure as ns_module
+    from rths_numerical.factory import substructure_from_parameters
+    for structure, delay in (('benchmark_case_1', 1), ('two_story_frame', 0)):
+        params = {'structure': structure, 'duration': 0.5, 'force_delay_steps': delay,
+                  'ground_motion.source': 'blwn', 'ground_motion.rms': 2.0}
+        dt, rows = 1 / 1024, 4
+        fast = substructure_from_parameters(params, dt, batch=rows, store_velocity=False)
+        assert fast._compiled == compiled.ENABLED
+        monkeypatch.setattr(ns_module, '_ADVANCE_ROWS', None)
+        reference = substructure_from_parameters(params, dt, batch=rows, store_velocity=False)
+        monkeypatch.undo()
+        a, b = fast.start(), reference.start()
+        stiffness = np.linspace(1e5, 4e5, rows)[:, None]
+        while not fast.finished:
+            assert a.step == b.step
+            for x, y in ((a.position, b.position), (a.velocity, b.velocity),
+                         (a.acceleration, b.acceleration)):
+                close(x, y)
+            a, b = fast.advance(stiffness * a.position), reference.advance(stiffness * b.position)
+        close(fast.displacement, reference.displacement)
+        assert np.abs(fast.displacement).max() > 1e-4
+
+
+@pytest.mark.parametrize('order', [1, 2, 3])
+def test_the_polynomial_extrapolation_steps_the_same_compiled_and_in_numpy(monkeypatch, order):
+    from rths_compensator import polynomial_extrapolation as pe_module
+    from rths_compensator.polynomial_extrapolation import PolynomialExtrapolation
+    dt = 1 / 4096
+    fast, reference = (PolynomialExtrapolation([0.025, 0.012, 0.0, 0.004], dt, order)
+                       for _ in range(2))
+    x = np.cumsum(np.random.default_rng(order).standard_normal((700, 4)), axis=0) * 1e-5
+    for a, b in run_both(monkeypatch, pe_module, '_EXTRAPOLATE',
+                         lambda row: fast.step(InterfaceMotion(0, row, None, None)),
+                         lambda row: reference.step(InterfaceMotion(0, row, None, None)), x):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(a).max() > 0
 
 
 @pytest.mark.parametrize('order', [1, 2, 3, 5])
@@ -184,14 +263,27 @@ def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
     wide = np.arange(18.0).reshape(3, 6) * 1e-4
     read_only = np.array([1e-4, 2e-4, 3e-4])
     read_only.flags.writeable = False
+    from rths_numerical import substructure as ns_module
+    from rths_numerical.factory import substructure_from_parameters
+    ns = substructure_from_parameters({'structure': 'two_story_frame', 'duration': 0.1}, dt,
+                                      batch=3, store_velocity=False)
+    ns.start()
+    from rths_compensator import polynomial_extrapolation as pe_module
+    pe = pe_module.PolynomialExtrapolation([0.01, 0.0, 0.02], dt)
     for k, x in enumerate((wide[0, ::2], wide[:, 1], read_only, [1e-4, 0.0, -1e-4])):
         sos.step(x)
         ff.step(InterfaceMotion(k, x, x, x))
         limiter.apply(k, x, x)
         bank.step(k, x)
+        bank.prepare_next()
+        bank.step(k + 1, x)
         fit.add(x, x)
+        ns.advance(np.reshape(x, (3, 1)))
+        pe.step(InterfaceMotion(k, x, x, x))
     for kernel in (two_stage._SOS_STEP, feedforward._POLYNOMIAL_STEP, limits_module._CLIP,
-                   actuator_module._FREE_RESPONSE, windowed_fit._WINDOW_ADD):
+                   actuator_module._FREE_RESPONSE, actuator_module._LINEAR_STEP,
+                   windowed_fit._WINDOW_ADD, ns_module._ADVANCE_ROWS,
+                   pe_module._EXTRAPOLATE):
         assert len(kernel.signatures) == 1, (kernel, kernel.signatures)
 
 

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rths_msgs_py.compiled import kernel
+from rths_msgs_py import limits as limits_module
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -65,6 +66,44 @@ def _free_response(ad: np.ndarray, state: np.ndarray, outputs: np.ndarray,
 
 
 _FREE_RESPONSE = kernel(_free_response)
+
+
+def _linear_step(ad: np.ndarray, bd: np.ndarray, outputs: np.ndarray,
+                 command_outputs: np.ndarray, state: np.ndarray, noise: np.ndarray,
+                 last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
+                 stroke: float, force_limit: float, step: int, counts: np.ndarray,
+                 first_step: np.ndarray, quantum: float, full_scale: float,
+                 applied: np.ndarray, acted: np.ndarray, measured: np.ndarray,
+                 truth: np.ndarray) -> int:
+    """ActuatorBank.step of the linear plant with no older loop commands, in one call, in
+    the operation order of its prepared path (free response, the limiter's clip, the
+    converters; the state settled at once): ``applied`` and ``acted`` the limiter's,
+    ``measured`` and ``truth`` (2, channels) displacement and force, ``state`` updated
+    (step 0 only samples). Returns how many commands the limiter changed."""
+    channels, states = state.shape
+    free, clean, reading = np.empty((channels, states)), np.empty((channels, 2)), \
+        np.empty((channels, 2))
+    _FREE_RESPONSE(ad, state, outputs, noise, free, clean, reading)
+    changed = _CLIP(last, command, force, increment, stroke, force_limit, applied)
+    if changed:
+        _LIMITED(last, command, force, increment, stroke, force_limit, step, applied, acted,
+                 counts, first_step)
+    for c in range(channels):
+        u = np.rint(applied[c] / quantum) * quantum if step > 0 else 0.0
+        for r in range(2):
+            measured[r, c] = reading[c, r] + command_outputs[c, r] * u
+            truth[r, c] = clean[c, r] + command_outputs[c, r] * u
+        x = min(max(measured[0, c], -full_scale), full_scale)
+        measured[0, c] = np.rint(x / quantum) * quantum
+        if step > 0:
+            for i in range(states):
+                state[c, i] = free[c, i] + bd[c, i] * u
+    return changed
+
+
+_CLIP, _LIMITED = limits_module._CLIP, limits_module._LIMITED
+_LINEAR_STEP = kernel(_linear_step) if _FREE_RESPONSE is not None and _CLIP is not None \
+    else None
 
 
 @dataclass(frozen=True)
@@ -178,10 +217,23 @@ class ActuatorBank:
         self._noisy = any(c.noise for c in self.configs)
         self._no_noise = np.zeros((len(self.configs), 2))
         self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
+        # the linear plant without older loop commands steps in one kernel call
+        self._one_call = _LINEAR_STEP is not None and not self._keeps_history and \
+            self._older is None
+        self._bd_rows = kernel_array(self.Bd)  # C order, as every kernel takes
         self.reset()
         if _FREE_RESPONSE is not None:  # compiled now, not in a loop's first step
             _FREE_RESPONSE(self.Ad, self._state, self._outputs, self._no_noise,
                            np.empty_like(self._state), *np.empty((2, self.channels, 2)))
+        if self._one_call:  # on copies: the noise streams and the limiter stay untouched
+            n, limits = self.channels, first.limits
+            _LINEAR_STEP(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
+                         self._state.copy(), self._no_noise, np.zeros(n), np.zeros(n),
+                         np.zeros(n), 1.0, float(limits.stroke), float(limits.force), 0,
+                         np.zeros((3, n), dtype=np.int64), np.full((3, n), -1, dtype=np.int64),
+                         float(self.converter.step), float(self.converter.full_scale),
+                         np.empty(n), np.zeros((n, 3), dtype=bool), np.empty((2, n)),
+                         np.empty((2, n)))
 
     @property
     def channels(self) -> int:
@@ -241,6 +293,26 @@ class ActuatorBank:
             reading = clean + noise if noise is not None else clean
         self._next = (noise, free, clean, reading)
 
+    def _step_linear(self, step: int, command: np.ndarray) -> ActuatorStep:
+        """:meth:`step` in one kernel call (what it does prepared, the same numbers)."""
+        self._settle()
+        limiter, n = self.limiter, self.channels
+        noise = self._draw_noise() if self._noisy else self._no_noise
+        applied, acted = np.empty(n), np.zeros((n, 3), dtype=bool)
+        measured, truth = np.empty((2, n)), np.empty((2, n))
+        if not _LINEAR_STEP(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
+                            self._state, noise, limiter.last, command,
+                            kernel_array(self._last_force),
+                            float(limiter.max_increment), float(limiter.limits.stroke),
+                            float(limiter.limits.force), int(step), limiter.events.count_table,
+                            limiter.events.first_step_table, float(self.converter.step),
+                            float(self.converter.full_scale), applied, acted, measured, truth):
+            acted = limiter._none_acted
+        limiter.last = applied
+        self._last_force = measured[1]
+        self.step_count += 1
+        return ActuatorStep(measured[0], measured[1], applied, acted, truth[0], truth[1])
+
     def _derivative(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         dz = np.einsum('bij,bj->bi', self.A, z) + self.B * u[:, None]
         q, force = z[:, ServoHydraulicPlant.Q], z[:, ServoHydraulicPlant.F]
@@ -280,6 +352,8 @@ class ActuatorBank:
     def step(self, step: int, command: np.ndarray) -> ActuatorStep:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
+        if self._one_call and self._next is None:
+            return self._step_linear(step, kernel_array(command))
         self.prepare_next()
         (noise, free, clean, reading), self._next = self._next, None
         applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))

@@ -167,6 +167,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     observers = [(comp, ch) for comp, ch in zip(comps, channels) if comp.uses_measurement]
     stopped = np.zeros(rows, dtype=bool)
     stopped_channels = np.zeros(rows * m, dtype=bool)
+    halted = False  # any row stopped
     unstable_step = np.full(rows, -1)
     reasons = [''] * rows
     motion = ns.start()
@@ -185,7 +186,8 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
                     mine = changed[ch]
                     if mine.any():
                         comp.limited(mine)
-            applied[stopped_channels] = 0.0
+            if halted:
+                applied[stopped_channels] = 0.0
             result = bank.step(k, applied)
             measured_force = result.force
             for comp, ch in observers:
@@ -206,14 +208,15 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
                         'tracking error beyond the reference interface peak'
                     stopped[row] = True
                     stopped_channels[row * m:(row + 1) * m] = True
+                    halted = True
             if progress and k % every == 0 and k:
                 rate = k / (time.monotonic() - t0)
                 print(f'  {label} step {k}/{n - 1} ({100 * k // (n - 1)} %), {rate:.0f} steps/s '
                       f'x {rows} runs, {int(stopped.sum())} stopped', file=sys.stderr,
                       flush=True)
             if k < n - 1:
-                # in place: the safety stage and the plant's limiter see it too
-                result.force[stopped_channels] = 0.0
+                if halted:  # in place: the safety stage and the plant's limiter see it too
+                    result.force[stopped_channels] = 0.0
                 motion = ns.advance(result.force.reshape(rows, m))
     xd, xm, xt = (s.reshape(n, rows, m) for s in (xd, xm, xt))
     cmd = cmd.reshape(n, rows, m) if cmd is not None else None

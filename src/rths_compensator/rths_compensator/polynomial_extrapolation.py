@@ -25,11 +25,30 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_compensator.base import Compensator
 
 AUTO_ALPHA = 2.5  # tau / h of the automatic node spacing
+
+
+def _extrapolate(history: np.ndarray, coefficients: np.ndarray, rows: np.ndarray,
+                 x: np.ndarray, out: np.ndarray) -> None:
+    """PolynomialExtrapolation.step channel by channel, in its operation order: the history
+    shifted (newest first) with x in front, then out = sum_j c_j history[rows_j]."""
+    for i in range(history.shape[0] - 1, 0, -1):
+        for c in range(history.shape[1]):
+            history[i, c] = history[i - 1, c]
+    for c in range(history.shape[1]):
+        history[0, c] = x[c]
+        total = 0.0
+        for j in range(coefficients.shape[0]):
+            total += coefficients[j, c] * history[rows[j, c], c]
+        out[c] = total
+
+
+_EXTRAPOLATE = kernel(_extrapolate)
 
 
 def extrapolation_coefficients(alpha: float, order: int) -> np.ndarray:
@@ -55,17 +74,27 @@ class PolynomialExtrapolation(Compensator):
         self.delays, self.dt, self.order = delays, dt, order
         self.spacing = [spacing_steps or max(1, round(d / (AUTO_ALPHA * dt))) for d in delays]
         # column i: actuator i's weights and the history rows they apply to
-        self.coefficients = np.array([extrapolation_coefficients(d / (h * dt), order)
-                                      for d, h in zip(delays, self.spacing)]).T
-        self._rows = np.array([h * np.arange(order + 1) for h in self.spacing]).T
+        weights = [extrapolation_coefficients(d / (h * dt), order)
+                   for d, h in zip(delays, self.spacing)]
+        self.coefficients = np.ascontiguousarray(np.array(weights).T)
+        self._rows = np.ascontiguousarray(
+            np.array([h * np.arange(order + 1) for h in self.spacing], dtype=np.int64).T)
         self._columns = np.arange(len(delays))
         self.reset()
+        if _EXTRAPOLATE is not None:  # compiled now, not in a loop's first step
+            self.step(InterfaceMotion(0, np.zeros(len(delays)), None, None))
+            self.reset()
 
     def reset(self) -> None:
         # From rest: past desired displacements are zero.
         self._history = np.zeros((max(self.spacing) * self.order + 1, len(self.delays)))
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
+        if _EXTRAPOLATE is not None:
+            out = np.empty(self._history.shape[1])
+            _EXTRAPOLATE(self._history, self.coefficients, self._rows,
+                         kernel_array(desired.position), out)
+            return out
         self._history[1:] = self._history[:-1]  # newest first
         self._history[0] = desired.position
         return (self.coefficients * self._history[self._rows, self._columns]).sum(axis=0)

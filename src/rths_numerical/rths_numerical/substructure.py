@@ -17,6 +17,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.ground_motion import integrate_ground_motion
@@ -36,6 +37,63 @@ class GroundInput:
     def from_acceleration(cls, ag: np.ndarray, dt: float) -> GroundInput:
         vg, xg = integrate_ground_motion(ag, dt)
         return cls(ag, vg, xg)
+
+
+def _advance_rows(free: np.ndarray, used: np.ndarray, settle: bool, z: np.ndarray,
+                  phi: np.ndarray, ground_term: np.ndarray, force_term: np.ndarray,
+                  output: np.ndarray, ground_motion: np.ndarray, force: np.ndarray,
+                  force_output: np.ndarray, displacement: np.ndarray, free_next: np.ndarray,
+                  motion: np.ndarray) -> None:
+    """NumericalSubstructure's settle, prepare_next and advance of a batch in one (each
+    row's products summed in index order: the numpy code's to rounding): if ``settle``,
+    z = free - used @ force_term and its displacement kept; then free_next = z @ phi +
+    ground_term and y = free_next @ output + ground_motion - force @ force_output, written
+    as ``motion`` (3, rows, actuators): position, velocity, acceleration, each contiguous.
+    The loops run over rows innermost, on transposed copies, so that they vectorize."""
+    rows, states = z.shape
+    dofs, m = displacement.shape[1], force.shape[1]
+    zt, ft, total = np.empty((states, rows)), np.empty((states, rows)), np.empty(rows)
+    for i in range(states):
+        if settle:
+            total[:] = 0.0
+            for j in range(m):
+                for r in range(rows):
+                    total[r] += used[r, j] * force_term[j, i]
+            for r in range(rows):
+                zt[i, r] = free[r, i] - total[r]
+                z[r, i] = zt[i, r]
+        else:
+            for r in range(rows):
+                zt[i, r] = z[r, i]
+    if settle:
+        for r in range(rows):
+            for i in range(dofs):
+                displacement[r, i] = z[r, i]
+    for i in range(states):
+        total[:] = 0.0
+        for j in range(states):
+            weight = phi[j, i]
+            for r in range(rows):
+                total[r] += zt[j, r] * weight
+        for r in range(rows):
+            ft[i, r] = total[r] + ground_term[i]
+            free_next[r, i] = ft[i, r]
+    correction = np.empty(rows)
+    for i in range(3 * m):
+        total[:] = 0.0
+        for j in range(states):
+            weight = output[j, i]
+            for r in range(rows):
+                total[r] += ft[j, r] * weight
+        correction[:] = 0.0
+        for j in range(m):
+            for r in range(rows):
+                correction[r] += force[r, j] * force_output[j, i]
+        for r in range(rows):
+            motion[i // m, r, i % m] = (total[r] + ground_motion[i]) - correction[r]
+
+
+_ADVANCE_ROWS = kernel(_advance_rows)
 
 
 class NumericalSubstructure:
@@ -94,6 +152,17 @@ class NumericalSubstructure:
         self._unsettled: tuple[np.ndarray, np.ndarray] | None = None  # (free part, force)
         self._next: tuple[np.ndarray, np.ndarray] | None = None  # free parts of z, y at n+1
         self._forces: deque[np.ndarray] = deque()
+        # a batch without stored velocities advances in one kernel call (the numbers to
+        # rounding: a single run, the nodes' included, keeps the numpy code)
+        self._compiled = _ADVANCE_ROWS is not None and batch is not None and not store_velocity
+        self._phi_rows = kernel_array(self._phi)  # C order, as every kernel takes
+        self._no_ground_motion = np.zeros(3 * m)
+        if self._compiled:  # compiled now, not in a loop's first step
+            states, one = np.zeros((1, 3 * n)), np.zeros((1, m))
+            _ADVANCE_ROWS(states, one, True, states.copy(), self._phi_rows, np.zeros(3 * n),
+                          self._force_term, self._output, self._no_ground_motion, one,
+                          self._force_output, np.zeros((1, n)), states.copy(),
+                          np.zeros((3, 1, m)))
 
     @property
     def name(self) -> str:
@@ -176,8 +245,25 @@ class NumericalSubstructure:
         if self.force_delay_steps:
             self._forces.append(np.asarray(force, dtype=float))
             force = self._forces.popleft()
+        if self._compiled and self._next is None:
+            return self._advance_compiled(kernel_array(force))
         self.prepare_next()
         (free, y), self._next = self._next, None
         self.step += 1
         self._unsettled = (free, force)
         return self._motion(self.step, y - force @ self._force_output)
+
+    def _advance_compiled(self, force: np.ndarray) -> InterfaceMotion:
+        settle = self._unsettled is not None
+        free, used = self._unsettled if settle else (self._z, force)
+        z = np.empty_like(self._z) if settle else self._z
+        free_next, motion = np.empty_like(self._z), np.empty((3, len(z), self._m))
+        ground_motion = self._no_ground_motion if self._ground_motion is None else \
+            self._ground_motion[self.step + 1]
+        _ADVANCE_ROWS(free, used, settle, z, self._phi_rows, self._ground_term[self.step],
+                      self._force_term, self._output, ground_motion, force,
+                      self._force_output, self._displacement[self.step], free_next, motion)
+        self._z = z
+        self.step += 1
+        self._unsettled = (free_next, force)
+        return InterfaceMotion(self.step, motion[0], motion[1], motion[2])
