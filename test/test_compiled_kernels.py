@@ -317,9 +317,10 @@ def test_the_normal_equations_are_solved_as_lapack_would_and_the_same_compiled()
 
 
 def test_the_adaptive_refits_are_the_same_compiled_and_in_numpy(monkeypatch):
-    """The adaptive two-stage and ATS refits, kernels against numpy, on channels that adapt,
-    hold under the safety stage, freeze at their bounds, freeze on their residual and stay
-    below the excitation floor: every coefficient, count and reason equal."""
+    """The adaptive two-stage (its step and refit) and ATS refits, kernels against numpy, on
+    channels that adapt, hold under the safety stage, freeze at their bounds, freeze on
+    their residual and stay below the excitation floor: every coefficient, count and
+    reason equal."""
     from rths_compensator import adaptive_time_series, adaptive_two_stage
     from rths_compensator.adaptive_time_series import (AdaptiveTimeSeriesCompensator,
                                                        AtsSettings)
@@ -366,13 +367,16 @@ def test_the_adaptive_refits_are_the_same_compiled_and_in_numpy(monkeypatch):
                 comp.observe(Measurement(k, xm + noise[k], np.zeros(m)))
             return one
 
-        def both(k):
+        def both(k):   # the adaptive two-stage's step in one kernel call, too
             monkeypatch.setattr(windowed_fit, '_SOLVE_CHANNEL', solve_kernel)
+            monkeypatch.setattr(adaptive_two_stage, '_CORRECTION_STEP', correction_kernel)
             step(fast)(k)
             monkeypatch.setattr(windowed_fit, '_SOLVE_CHANNEL', None)
+            monkeypatch.setattr(adaptive_two_stage, '_CORRECTION_STEP', None)
             step(reference)(k)
 
         solve_kernel = windowed_fit._SOLVE_CHANNEL
+        correction_kernel = adaptive_two_stage._CORRECTION_STEP
         run_both(monkeypatch, module, '_REFIT', both, lambda k: None, range(n))
         np.testing.assert_array_equal(fast.coefficients, reference.coefficients)
         np.testing.assert_array_equal(commands[id(fast)], commands[id(reference)])

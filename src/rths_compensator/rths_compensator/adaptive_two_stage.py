@@ -39,12 +39,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
-from rths_msgs_py.compiled import kernel
+from rths_msgs_py.compiled import kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import Compensator
-from rths_compensator.feedforward import PolynomialFeedforward
-from rths_compensator.two_stage import SosFilter, TwoStageCompensator
+from rths_compensator.feedforward import _POLYNOMIAL_STEP, PolynomialFeedforward
+from rths_compensator.two_stage import _SOS_STEP, SosFilter, TwoStageCompensator
 from rths_compensator.windowed_fit import (_RESIDUAL_CHANNEL, _SOLVE_CHANNEL,
                                            WindowedInverseFit)
 
@@ -128,6 +128,39 @@ def _refit_correction(xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray, window_
 _REFIT = kernel(_refit_correction) if _SOLVE_CHANNEL is not None else None
 
 
+def _correction_step(w_x: np.ndarray, w_v: np.ndarray, w_a: np.ndarray, acc: np.ndarray,
+                     latest: np.ndarray, shift: bool, second: np.ndarray,
+                     second_state: np.ndarray, asked_filter: np.ndarray,
+                     asked_state: np.ndarray, curvature_filter: np.ndarray,
+                     curvature_state: np.ndarray, theta: np.ndarray, x: np.ndarray,
+                     v: np.ndarray, a: np.ndarray, asked: np.ndarray, out: np.ndarray) -> None:
+    """AdaptiveTwoStageCompensator.step in one call, in its numpy code's order: the basis
+    (the three polynomials of the first stage, then the second stage), the motion asked and
+    the command; ``latest`` keeps the basis' newest acceleration for its next step (shifted
+    into its history then, if ``shift``)."""
+    m = x.shape[0]
+    x3, v3, a3 = np.empty(3 * m), np.empty(3 * m), np.empty(3 * m)
+    for k in range(3):
+        for c in range(m):
+            x3[k * m + c], v3[k * m + c], a3[k * m + c] = x[c], v[c], a[c]
+    first, basis = np.empty(3 * m), np.empty(3 * m)
+    _POLYNOMIAL_STEP(w_x, w_v, w_a, acc, latest, shift, x3, v3, a3, first)
+    latest[:] = a3
+    _SOS_STEP(second, second_state, first, basis)
+    filtered_a, filtered_curvature, curvature = np.empty(m), np.empty(m), np.empty(m)
+    _SOS_STEP(asked_filter, asked_state, a, filtered_a)
+    curvature[:] = basis[2 * m:]
+    _SOS_STEP(curvature_filter, curvature_state, curvature, filtered_curvature)
+    for c in range(m):
+        asked[c] = theta[c, 0] * x[c] + theta[c, 1] * v[c] + theta[c, 2] * filtered_a[c]
+        out[c] = theta[c, 0] * basis[c] + theta[c, 1] * basis[m + c] + \
+            theta[c, 2] * filtered_curvature[c]
+
+
+_CORRECTION_STEP = kernel(_correction_step) \
+    if _POLYNOMIAL_STEP is not None and _SOS_STEP is not None else None
+
+
 class AdaptiveTwoStageCompensator(Compensator):
     """A :class:`TwoStageCompensator` (one channel per actuator or batch row) with the
     correction above; every channel adapts, holds and freezes on its own."""
@@ -165,6 +198,10 @@ class AdaptiveTwoStageCompensator(Compensator):
         if _REFIT is not None:  # compiled now, not in a loop's first step
             self._refit()
             self.reset()
+        if _CORRECTION_STEP is not None:
+            zeros = np.zeros(m)
+            self.step(InterfaceMotion(0, zeros, zeros, zeros))
+            self.reset()
 
     def reset(self) -> None:
         m = self.channels
@@ -181,8 +218,19 @@ class AdaptiveTwoStageCompensator(Compensator):
         self.frozen = np.zeros(m, dtype=bool)
         self.frozen_reason = [''] * m
         self.updates = np.zeros(m, dtype=int)
+        # the kernel's: the basis' newest acceleration, and whether it has one
+        self._basis_latest, self._basis_shift = np.zeros(3 * m), False
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
+        if _CORRECTION_STEP is not None:
+            out, self._asked = np.empty(self.channels), np.empty(self.channels)
+            _CORRECTION_STEP(*self._basis.kernel_state, self._basis_latest, self._basis_shift,
+                             *self._second.kernel_state, *self._asked_filter.kernel_state,
+                             *self._curvature_filter.kernel_state, self.coefficients,
+                             kernel_array(desired.position), kernel_array(desired.velocity),
+                             kernel_array(desired.acceleration), self._asked, out)
+            self._basis_shift = True
+            return out
         x, v, a = desired.position, desired.velocity, desired.acceleration
         basis = self._second.step(self._basis.step(InterfaceMotion(
             desired.step, np.concatenate((x, x, x)), np.concatenate((v, v, v)),
@@ -193,7 +241,8 @@ class AdaptiveTwoStageCompensator(Compensator):
             th[:, 2] * self._curvature_filter.step(basis[2])
 
     def prepare_next(self) -> None:
-        self._basis.prepare_next()
+        if _CORRECTION_STEP is None:  # the kernel prepares in its step
+            self._basis.prepare_next()
 
     def limited(self, changed: np.ndarray) -> None:
         self._since_limited[changed] = 0

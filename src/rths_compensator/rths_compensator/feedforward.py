@@ -119,6 +119,13 @@ class PolynomialFeedforward(Compensator):
         self._latest: np.ndarray | None = None  # a_d of the step last compensated
         self._history_term: np.ndarray | None = None
 
+    @property
+    def kernel_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(w_x, w_v, w_a, past accelerations) as :func:`_polynomial_step` takes them, for a
+        kernel that steps this polynomial inside its own and keeps the newest acceleration
+        itself (the history is updated in place; reset replaces it)."""
+        return self._w_x, self._w_v, self._w_a, self._acc
+
     def prepare_next(self) -> None:
         """The part of the next command from past accelerations: sum_{j>=1} w_a[j] a_{n-j}."""
         if self._latest is not None:

@@ -87,6 +87,12 @@ class SosFilter:
         self._z = np.zeros((len(self._sections), 2, *self.shape))
         self._z_signals = self._z.reshape(len(self._sections), 2, -1)   # the kernel's view
 
+    @property
+    def kernel_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(coefficients, state) as :func:`_sos_step` takes them, for a kernel that steps
+        this filter inside its own (the state is updated in place; reset replaces it)."""
+        return self._coefficients, self._z_signals
+
     def step(self, x: float | np.ndarray) -> float | np.ndarray:
         if _SOS_STEP is not None:
             x = np.asarray(x, dtype=float)

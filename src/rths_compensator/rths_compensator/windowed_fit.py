@@ -143,10 +143,9 @@ class WindowedInverseFit:
         """The input and the output of one step, per channel."""
         if _WINDOW_ADD is not None:
             self._pair[0], self._pair[1] = value_in, value_out
-            f = self._filter
-            _WINDOW_ADD(f._coefficients, f._z_signals,
-                        self._pair.reshape(-1), self._filtered, self._uf, self._xf, self._rows,
-                        self._targets, self._xtx, self._xty, self._yty,
+            _WINDOW_ADD(*self._filter.kernel_state, self._pair.reshape(-1), self._filtered,
+                        self._uf, self._xf, self._rows, self._targets, self._xtx, self._xty,
+                        self._yty,
                         self._count % self.window_steps, 2 * self.dt, self.dt ** 2)
             self._resum()
             return
