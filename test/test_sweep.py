@@ -83,6 +83,34 @@ def test_a_study_grows_by_what_it_lacks_only(tmp_path, monkeypatch):
     assert len(upgraded.runs) == 3 * 2
 
 
+def test_an_identification_cut_short_is_moved_aside_and_run_again(tmp_path, monkeypatch,
+                                                                    capsys):
+    """A study stopped mid-identification left a recording, and no stamp of its inputs:
+    resumed, that folder is kept beside (a recording is never overwritten) and the rig is
+    identified afresh; a finished one is found by its stamp."""
+    job = compare._identification_jobs(settings(parameters={}), tmp_path)[0]
+    partial = job.folder / 'tests' / 'identification_w50' / 'recording'
+    partial.mkdir(parents=True)
+    (partial / 'recording_0.mcap').write_bytes(b'cut short')
+    calls = []
+
+    def identify(dt, plant, limits, out, *args, **kwargs):
+        calls.append(out)
+        assert not (out / 'tests').exists()   # the rig's folder is its own again
+        (out / 'two_stage.yaml').parent.mkdir(parents=True, exist_ok=True)
+        (out / 'two_stage.yaml').write_text('identified')
+        return None, out / 'two_stage.yaml', None, None
+
+    monkeypatch.setattr(compare, 'identify_rig', identify)
+    assert compare._identify_job(job) == [{'file': str(job.folder / 'two_stage.yaml'),
+                                           'found': False}]
+    aside = [p for p in tmp_path.rglob('*superseded*') if p.is_dir()]
+    assert len(aside) == 1 and (aside[0] / 'tests' / 'identification_w50' / 'recording' /
+                                'recording_0.mcap').read_bytes() == b'cut short'
+    assert 'moved to' in capsys.readouterr().err
+    assert compare._identify_job(job)[0]['found'] and len(calls) == 1
+
+
 def test_an_unreadable_batch_file_is_run_again(tmp_path, capsys):
     store = BatchStore(tmp_path)
     store.write('good', [{'fingerprint': 'a', 'value': 1}])

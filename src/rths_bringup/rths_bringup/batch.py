@@ -179,6 +179,10 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
                        motion.acceleration.reshape(-1))
             for comp, ch in zip(comps, channels):
                 u[ch] = comp.step(InterfaceMotion(k, x[ch], v[ch], a[ch]))
+            if halted:
+                # a stopped row commands rest: its compensator's command, clipped against
+                # the zero it holds, made every limit act on every step (and cost as much)
+                u[stopped_channels] = 0.0
             applied, acted = safety.apply(k, u, measured_force)
             if np.count_nonzero(acted):
                 changed = acted.any(axis=1)

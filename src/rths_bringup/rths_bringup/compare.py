@@ -215,6 +215,14 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
                          job.error_model_duration, job.identification, job.error_model)
     stamp, ts_file = job.folder / 'inputs.sha', job.folder / 'two_stage.yaml'
     found = ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs
+    if not found and job.folder.is_dir() and any(job.folder.iterdir()):
+        # one cut short, or of other inputs or code: kept, but not in the way (a recording
+        # is never overwritten)
+        stamp_now = f'{time.strftime("%Y%m%d-%H%M%S")}-{time.time_ns() % 10 ** 6:06d}'
+        aside = job.folder.with_name(f'{job.folder.name}.superseded-{stamp_now}')
+        job.folder.rename(aside)
+        _log(f'  {job.rig} realization {job.realization + 1}: {job.folder} held an '
+             f'identification cut short or of other inputs; moved to {aside.name}')
     if not found:
         _, ts_file, _, _ = identify_rig(
             job.dt, job.plant, job.limits, job.folder, job.identification_duration,
