@@ -3,7 +3,8 @@ messages laid out otherwise, and bad input."""
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from rths_msgs_py.conversions import JointState, JointTrajectory, LoopCodec, stamp
+from rths_msgs_py.conversions import (JointState, JointTrajectory, LoopCodec, StructureCodec,
+                                      stamp)
 from rths_msgs_py.fixed_layout import FixedLayout
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -26,6 +27,16 @@ def test_written_bytes_are_what_rclpy_deserializes():
         Measurement(12, np.array([1e-4, 2e-4]), np.array([10.0, -20.0]))), JointState)
     assert list(meas.position) == [1e-4, 2e-4] and list(meas.effort) == [10.0, -20.0]
     assert meas.header.stamp == stamp(12, DT)
+
+
+
+def test_the_structure_state_is_what_rclpy_deserializes():
+    codec = StructureCodec(['floor_1', 'floor_2', 'roof'], DT)
+    x, v = np.array([1e-3, 2e-3, -3e-3]), np.array([0.01, -0.02, 0.03])
+    msg = deserialize_message(codec.cdr(4097, x, v), JointState)
+    assert msg.name == ['floor_1', 'floor_2', 'roof'] and msg.header.stamp == stamp(4097, DT)
+    assert list(msg.position) == x.tolist() and list(msg.velocity) == v.tolist()
+    assert not msg.effort and msg.header.frame_id == ''
 
 
 def test_every_loop_message_round_trips():

@@ -94,3 +94,68 @@ def test_a_callback_may_destroy_an_entity_that_is_ready_in_the_same_wait(ctx):
     assert got['doomed'] == [] and list(node.subscriptions) != [doomed]
     node.destroy_node()
     executor.shutdown()
+
+
+def test_services_wait_only_every_housekeeping_period_and_are_still_answered(ctx):
+    """A loop node polls its executor many times a period: its services and QoS events are
+    waited on once per LoopExecutor.HOUSEKEEPING (each entity in a wait costs), and a
+    request is answered all the same, within a few of those periods."""
+    import threading
+    import time
+
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = rclpy.create_node('polled', context=ctx)  # with its parameter services
+    node.declare_parameter('answer', 42)
+    executor = LoopExecutor(context=ctx)
+    executor.add_node(node)
+    executor.spin_once(timeout_sec=0.0)
+    wait_set = executor._entities[0]
+    added = []
+    executor._entities = (_CountingWaitSet(wait_set, added),) + executor._entities[1:]
+    services = len(list(node.services))
+    t = time.monotonic()
+    for _ in range(2000):
+        executor.spin_once(timeout_sec=0.0)
+    elapsed = time.monotonic() - t
+    assert services >= 6
+    waits_with_services = len(added) / services
+    assert waits_with_services <= elapsed / LoopExecutor.HOUSEKEEPING + 2, (added, elapsed)
+
+    asker = rclpy.create_node('asker', context=ctx)
+    client = asker.create_client(GetParameters, '/polled/get_parameters')
+    other = SingleThreadedExecutor(context=ctx)
+    other.add_node(asker)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [other.spin_once(0.01) for _ in iter(
+        stop.is_set, True)], daemon=True)
+    spinner.start()
+    try:
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(GetParameters.Request(names=['answer']))
+        t = time.monotonic()
+        while not future.done() and time.monotonic() - t < 5.0:
+            executor.spin_once(timeout_sec=0.0)
+        assert future.done() and future.result().values[0].integer_value == 42
+    finally:
+        stop.set()
+        spinner.join()
+        asker.destroy_node()
+        node.destroy_node()
+        executor.shutdown()
+        other.shutdown()
+
+
+class _CountingWaitSet:
+    """A wait set that counts the services added to it (the rest passes through)."""
+
+    def __init__(self, inner, added):
+        self._inner, self._added = inner, added
+
+    def add_service(self, handle):
+        self._added.append(handle)
+        return self._inner.add_service(handle)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)

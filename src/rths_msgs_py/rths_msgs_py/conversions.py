@@ -2,7 +2,7 @@
 
 Every array is ordered like the run's actuator names; every loop message of step n is
 stamped per :mod:`rths_msgs_py.stamps`. :class:`LoopCodec` converts the three loop topics
-and the simulated plant's truth.
+and the simulated plant's truth, :class:`StructureCodec` the NS's state.
 """
 from __future__ import annotations
 
@@ -159,15 +159,23 @@ class LoopCodec:
         return Measurement(step_of(msg.header.stamp, self.dt), x, f)
 
 
-def structure_to_msg(step: int, dof_names: Sequence[str], displacement: np.ndarray,
-                     velocity: np.ndarray, dt: float) -> JointState:
-    """The NS state of ``step``: displacement (m) and velocity (m/s) relative to the ground."""
-    msg = JointState()
-    msg.header.stamp = stamp(step, dt)
-    msg.name = list(dof_names)
-    msg.position = displacement.tolist()
-    msg.velocity = velocity.tolist()
-    return msg
+class StructureCodec:
+    """The NS state of a step (the ``structure`` topic: a JointState of the structure's DOF
+    names, displacement in m and velocity in m/s relative to the ground) as CDR bytes,
+    written in place like the loop messages (:class:`LoopCodec`)."""
+
+    def __init__(self, dof_names: Sequence[str], dt: float) -> None:
+        self.dt = float(dt)
+
+        def fill(msg: JointState, rows: np.ndarray) -> None:
+            msg.position, msg.velocity = (r.tolist() for r in rows)
+
+        self._layout = FixedLayout(JointState(name=[str(n) for n in dof_names]), 2,
+                                   len(dof_names), fill, lambda msg: (msg.position, msg.velocity))
+
+    def cdr(self, step: int, displacement: np.ndarray, velocity: np.ndarray) -> bytes:
+        sec, nanosec = _sec_nanosec(step, self.dt)
+        return self._layout.write(sec, nanosec, (displacement, velocity))
 
 
 def diagnostic_array(node_name: str, level: bytes, message: str, values: Mapping[str, object],

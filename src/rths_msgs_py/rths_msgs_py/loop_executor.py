@@ -1,6 +1,8 @@
 """The executor the node executables spin (:class:`LoopExecutor`)."""
 from __future__ import annotations
 
+import time
+
 from rclpy.context import Context
 from rclpy.executors import Executor
 from rclpy.subscription import Subscription
@@ -23,14 +25,26 @@ class LoopExecutor(Executor):
     node behind its publisher (real time, a busy machine) would otherwise take one message
     per spin and act on ever older ones. Entities created or destroyed by a callback count
     from the next spin; other threads must not destroy entities while it spins.
+
+    Services and QoS events (waitables) are waited on once every :attr:`HOUSEKEEPING` s, not
+    in every wait: in rmw_fastrtps a wait costs about 1.5 us per entity in its set, and a
+    node's parameter services and its publishers' and subscriptions' event handlers are a
+    dozen and more, against the loop's two or three subscriptions (a real-time NS spins five
+    times a period; measured here, a spin of the compensator's entities 44 us, of its
+    subscriptions and timer alone 12 us). A wait without them is bounded by the next one
+    with them, so a parameter request or an incompatible-QoS event is served within
+    :attr:`HOUSEKEEPING` s, at any rate of the loop.
     """
 
     #: Messages taken from one subscription per spin at most (a bound, not a queue depth).
     MAX_TAKES = 1000
+    #: s: how often services and QoS events are waited on too.
+    HOUSEKEEPING = 0.01
 
     def __init__(self, *, context: Context | None = None) -> None:
         super().__init__(context=context)
         self._entities: tuple | None = None
+        self._housekeeping_due = 0.0  # monotonic s
 
     def wake(self) -> None:
         self._entities = None  # collect again: something changed (or only a wake-up)
@@ -79,13 +93,21 @@ class LoopExecutor(Executor):
             wait_set.add_subscription(sub.handle)
         for timer in timers.values():
             wait_set.add_timer(timer.handle)
-        for service in services.values():
-            wait_set.add_service(service.handle)
         for guard in guards.values():
             wait_set.add_guard_condition(guard.handle)
-        for waitable in waitables:
-            waitable.add_to_wait_set(wait_set)
-        wait_set.wait(-1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9))
+        now = time.monotonic()
+        housekeeping = now >= self._housekeeping_due
+        if housekeeping:
+            self._housekeeping_due = now + self.HOUSEKEEPING
+            for service in services.values():
+                wait_set.add_service(service.handle)
+            for waitable in waitables:
+                waitable.add_to_wait_set(wait_set)
+            timeout = -1 if timeout_sec is None or timeout_sec < 0 else timeout_sec
+        else:  # at most until the next wait that has them
+            left = self._housekeeping_due - now
+            timeout = left if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, left)
+        wait_set.wait(-1 if timeout < 0 else int(timeout * 1e9))
         if not self._context.ok():
             raise ExternalShutdownException()
         # A callback that creates or destroys an entity wakes the executor (rclpy does), which
@@ -110,18 +132,20 @@ class LoopExecutor(Executor):
                 sub.callback(taken[0]) if only_message else sub.callback(*taken)
                 if self._entities is None:
                     return
+        for pointer in wait_set.get_ready_entities('guard_condition'):
+            guard = guards.get(pointer)
+            if guard is not None and guard is not self._guard and guard.callback:
+                guard.callback()
+                if self._entities is None:
+                    return
+        if not housekeeping:
+            return
         for pointer in wait_set.get_ready_entities('service'):
             service = services.get(pointer)
             request, header = service.handle.service_take_request(service.srv_type.Request)
             if header is not None:
                 service.send_response(service.callback(request, service.srv_type.Response()),
                                       header)
-                if self._entities is None:
-                    return
-        for pointer in wait_set.get_ready_entities('guard_condition'):
-            guard = guards.get(pointer)
-            if guard is not None and guard is not self._guard and guard.callback:
-                guard.callback()
                 if self._entities is None:
                     return
         for waitable in waitables:

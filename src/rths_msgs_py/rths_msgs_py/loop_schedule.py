@@ -17,7 +17,8 @@ chain takes longer than the period and the grace, and is counted per step
 
 rclpy timers are not used for the pace: an rcl timer fires from the executor's wait with
 0.1-1 ms of jitter and skips periods after an overrun. The pacer sleeps in the executor's
-wait (so messages are served meanwhile) until ``margin`` before the deadline, then polls.
+wait (so messages are served meanwhile) until ``margin`` before the deadline, then polls
+(a margin as wide as the wake-up's lateness under the thread's policy).
 Where the process may (``SCHED_FIFO`` needs root or CAP_SYS_NICE), the spinning thread of
 each loop node and its middleware threads run at a real-time priority
 (:func:`realtime_priority`, parameter ``realtime_priority``); the NS's diagnostics say
@@ -70,7 +71,14 @@ class DeadlinePacer:
     clock falls behind the wall clock by them.
     """
 
-    def __init__(self, dt: float, on_deadline: Callable[[], None], margin: float = 2e-4,
+    #: s before a deadline to stop sleeping and poll: the wake-up's lateness here, p99 58 us
+    #: under SCHED_FIFO (no timer slack) and 112 us at the default policy (50 us of slack).
+    #: Each poll is a wait of the executor's (10-40 us of CPU): a wider margin buys no
+    #: punctuality, it takes CPU from the chain.
+    REALTIME_MARGIN = 6e-5
+    DEFAULT_MARGIN = 2e-4
+
+    def __init__(self, dt: float, on_deadline: Callable[[], None], margin: float | None = None,
                  ready: Callable[[], bool] | None = None, grace: float = 0.0) -> None:
         if not dt > 0:
             raise ValueError(f'dt must be positive, got {dt}')
@@ -79,7 +87,8 @@ class DeadlinePacer:
             raise ValueError(f'grace must be in [0, dt/2) = [0, {0.5 * dt:g}) s, got {grace}')
         self.dt = dt
         self.on_deadline = on_deadline
-        self.margin = min(margin, 0.5 * dt)
+        self._margin = margin  # None: by the spinning thread's policy, at start()
+        self.margin = min(margin if margin is not None else self.DEFAULT_MARGIN, 0.5 * dt)
         self.ready = ready
         self.grace = grace
         self.t0: float | None = None
@@ -92,7 +101,11 @@ class DeadlinePacer:
         return self.t0 is not None
 
     def start(self, t0: float | None = None) -> None:
-        """The first deadline is one period after ``t0`` (default: now)."""
+        """The first deadline is one period after ``t0`` (default: now). Called from the
+        spinning thread: without a given margin, its scheduling policy sets the margin."""
+        if self._margin is None:
+            self.margin = min(self.REALTIME_MARGIN if _realtime_policy() else
+                              self.DEFAULT_MARGIN, 0.5 * self.dt)
         self.t0 = time.monotonic() if t0 is None else t0
         self.k = 1
 
@@ -119,6 +132,14 @@ class DeadlinePacer:
             self.on_deadline()
 
 
+def _realtime_policy() -> bool:
+    """Whether the calling thread runs under SCHED_FIFO or SCHED_RR."""
+    try:
+        return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (AttributeError, OSError):
+        return False
+
+
 def realtime_priority(priority: int = 50, cpu: int | None = None,
                       spinning_thread: bool = True) -> dict[str, str]:
     """Put the calling thread (the one that spins the executor) under SCHED_FIFO at
@@ -126,7 +147,13 @@ def realtime_priority(priority: int = 50, cpu: int | None = None,
     the process may; and, if given, the calling thread on ``cpu``. Returns what was done,
     for the run's diagnostics. ``spinning_thread`` False leaves the calling thread as it is
     (the recorder: its writing must not take a core from the loop, but its middleware
-    threads must take the loop's messages as they come, or its queues overflow).
+    threads must take the loop's messages as they come, or its queues overflow). The
+    recorder's middleware threads run at the loop's priority, not below it: 10 below, a
+    recorder whose reader fell behind while the loop was busy made the loop's writers repair
+    what it missed at the loop's priority, which kept it further behind, until the writers'
+    histories dropped its messages (in 1 of 6 runs of the two-story frame at 1024 Hz here
+    3650 steps, with 770 missed periods; the NS missed 0-770 periods in those 6 runs and
+    1-73 in 6 runs alternating with them at equal priority, with no step lost).
 
     A message reaches the spinning thread through the middleware's threads (Fast DDS: a
     receive thread per transport, an event thread): left at the default priority they

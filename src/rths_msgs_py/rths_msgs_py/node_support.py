@@ -62,8 +62,6 @@ class LoopSettings:
                    int(p['max_missed_steps']), priority)
 
 
-#: A real-time run's recorder: its middleware threads this far below the loop's priority
-RECORDER_PRIORITY_BELOW = 10
 
 #: Node options of every RTHS node: it accepts every parameter its params file sets.
 NODE_OPTIONS: dict[str, object] = {
@@ -163,10 +161,11 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
             loops[0].get_logger().info(f'real-time scheduling: {scheduling}')
         timed = [n for n in nodes if getattr(n, 'loop', None) is not None]
         if not loops and timed and timed[0].loop.mode == 'realtime' and \
-                timed[0].loop.realtime_priority > RECORDER_PRIORITY_BELOW:
-            # a recorder of a real-time run: below the loop's, its middleware threads only
-            scheduling = realtime_priority(
-                timed[0].loop.realtime_priority - RECORDER_PRIORITY_BELOW, spinning_thread=False)
+                timed[0].loop.realtime_priority > 0:
+            # a recorder of a real-time run: its middleware threads only, at the loop's
+            # priority (realtime_priority says why)
+            scheduling = realtime_priority(timed[0].loop.realtime_priority,
+                                           spinning_thread=False)
             timed[0].get_logger().info(f'real-time scheduling: {scheduling}')
         last = nodes[-1]
         done = getattr(last, 'done', None) or Future()  # a plain node: until stopped

@@ -69,6 +69,8 @@ class NumericalSubstructureNode(Node):
         self.structure_pub = create_side_publisher(self, cv.JointState, STRUCTURE.relative_name,
                                                    qos) \
             if isinstance(self.ns, NumericalSubstructure) else None
+        self._structure_codec = cv.StructureCodec(self.ns.structure.dof_names, self.loop.dt) \
+            if self.structure_pub is not None else None
         self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
                                             self._on_measurement, qos, raw=True)
         self._ready_recorders: set[str] = set()
@@ -206,8 +208,7 @@ class NumericalSubstructureNode(Node):
             self._structure_wanted = self.structure_pub.get_subscription_count() > 0
         if self._structure_wanted:
             state = self.ns.state
-            self.structure_pub.publish(cv.structure_to_msg(
-                n, self.ns.structure.dof_names, state.x, state.v, self.loop.dt))
+            self.structure_pub.publish(self._structure_codec.cdr(n, state.x, state.v))
         if n % self._progress_every == 0 and n > 0:
             self.get_logger().info(f'step {n}/{self.ns.n_steps} ({100 * n // self.ns.n_steps} %)')
             self._diagnose(cv.OK, 'running', {'step': n, 'n_steps': self.ns.n_steps})
