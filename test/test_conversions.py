@@ -29,7 +29,6 @@ def test_written_bytes_are_what_rclpy_deserializes():
     assert meas.header.stamp == stamp(12, DT)
 
 
-
 def test_the_structure_state_is_what_rclpy_deserializes():
     codec = StructureCodec(['floor_1', 'floor_2', 'roof'], DT)
     x, v = np.array([1e-3, 2e-3, -3e-3]), np.array([0.01, -0.02, 0.03])

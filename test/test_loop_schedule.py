@@ -137,3 +137,37 @@ def test_real_time_priority_raises_the_spinning_thread_and_the_middlewares():
     assert re.fullmatch(r'SCHED_FIFO priority 10; \d+ middleware thread\(s\) SCHED_RR '
                         r'priority 10', out[0])
     assert out[1] == 'True True 10'
+
+
+def test_the_polling_margin_follows_the_spinning_threads_policy():
+    """Under SCHED_FIFO a wake-up is late by tens of microseconds: the pacer polls only the
+    last REALTIME_MARGIN before a deadline; at the default policy DEFAULT_MARGIN. A margin
+    given is kept."""
+    import os
+    import threading
+
+    margins = {}
+
+    def start_under(policy):
+        pacer = DeadlinePacer(0.001, lambda: None)
+        try:
+            if policy == 'fifo':
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except PermissionError:
+            margins[policy] = None
+            return
+        pacer.start()
+        margins[policy] = pacer.margin
+
+    for policy in ('default', 'fifo'):
+        thread = threading.Thread(target=start_under, args=(policy,))
+        thread.start()
+        thread.join()
+    assert margins['default'] == DeadlinePacer.DEFAULT_MARGIN
+    if margins['fifo'] is None:
+        pytest.skip('SCHED_FIFO not permitted here')
+    assert margins['fifo'] == DeadlinePacer.REALTIME_MARGIN < DeadlinePacer.DEFAULT_MARGIN
+    given = DeadlinePacer(0.001, lambda: None, margin=1e-4)
+    given.start()
+    assert given.margin == 1e-4
+    assert DeadlinePacer(1e-4, lambda: None, margin=1e-4).margin == 5e-5  # half a period

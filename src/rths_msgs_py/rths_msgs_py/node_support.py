@@ -62,7 +62,6 @@ class LoopSettings:
                    int(p['max_missed_steps']), priority)
 
 
-
 #: Node options of every RTHS node: it accepts every parameter its params file sets.
 NODE_OPTIONS: dict[str, object] = {
     'namespace': DEFAULT_NAMESPACE,
