@@ -349,6 +349,20 @@ class ActuatorBank:
         self._noise_index += 1
         return sample
 
+    def noise_block(self) -> tuple[np.ndarray, int]:
+        """(block, index): the sensor noise drawn ahead, (samples, channels, 2) with sigma
+        applied (zeros without noise), and the index of the next step's sample, a new block
+        drawn if this one is used up; for a kernel that steps this bank (and then sets
+        ``_noise_index`` past what it used)."""
+        if not self._noisy:
+            if len(self._noise) != NOISE_BLOCK:
+                self._noise = np.zeros((NOISE_BLOCK, self.channels, 2))
+            self._noise_index %= NOISE_BLOCK
+        elif self._noise_index >= len(self._noise):
+            self._draw_noise()
+            self._noise_index = 0
+        return self._noise, self._noise_index
+
     def step(self, step: int, command: np.ndarray) -> ActuatorStep:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""

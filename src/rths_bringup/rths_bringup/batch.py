@@ -27,6 +27,7 @@ from rths_compensator.registry import make_compensator
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_numerical.factory import substructure_from_parameters
 
+from rths_bringup.batch_loop import BatchLoop
 from rths_bringup.config import RunConfig, node_parameters
 from rths_bringup.evaluation import reference_responses
 from rths_bringup.metrics import benchmark_criteria
@@ -121,6 +122,63 @@ DIVERGENCE_MARGIN = 1.0e-3
 CHECK_EVERY = 16
 
 
+def rows_first(signals: np.ndarray, block: int = 512) -> np.ndarray:
+    """(steps, *shape) -> (*shape, steps), C-contiguous, copied a block of steps at a time
+    (each block's source read once, not once per column)."""
+    out = np.empty(signals.shape[1:] + signals.shape[:1])
+    order = tuple(range(1, signals.ndim)) + (0,)
+    for start in range(0, len(signals), block):
+        out[..., start:start + block] = signals[start:start + block].transpose(order)
+    return out
+
+
+def _step_objects(n: int, ns, motion: InterfaceMotion, comps: Sequence, channels: Sequence[slice],
+                  safety: CommandLimiter, bank: ActuatorBank, xd: np.ndarray, xm: np.ndarray,
+                  xt: np.ndarray, cmd: np.ndarray | None, stopped_channels: np.ndarray,
+                  check, report, every: int) -> None:
+    """run_batch's steps, each object stepped from Python (where :class:`BatchLoop` does
+    not apply); ``check(k)`` after each check's stretch may stop rows (``stopped_channels``
+    is updated in place)."""
+    observers = [(comp, ch) for comp, ch in zip(comps, channels) if comp.uses_measurement]
+    m_force = np.zeros(xd.shape[0])
+    u = np.empty(xd.shape[0])
+    for k in range(n):
+        halted = bool(stopped_channels.any())
+        x, v, a = (motion.position.reshape(-1), motion.velocity.reshape(-1),
+                   motion.acceleration.reshape(-1))
+        for comp, ch in zip(comps, channels):
+            u[ch] = comp.step(InterfaceMotion(k, x[ch], v[ch], a[ch]))
+        if halted:
+            # a stopped row commands rest: its compensator's command, clipped against
+            # the zero it holds, made every limit act on every step (and cost as much)
+            u[stopped_channels] = 0.0
+        applied, acted = safety.apply(k, u, m_force)
+        if np.count_nonzero(acted):
+            changed = acted.any(axis=1)
+            for comp, ch in zip(comps, channels):
+                mine = changed[ch]
+                if mine.any():
+                    comp.limited(mine)
+        if halted:
+            applied[stopped_channels] = 0.0
+        result = bank.step(k, applied)
+        m_force = result.force
+        for comp, ch in observers:
+            comp.observe(Measurement(k, result.displacement[ch], result.force[ch]))
+        xd[:, k], xm[:, k], xt[:, k] = x, result.displacement, result.true_displacement
+        if cmd is not None:
+            cmd[:, k] = applied
+        if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
+            check(k)
+            halted = bool(stopped_channels.any())
+        if report is not None and k % every == 0 and k:
+            report(k)
+        if k < n - 1:
+            if halted:  # in place: the safety stage and the plant's limiter see it too
+                result.force[stopped_channels] = 0.0
+            motion = ns.advance(result.force.reshape(motion.position.shape))
+
+
 def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = False,
               progress: bool = True, label: str = '') -> list[RunResult]:
     """Run ``cfg`` with each of ``runs`` (its compensator on its plant), all at once.
@@ -143,7 +201,6 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     bank = ActuatorBank(configs, dt)
     # the compensator node's safety stage, per row (offline.run_offline's, in batch)
     safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, rows * m)
-    measured_force = np.zeros(rows * m)
     comps, slices, start = [], [], 0
     for algorithm, members in groups.items():
         channels = [[f'run{start + r}_{j}' for j in range(m)] for r in range(len(members))]
@@ -158,73 +215,60 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     bound = np.array([references[runs[i].perturbation_seed].interface_peak for i in order]) \
         + DIVERGENCE_MARGIN  # (rows, actuators)
     n = ns.n_steps + 1
-    # signals per step as (rows * actuators): each group's channels are one slice of them
-    xd = np.empty((n, rows * m))
-    xm = np.empty((n, rows * m))
-    xt = np.empty((n, rows * m))  # the plant's true displacement: J2true, J3true
-    cmd = np.empty((n, rows * m)) if keep_signals else None
+    # signals (rows * actuators, steps): each group's channels are one slice of them, each
+    # channel's steps contiguous (the criteria's dot products over a column strided by the
+    # batch's width were most of their time)
+    xd = np.empty((rows * m, n))
+    xm = np.empty((rows * m, n))
+    xt = np.empty((rows * m, n))  # the plant's true displacement: J2true, J3true
+    cmd = np.empty((rows * m, n)) if keep_signals else None
     channels = [slice(sl.start * m, sl.stop * m) for sl in slices]
-    observers = [(comp, ch) for comp, ch in zip(comps, channels) if comp.uses_measurement]
     stopped = np.zeros(rows, dtype=bool)
     stopped_channels = np.zeros(rows * m, dtype=bool)
-    halted = False  # any row stopped
     unstable_step = np.full(rows, -1)
     reasons = [''] * rows
+
+    def check(k: int) -> None:
+        """The divergence check of the steps since the last one, after step ``k``."""
+        window = slice(k + 1 - ((k % CHECK_EVERY) + 1), k + 1)
+        error = np.abs(xm[:, window] - xd[:, window]).reshape(rows, m, -1)
+        bad = ~np.isfinite(error).all(axis=1)   # (rows, steps)
+        far = (error > bound[:, :, None]).any(axis=1)
+        hit = (bad | far) & ~stopped[:, None]
+        for row in np.flatnonzero(hit.any(axis=1)):
+            first = int(np.argmax(hit[row]))
+            unstable_step[row] = window.start + first
+            reasons[row] = 'non-finite response' if bad[row, first] else \
+                'tracking error beyond the reference interface peak'
+            stopped[row] = True
+            stopped_channels[row * m:(row + 1) * m] = True
+
     motion = ns.start()
-    u = np.empty(rows * m)
     every, t0 = max(1, n // 10), time.monotonic()
+
+    def report(k: int) -> None:
+        rate = k / (time.monotonic() - t0)
+        print(f'  {label} step {k}/{n - 1} ({100 * k // (n - 1)} %), {rate:.0f} steps/s '
+              f'x {rows} runs, {int(stopped.sum())} stopped', file=sys.stderr, flush=True)
+
+    loop = BatchLoop.build(ns, comps, channels, safety, bank, motion,
+                           (xd, xm, xt, cmd if cmd is not None else np.empty((rows * m, 1))),
+                           cmd is not None)
     with np.errstate(all='ignore'):
-        for k in range(n):
-            x, v, a = (motion.position.reshape(-1), motion.velocity.reshape(-1),
-                       motion.acceleration.reshape(-1))
-            for comp, ch in zip(comps, channels):
-                u[ch] = comp.step(InterfaceMotion(k, x[ch], v[ch], a[ch]))
-            if halted:
-                # a stopped row commands rest: its compensator's command, clipped against
-                # the zero it holds, made every limit act on every step (and cost as much)
-                u[stopped_channels] = 0.0
-            applied, acted = safety.apply(k, u, measured_force)
-            if np.count_nonzero(acted):
-                changed = acted.any(axis=1)
-                for comp, ch in zip(comps, channels):
-                    mine = changed[ch]
-                    if mine.any():
-                        comp.limited(mine)
-            if halted:
-                applied[stopped_channels] = 0.0
-            result = bank.step(k, applied)
-            measured_force = result.force
-            for comp, ch in observers:
-                comp.observe(Measurement(k, result.displacement[ch], result.force[ch]))
-            xd[k], xm[k], xt[k] = x, result.displacement, result.true_displacement
-            if cmd is not None:
-                cmd[k] = applied
-            if (k + 1) % CHECK_EVERY == 0 or k == n - 1:
-                window = slice(k + 1 - ((k % CHECK_EVERY) + 1), k + 1)
-                error = np.abs(xm[window] - xd[window]).reshape(-1, rows, m)
-                bad = ~np.isfinite(error).all(axis=2)
-                far = (error > bound).any(axis=2)
-                hit = (bad | far) & ~stopped
-                for row in np.flatnonzero(hit.any(axis=0)):
-                    first = int(np.argmax(hit[:, row]))
-                    unstable_step[row] = window.start + first
-                    reasons[row] = 'non-finite response' if bad[first, row] else \
-                        'tracking error beyond the reference interface peak'
-                    stopped[row] = True
-                    stopped_channels[row * m:(row + 1) * m] = True
-                    halted = True
-            if progress and k % every == 0 and k:
-                rate = k / (time.monotonic() - t0)
-                print(f'  {label} step {k}/{n - 1} ({100 * k // (n - 1)} %), {rate:.0f} steps/s '
-                      f'x {rows} runs, {int(stopped.sum())} stopped', file=sys.stderr,
-                      flush=True)
-            if k < n - 1:
-                if halted:  # in place: the safety stage and the plant's limiter see it too
-                    result.force[stopped_channels] = 0.0
-                motion = ns.advance(result.force.reshape(rows, m))
-    xd, xm, xt = (s.reshape(n, rows, m) for s in (xd, xm, xt))
-    cmd = cmd.reshape(n, rows, m) if cmd is not None else None
-    floors = ns.displacement  # (n, rows, DOFs)
+        if loop is not None:  # compiled, a check's stretch of steps per call
+            for first in range(0, n, CHECK_EVERY):
+                last = min(n, first + CHECK_EVERY)
+                loop.run(first, last, stopped_channels, bool(stopped.any()))
+                check(last - 1)
+                if progress and first // every != last // every and last < n:
+                    report(last)
+            loop.finish()
+        else:
+            _step_objects(n, ns, motion, comps, channels, safety, bank, xd, xm, xt, cmd,
+                          stopped_channels, check, report if progress else None, every)
+    xd, xm, xt = (s.reshape(rows, m, n) for s in (xd, xm, xt))
+    cmd = cmd.reshape(rows, m, n) if cmd is not None else None
+    floors = rows_first(ns.displacement)  # (rows, DOFs, n)
     dof_names = list(ns.structure.dof_names)
     # per channel (row * m + actuator): what either stage clipped (with equal limits the
     # safety stage clips and the plant's own finds nothing, but on a stopped row)
@@ -234,22 +278,19 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     for row, i in enumerate(order):
         run = runs[i]
         ref = references[run.perturbation_seed]
-        # each row's signals contiguous: the criteria's dot products over a column strided
-        # by the batch's width were most of their time
-        floor_map = {d: np.ascontiguousarray(floors[:, row, j]) for j, d in enumerate(dof_names)}
+        floor_map = {d: floors[row, j] for j, d in enumerate(dof_names)}
         ref_map = {d: ref.floor(d) for d in dof_names if d in ref.dof_names}
-        crit = {names[j]: benchmark_criteria(
-                    np.ascontiguousarray(xd[:, row, j]), np.ascontiguousarray(xm[:, row, j]), dt,
-                    floor_map, ref_map, truth=np.ascontiguousarray(xt[:, row, j]))
+        crit = {names[j]: benchmark_criteria(xd[row, j], xm[row, j], dt, floor_map, ref_map,
+                                             truth=xt[row, j])
                 for j in range(m)}
         limits = {f'{names[j]}.{kind}_limited_steps': int(counts[kind][row * m + j])
                   for j in range(m) for kind in LIMIT_KINDS}
         results[i] = RunResult(
             run.label, run.perturbation_seed, crit, limits,
             None if unstable_step[row] < 0 else int(unstable_step[row]), reasons[row],
-            xd[:, row].copy() if keep_signals else None,
-            xm[:, row].copy() if keep_signals else None,
-            xt[:, row].copy() if keep_signals else None,
-            cmd[:, row].copy() if keep_signals else None,
-            floors[:, row].copy() if keep_signals else None)
+            xd[row].T.copy() if keep_signals else None,
+            xm[row].T.copy() if keep_signals else None,
+            xt[row].T.copy() if keep_signals else None,
+            cmd[row].T.copy() if keep_signals else None,
+            floors[row].T.copy() if keep_signals else None)
     return results

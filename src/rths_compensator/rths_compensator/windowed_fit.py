@@ -104,7 +104,31 @@ def _residual_channel(xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray, c: int,
     return np.sqrt(max(sse, 0.0) / max(yty[c], 1e-300))
 
 
+def _resum_window(rows: np.ndarray, targets: np.ndarray, xtx: np.ndarray, xty: np.ndarray,
+                  yty: np.ndarray) -> None:
+    """The normal equations' sums afresh from the window's rows and targets, in place, each
+    summed over the window in slot order (np.einsum's numbers wherever there are two
+    channels or more; with one, its yty is a contiguous sum, unrolled, to rounding)."""
+    n, m = targets.shape
+    for c in range(m):
+        for i in range(3):
+            for j in range(3):
+                total = 0.0
+                for k in range(n):
+                    total += rows[k, c, i] * rows[k, c, j]
+                xtx[c, i, j] = total
+            total = 0.0
+            for k in range(n):
+                total += rows[k, c, i] * targets[k, c]
+            xty[c, i] = total
+        total = 0.0
+        for k in range(n):
+            total += targets[k, c] * targets[k, c]
+        yty[c] = total
+
+
 _SOLVE_CHANNEL = kernel(_solve_channel)
+_RESUM_WINDOW = kernel(_resum_window)
 _RESIDUAL_CHANNEL = kernel(_residual_channel)
 
 
@@ -170,6 +194,9 @@ class WindowedInverseFit:
     def _resum(self) -> None:
         self._count += 1
         if self._count % self.window_steps == 0:  # drop the roundoff of the running sums
+            if _WINDOW_ADD is not None:  # in place, as a kernel stepping this fit does
+                _RESUM_WINDOW(self._rows, self._targets, self._xtx, self._xty, self._yty)
+                return
             self._xtx = np.einsum('nmi,nmj->mij', self._rows, self._rows)
             self._xty = np.einsum('nmi,nm->mi', self._rows, self._targets)
             self._yty = np.einsum('nm,nm->m', self._targets, self._targets)
