@@ -27,7 +27,7 @@ from rths_compensator.registry import make_compensator
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_numerical.factory import substructure_from_parameters
 
-from rths_bringup.batch_loop import BatchLoop
+from rths_bringup.batch_loop import BatchLoop, Divergence
 from rths_bringup.config import RunConfig, node_parameters
 from rths_bringup.evaluation import reference_responses
 from rths_bringup.metrics import benchmark_criteria
@@ -120,6 +120,9 @@ DIVERGENCE_MARGIN = 1.0e-3
 #: steps between divergence checks (each checks every step since the last one); a row is
 #: stopped at most this many steps after it diverged
 CHECK_EVERY = 16
+#: why a row was stopped, by the compiled loop's codes
+UNSTABLE_REASONS = {1: 'non-finite response',
+                    2: 'tracking error beyond the reference interface peak'}
 
 
 def rows_first(signals: np.ndarray, block: int = 512) -> np.ndarray:
@@ -225,7 +228,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     channels = [slice(sl.start * m, sl.stop * m) for sl in slices]
     stopped = np.zeros(rows, dtype=bool)
     stopped_channels = np.zeros(rows * m, dtype=bool)
-    unstable_step = np.full(rows, -1)
+    unstable_step = np.full(rows, -1, dtype=np.int64)
     reasons = [''] * rows
 
     def check(k: int) -> None:
@@ -238,8 +241,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
         for row in np.flatnonzero(hit.any(axis=1)):
             first = int(np.argmax(hit[row]))
             unstable_step[row] = window.start + first
-            reasons[row] = 'non-finite response' if bad[row, first] else \
-                'tracking error beyond the reference interface peak'
+            reasons[row] = UNSTABLE_REASONS[1 if bad[row, first] else 2]
             stopped[row] = True
             stopped_channels[row * m:(row + 1) * m] = True
 
@@ -253,22 +255,22 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
 
     loop = BatchLoop.build(ns, comps, channels, safety, bank, motion,
                            (xd, xm, xt, cmd if cmd is not None else np.empty((rows * m, 1))),
-                           cmd is not None)
+                           cmd is not None, Divergence(bound, stopped, stopped_channels,
+                                                       unstable_step, CHECK_EVERY))
     with np.errstate(all='ignore'):
-        if loop is not None:  # compiled, a check's stretch of steps per call
-            for first in range(0, n, CHECK_EVERY):
-                last = min(n, first + CHECK_EVERY)
-                loop.run(first, last, stopped_channels, bool(stopped.any()))
-                check(last - 1)
-                if progress and first // every != last // every and last < n:
-                    report(last)
+        if loop is not None:  # compiled: a tenth of the steps per call, checks included
+            for first in range(0, n, every):
+                loop.run(first, min(n, first + every))
+                if progress and first + every < n:
+                    report(first + every)
             loop.finish()
+            reasons = [UNSTABLE_REASONS.get(int(code), '') for code in loop.reason]
         else:
             _step_objects(n, ns, motion, comps, channels, safety, bank, xd, xm, xt, cmd,
                           stopped_channels, check, report if progress else None, every)
     xd, xm, xt = (s.reshape(rows, m, n) for s in (xd, xm, xt))
     cmd = cmd.reshape(rows, m, n) if cmd is not None else None
-    floors = rows_first(ns.displacement)  # (rows, DOFs, n)
+    floors = loop.floors if loop is not None else rows_first(ns.displacement)  # (rows, DOFs, n)
     dof_names = list(ns.structure.dof_names)
     # per channel (row * m + actuator): what either stage clipped (with equal limits the
     # safety stage clips and the plant's own finds nothing, but on a stopped row)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -67,13 +68,13 @@ def _fit_add(fit: tuple, value_in: np.ndarray, value_out: np.ndarray) -> None:
 _FIT_ADD = kernel(_fit_add) if _WINDOW_ADD is not None else None
 
 
-def _batch_steps(first: int, last: int, halted: bool, stopped: np.ndarray, keep: bool,
-                 ns: tuple, safety: tuple, bank: tuple, ranges: np.ndarray, feedforward: tuple,
-                 two_stage: tuple, correction: tuple, extrapolation: tuple, inverse: tuple,
-                 ats: tuple, signals: tuple) -> None:
+def _batch_steps(first: int, last: int, keep: bool, ns: tuple, safety: tuple, bank: tuple,
+                 ranges: np.ndarray, feedforward: tuple, two_stage: tuple, correction: tuple,
+                 extrapolation: tuple, inverse: tuple, ats: tuple, signals: tuple,
+                 divergence: tuple) -> None:
     """run_batch's steps ``first`` to ``last`` - 1 (each step's motion advanced from the
-    last step's force first, but step 0's, which ``ns`` holds), in its order; ``ranges``
-    (slots, 2) each slot's channels."""
+    last step's force first, but step 0's, which ``ns`` holds), in its order, with its
+    divergence check; ``ranges`` (slots, 2) each slot's channels."""
     (z, free, free_next, used, ns_ints, phi, ground_term, force_term, output, ground_motion,
      force_output, displacement, ring, motion) = ns
     s_last, s_limits, s_counts, s_first = safety
@@ -86,8 +87,12 @@ def _batch_steps(first: int, last: int, halted: bool, stopped: np.ndarray, keep:
      frozen, clipped_for, updates, fitted, residual, froze, froze_log, refit_ints,
      refit_floats) = correction
     theta_ats, command_ats, fit6, min_ms, lower, upper, fitted_ats, ats_updates = ats
+    (bound, stopped_rows, stopped, unstable_step, reason, first_hit, first_bad, floors,
+     check_ints) = divergence
+    every, steps = check_ints[0], check_ints[1]
     rows, m = motion.shape[1], motion.shape[2]
-    channels = rows * m
+    channels, dofs = rows * m, floors.shape[1]
+    halted = stopped_rows.any()
     for k in range(first, last):
         if k > 0:  # the numerical substructure: the motion of step k from the force of k - 1
             if halted:
@@ -107,6 +112,10 @@ def _batch_steps(first: int, last: int, halted: bool, stopped: np.ndarray, keep:
             _ADVANCE_ROWS(free if settle else z, used if settle else now, settle, z, phi,
                           ground_term[step], force_term, output, gm, now, force_output,
                           displacement[step], free_next, motion)
+            if settle:  # step's displacement, each run's steps contiguous
+                for r in range(rows):
+                    for d in range(dofs):
+                        floors[r, d, step] = displacement[step, r, d]
             free[:] = free_next
             used[:] = now
             ns_ints[0] = 1
@@ -209,11 +218,47 @@ def _batch_steps(first: int, last: int, halted: bool, stopped: np.ndarray, keep:
             xt[c, k] = truth[0, c]
             if keep:
                 cmd[c, k] = applied[c]
+        # divergence: a run's first step of the stretch with an error beyond its bound (or
+        # not finite) stops it at the stretch's end
+        for r in range(rows):
+            if stopped_rows[r] or first_hit[r] >= 0:
+                continue
+            bad = far = False
+            for j in range(m):
+                error = abs(measured[0, r * m + j] - x[r * m + j])
+                if not np.isfinite(error):
+                    bad = True
+                elif error > bound[r, j]:
+                    far = True
+            if bad or far:
+                first_hit[r], first_bad[r] = k, bad
+        if (k + 1) % every == 0 or k == steps - 1:
+            for r in range(rows):
+                if first_hit[r] >= 0:
+                    unstable_step[r] = first_hit[r]
+                    reason[r] = 1 if first_bad[r] else 2
+                    first_hit[r] = -1
+                    stopped_rows[r] = halted = True
+                    for j in range(m):
+                        stopped[r * m + j] = True
 
 
 _BATCH_STEPS = kernel(_batch_steps) if all(
     k is not None for k in (_LINEAR_STEP, _CORRECTION_STEP, _REFIT_CORRECTION, _REFIT_ATS,
                             _FIT_ADD, _ADVANCE_ROWS, _EXTRAPOLATE, _CLIP)) else None
+
+
+@dataclass
+class Divergence:
+    """run_batch's divergence check, which the loop runs and updates in place: per row the
+    bound on the tracking error (m, (rows, actuators)), whether it stopped and at which step
+    (-1: never), per channel whether its row stopped; checked every ``every`` steps."""
+
+    bound: np.ndarray
+    stopped: np.ndarray
+    stopped_channels: np.ndarray
+    unstable_step: np.ndarray
+    every: int
 
 
 def _flags(*values: int) -> np.ndarray:
@@ -288,8 +333,9 @@ class BatchLoop:
 
     def __init__(self, ns: NumericalSubstructure, slots: dict[int, tuple[Compensator, slice]],
                  safety: CommandLimiter, bank: ActuatorBank, motion: InterfaceMotion,
-                 signals: tuple[np.ndarray, ...], keep: bool) -> None:
+                 signals: tuple[np.ndarray, ...], keep: bool, divergence: Divergence) -> None:
         self.ns, self.safety, self.bank, self.keep = ns, safety, bank, keep
+        self.divergence = divergence
         self.slots = slots
         rows, dofs_m = motion.position.shape
         channels = rows * dofs_m
@@ -326,6 +372,15 @@ class BatchLoop:
         self._states = states
         self._applied = np.zeros(channels)
         self.steps = 0
+        n = ns.n_steps + 1
+        #: (rows, DOFs, steps) the structure's displacement, each run's steps contiguous
+        self.floors = np.empty((rows, ns._n, n))
+        self.floors[:, :, 0] = ns._displacement[0]
+        d = divergence
+        self.reason = np.zeros(rows, dtype=np.int64)   # 1 non-finite, 2 beyond the bound
+        self._divergence = (kernel_array(d.bound), d.stopped, d.stopped_channels,
+                            d.unstable_step, self.reason, np.full(rows, -1, dtype=np.int64),
+                            np.zeros(rows, dtype=bool), self.floors, _flags(d.every, n))
         self._signals = (np.zeros(channels), self._applied, np.zeros((channels, 3), dtype=bool),
                          self._force, np.zeros(channels), np.zeros((channels, 3), dtype=bool),
                          np.zeros((2, channels)), np.zeros((2, channels)), *signals)
@@ -333,7 +388,8 @@ class BatchLoop:
     @classmethod
     def build(cls, ns: object, comps: Sequence[Compensator], channels: Sequence[slice],
               safety: CommandLimiter, bank: ActuatorBank, motion: InterfaceMotion,
-              signals: tuple[np.ndarray, ...], keep: bool) -> BatchLoop | None:
+              signals: tuple[np.ndarray, ...], keep: bool,
+              divergence: Divergence) -> BatchLoop | None:
         """The loop over these objects, fresh from their construction and ``ns.start()``
         (``signals``: xd, xm, xt and the commands, (channels, steps); the commands
         (channels, 1) if not ``keep``), or None where a piece has no kernel path here."""
@@ -347,18 +403,17 @@ class BatchLoop:
             if slot is None or slot in slots:
                 return None
             slots[slot] = (comp, channel_slice)
-        return cls(ns, slots, safety, bank, motion, signals, keep)
+        return cls(ns, slots, safety, bank, motion, signals, keep, divergence)
 
-    def run(self, first: int, last: int, stopped: np.ndarray, halted: bool) -> None:
-        """Steps ``first`` to ``last`` - 1 (``stopped``: the channels of stopped rows)."""
+    def run(self, first: int, last: int) -> None:
+        """Steps ``first`` to ``last`` - 1."""
         bank, k = self.bank, first
         while k < last:  # within one block of the plant's noise
             block, index = bank.noise_block()
             end = min(last, k + len(block) - index)
             self._noise_ints[0] = index
-            _BATCH_STEPS(k, end, halted, stopped, self.keep, self._ns, self._safety,
-                         self._bank_state(block), self._ranges, *self._states[1:],
-                         self._signals)
+            _BATCH_STEPS(k, end, self.keep, self._ns, self._safety, self._bank_state(block),
+                         self._ranges, *self._states[1:], self._signals, self._divergence)
             bank._noise_index = int(self._noise_ints[0])
             self.steps += end - k
             k = end
@@ -378,6 +433,7 @@ class BatchLoop:
         ns._unsettled = (free.copy(), used.copy()) if ints[0] else None
         delay, oldest = int(ints[3]), int(ints[4])
         ns._forces = deque(ring[(oldest + i) % delay].copy() for i in range(delay))
+        self.floors[:, :, ns.step] = ns.displacement[ns.step]
         bank = self.bank
         bank.limiter.last = self._b_last.copy()
         bank._last_force = self._force.copy()
