@@ -11,7 +11,9 @@ same invocation.
    case 1 under El Centro and Kobe, every compensator, 21 plants, three identifications'
    parameters): today's one batch per (case, record) holding every identification's runs,
    against one batch per (case, record, identification), as the engine ran them before;
-   the compiled kernels against the numpy path (the sample in a child process with
+   the compiled batch loop against the same objects stepped from Python (each object's
+   kernel called once per step: the engine before it); the compiled kernels against the
+   numpy path (the sample in a child process with
    ``RTHS_COMPILED=0``); and one local worker against two on the same sample's batches.
 """
 from __future__ import annotations
@@ -25,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from rths_bringup import batch_loop
 from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.compare import ComparisonSettings, case_config, identify_rigs, \
     run_comparison
@@ -85,13 +88,23 @@ def engine_sample(files: list[Path], seconds: float) -> None:
         print(f'  {label}: {len(jobs)} batches, {n} runs of {seconds:g} s in '
               f'{timings[label]:.1f} s ({n / timings[label]:.1f} runs/s)', flush=True)
     merged_1, split_1, merged_2 = timings.values()
+    compiled_loop = batch_loop._BATCH_STEPS
+    batch_loop._BATCH_STEPS = None   # each object's kernel called from Python, step by step
+    try:
+        objects_1 = timed(sample_jobs(files, seconds), 1)
+    finally:
+        batch_loop._BATCH_STEPS = compiled_loop
+    print(f'  one batch per (case, record), the objects stepped from Python (one kernel call '
+          f'each per step, the loop before the compiled one): {objects_1:.1f} s', flush=True)
     numpy_1 = numpy_path_seconds(files, seconds)
     print(f'  one batch per (case, record), numpy path (RTHS_COMPILED=0): {numpy_1:.1f} s',
           flush=True)
     print(f'  engine: {split_1:.1f} s / {merged_1:.1f} s = {split_1 / merged_1:.2f}x faster '
-          f'than a batch per identification; compiled kernels: {numpy_1:.1f} s / '
-          f'{merged_1:.1f} s = {numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 '
-          f'local workers: {merged_1:.1f} s / {merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
+          f'than a batch per identification; compiled loop: {objects_1:.1f} s / '
+          f'{merged_1:.1f} s = {objects_1 / merged_1:.2f}x faster than the objects stepped '
+          f'from Python; compiled kernels: {numpy_1:.1f} s / {merged_1:.1f} s = '
+          f'{numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 local workers: '
+          f'{merged_1:.1f} s / {merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
 
 
 def main() -> None:

@@ -35,4 +35,10 @@ listing="$(colcon list --base-paths src)"
 if echo "$listing" | grep -v 'ros.ament_python' | grep -q .; then
   echo "[setup] some packages are not recognized as ament_python:" >&2; echo "$listing" >&2; exit 1
 fi
+# numba compiles the batch loop on first use and caches it in install/: now, not in the
+# first sweep's processes (each would compile it for half a minute)
+echo "[setup] compiling the batch loop (numba; about half a minute after a rebuild)"
+# shellcheck disable=SC1091
+(source env.sh && python -c 'from rths_bringup.batch import compile_batch_loop as c; c()') \
+  >log/compile.log 2>&1 || { tail -20 log/compile.log >&2; echo "[setup] compiling failed" >&2; exit 1; }
 echo "[setup] ready: source env.sh to use the workspace"

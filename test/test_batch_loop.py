@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import short_config
 from rths_bringup import batch_loop
-from rths_bringup.batch import CHECK_EVERY, batch_grid, run_batch
+from rths_bringup.batch import CHECK_EVERY, batch_grid, compile_batch_loop, run_batch
 from rths_bringup.compare import ALGORITHMS
 from rths_bringup.config import validate
 from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
@@ -66,3 +66,9 @@ def test_a_row_that_diverges_is_stopped_as_the_objects_stop_it(monkeypatch):
     none = rows[0]
     assert not none.stable and np.all(none.command[none.unstable_step + CHECK_EVERY:] == 0.0)
     assert rows[1].stable and rows[2].stable
+
+
+def test_setup_compiles_the_batch_loop():
+    pytest.importorskip('numba')
+    assert compile_batch_loop()
+    assert batch_loop._BATCH_STEPS.signatures

@@ -296,3 +296,23 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
             cmd[row].T.copy() if keep_signals else None,
             floors[row].T.copy() if keep_signals else None)
     return results
+
+
+def compile_batch_loop() -> bool:
+    """Compile the batch loop's kernels now (numba caches them beside their modules), on a
+    few steps of every compensator on two plants: setup calls this, so that the first sweep
+    after it does not spend half a minute per process compiling. False where the compiled
+    loop is not used (the kernels turned off)."""
+    from rths_bringup import batch_loop
+    from rths_bringup.config import builtin_config_path, validate
+    from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
+    from rths_compensator.registry import BUILDERS
+    from rths_msgs_py.yaml_files import load_yaml
+
+    values = load_yaml(builtin_config_path('benchmark_el_centro').read_text())
+    values.update({'name': 'compile', 'duration': 0.01})
+    params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    run_batch(validate(values, 'compile'), batch_grid(
+        {a: {**params, 'algorithm': a} for a in BUILDERS}, [None, 1]), progress=False)
+    return batch_loop._BATCH_STEPS is not None and bool(batch_loop._BATCH_STEPS.signatures)

@@ -48,6 +48,7 @@ from rths_numerical.substructure import _ADVANCE_ROWS, NumericalSubstructure
 #: takes ModelFeedforward, its subclass that only builds its coefficients)
 SLOTS = (Passthrough, PolynomialFeedforward, TwoStageCompensator, AdaptiveTwoStageCompensator,
          PolynomialExtrapolation, InverseCompensation, AdaptiveTimeSeriesCompensator)
+NONE, FEEDFORWARD, TWO_STAGE, ADAPTIVE, EXTRAPOLATION, INVERSE, ATS = range(len(SLOTS))
 
 
 def _fit_add(fit: tuple, value_in: np.ndarray, value_out: np.ndarray) -> None:
@@ -123,40 +124,40 @@ def _batch_steps(first: int, last: int, keep: bool, ns: tuple, safety: tuple, ba
         x = motion[0].reshape(channels)
         v = motion[1].reshape(channels)
         a = motion[2].reshape(channels)
-        lo, hi = ranges[0, 0], ranges[0, 1]   # no compensation
+        lo, hi = ranges[NONE, 0], ranges[NONE, 1]
         for c in range(lo, hi):
             u[c] = x[c]
-        lo, hi = ranges[1, 0], ranges[1, 1]
+        lo, hi = ranges[FEEDFORWARD, 0], ranges[FEEDFORWARD, 1]
         if hi > lo:
             w_x, w_v, w_a, acc, latest, shift = feedforward
             _POLYNOMIAL_STEP(w_x, w_v, w_a, acc, latest, shift[0] != 0, x[lo:hi], v[lo:hi],
                              a[lo:hi], u[lo:hi])
             latest[:] = a[lo:hi]
             shift[0] = 1
-        lo, hi = ranges[2, 0], ranges[2, 1]
+        lo, hi = ranges[TWO_STAGE, 0], ranges[TWO_STAGE, 1]
         if hi > lo:
             _POLYNOMIAL_STEP(w_x2, w_v2, w_a2, acc2, latest2, shift2[0] != 0, x[lo:hi],
                              v[lo:hi], a[lo:hi], first_out)
             latest2[:] = a[lo:hi]
             shift2[0] = 1
             _SOS_STEP(sections, sections_z, first_out, u[lo:hi])
-        lo, hi = ranges[3, 0], ranges[3, 1]
+        lo, hi = ranges[ADAPTIVE, 0], ranges[ADAPTIVE, 1]
         if hi > lo:
             _CORRECTION_STEP(w_x3, w_v3, w_a3, acc3, latest3, shift3[0] != 0, second, second_z,
                              asked_filter, asked_z, curvature_filter, curvature_z, theta,
                              x[lo:hi], v[lo:hi], a[lo:hi], asked, u[lo:hi])
             shift3[0] = 1
-        lo, hi = ranges[4, 0], ranges[4, 1]
+        lo, hi = ranges[EXTRAPOLATION, 0], ranges[EXTRAPOLATION, 1]
         if hi > lo:
             history, weights, history_rows = extrapolation
             _EXTRAPOLATE(history, weights, history_rows, x[lo:hi], u[lo:hi])
-        lo, hi = ranges[5, 0], ranges[5, 1]
+        lo, hi = ranges[INVERSE, 0], ranges[INVERSE, 1]
         if hi > lo:
             alpha, previous = inverse
             for c in range(lo, hi):
                 u[c] = alpha[c - lo] * x[c] - (alpha[c - lo] - 1.0) * previous[c - lo]
                 previous[c - lo] = x[c]
-        lo, hi = ranges[6, 0], ranges[6, 1]
+        lo, hi = ranges[ATS, 0], ranges[ATS, 1]
         for c in range(lo, hi):
             i = c - lo
             command_ats[i] = theta_ats[i, 0] * x[c] + theta_ats[i, 1] * v[c] + \
@@ -170,7 +171,7 @@ def _batch_steps(first: int, last: int, keep: bool, ns: tuple, safety: tuple, ba
         if _CLIP(s_last, u, force, s_limits[0], s_limits[1], s_limits[2], applied):
             _LIMITED(s_last, u, force, s_limits[0], s_limits[1], s_limits[2], k, applied,
                      acted, s_counts, s_first)
-            lo, hi = ranges[3, 0], ranges[3, 1]
+            lo, hi = ranges[ADAPTIVE, 0], ranges[ADAPTIVE, 1]
             for c in range(lo, hi):
                 if acted[c, 0] or acted[c, 1] or acted[c, 2]:
                     since_limited[c - lo] = 0
@@ -188,7 +189,7 @@ def _batch_steps(first: int, last: int, keep: bool, ns: tuple, safety: tuple, ba
         b_last[:] = b_applied
         force[:] = measured[1]
         # the adaptive compensators learn from the measurement
-        lo, hi = ranges[3, 0], ranges[3, 1]
+        lo, hi = ranges[ADAPTIVE, 0], ranges[ADAPTIVE, 1]
         if hi > lo:
             _FIT_ADD(fit3, asked, measured[0, lo:hi])
             for i in range(hi - lo):
@@ -204,7 +205,7 @@ def _batch_steps(first: int, last: int, keep: bool, ns: tuple, safety: tuple, ba
                         froze_log[i, 0] = froze[i]
                         froze_log[i, 1] = residual[i]
                         froze_log[i, 2:] = fitted[i]
-        lo, hi = ranges[6, 0], ranges[6, 1]
+        lo, hi = ranges[ATS, 0], ranges[ATS, 1]
         if hi > lo:
             _FIT_ADD(fit6, command_ats, measured[0, lo:hi])
             counts = fit6[11]
@@ -280,12 +281,12 @@ def _polynomial_state(comp: PolynomialFeedforward) -> tuple:
 
 def _slot_state(slot: int, comp: Compensator) -> tuple:
     """The kernel's tuple of one slot's compensator: its own arrays, updated in place."""
-    if slot == 1:
+    if slot == FEEDFORWARD:
         return _polynomial_state(comp)
-    if slot == 2:
+    if slot == TWO_STAGE:
         return (*_polynomial_state(comp.feedforward), *comp.second_stage.kernel_state,
                 np.empty(comp.second_stage._signals))
-    if slot == 3:
+    if slot == ADAPTIVE:
         m = comp.channels
         return (*comp._basis.kernel_state, comp._basis_latest, _flags(comp._basis_shift),
                 *comp._second.kernel_state, *comp._asked_filter.kernel_state,
@@ -295,11 +296,11 @@ def _slot_state(slot: int, comp: Compensator) -> tuple:
                 comp._clipped_for, comp.updates, comp._fitted, comp._residual, comp._froze,
                 np.zeros((m, 5)), _flags(comp.hold_steps),
                 np.array([float(comp.settings.min_rms) ** 2, float(comp.settings.max_residual)]))
-    if slot == 4:
+    if slot == EXTRAPOLATION:
         return comp._history, comp.coefficients, comp._rows
-    if slot == 5:
+    if slot == INVERSE:
         return kernel_array(comp.alpha), kernel_array(comp._previous).copy()
-    if slot == 6:
+    if slot == ATS:
         return (comp.coefficients, kernel_array(comp._command).copy(), _fit_state(comp._fit),
                 comp._min_ms, comp._lower, comp._upper, comp._fitted, _flags(comp.updates))
     raise ValueError(slot)
@@ -318,7 +319,7 @@ def _empty_slots() -> list[tuple]:
                PolynomialExtrapolation([0.0], dt), InverseCompensation([0.0], dt),
                AdaptiveTimeSeriesCompensator([AtsSettings((1.0, 0.0, 0.0), (0.5, 0.0, 0.0),
                                                           (2.0, 0.0, 0.0))], dt)]
-    return [() if i == 0 else _slot_state(i, comp) for i, comp in enumerate(objects)]
+    return [() if i == NONE else _slot_state(i, comp) for i, comp in enumerate(objects)]
 
 
 def _slot_of(comp: Compensator) -> int | None:
@@ -442,10 +443,10 @@ class BatchLoop:
         states = self._states
         for slot, (comp, _) in self.slots.items():
             state = states[slot]
-            if slot in (1, 2):
-                target = comp if slot == 1 else comp.feedforward
+            if slot in (FEEDFORWARD, TWO_STAGE):
+                target = comp if slot == FEEDFORWARD else comp.feedforward
                 target._latest = state[4].copy() if state[5][0] else None
-            elif slot == 3:
+            elif slot == ADAPTIVE:
                 comp._basis_shift = bool(state[5][0])
                 comp._asked = state[13].copy()
                 comp._fit._count = int(state[14][11][0])
@@ -453,9 +454,9 @@ class BatchLoop:
                 for i in np.flatnonzero(log[:, 0]):
                     comp.frozen_reason[i] = comp._freeze_reason(int(log[i, 0]), log[i, 1],
                                                                 log[i, 2:])
-            elif slot == 5:
+            elif slot == INVERSE:
                 comp._previous = state[1].copy()
-            elif slot == 6:
+            elif slot == ATS:
                 comp._command = state[1].copy()
                 comp._fit._count = int(state[2][11][0])
                 comp.updates = int(state[7][0])

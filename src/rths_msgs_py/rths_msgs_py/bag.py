@@ -30,7 +30,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
-from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
+from rths_msgs_py.stamps import step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
                                  RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
 
@@ -322,6 +322,8 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
         name = (topic_names or {}).get(topic.key) or topic.name(namespace)
         wanted[name] = topic
     stamped: dict[str, list[tuple[int, tuple]]] = {t.key: [] for t in RECORDED_TOPICS}
+    # what was read in place: per key, (stamps (N,), rows (N, arrays, width)) chunks
+    laid: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {t.key: [] for t in RECORDED_TOPICS}
     structure_names: list[str] = []
     diagnostics: list[dict] = []
     try:
@@ -339,16 +341,13 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
             total = max(1, sum(c.msgcount for c in conns))
             every = max(1, total // 100)
             layouts: dict[int, FixedLayout | None] = {}
-            for count, (conn, _, raw) in enumerate(reader.messages(connections=conns), 1):
-                if progress is not None and (count % every == 0 or count == total):
-                    progress(count / total)
+            laid_out: dict[int, list[bytes]] = {}   # the rest of a connection's messages
+
+            def decode(conn, raw: bytes) -> None:
+                """One message, deserialized (a connection's first message learns its
+                layout; the messages of no layout, and those not in it, come here)."""
+                nonlocal names, structure_names
                 topic = wanted[conn.topic]
-                layout = layouts.get(conn.id)
-                fast = layout.read(raw) if layout is not None else None
-                if fast is not None:   # the layout of this topic's first message, names too
-                    (sec, nanosec), values = fast
-                    stamped[topic.key].append((sec * 1_000_000_000 + nanosec, tuple(values)))
-                    continue
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.id not in layouts and topic is not DIAGNOSTICS:
                     layouts[conn.id] = _layout(reader.deserialize(raw, conn.msgtype), topic.key)
@@ -357,12 +356,12 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                         diagnostics.append({'name': st.name, 'level': int(st.level),
                                             'message': st.message,
                                             'values': {kv.key: kv.value for kv in st.values}})
-                    continue
+                    return
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 if topic is STRUCTURE:
                     structure_names = structure_names or list(msg.name)
                     stamped['structure'].append((stamp, _arrays(msg, 'structure')))
-                    continue
+                    return
                 msg_names = list(msg.joint_names if topic is DESIRED else msg.name)
                 if names is None:
                     names = msg_names
@@ -370,14 +369,31 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                     raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
                                          f'{names}')
                 stamped[topic.key].append((stamp, _arrays(msg, topic.key)))
+
+            for count, (conn, _, raw) in enumerate(reader.messages(connections=conns), 1):
+                if progress is not None and (count % every == 0 or count == total):
+                    progress(count / total)
+                if layouts.get(conn.id) is not None:   # read in place below, all at once
+                    laid_out.setdefault(conn.id, []).append(raw)
+                else:
+                    decode(conn, raw)
+            by_id = {c.id: c for c in conns}
+            for conn_id, raws in laid_out.items():
+                stamps, values, others = layouts[conn_id].read_many(raws)
+                laid[wanted[by_id[conn_id].topic].key].append((stamps, values))
+                for i in others:   # the layout of its first message, names too, or not read
+                    decode(by_id[conn_id], raws[i])
     except RecordingError:
         raise
     except Exception as exc:  # rosbags raises several unrelated types for damaged bags
         raise _Damaged() from exc
-    loop = [k for k in ('command', 'measurement', 'desired') if stamped[k]]
+    stamps = {key: np.concatenate([c[0] for c in laid[key]]
+                                  + [np.array([t for t, _ in stamped[key]], dtype=np.int64)])
+              for key in stamped}
+    loop = [k for k in ('command', 'measurement', 'desired') if len(stamps[k])]
     if not loop:
         raise RecordingError(f'{path}: the bag holds no loop messages')
-    spacing = stamp_spacing([t for t, _ in stamped[loop[0]]])
+    spacing = stamp_spacing(stamps[loop[0]])
     if given is not None:
         dt = given
         source = 'the given dt'
@@ -395,26 +411,25 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                              + ('omit dt to take it from the stamps' if given is not None
                                 else 'pass the right dt'))
     # a bag of this contract stamps step k at k dt; another lab's clock starts anywhere
+    # (the first message read of each loop topic is one deserialized: stamped's first)
     origin = 0 if CUSTOM_DT in custom else min(stamped[k][0][0] for k in loop)
-    rows: dict[str, dict[int, tuple]] = {}
-    for key, entries in stamped.items():
-        rows[key] = {}
-        for stamp, values in entries:
-            rows[key][nanoseconds_to_step(stamp - origin, dt)] = values
-    all_steps = sorted(set().union(*(rows[k].keys() for k in ('desired', 'command',
-                                                               'measurement'))))
-    if not all_steps:
+    # each message's step (nanoseconds_to_step's rounding, half to even)
+    steps_of = {key: np.rint((value - origin) / (dt * 1e9)).astype(np.int64)
+                for key, value in stamps.items()}
+    present = np.unique(np.concatenate([steps_of[k] for k in ('desired', 'command',
+                                                              'measurement')]))
+    if not len(present):
         raise RecordingError(f'{path}: the bag holds no loop messages')
-    first, last = (0 if CUSTOM_DT in custom else all_steps[0]), all_steps[-1]
+    first, last = (0 if CUSTOM_DT in custom else int(present[0])), int(present[-1])
     finished = [int(d['values']['last_step']) for d in diagnostics
                 if d['name'].endswith('numerical_substructure') and 'last_step' in d['values']
                 and d['values'].get('state') == 'finished']
     end = finished[-1] if finished else None
     last = max(last, end or 0)
     realtime = _run_mode(custom) == 'realtime'
-    gaps += step_gaps({k: rows[k].keys() for k in rows}, first, end,
+    gaps += step_gaps({k: np.unique(v) for k, v in steps_of.items()}, first, end,
                       [k for k in (('desired',) if realtime else
-                                   ('desired', 'command', 'measurement')) if stamped[k]])
+                                   ('desired', 'command', 'measurement')) if len(stamps[k])])
     if gaps and not partial:
         raise RecordingError(f'{path}: {"; ".join(gaps[:6])}'
                              + (f'; and {len(gaps) - 6} more gaps' if len(gaps) > 6 else '')
@@ -423,13 +438,22 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     n, m = len(steps), len(names)
 
     def table(key: str, index: int, width: int = m) -> np.ndarray:
+        """(steps, width) of array ``index`` of ``key``'s messages, NaN where none; a
+        later message of a step over an earlier one (the in-place ones first)."""
         out = np.full((n, width), np.nan)
-        for step, values in rows[key].items():
+        done = 0
+        for chunk_stamps, values in laid[key]:
+            at = steps_of[key][done:done + len(chunk_stamps)] - steps[0]
+            done += len(chunk_stamps)
+            inside = (at >= 0) & (at < n)
+            if values.shape[2] == width:
+                out[at[inside]] = values[inside, index]
+        for step, (_, values) in zip(steps_of[key][done:], stamped[key]):
             if len(values[index]) and steps[0] <= step <= steps[-1]:
                 out[step - steps[0]] = values[index]
         return out
 
-    has_structure, has_truth = bool(rows['structure']), bool(rows['truth'])
+    has_structure, has_truth = bool(len(stamps['structure'])), bool(len(stamps['truth']))
     return Recording(dt=dt, names=names, steps=steps, desired_position=table('desired', 0),
                      desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
                      command=table('command', 0), measured_position=table('measurement', 0),

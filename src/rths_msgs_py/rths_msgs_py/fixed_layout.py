@@ -142,6 +142,30 @@ class FixedLayout:
         values = np.frombuffer(raw, '<f8', self._count, self._origin)[self._index]
         return _STAMP.unpack_from(raw, self._stamp_at), values
 
+    def read_many(self, raws: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`read` of every message at once: (stamps in ns (N,) int64, rows (N, rows,
+        width)) of those in this layout, in order, and the indices of the others."""
+        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
+        fits = np.zeros(len(raws), dtype=bool)
+        stamps = np.zeros(len(raws), dtype=np.int64)
+        values = np.zeros((len(raws),) + self.shape)
+        for length in np.unique(lengths[lengths >= self._end]):
+            which = np.flatnonzero(lengths == length)
+            data = np.frombuffer(b''.join([raws[i] for i in which]), np.uint8)
+            data = data.reshape(len(which), int(length))
+            same = np.ones(len(which), dtype=bool)
+            for begin, end, expected in self._fixed:
+                same &= (data[:, begin:end] == np.frombuffer(expected, np.uint8)).all(axis=1)
+            which, data = which[same], data[same]
+            fits[which] = True
+            at = self._stamp_at
+            sec = np.ascontiguousarray(data[:, at:at + 4]).view('<i4')[:, 0]
+            nanosec = np.ascontiguousarray(data[:, at + 4:at + 8]).view('<u4')[:, 0]
+            stamps[which] = sec.astype(np.int64) * 1_000_000_000 + nanosec
+            floats = np.ascontiguousarray(data[:, self._origin:self._origin + 8 * self._count])
+            values[which] = floats.view('<f8')[:, self._index]
+        return stamps[fits], values[fits], np.flatnonzero(~fits)
+
 
 _CDR_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1, 'int16': 2,
               'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
