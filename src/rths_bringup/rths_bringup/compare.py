@@ -233,11 +233,18 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
     return [{'file': str(ts_file), 'found': found}]
 
 
+def _identification_cost(job: IdentificationJob) -> float:
+    """Steps the job's two tests take: its expected work."""
+    return (job.identification_duration + job.error_model_duration) / job.dt
+
+
 def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:
     """Per rig, the parameter file of each identification realization (a given file: one).
     The identifications run side by side on this machine (they write their recordings and
     plots here); one already in ``out`` with the same inputs is taken as it is."""
-    jobs = _identification_jobs(settings, out)
+    # the longest first (the benchmark rig's, at 4x the two-story frame's rate): the
+    # workers then finish together, not one waiting out the last long identification
+    jobs = sorted(_identification_jobs(settings, out), key=lambda j: -_identification_cost(j))
     found: dict[tuple[str, int], Path] = {}
 
     def done(i: int, result: list[dict]) -> None:
@@ -249,7 +256,7 @@ def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Pat
     _log(f'{len(jobs)} identification(s) (rigs x noise realizations) on the nominal plant')
     run_batches(_identify_job, jobs, [f'{j.rig}/{j.realization + 1}' for j in jobs], done,
                 processes=min(settings.processes, max(len(jobs), 1)), log=_log,
-                kind='identification')
+                kind='identification', costs=[_identification_cost(j) for j in jobs])
     files: dict[str, list[Path]] = {}
     for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
         if rig in settings.parameters:
