@@ -35,7 +35,10 @@ def raw_messages(path):
         return [(c.msgtype, bytes(raw)) for c, _, raw in reader.messages()]
 
 
-def test_a_written_recording_holds_what_rosbags_serializes_and_reads_back(tmp_path):
+@pytest.mark.parametrize('block', [bag.WRITE_BLOCK, 7])   # laid out in blocks of steps
+def test_a_written_recording_holds_what_rosbags_serializes_and_reads_back(tmp_path, block,
+                                                                         monkeypatch):
+    monkeypatch.setattr(bag, 'WRITE_BLOCK', block)
     rec = random_recording()
     write_recording(rec, tmp_path / 'rec')
     raws = raw_messages(tmp_path / 'rec')

@@ -35,9 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rths_msgs_py import limits as limits_module
 from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.limits import ActuatorLimits, CommandLimiter
+from rths_msgs_py.limits import _CLIP, _LIMITED, ActuatorLimits, CommandLimiter
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness
@@ -101,7 +100,6 @@ def _linear_step(ad: np.ndarray, bd: np.ndarray, outputs: np.ndarray,
     return changed
 
 
-_CLIP, _LIMITED = limits_module._CLIP, limits_module._LIMITED
 _LINEAR_STEP = kernel(_linear_step) if _FREE_RESPONSE is not None and _CLIP is not None \
     else None
 

@@ -30,7 +30,6 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
-from rths_msgs_py.stamps import step_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
                                  RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
 
@@ -504,6 +503,10 @@ def stamp_spacing(stamps_ns: Sequence[int]) -> float | None:
         n *= 16
 
 
+#: steps whose messages write_recording lays out at once
+WRITE_BLOCK = 8192
+
+
 def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                     namespace: str = DEFAULT_NAMESPACE) -> Path:
     """Write ``rec`` as a one-segment recording of the contract's schema (what the recorder
@@ -555,12 +558,16 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                 raise RecordingError(f'{path}: cannot lay out {topic.key} messages of width '
                                      f'{width}')
             layouts.append((conns[topic.name(namespace)], layout, np.stack(arrays, axis=1)))
+        # step_to_nanoseconds of every step (its rounding, half to even)
+        stamps = np.rint(np.asarray(rec.steps, dtype=float) * rec.dt * 1e9).astype(np.int64)
         ns = 0
-        for i, step in enumerate(rec.steps):
-            ns = step_to_nanoseconds(int(step), rec.dt)
-            sec, nanosec = divmod(ns, 1_000_000_000)
-            for conn, layout, values in layouts:
-                writer.write(conn, ns, layout.write(sec, nanosec, values[i]))
+        for start in range(0, len(stamps), WRITE_BLOCK):  # laid out a block at a time
+            block = slice(start, start + WRITE_BLOCK)
+            messages = [(conn, layout.write_many(stamps[block], values[block]))
+                        for conn, layout, values in layouts]
+            for i, ns in enumerate(stamps[block].tolist()):
+                for conn, raws in messages:
+                    writer.write(conn, ns, raws[i])
         last = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
                       frame_id='')
         Status, KeyValue = t['diagnostic_msgs/msg/DiagnosticStatus'], \

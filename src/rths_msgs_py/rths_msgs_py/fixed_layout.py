@@ -131,6 +131,22 @@ class FixedLayout:
         self._values[self._index] = values
         return bytes(self._buffer)
 
+    def write_many(self, stamps_ns: np.ndarray, values: np.ndarray) -> list[bytes]:
+        """:meth:`write` of many messages at once: stamps in ns (N,), rows (N, rows,
+        width); the same bytes, message by message."""
+        n = len(stamps_ns)
+        data = np.tile(np.frombuffer(bytes(self._buffer), np.uint8), (n, 1))
+        floats = np.tile(self._values, (n, 1))
+        floats[:, self._index] = values
+        data[:, self._origin:self._origin + 8 * self._count] = \
+            floats.astype('<f8').view(np.uint8).reshape(n, -1)
+        # after the floats: their grid may cover the stamp's bytes
+        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), 1_000_000_000)
+        at = self._stamp_at
+        data[:, at:at + 4] = sec.astype('<i4').view(np.uint8).reshape(n, 4)
+        data[:, at + 4:at + 8] = nanosec.astype('<u4').view(np.uint8).reshape(n, 4)
+        return [row.tobytes() for row in data]
+
     def read(self, raw: bytes) -> tuple[tuple[int, int], np.ndarray] | None:
         """``((sec, nanosec), rows)`` of a message in this layout (``rows`` a new array), or
         None if ``raw`` is laid out otherwise."""
