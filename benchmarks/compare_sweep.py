@@ -14,7 +14,8 @@ same invocation.
    the compiled batch loop against the same objects stepped from Python (each object's
    kernel called once per step: the engine before it); the compiled kernels against the
    numpy path (the sample in a child process with
-   ``RTHS_COMPILED=0``); and one local worker against two on the same sample's batches.
+   ``RTHS_COMPILED=0``); and one local worker against two on benchmark case 1's batches
+   under every default record, whole (the defaults' own batches of that case).
 """
 from __future__ import annotations
 
@@ -42,11 +43,14 @@ def _sample_job(job: tuple) -> list[dict]:
             for r in run_batch(cfg, runs, progress=False)]
 
 
-def sample_jobs(files: list[Path], seconds: float, merged: bool = True) -> list[tuple]:
+def sample_jobs(files: list[Path], seconds: float | None, merged: bool = True,
+                records: tuple[str, ...] = ('el_centro', 'kobe')) -> list[tuple]:
     """The sample's batches: one per record holding every identification's runs, or one
-    per (record, identification)."""
-    settings = ComparisonSettings(cases=('benchmark_case_1',), records=('el_centro', 'kobe'),
+    per (record, identification); ``seconds`` None: each record whole, the longest first."""
+    settings = ComparisonSettings(cases=('benchmark_case_1',), records=records,
                                   duration=seconds, noise_realizations=len(files))
+    records = sorted(records, key=lambda rec: -case_config(settings, 'benchmark_case_1',
+                                                           rec).n_steps)
     params = [read_parameter_file(f) for f in files]
 
     def runs(realizations) -> list[BatchRun]:
@@ -55,8 +59,8 @@ def sample_jobs(files: list[Path], seconds: float, merged: bool = True) -> list[
                 for seed in (settings.seeds if r == 0 else [None])]
 
     if merged:
-        return [(settings, rec, runs(range(len(files)))) for rec in settings.records]
-    return [(settings, rec, runs([r])) for rec in settings.records for r in range(len(files))]
+        return [(settings, rec, runs(range(len(files)))) for rec in records]
+    return [(settings, rec, runs([r])) for rec in records for r in range(len(files))]
 
 
 def timed(jobs: list[tuple], processes: int) -> float:
@@ -78,16 +82,14 @@ def numpy_path_seconds(files: list[Path], seconds: float) -> float:
 
 def engine_sample(files: list[Path], seconds: float) -> None:
     timings = {}
-    for label, jobs, processes in (
-            ('one batch per (case, record)', sample_jobs(files, seconds), 1),
-            ('one batch per (case, record, identification)',
-             sample_jobs(files, seconds, merged=False), 1),
-            ('one batch per (case, record), 2 workers', sample_jobs(files, seconds), 2)):
-        timings[label] = timed(jobs, processes)
+    for label, jobs in (('one batch per (case, record)', sample_jobs(files, seconds)),
+                        ('one batch per (case, record, identification)',
+                         sample_jobs(files, seconds, merged=False))):
+        timings[label] = timed(jobs, 1)
         n = sum(len(j[2]) for j in jobs)
         print(f'  {label}: {len(jobs)} batches, {n} runs of {seconds:g} s in '
               f'{timings[label]:.1f} s ({n / timings[label]:.1f} runs/s)', flush=True)
-    merged_1, split_1, merged_2 = timings.values()
+    merged_1, split_1 = timings.values()
     compiled_loop = batch_loop._BATCH_STEPS
     batch_loop._BATCH_STEPS = None   # each object's kernel called from Python, step by step
     try:
@@ -99,12 +101,20 @@ def engine_sample(files: list[Path], seconds: float) -> None:
     numpy_1 = numpy_path_seconds(files, seconds)
     print(f'  one batch per (case, record), numpy path (RTHS_COMPILED=0): {numpy_1:.1f} s',
           flush=True)
+    # the workers on whole records: the sample's batches are too short to gain on two
+    # workers' start (spawning, loading the kernels from numba's cache)
+    whole = sample_jobs(files, None, records=ComparisonSettings().records)
+    runs = sum(len(j[2]) for j in whole)
+    one, two = timed(whole, 1), timed(whole, 2)
+    print(f'  benchmark case 1 under every default record, whole ({len(whole)} batches, '
+          f'{runs} runs): 1 worker (this process) {one:.1f} s, 2 workers (a process pool) '
+          f'{two:.1f} s', flush=True)
     print(f'  engine: {split_1:.1f} s / {merged_1:.1f} s = {split_1 / merged_1:.2f}x faster '
           f'than a batch per identification; compiled loop: {objects_1:.1f} s / '
           f'{merged_1:.1f} s = {objects_1 / merged_1:.2f}x faster than the objects stepped '
           f'from Python; compiled kernels: {numpy_1:.1f} s / {merged_1:.1f} s = '
-          f'{numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 local workers: '
-          f'{merged_1:.1f} s / {merged_2:.1f} s = {merged_1 / merged_2:.2f}x')
+          f'{numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 local workers '
+          f'(whole records): {one:.1f} s / {two:.1f} s = {one / two:.2f}x')
 
 
 def main() -> None:
