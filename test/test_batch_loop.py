@@ -1,6 +1,8 @@
 """The compiled batch loop (rths_bringup.batch_loop) is the objects' loop, bit for bit: every
 compensator, perturbed plants, the safety stage clipping, an adaptation that freezes and a
 row that diverges and is stopped."""
+from collections import deque
+
 import numpy as np
 import pytest
 from conftest import short_config
@@ -14,15 +16,36 @@ from test_adaptive_two_stage import config_with, two_stage_parameters
 SIGNALS = ('desired', 'measured', 'true_position', 'command', 'structure')
 
 
+def state_of(value, depth=0):
+    """An object's state as comparable values: its arrays (bytes), numbers and strings,
+    through its attributes and containers (four levels deep)."""
+    if isinstance(value, np.ndarray):   # bit for bit (a NaN equals itself)
+        return value.dtype.str, value.shape, value.tobytes()
+    if isinstance(value, (float, np.generic)):
+        return repr(value)
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if depth > 3 or callable(value):
+        return type(value).__name__
+    if isinstance(value, dict):
+        return {k: state_of(v, depth + 1) for k, v in value.items()}
+    if isinstance(value, (list, tuple, deque)):
+        return [state_of(v, depth + 1) for v in value]
+    if hasattr(value, '__dict__'):
+        return {k: state_of(v, depth + 1) for k, v in vars(value).items()}
+    return type(value).__name__
+
+
 def both_loops(monkeypatch, cfg, runs):
     """The batch through the compiled loop (checked to be the one used), then with it
-    turned off."""
+    turned off: the same signals and scores, and the objects hold the same state after."""
     pytest.importorskip('numba')
-    built = []
+    built, objects_after = [], []
     build = batch_loop.BatchLoop.build
 
-    def spy(*args, **kwargs):
-        built.append(build(*args, **kwargs))
+    def spy(ns, comps, *args, **kwargs):
+        built.append(build(ns, comps, *args, **kwargs))
+        objects_after.append((ns, comps, args[1], args[2]))  # and the safety stage, the bank
         return built[-1]
 
     monkeypatch.setattr(batch_loop.BatchLoop, 'build', spy)
@@ -37,6 +60,13 @@ def both_loops(monkeypatch, cfg, runs):
                                           err_msg=f'{a.algorithm} {a.perturbation_seed} {name}')
         assert (a.criteria, a.limits, a.unstable_step, a.unstable_reason) == \
             (b.criteria, b.limits, b.unstable_step, b.unstable_reason)
+    (ns_a, comps_a, *pieces_a), (ns_b, comps_b, *pieces_b) = objects_after
+    for a, b in zip(comps_a, comps_b):
+        assert state_of(a) == state_of(b), f'{type(a).__name__} after the loop'
+    for a, b in zip(pieces_a, pieces_b):
+        assert state_of(a) == state_of(b), f'{type(a).__name__} after the loop'
+    assert ns_a.step == ns_b.step and np.array_equal(ns_a._z, ns_b._z)
+    assert state_of(ns_a._forces) == state_of(ns_b._forces)
     return compiled
 
 

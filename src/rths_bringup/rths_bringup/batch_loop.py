@@ -18,7 +18,7 @@ run_batch steps the objects from Python.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -266,43 +266,77 @@ def _flags(*values: int) -> np.ndarray:
     return np.array(values, dtype=np.int64)
 
 
-def _fit_state(fit: WindowedInverseFit) -> tuple:
+#: what puts a slot's kernel state back into its object (BatchLoop.finish)
+Readback = Callable[[], None]
+
+
+def _fit_state(fit: WindowedInverseFit) -> tuple[tuple, Readback]:
     coefficients, z = fit._filter.kernel_state
+    counts = _flags(fit._count, fit.window_steps)
+
+    def readback() -> None:
+        fit._count = int(counts[0])
     return (coefficients, z, fit._pair.reshape(-1), fit._filtered, fit._uf, fit._xf,
-            fit._rows, fit._targets, fit._xtx, fit._xty, fit._yty,
-            _flags(fit._count, fit.window_steps), np.array([2 * fit.dt, fit.dt ** 2]))
+            fit._rows, fit._targets, fit._xtx, fit._xty, fit._yty, counts,
+            np.array([2 * fit.dt, fit.dt ** 2])), readback
 
 
-def _polynomial_state(comp: PolynomialFeedforward) -> tuple:
+def _polynomial_state(comp: PolynomialFeedforward) -> tuple[tuple, Readback]:
     w_x, w_v, w_a, acc = comp.kernel_state
     latest = np.zeros_like(w_x) if comp._latest is None else kernel_array(comp._latest).copy()
-    return w_x, w_v, w_a, acc, latest, _flags(comp._latest is not None)
+    has_latest = _flags(comp._latest is not None)
+
+    def readback() -> None:
+        comp._latest = latest.copy() if has_latest[0] else None
+    return (w_x, w_v, w_a, acc, latest, has_latest), readback
 
 
-def _slot_state(slot: int, comp: Compensator) -> tuple:
-    """The kernel's tuple of one slot's compensator: its own arrays, updated in place."""
+def _slot_state(slot: int, comp: Compensator) -> tuple[tuple, Readback]:
+    """The kernel's tuple of one slot's compensator (its own arrays, updated in place), and
+    what puts back what the kernel kept in arrays of its own."""
     if slot == FEEDFORWARD:
         return _polynomial_state(comp)
     if slot == TWO_STAGE:
-        return (*_polynomial_state(comp.feedforward), *comp.second_stage.kernel_state,
-                np.empty(comp.second_stage._signals))
+        first, readback = _polynomial_state(comp.feedforward)
+        return (*first, *comp.second_stage.kernel_state,
+                np.empty(comp.second_stage._signals)), readback
     if slot == ADAPTIVE:
         m = comp.channels
-        return (*comp._basis.kernel_state, comp._basis_latest, _flags(comp._basis_shift),
+        basis_shift, asked = _flags(comp._basis_shift), kernel_array(comp._asked).copy()
+        fit, fit_readback = _fit_state(comp._fit)
+        freezes = np.zeros((m, 5))   # per channel: reason code (0 none) and its figures
+
+        def adaptive_readback() -> None:
+            comp._basis_shift, comp._asked = bool(basis_shift[0]), asked.copy()
+            fit_readback()
+            for i in np.flatnonzero(freezes[:, 0]):
+                comp.frozen_reason[i] = comp._freeze_reason(int(freezes[i, 0]), freezes[i, 1],
+                                                            freezes[i, 2:])
+        return (*comp._basis.kernel_state, comp._basis_latest, basis_shift,
                 *comp._second.kernel_state, *comp._asked_filter.kernel_state,
-                *comp._curvature_filter.kernel_state, comp.coefficients,
-                kernel_array(comp._asked).copy(), _fit_state(comp._fit), comp._since_limited,
-                comp.held_steps, np.stack([comp._lower, comp._upper]), comp.frozen,
-                comp._clipped_for, comp.updates, comp._fitted, comp._residual, comp._froze,
-                np.zeros((m, 5)), _flags(comp.hold_steps),
-                np.array([float(comp.settings.min_rms) ** 2, float(comp.settings.max_residual)]))
+                *comp._curvature_filter.kernel_state, comp.coefficients, asked, fit,
+                comp._since_limited, comp.held_steps, np.stack([comp._lower, comp._upper]),
+                comp.frozen, comp._clipped_for, comp.updates, comp._fitted, comp._residual,
+                comp._froze, freezes, _flags(comp.hold_steps),
+                np.array([float(comp.settings.min_rms) ** 2,
+                          float(comp.settings.max_residual)])), adaptive_readback
     if slot == EXTRAPOLATION:
-        return comp._history, comp.coefficients, comp._rows
+        return (comp._history, comp.coefficients, comp._rows), lambda: None
     if slot == INVERSE:
-        return kernel_array(comp.alpha), kernel_array(comp._previous).copy()
+        previous = kernel_array(comp._previous).copy()
+
+        def inverse_readback() -> None:
+            comp._previous = previous.copy()
+        return (kernel_array(comp.alpha), previous), inverse_readback
     if slot == ATS:
-        return (comp.coefficients, kernel_array(comp._command).copy(), _fit_state(comp._fit),
-                comp._min_ms, comp._lower, comp._upper, comp._fitted, _flags(comp.updates))
+        command, updates = kernel_array(comp._command).copy(), _flags(comp.updates)
+        fit, fit_readback = _fit_state(comp._fit)
+
+        def ats_readback() -> None:
+            comp._command, comp.updates = command.copy(), int(updates[0])
+            fit_readback()
+        return (comp.coefficients, command, fit, comp._min_ms, comp._lower, comp._upper,
+                comp._fitted, updates), ats_readback
     raise ValueError(slot)
 
 
@@ -319,7 +353,7 @@ def _empty_slots() -> list[tuple]:
                PolynomialExtrapolation([0.0], dt), InverseCompensation([0.0], dt),
                AdaptiveTimeSeriesCompensator([AtsSettings((1.0, 0.0, 0.0), (0.5, 0.0, 0.0),
                                                           (2.0, 0.0, 0.0))], dt)]
-    return [() if i == NONE else _slot_state(i, comp) for i, comp in enumerate(objects)]
+    return [() if i == NONE else _slot_state(i, comp)[0] for i, comp in enumerate(objects)]
 
 
 def _slot_of(comp: Compensator) -> int | None:
@@ -337,7 +371,6 @@ class BatchLoop:
                  signals: tuple[np.ndarray, ...], keep: bool, divergence: Divergence) -> None:
         self.ns, self.safety, self.bank, self.keep = ns, safety, bank, keep
         self.divergence = divergence
-        self.slots = slots
         rows, dofs_m = motion.position.shape
         channels = rows * dofs_m
         self._motion = np.ascontiguousarray(np.stack(
@@ -365,11 +398,12 @@ class BatchLoop:
         self._b_last = kernel_array(b_limiter.last).copy()
         self._force = np.zeros(channels)
         self._ranges = np.zeros((len(SLOTS), 2), dtype=np.int64)
-        states = list(_empty_slots())
+        states, self._readbacks = list(_empty_slots()), []
         for slot, (comp, channel_slice) in slots.items():
             self._ranges[slot] = channel_slice.start, channel_slice.stop
             if slot:
-                states[slot] = _slot_state(slot, comp)
+                states[slot], readback = _slot_state(slot, comp)
+                self._readbacks.append(readback)
         self._states = states
         self._applied = np.zeros(channels)
         self.steps = 0
@@ -440,23 +474,5 @@ class BatchLoop:
         bank._last_force = self._force.copy()
         bank.step_count += self.steps
         self.safety.last = self._applied.copy()
-        states = self._states
-        for slot, (comp, _) in self.slots.items():
-            state = states[slot]
-            if slot in (FEEDFORWARD, TWO_STAGE):
-                target = comp if slot == FEEDFORWARD else comp.feedforward
-                target._latest = state[4].copy() if state[5][0] else None
-            elif slot == ADAPTIVE:
-                comp._basis_shift = bool(state[5][0])
-                comp._asked = state[13].copy()
-                comp._fit._count = int(state[14][11][0])
-                log = state[24]
-                for i in np.flatnonzero(log[:, 0]):
-                    comp.frozen_reason[i] = comp._freeze_reason(int(log[i, 0]), log[i, 1],
-                                                                log[i, 2:])
-            elif slot == INVERSE:
-                comp._previous = state[1].copy()
-            elif slot == ATS:
-                comp._command = state[1].copy()
-                comp._fit._count = int(state[2][11][0])
-                comp.updates = int(state[7][0])
+        for readback in self._readbacks:
+            readback()
