@@ -296,7 +296,8 @@ def config_notes(cfg: RunConfig) -> list[str]:
     start of a run and in its report)."""
     notes = []
     rate = cfg['plant.controller_rate']
-    dt = cfg['dt'] / controller_substeps(rate, cfg['dt'])
+    substeps = controller_substeps(rate, cfg['dt'])
+    dt = cfg['dt'] / substeps
     delay = cfg['plant.transport_delay']
     steps = delay / dt
     kind = 'controller sub-steps' if rate else 'steps'
@@ -307,7 +308,7 @@ def config_notes(cfg: RunConfig) -> list[str]:
                      f'{used} {kind if used != 1 else kind[:-1]} = {1e3 * used * dt:.4g} ms')
     if rate:
         notes.append(f'the simulated servo-controller runs at {rate:g} Hz, '
-                     f'{controller_substeps(rate, cfg["dt"])} sub-steps per loop step '
+                     f'{substeps} sub-steps per loop step '
                      f'({cfg["plant.command_interpolation"]} between loop commands); the '
                      f'loop, its recording and the compensator run at {1 / cfg["dt"]:g} Hz')
     return notes

@@ -426,9 +426,9 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     end = finished[-1] if finished else None
     last = max(last, end or 0)
     realtime = _run_mode(custom) == 'realtime'
-    gaps += step_gaps({k: np.unique(v) for k, v in steps_of.items()}, first, end,
-                      [k for k in (('desired',) if realtime else
-                                   ('desired', 'command', 'measurement')) if len(stamps[k])])
+    checked = ('desired',) if realtime else ('desired', 'command', 'measurement')
+    gaps = gaps + step_gaps({k: np.unique(v) for k, v in steps_of.items()}, first, end,
+                            [k for k in checked if len(stamps[k])])
     if gaps and not partial:
         raise RecordingError(f'{path}: {"; ".join(gaps[:6])}'
                              + (f'; and {len(gaps) - 6} more gaps' if len(gaps) > 6 else '')
