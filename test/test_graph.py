@@ -114,26 +114,32 @@ def test_mcap_recording_reads_the_same(tmp_path, domain_id):
     assert_same_run(read_recording(result.recording), run_offline(cfg, progress=False))
 
 
+def signal_once_running(run_dir, node: str, pkill_signal: str) -> threading.Thread:
+    """A thread that sends ``pkill_signal`` (-STOP, -KILL) to ``node``'s process once the NS
+    logs its first progress line in ``run_dir`` (within 60 s); join it after the run."""
+    log = run_dir / 'logs' / 'numerical_substructure.log'
+    params = str(run_dir / 'params' / f'{node}.yaml')   # on the node's command line
+
+    def send():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and ' %)' in log.read_text():  # the first progress line
+                subprocess.run(['pkill', pkill_signal, '-f', params], check=False)
+                return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=send)
+    thread.start()
+    return thread
+
+
 def test_a_real_time_run_whose_ns_gets_no_cpu_is_ended_by_the_graph(tmp_path, domain_id):
     """The NS's watchdog runs on the NS's own thread: an NS that gets no CPU (here: stopped
     by SIGSTOP once the loop runs, as real-time threads that spin did once) cannot end the
     run, so the graph does, watchdog.realtime_overrun after the run's duration, and keeps
     the recording."""
     cfg = short_config(mode='realtime', duration=2.0, watchdog__realtime_overrun=2.0)
-    log = tmp_path / 'logs' / 'numerical_substructure.log'
-
-    def stop_ns_once_running():
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if log.exists() and ' %)' in log.read_text():  # the first progress line
-                subprocess.run(['pkill', '-STOP', '-f',
-                                str(tmp_path / 'params' / 'numerical_substructure.yaml')],
-                               check=False)
-                return
-            time.sleep(0.05)
-
-    stopper = threading.Thread(target=stop_ns_once_running)
-    stopper.start()
+    stopper = signal_once_running(tmp_path, 'numerical_substructure', '-STOP')
     t0 = time.monotonic()
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     stopper.join()
@@ -154,18 +160,7 @@ def test_stalled_measurement_ends_the_run_and_keeps_the_recording(tmp_path, doma
     cfg = short_config(mode=mode, duration=20.0 if mode == 'lockstep' else 4.0,
                        watchdog__stall_timeout=1.0, watchdog__max_missed_steps=100)
     log = tmp_path / 'logs' / 'numerical_substructure.log'
-
-    def kill_actuator_once_running():
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if log.exists() and ' %)' in log.read_text():  # the first progress line
-                subprocess.run(['pkill', '-KILL', '-f', str(tmp_path / 'params' / 'actuator.yaml')],
-                               check=False)
-                return
-            time.sleep(0.05)
-
-    killer = threading.Thread(target=kill_actuator_once_running)
-    killer.start()
+    killer = signal_once_running(tmp_path, 'actuator', '-KILL')
     t0 = time.monotonic()
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     killer.join()
