@@ -433,6 +433,13 @@ def _figures(rows: list[dict], out: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogFormatter
+
+    class PlainLog(LogFormatter):
+        """The ticks matplotlib labels on a log axis, written 0.3, 3, 300."""
+
+        def __call__(self, x: float, pos: int | None = None) -> str:
+            return f'{x:g}' if super().__call__(x, pos) else ''
 
     for case in dict.fromkeys(r['case'] for r in rows):
         mine = [r for r in rows if r['case'] == case]
@@ -466,12 +473,19 @@ def _figures(rows: list[dict], out: Path) -> None:
             heights = [b.get_height() for b in ax.patches]
             if any(np.isfinite(h) and h > 0 for h in heights):
                 ax.set_yscale('log')
+                # percent as people write it (3, 0.5), not 3 x 10^0; which minor ticks
+                # are labelled as matplotlib's default decides
+                ax.yaxis.set_major_formatter(PlainLog())
+                ax.yaxis.set_minor_formatter(PlainLog(labelOnlyBase=False))
             else:  # no run scored (too short for its record, or every one unstable)
                 ax.text(0.5, 0.5, 'no scores', ha='center', transform=ax.transAxes)
             ax.set_title(title)
-        axes[0].legend(fontsize=8)
+        # one legend, in a row below the panels: inside one it hid bars
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=9,
+                   frameon=False)
         fig.suptitle(f'{case}: mean over the perturbed plants (bars), worst (whiskers)')
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.06, 1, 1))
         fig.savefig(out / f'{case}.png', dpi=110)
         plt.close(fig)
 
