@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import short_config
 from rths_bringup.evaluation import reference_response, run_criteria
-from rths_bringup.metrics import benchmark_criteria, tracking_delay
+from rths_bringup.metrics import benchmark_criteria, show_delay, tracking_delay
 from rths_bringup.offline import run_offline
 from rths_msgs_py.bag import write_recording
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_reference
@@ -123,6 +123,11 @@ def test_the_tracking_delay_resolves_a_fraction_of_a_step_and_zero():
     assert tracking_delay(xd, motion(t - 2.4 * DT), DT) == pytest.approx(2.4 * DT, abs=0.05 * DT)
     assert tracking_delay(xd, motion(t + 0.6 * DT), DT) == pytest.approx(-0.6 * DT, abs=0.05 * DT)
     assert tracking_delay(xd, np.zeros_like(xd), DT) is None
+    # and said as people say it: a lead is x_m ahead, not "behind by -0.6"
+    assert show_delay(tracking_delay(xd, motion(t + 0.6 * DT), DT)).startswith(
+        'x_m ahead of x_d by 0.1')
+    assert show_delay(2.4 * DT) == f'x_m behind x_d by {2.4e3 * DT:.3f} ms'
+    assert show_delay(None) == 'x_m against x_d: delay n/a'
 
 
 def test_evaluate_a_recording_from_its_own_configuration(tmp_path):

@@ -137,7 +137,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     here unless given), the truth-based and noise-corrected tracking errors, and the figures
     printed."""
     from rths_bringup.evaluation import ground_motion_notes, reference_response
-    from rths_bringup.metrics import CRITERIA, show
+    from rths_bringup.metrics import CRITERIA, show, show_delay
     from rths_bringup.report import write_report
 
     if cfg is not None and not (math.isclose(rec.dt, cfg['dt'], rel_tol=1e-9)
@@ -153,8 +153,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
               f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '
-              f'{show(m["peak_error_m"], 1e3, ".3f")} mm, x_m behind x_d by '
-              f'{show(m["delay_s"], 1e3, ".3f")} ms (correlation peak, to a fraction of a step)',
+              f'{show(m["peak_error_m"], 1e3, ".3f")} mm, {show_delay(m["delay_s"])} '
+              '(correlation peak, to a fraction of a step)',
               file=sys.stderr)
         j = metrics['criteria'][name]
         print('[rths]   ' + '  '.join(f'{k} n/a' if j[k] is None else f'{k} {show(j[k], 1e3)} ms'

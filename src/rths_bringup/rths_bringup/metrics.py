@@ -197,3 +197,12 @@ def noise_criteria(desired: np.ndarray, measured: np.ndarray, dt: float,
 def show(value: float | None, scale: float = 1.0, spec: str = '.2f') -> str:
     """A metric for people: ``value * scale`` formatted, or n/a when it is undefined."""
     return 'n/a' if value is None else format(value * scale, spec)
+
+
+def show_delay(delay_s: float | None) -> str:
+    """:func:`tracking_delay` for people: x_m behind x_d, or ahead of it, by so many ms."""
+    if delay_s is None:
+        return 'x_m against x_d: delay n/a'
+    side = 'ahead of' if delay_s < 0 else 'behind'
+    return f'x_m {side} x_d by {show(abs(delay_s), 1e3, ".3f")} ms'
+

@@ -18,7 +18,7 @@ from rths_msgs_py.bag import Recording  # noqa: E402
 from rths_bringup.evaluation import ReferenceResponse, run_criteria, sensor_noise, \
     structure_errors  # noqa: E402
 from rths_bringup.health import real_time, run_warnings  # noqa: E402
-from rths_bringup.metrics import show, tracking_metrics  # noqa: E402
+from rths_bringup.metrics import show, show_delay, tracking_metrics  # noqa: E402
 
 
 def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None,
@@ -50,8 +50,8 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
         ax.set_ylabel(f'{name}\ndisplacement (mm)')
         ax.legend(loc='upper right')
         ax.set_title('\n'.join(textwrap.wrap(
-            f'{title}: RMSE {show(m["normalized_rms_error_percent"])} %, x_m behind x_d by '
-            f'{show(m["delay_s"], 1e3, ".3f")} ms', 110)), fontsize=10)
+            f'{title}: RMSE {show(m["normalized_rms_error_percent"])} %, '
+            f'{show_delay(m["delay_s"])}', 110)), fontsize=10)
         ax = axes[2 * i + 1, 0]
         ax.plot(t, 1e3 * (xm - xd), color='C3', lw=0.8)
         ax.set_ylabel('error $x_m - x_d$ (mm)')
