@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rths_msgs_py.plots import plain_log_yscale
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
 from rths_compensator.parameters import read_parameter_file
@@ -433,13 +434,6 @@ def _figures(rows: list[dict], out: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import LogFormatter
-
-    class PlainLog(LogFormatter):
-        """The ticks matplotlib labels on a log axis, written 0.3, 3, 300."""
-
-        def __call__(self, x: float, pos: int | None = None) -> str:
-            return f'{x:g}' if super().__call__(x, pos) else ''
 
     for case in dict.fromkeys(r['case'] for r in rows):
         mine = [r for r in rows if r['case'] == case]
@@ -472,11 +466,7 @@ def _figures(rows: list[dict], out: Path) -> None:
             ax.set_xticks(np.arange(len(records)), records)
             heights = [b.get_height() for b in ax.patches]
             if any(np.isfinite(h) and h > 0 for h in heights):
-                ax.set_yscale('log')
-                # percent as people write it (3, 0.5), not 3 x 10^0; which minor ticks
-                # are labelled as matplotlib's default decides
-                ax.yaxis.set_major_formatter(PlainLog())
-                ax.yaxis.set_minor_formatter(PlainLog(labelOnlyBase=False))
+                plain_log_yscale(ax)  # percent as people write it
             else:  # no run scored (too short for its record, or every one unstable)
                 ax.text(0.5, 0.5, 'no scores', ha='center', transform=ax.transAxes)
             ax.set_title(title)

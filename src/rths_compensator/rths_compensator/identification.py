@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from rths_msgs_py.bag import Recording
+from rths_msgs_py.plots import plain_log_yscale
 from rths_msgs_py.progress import progress_bar
 
 from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelBand, \
@@ -194,7 +195,7 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
         if good.any():  # the unfitted points beyond the excited band do not set the scale
             mag_ax.set_ylim(0.7 * data.magnitude[good].min(), 1.4 * data.magnitude[good].max())
             phase_ax.set_ylim(data.phase_deg[good].min() - 20, data.phase_deg[good].max() + 20)
-        mag_ax.set_yscale('log')
+        plain_log_yscale(mag_ax)
         mag_ax.set_ylabel('|X_m / U|')
         mag_ax.set_title(f'{p.name}: plant identification, G_m(0) = '
                          f'{p.model.b0 / p.model.a[0]:.4f}')
@@ -406,7 +407,7 @@ def error_model_plot(models: list[IdentifiedErrorModel], path: Path) -> None:
             ax.plot(f, target, '-', color='C1', label='target curve')
             ax.plot(data.frequency, fitted, 'k-', lw=1.2,
                     label=f'G_e fit (delay {1e3 * m.model.lead:.2f} ms)')
-        mag_ax.set_yscale('log')
+        plain_log_yscale(mag_ax)
         mag_ax.set_ylabel('|H_e|')
         mag_ax.set_title(f'{m.name}: error model, static gain {m.model.static_gain:.4f}')
         mag_ax.legend(fontsize=8)
