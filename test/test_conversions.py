@@ -7,6 +7,8 @@ from rths_msgs_py.conversions import (JointState, JointTrajectory, LoopCodec, St
                                       stamp)
 from rths_msgs_py.fixed_layout import FixedLayout
 from rths_msgs_py.signals import InterfaceMotion, Measurement
+from rths_msgs_py.stamps import (nanoseconds_to_step, nanoseconds_to_steps, step_to_nanoseconds,
+                                 steps_to_nanoseconds)
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 NAMES, DT = ['actuator_1', 'actuator_2'], 1 / 4096
@@ -148,3 +150,15 @@ def test_messages_from_another_process_are_read_in_place_whatever_their_padding(
     m = codec.measurement(bytes(raw))
     assert m.step == 8 and m.force.tolist() == [3.0, 4.0]
     assert deserialize_message(bytes(raw), JointState) == msg  # padding indeed
+
+
+@pytest.mark.parametrize('dt', [1.0 / 4096, 1.0 / 1024, 1e-3, 1.0 / 3000])
+def test_many_stamps_round_as_one_does(dt):
+    """The bags' array forms of the stamp convention are the nodes' scalar ones."""
+    steps = np.concatenate([np.arange(0, 5000), np.arange(10 ** 7 - 3000, 10 ** 7)])
+    stamps = steps_to_nanoseconds(steps, dt)
+    assert stamps.tolist() == [step_to_nanoseconds(int(k), dt) for k in steps]
+    off = stamps + np.arange(len(stamps)) % 7 - 3   # a few ns off, as another clock stamps
+    assert nanoseconds_to_steps(off, dt).tolist() == [nanoseconds_to_step(int(ns), dt)
+                                                      for ns in off]
+    assert nanoseconds_to_steps(stamps, dt).tolist() == steps.tolist()

@@ -30,6 +30,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
+from rths_msgs_py.stamps import nanoseconds_to_steps, steps_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
                                  RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
 
@@ -412,9 +413,7 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     # a bag of this contract stamps step k at k dt; another lab's clock starts anywhere
     # (the first message read of each loop topic is one deserialized: stamped's first)
     origin = 0 if CUSTOM_DT in custom else min(stamped[k][0][0] for k in loop)
-    # each message's step (nanoseconds_to_step's rounding, half to even)
-    steps_of = {key: np.rint((value - origin) / (dt * 1e9)).astype(np.int64)
-                for key, value in stamps.items()}
+    steps_of = {key: nanoseconds_to_steps(value - origin, dt) for key, value in stamps.items()}
     present = np.unique(np.concatenate([steps_of[k] for k in ('desired', 'command',
                                                               'measurement')]))
     if not len(present):
@@ -558,8 +557,7 @@ def write_recording(rec: Recording, path: Path | str, storage: str = 'sqlite3',
                 raise RecordingError(f'{path}: cannot lay out {topic.key} messages of width '
                                      f'{width}')
             layouts.append((conns[topic.name(namespace)], layout, np.stack(arrays, axis=1)))
-        # step_to_nanoseconds of every step (its rounding, half to even)
-        stamps = np.rint(np.asarray(rec.steps, dtype=float) * rec.dt * 1e9).astype(np.int64)
+        stamps = steps_to_nanoseconds(rec.steps, rec.dt)
         ns = 0
         for start in range(0, len(stamps), WRITE_BLOCK):  # laid out a block at a time
             block = slice(start, start + WRITE_BLOCK)

@@ -11,6 +11,8 @@ is the target for t_n. So x_m[n] and x_d[n] describe the same instant.
 """
 from __future__ import annotations
 
+import numpy as np
+
 
 def step_to_nanoseconds(step: int, dt: float) -> int:
     """Stamp of step ``step`` in integer nanoseconds."""
@@ -20,3 +22,13 @@ def step_to_nanoseconds(step: int, dt: float) -> int:
 def nanoseconds_to_step(stamp_ns: int, dt: float) -> int:
     """Step index of a stamp, inverse of :func:`step_to_nanoseconds`."""
     return int(round(stamp_ns / (dt * 1e9)))
+
+
+def steps_to_nanoseconds(steps: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`step_to_nanoseconds` of many steps (the same rounding, half to even)."""
+    return np.rint(np.asarray(steps, dtype=float) * dt * 1e9).astype(np.int64)
+
+
+def nanoseconds_to_steps(stamps_ns: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`nanoseconds_to_step` of many stamps (the same rounding, half to even)."""
+    return np.rint(np.asarray(stamps_ns) / (dt * 1e9)).astype(np.int64)
