@@ -12,18 +12,14 @@ same invocation.
    parameters): today's one batch per (case, record) holding every identification's runs,
    against one batch per (case, record, identification), as the engine ran them before;
    the compiled batch loop against the same objects stepped from Python (each object's
-   kernel called once per step: the engine before it); the compiled kernels against the
-   numpy path (the sample in a child process with
-   ``RTHS_COMPILED=0``); and one local worker against two on benchmark case 1's batches
-   under every default record, whole (the defaults' own batches of that case).
+   kernel called once per step: the engine before it); and one local worker against two on
+   benchmark case 1's batches under every default record, whole (the defaults' own batches
+   of that case). (There is no numpy path to compare with: each step is written once, and
+   ``RTHS_COMPILED=0`` runs the same functions as Python, for debugging.)
 """
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -70,16 +66,6 @@ def timed(jobs: list[tuple], processes: int) -> float:
     return time.monotonic() - t0
 
 
-def numpy_path_seconds(files: list[Path], seconds: float) -> float:
-    """The merged sample on one process without the compiled kernels (a child process:
-    whether kernels are used is settled at import)."""
-    done = subprocess.run(
-        [sys.executable, __file__, '--numpy-path', json.dumps([str(f) for f in files]),
-         '--sample', str(seconds)], env={**os.environ, 'RTHS_COMPILED': '0'},
-        check=True, capture_output=True, text=True)
-    return float(done.stdout.strip().splitlines()[-1])
-
-
 def engine_sample(files: list[Path], seconds: float) -> None:
     timings = {}
     for label, jobs in (('one batch per (case, record)', sample_jobs(files, seconds)),
@@ -90,17 +76,13 @@ def engine_sample(files: list[Path], seconds: float) -> None:
         print(f'  {label}: {len(jobs)} batches, {n} runs of {seconds:g} s in '
               f'{timings[label]:.1f} s ({n / timings[label]:.1f} runs/s)', flush=True)
     merged_1, split_1 = timings.values()
-    compiled_loop = batch_loop._BATCH_STEPS
-    batch_loop._BATCH_STEPS = None   # each object's kernel called from Python, step by step
+    batch_loop.BatchLoop.enabled = False   # each object's kernel called from Python, per step
     try:
         objects_1 = timed(sample_jobs(files, seconds), 1)
     finally:
-        batch_loop._BATCH_STEPS = compiled_loop
+        batch_loop.BatchLoop.enabled = True
     print(f'  one batch per (case, record), the objects stepped from Python (one kernel call '
           f'each per step, the loop before the compiled one): {objects_1:.1f} s', flush=True)
-    numpy_1 = numpy_path_seconds(files, seconds)
-    print(f'  one batch per (case, record), numpy path (RTHS_COMPILED=0): {numpy_1:.1f} s',
-          flush=True)
     # the workers on whole records: the sample's batches are too short to gain on two
     # workers' start (spawning, loading the kernels from numba's cache)
     whole = sample_jobs(files, None, records=ComparisonSettings().records)
@@ -112,8 +94,7 @@ def engine_sample(files: list[Path], seconds: float) -> None:
     print(f'  engine: {split_1:.1f} s / {merged_1:.1f} s = {split_1 / merged_1:.2f}x faster '
           f'than a batch per identification; compiled loop: {objects_1:.1f} s / '
           f'{merged_1:.1f} s = {objects_1 / merged_1:.2f}x faster than the objects stepped '
-          f'from Python; compiled kernels: {numpy_1:.1f} s / {merged_1:.1f} s = '
-          f'{numpy_1 / merged_1:.2f}x faster than the numpy path; 1 -> 2 local workers '
+          f'from Python; 1 -> 2 local workers '
           f'(whole records): {one:.1f} s / {two:.1f} s = {one / two:.2f}x')
 
 
@@ -127,14 +108,7 @@ def main() -> None:
     parser.add_argument('--skip-sweep', action='store_true',
                         help='only the engine comparison (identifies the benchmark rig)')
     parser.add_argument('--output', help='report folder (default: a temporary one)')
-    parser.add_argument('--numpy-path', help=argparse.SUPPRESS)  # numpy_path_seconds' child
     args = parser.parse_args()
-    if args.numpy_path:
-        from rths_msgs_py.compiled import ENABLED
-        assert not ENABLED, 'the numpy path was asked for with the kernels on'
-        print(timed(sample_jobs([Path(f) for f in json.loads(args.numpy_path)], args.sample),
-                    1))
-        return
     out = Path(args.output or tempfile.mkdtemp(prefix='rths_sweep_'))
     if args.skip_sweep:  # the benchmark rig's identifications only (found again in --output)
         files = identify_rigs(ComparisonSettings(cases=('benchmark_case_1',),

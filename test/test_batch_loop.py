@@ -7,13 +7,24 @@ import numpy as np
 import pytest
 from conftest import short_config
 from rths_bringup import batch_loop
-from rths_bringup.batch import CHECK_EVERY, batch_grid, compile_batch_loop, run_batch
+from rths_bringup.batch import CHECK_EVERY, BatchRun, batch_grid, compile_batch_loop, run_batch
 from rths_bringup.compare import ALGORITHMS
 from rths_bringup.config import validate
 from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
 from test_adaptive_two_stage import config_with, two_stage_parameters
 
 SIGNALS = ('desired', 'measured', 'true_position', 'command', 'structure')
+
+
+def all_compensators(channels: int, dt: float) -> list:
+    """One object of every registered compensator class, on ``channels`` channels."""
+    from rths_bringup.batch import replicate_parameters
+    from rths_compensator.registry import BUILDERS, make_compensator
+    params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    names = [f'channel_{i}' for i in range(channels)]
+    params = replicate_parameters(params, ['actuator_1'], names)
+    return [make_compensator(alg, {**params, 'algorithm': alg}, names, dt) for alg in BUILDERS]
 
 
 def state_of(value, depth=0):
@@ -51,7 +62,7 @@ def both_loops(monkeypatch, cfg, runs):
     monkeypatch.setattr(batch_loop.BatchLoop, 'build', spy)
     compiled = run_batch(cfg, runs, keep_signals=True, progress=False)
     assert built and built[0] is not None, 'the batch did not run through the compiled loop'
-    monkeypatch.setattr(batch_loop, '_BATCH_STEPS', None)
+    monkeypatch.setattr(batch_loop.BatchLoop, 'enabled', False)
     objects = run_batch(cfg, runs, keep_signals=True, progress=False)
     assert built[-1] is None
     for a, b in zip(compiled, objects):
@@ -65,8 +76,7 @@ def both_loops(monkeypatch, cfg, runs):
         assert state_of(a) == state_of(b), f'{type(a).__name__} after the loop'
     for a, b in zip(pieces_a, pieces_b):
         assert state_of(a) == state_of(b), f'{type(a).__name__} after the loop'
-    assert ns_a.step == ns_b.step and np.array_equal(ns_a._z, ns_b._z)
-    assert state_of(ns_a._forces) == state_of(ns_b._forces)
+    assert ns_a.step == ns_b.step and state_of(ns_a) == state_of(ns_b)
     return compiled
 
 
@@ -98,7 +108,37 @@ def test_a_row_that_diverges_is_stopped_as_the_objects_stop_it(monkeypatch):
     assert rows[1].stable and rows[2].stable
 
 
+def test_two_objects_of_every_compensator_class_in_one_loop(monkeypatch, tmp_path):
+    """The loop holds any number of objects of any class: each registered algorithm twice
+    (two groups, one object each, their own parameters), each row its objects' loop's."""
+    from rths_compensator.registry import BUILDERS
+    params, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0)
+    values = dict(config_with(path, duration=1.0).values)
+    values['limits'] = {**values['limits'], 'stroke': 0.004}
+    initial = params['ats.actuator_1.initial']
+    other = {**params, 'adaptation.window': 0.5, 'delay.actuator_1': 0.02,
+             'ats.actuator_1.initial': [initial[0], 0.9 * initial[1], initial[2]]}
+    runs = [BatchRun(f'{alg} {group}', {**p, 'algorithm': alg}, seed, group)
+            for alg in BUILDERS for group, p in (('a', params), ('b', other))
+            for seed in (None, 5)]
+    built = []
+    build = batch_loop.BatchLoop.build
+
+    def spy(ns, comps, *args, **kwargs):
+        built.append([type(c).__name__ for c in comps])
+        return build(ns, comps, *args, **kwargs)
+
+    monkeypatch.setattr(batch_loop.BatchLoop, 'build', spy)
+    rows = both_loops(monkeypatch, validate(values, 'twice'), runs)
+    assert len(built[0]) == 2 * len(BUILDERS) and len(set(built[0])) == len(BUILDERS)
+    by_label = {(r.algorithm, r.perturbation_seed): r for r in rows}
+    differs = [alg for alg in BUILDERS if alg != 'none' and not np.array_equal(
+        by_label[f'{alg} a', 5].command, by_label[f'{alg} b', 5].command)]
+    assert differs == [alg for alg in BUILDERS if alg not in ('none', 'feedforward',
+                                                              'two_stage')]
+
+
 def test_setup_compiles_the_batch_loop():
     pytest.importorskip('numba')
     assert compile_batch_loop()
-    assert batch_loop._BATCH_STEPS.signatures
+    assert batch_loop.batch_steps.signatures

@@ -32,11 +32,12 @@ import inspect
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.limits import _CLIP, _LIMITED, ActuatorLimits, CommandLimiter
+from rths_msgs_py.compiled import ENABLED, kernel, kernel_array
+from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness
@@ -67,26 +68,36 @@ def _free_response(ad: np.ndarray, state: np.ndarray, outputs: np.ndarray,
 _FREE_RESPONSE = kernel(_free_response)
 
 
-def _linear_step(ad: np.ndarray, bd: np.ndarray, outputs: np.ndarray,
-                 command_outputs: np.ndarray, state: np.ndarray, noise: np.ndarray,
-                 last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
-                 stroke: float, force_limit: float, step: int, counts: np.ndarray,
-                 first_step: np.ndarray, quantum: float, full_scale: float,
-                 applied: np.ndarray, acted: np.ndarray, measured: np.ndarray,
-                 truth: np.ndarray) -> int:
+class LinearBankState(NamedTuple):
+    """The arrays of a bank of linear plants without older loop commands: per channel the
+    loop step's Ad (states, states) and Bd (states,), the sensors' rows of the state
+    (2, states) and of the command (2,), the plant state, the limiter's state, and the
+    converter's ``[quantum (m), full scale (m)]``."""
+
+    ad: np.ndarray
+    bd: np.ndarray
+    outputs: np.ndarray
+    command_outputs: np.ndarray
+    state: np.ndarray
+    limiter: LimiterState
+    converter: np.ndarray
+
+
+def _linear_step(bank: LinearBankState, noise: np.ndarray, command: np.ndarray,
+                 force: np.ndarray, step: int, applied: np.ndarray, acted: np.ndarray,
+                 measured: np.ndarray, truth: np.ndarray) -> int:
     """ActuatorBank.step of the linear plant with no older loop commands, in one call, in
-    the operation order of its prepared path (free response, the limiter's clip, the
-    converters; the state settled at once): ``applied`` and ``acted`` the limiter's,
-    ``measured`` and ``truth`` (2, channels) displacement and force, ``state`` updated
-    (step 0 only samples). Returns how many commands the limiter changed."""
+    the operation order of its prepared path (free response, the limiter with the force
+    measured before, the converters; the state settled at once): ``applied`` and ``acted``
+    the limiter's, ``measured`` and ``truth`` (2, channels) displacement and force, the
+    state updated (step 0 only samples). Returns how many commands the limiter changed."""
+    state, bd, command_outputs = bank.state, bank.bd, bank.command_outputs
+    quantum, full_scale = bank.converter[0], bank.converter[1]
     channels, states = state.shape
     free, clean, reading = np.empty((channels, states)), np.empty((channels, 2)), \
         np.empty((channels, 2))
-    _FREE_RESPONSE(ad, state, outputs, noise, free, clean, reading)
-    changed = _CLIP(last, command, force, increment, stroke, force_limit, applied)
-    if changed:
-        _LIMITED(last, command, force, increment, stroke, force_limit, step, applied, acted,
-                 counts, first_step)
+    _FREE_RESPONSE(bank.ad, state, bank.outputs, noise, free, clean, reading)
+    changed = limit(bank.limiter, step, command, force, applied, acted)
     for c in range(channels):
         u = np.rint(applied[c] / quantum) * quantum if step > 0 else 0.0
         for r in range(2):
@@ -100,8 +111,9 @@ def _linear_step(ad: np.ndarray, bd: np.ndarray, outputs: np.ndarray,
     return changed
 
 
-_LINEAR_STEP = kernel(_linear_step) if _FREE_RESPONSE is not None and _CLIP is not None \
-    else None
+#: a bank of linear plants stepped by a kernel (its own step, a batch's loop)
+linear_step = kernel(_linear_step)
+
 
 
 @dataclass(frozen=True)
@@ -216,22 +228,25 @@ class ActuatorBank:
         self._no_noise = np.zeros((len(self.configs), 2))
         self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
         # the linear plant without older loop commands steps in one kernel call
-        self._one_call = _LINEAR_STEP is not None and not self._keeps_history and \
-            self._older is None
+        #: the linear plant without older loop commands steps in one kernel call
+        self.one_call = ENABLED and not self._keeps_history and self._older is None
         self._bd_rows = kernel_array(self.Bd)  # C order, as every kernel takes
+        self._converter = np.array([self.converter.step, self.converter.full_scale],
+                                   dtype=float)
+        self._none_acted = np.zeros((self.channels, 3), dtype=bool)
+        self._none_acted.flags.writeable = False
         self.reset()
-        if _FREE_RESPONSE is not None:  # compiled now, not in a loop's first step
+        if ENABLED:  # compiled now, not in a loop's first step
             _FREE_RESPONSE(self.Ad, self._state, self._outputs, self._no_noise,
                            np.empty_like(self._state), *np.empty((2, self.channels, 2)))
-        if self._one_call:  # on copies: the noise streams and the limiter stay untouched
-            n, limits = self.channels, first.limits
-            _LINEAR_STEP(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
-                         self._state.copy(), self._no_noise, np.zeros(n), np.zeros(n),
-                         np.zeros(n), 1.0, float(limits.stroke), float(limits.force), 0,
-                         np.zeros((3, n), dtype=np.int64), np.full((3, n), -1, dtype=np.int64),
-                         float(self.converter.step), float(self.converter.full_scale),
-                         np.empty(n), np.zeros((n, 3), dtype=bool), np.empty((2, n)),
-                         np.empty((2, n)))
+        if self.one_call:  # on copies: the noise streams and the limiter stay untouched
+            n, bank = self.channels, self.linear_state()
+            limiter = bank.limiter
+            linear_step(bank._replace(state=bank.state.copy(), limiter=LimiterState(
+                np.zeros(n), limiter.bounds, np.zeros_like(limiter.counts),
+                np.zeros_like(limiter.first_step))), self._no_noise, np.zeros(n), np.zeros(n),
+                0, np.empty(n), np.zeros((n, 3), dtype=bool), np.empty((2, n)),
+                np.empty((2, n)))
 
     @property
     def channels(self) -> int:
@@ -274,7 +289,7 @@ class ActuatorBank:
         noise = self._draw_noise() if self._noisy else None
         free = clean = reading = None
         if self.supply is None:
-            if _FREE_RESPONSE is not None and self._older is None:
+            if ENABLED and self._older is None:
                 free, clean = np.empty_like(self._state), np.empty((self.channels, 2))
                 reading = np.empty_like(clean) if noise is not None else clean
                 _FREE_RESPONSE(self.Ad, self._state, self._outputs,
@@ -291,22 +306,30 @@ class ActuatorBank:
             reading = clean + noise if noise is not None else clean
         self._next = (noise, free, clean, reading)
 
+    def linear_state(self) -> LinearBankState:
+        """The bank's arrays as :func:`linear_step` takes them (``one_call`` banks only; the
+        plant state settled first). A kernel that steps the bank updates them in place and
+        then says so with :meth:`linear_steps_taken`."""
+        self._settle()
+        return LinearBankState(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
+                               self._state, self.limiter.state, self._converter)
+
+    def linear_steps_taken(self, steps: int, last_force: np.ndarray, noise_index: int) -> None:
+        """A kernel stepped :meth:`linear_state` ``steps`` times, the last measuring
+        ``last_force`` (N), and used this block's noise up to ``noise_index``."""
+        self.step_count += steps
+        self._last_force = np.array(last_force, dtype=float)
+        self._noise_index = int(noise_index)
+
     def _step_linear(self, step: int, command: np.ndarray) -> ActuatorStep:
         """:meth:`step` in one kernel call (what it does prepared, the same numbers)."""
-        self._settle()
-        limiter, n = self.limiter, self.channels
+        n = self.channels
         noise = self._draw_noise() if self._noisy else self._no_noise
         applied, acted = np.empty(n), np.zeros((n, 3), dtype=bool)
         measured, truth = np.empty((2, n)), np.empty((2, n))
-        if not _LINEAR_STEP(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
-                            self._state, noise, limiter.last, command,
-                            kernel_array(self._last_force),
-                            float(limiter.max_increment), float(limiter.limits.stroke),
-                            float(limiter.limits.force), int(step), limiter.events.count_table,
-                            limiter.events.first_step_table, float(self.converter.step),
-                            float(self.converter.full_scale), applied, acted, measured, truth):
-            acted = limiter._none_acted
-        limiter.last = applied
+        if not linear_step(self.linear_state(), noise, command, kernel_array(self._last_force),
+                           int(step), applied, acted, measured, truth):
+            acted = self._none_acted
         self._last_force = measured[1]
         self.step_count += 1
         return ActuatorStep(measured[0], measured[1], applied, acted, truth[0], truth[1])
@@ -364,7 +387,7 @@ class ActuatorBank:
     def step(self, step: int, command: np.ndarray) -> ActuatorStep:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
-        if self._one_call and self._next is None:
+        if self.one_call and self._next is None:
             return self._step_linear(step, kernel_array(command))
         self.prepare_next()
         (noise, free, clean, reading), self._next = self._next, None

@@ -36,11 +36,14 @@ from rths_bringup.metrics import benchmark_criteria
 @dataclass(frozen=True)
 class BatchRun:
     """One run of a batch: a compensator (``label``, and flat parameters holding 'algorithm'
-    and that algorithm's parameters) on a plant (perturbation seed; None: nominal)."""
+    and that algorithm's parameters) on a plant (perturbation seed; None: nominal). The runs
+    of one algorithm and ``group`` share one compensator object (so their parameters that
+    are not per actuator must agree); another group of the same algorithm has its own."""
 
     label: str
     parameters: Mapping[str, object]
     perturbation_seed: int | None = None
+    group: str = ''
 
     @property
     def algorithm(self) -> str:
@@ -164,6 +167,7 @@ def _step_objects(n: int, ns, motion: InterfaceMotion, comps: Sequence, channels
                     comp.limited(mine)
         if halted:
             applied[stopped_channels] = 0.0
+            safety.state.last[stopped_channels] = 0.0
         result = bank.step(k, applied)
         m_force = result.force
         for comp, ch in observers:
@@ -189,10 +193,10 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     params = node_parameters(cfg)
     dt, names = cfg['dt'], list(cfg['actuators'])
     m = len(names)
-    # rows: the runs grouped by algorithm, one compensator object per group
-    groups: dict[str, list[int]] = {}
+    # rows: the runs grouped by algorithm (and group), one compensator object per group
+    groups: dict[tuple[str, str], list[int]] = {}
     for i, run in enumerate(runs):
-        groups.setdefault(run.algorithm, []).append(i)
+        groups.setdefault((run.algorithm, run.group), []).append(i)
     order = [i for members in groups.values() for i in members]   # row -> run
     rows = len(order)
     ns = substructure_from_parameters(params['numerical_substructure'], dt, batch=rows,
@@ -205,7 +209,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     # the compensator node's safety stage, per row (offline.run_offline's, in batch)
     safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, rows * m)
     comps, slices, start = [], [], 0
-    for algorithm, members in groups.items():
+    for (algorithm, _), members in groups.items():
         channels = [[f'run{start + r}_{j}' for j in range(m)] for r in range(len(members))]
         comps.append(make_compensator(
             algorithm, merged_parameters([runs[i] for i in members], names, channels),
@@ -315,4 +319,4 @@ def compile_batch_loop() -> bool:
     params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     run_batch(validate(values, 'compile'), batch_grid(
         {a: {**params, 'algorithm': a} for a in BUILDERS}, [None, 1]), progress=False)
-    return batch_loop._BATCH_STEPS is not None and bool(batch_loop._BATCH_STEPS.signatures)
+    return batch_loop.BatchLoop.enabled and bool(batch_loop.batch_steps.signatures)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
-import importlib
 import json
 import multiprocessing
 import os
@@ -29,6 +28,8 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
+
+from rths_msgs_py.compiled import KERNEL_PACKAGES, source_digest
 
 #: more tries of a batch on a Dask cluster after its worker died under it or it raised
 RETRIES = 2
@@ -59,22 +60,12 @@ class SweepError(RuntimeError):
     """A batch failed; the message names it and what it raised."""
 
 
-#: the packages whose code computes a run or an identification
-COMPUTING_PACKAGES = ('rths_numerical', 'rths_compensator', 'rths_actuator_sim', 'rths_msgs_py',
-                      'rths_bringup')
-
-
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """A digest of the Python sources of :data:`COMPUTING_PACKAGES` as installed: a study
+    """A digest of the Python sources of every package that computes a run or an
+    identification, as installed (the kernels' cache is named by the same digest): a study
     resumed after the code changed runs again rather than mix numbers of two versions."""
-    digest = hashlib.sha256()
-    for name in COMPUTING_PACKAGES:
-        folder = Path(importlib.import_module(name).__file__).parent
-        for path in sorted(folder.rglob('*.py')):
-            digest.update(path.relative_to(folder.parent).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:20]
+    return source_digest(KERNEL_PACKAGES)
 
 
 def fingerprint(*parts: object) -> str:

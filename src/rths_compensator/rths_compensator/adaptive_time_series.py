@@ -23,41 +23,75 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import kernel
-from rths_msgs_py.signals import InterfaceMotion, Measurement
+from rths_msgs_py.compiled import flags, kernel
 
-from rths_compensator.base import Compensator
-from rths_compensator.windowed_fit import _SOLVE_CHANNEL, WindowedInverseFit
+from rths_compensator.base import Compensator, register_compensator
+from rths_compensator.windowed_fit import (FitState, WindowedInverseFit, fit_ready,
+                                           solve_channel, window_add)
 
 
-def _refit_ats(xtx: np.ndarray, xty: np.ndarray, window_steps: int, min_ms: np.ndarray,
-               lower: np.ndarray, upper: np.ndarray, coefficients: np.ndarray,
-               fitted: np.ndarray) -> bool:
-    """AdaptiveTimeSeriesCompensator._refit's numpy code, channel by channel; True if it
-    updated the coefficients."""
-    excited = np.zeros(xtx.shape[0], dtype=np.bool_)
-    for c in range(xtx.shape[0]):
-        excited[c] = xtx[c, 0, 0] / window_steps >= min_ms[c]
+class AtsState(NamedTuple):
+    """Coefficients (channels, 3) [a0, a1, a2], the command of the step (m), the fit, the
+    excitation floor (m^2 mean square), bounds (channels, 3), the last fit (a buffer) and
+    ``updates[0]``, the steps at which the coefficients were refitted."""
+
+    coefficients: np.ndarray
+    command: np.ndarray
+    fit: FitState
+    min_ms: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    fitted: np.ndarray
+    updates: np.ndarray
+
+
+def _ats_step(state: AtsState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+              out: np.ndarray) -> None:
+    """u = a0 x_d + a1 v_d + a2 a_d, channel by channel."""
+    theta, command = state.coefficients, state.command
+    for c in range(x.shape[0]):
+        command[c] = theta[c, 0] * x[c] + theta[c, 1] * v[c] + theta[c, 2] * a[c]
+        out[c] = command[c]
+
+
+@kernel
+def _refit_ats(state: AtsState) -> None:
+    """The coefficients refitted where the window's output is excited and the fit is
+    solvable, clipped to their bounds; ``updates`` counts the steps where any was."""
+    xtx, xty, window_steps = state.fit.xtx, state.fit.xty, state.fit.counts[1]
+    m = xtx.shape[0]
+    excited = np.zeros(m, dtype=np.bool_)
+    for c in range(m):
+        excited[c] = xtx[c, 0, 0] / window_steps >= state.min_ms[c]
     if not excited.any():
-        return False
-    for c in range(xtx.shape[0]):
-        if excited[c] and _SOLVE_CHANNEL(xtx, xty, c, fitted[c]):
+        return
+    for c in range(m):
+        if excited[c] and solve_channel(xtx, xty, c, state.fitted[c]):
             for i in range(3):
-                excited[c] = excited[c] and np.isfinite(fitted[c, i])
+                excited[c] = excited[c] and np.isfinite(state.fitted[c, i])
         else:
             excited[c] = False
     if not excited.any():
-        return False
-    for c in range(xtx.shape[0]):
+        return
+    for c in range(m):
         if excited[c]:
             for i in range(3):
-                coefficients[c, i] = min(max(fitted[c, i], lower[c, i]), upper[c, i])
-    return True
+                state.coefficients[c, i] = min(max(state.fitted[c, i], state.lower[c, i]),
+                                               state.upper[c, i])
+    state.updates[0] += 1
 
 
-_REFIT = kernel(_refit_ats) if _SOLVE_CHANNEL is not None else None
+def _ats_measurement(state: AtsState, position: np.ndarray, force: np.ndarray) -> None:
+    """The step's command and measured displacement into the fit; a refit once it is full."""
+    window_add(state.fit, state.command, position)
+    if fit_ready(state.fit):
+        _refit_ats(state)
+
+
+register_compensator(AtsState, _ats_step, measurement=_ats_measurement)
 
 
 @dataclass(frozen=True)
@@ -108,45 +142,25 @@ class AdaptiveTimeSeriesCompensator(Compensator):
         self._lower = np.array([s.lower for s in self.settings], dtype=float)
         self._upper = np.array([s.upper for s in self.settings], dtype=float)
         self._min_ms = np.array([s.min_rms for s in self.settings], dtype=float) ** 2
-        self._fitted = np.zeros((len(self.settings), 3))
+        self.channels = len(self.settings)
         self.reset()
-        if _REFIT is not None:  # compiled now, not in a loop's first step
-            self._refit()
-            self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
         self._fit.reset()
-        self.coefficients = self._initial.copy()  # (m, 3)
-        self._command = np.zeros(len(self.settings))
-        self.updates = 0  # steps at which the coefficients were refitted
+        self.state = AtsState(self._initial.copy(), np.zeros(self.channels), self._fit.state,
+                              self._min_ms, self._lower, self._upper,
+                              np.zeros((self.channels, 3)), flags(0))
 
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        a = self.coefficients
-        self._command = (a[:, 0] * desired.position + a[:, 1] * desired.velocity
-                         + a[:, 2] * desired.acceleration)
-        return self._command.copy()
+    @property
+    def coefficients(self) -> np.ndarray:
+        """(channels, 3) [a0 (-), a1 (s), a2 (s^2)] in force."""
+        return self.state.coefficients
 
-    def observe(self, measured: Measurement) -> None:
-        self._fit.add(self._command, measured.position)
-        if self._fit.ready:
-            self._refit()
-
-    def _refit(self) -> None:
-        if _REFIT is not None:
-            fit = self._fit
-            self.updates += _REFIT(fit._xtx, fit._xty, fit.window_steps, self._min_ms,
-                                   self._lower, self._upper, self.coefficients, self._fitted)
-            return
-        excited = self._fit.output_mean_square() >= self._min_ms
-        if not np.any(excited):
-            return
-        fitted = self._fit.solve()
-        excited &= np.isfinite(fitted).all(axis=1)
-        if not np.any(excited):
-            return
-        fitted = np.clip(fitted, self._lower, self._upper)
-        self.coefficients = np.where(excited[:, None], fitted, self.coefficients)
-        self.updates += 1
+    @property
+    def updates(self) -> int:
+        """Steps at which the coefficients were refitted."""
+        return int(self.state.updates[0])
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, object]:
         return {f'{name}.ats_coefficients': [float(v) for v in c]

@@ -36,17 +36,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.signal
-from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.signals import InterfaceMotion, Measurement
+from rths_msgs_py.compiled import flags, kernel
 
-from rths_compensator.base import Compensator
-from rths_compensator.feedforward import _POLYNOMIAL_STEP, PolynomialFeedforward
-from rths_compensator.two_stage import _SOS_STEP, SosFilter, TwoStageCompensator
-from rths_compensator.windowed_fit import (_RESIDUAL_CHANNEL, _SOLVE_CHANNEL,
-                                           WindowedInverseFit)
+from rths_compensator.base import Compensator, register_compensator
+from rths_compensator.feedforward import PolynomialFeedforward, PolynomialState, \
+    polynomial_step
+from rths_compensator.two_stage import SosFilter, SosState, TwoStageCompensator, sos_step
+from rths_compensator.windowed_fit import (FitState, WindowedInverseFit, fit_ready,
+                                           residual_channel, solve_channel, window_add)
 
 
 @dataclass(frozen=True)
@@ -79,86 +80,132 @@ def shifted(coefficients: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
-#: why a channel froze (the refit kernel's codes)
+#: why a channel froze (the refit's codes)
 _RESIDUAL, _AT_BOUNDS = 1, 2
 
 
-def _refit_correction(xtx: np.ndarray, xty: np.ndarray, yty: np.ndarray, window_steps: int,
-                      min_ms: float, since_limited: np.ndarray, hold_steps: int,
-                      lower: np.ndarray, upper: np.ndarray, max_residual: float,
-                      frozen: np.ndarray, held_steps: np.ndarray, clipped_for: np.ndarray,
-                      coefficients: np.ndarray, updates: np.ndarray, fitted: np.ndarray,
-                      residual: np.ndarray, froze: np.ndarray) -> None:
-    """AdaptiveTwoStageCompensator._refit's numpy code, channel by channel; ``froze`` is
-    set to _RESIDUAL or _AT_BOUNDS where a channel froze (the caller words why), else 0."""
-    m = frozen.shape[0]
-    live = np.zeros(m, dtype=np.bool_)
-    for c in range(m):
-        froze[c] = 0
-        clean = since_limited[c] > hold_steps
-        if not clean and not frozen[c]:
-            held_steps[c] += 1
-        live[c] = clean and not frozen[c] and xtx[c, 0, 0] / window_steps >= min_ms
-    if not live.any():
-        return
-    for c in range(m):
-        solved = live[c] and _SOLVE_CHANNEL(xtx, xty, c, fitted[c])
-        if solved:
-            for i in range(3):
-                solved = solved and np.isfinite(fitted[c, i])
-        if not solved:
-            clipped_for[c] = 0
-            continue
-        residual[c] = _RESIDUAL_CHANNEL(xtx, xty, yty, c, fitted[c])
-        clipped = np.empty(3)
-        at_bound = False
-        for i in range(3):
-            clipped[i] = min(max(fitted[c, i], lower[c, i]), upper[c, i])
-            at_bound = at_bound or clipped[i] != fitted[c, i]
-        clipped_for[c] = clipped_for[c] + 1 if at_bound else 0
-        if residual[c] > max_residual:
-            frozen[c], froze[c] = True, _RESIDUAL
-        elif clipped_for[c] >= window_steps:
-            frozen[c], froze[c] = True, _AT_BOUNDS
-        else:
-            coefficients[c] = clipped
-            updates[c] += 1
+class CorrectionState(NamedTuple):
+    """The basis (the three polynomials of the first stage, 3 x channels, then the second
+    stage on each), the low-passes of the motion asked and of the curvature's term, theta
+    (channels, 3) [g, tau (s), kappa (s^2)], the motion asked of the fixed stages at the
+    step (m), the fit, and per channel: steps since the safety stage clipped, steps held
+    for it, the bounds (channels, 3), frozen, steps at a bound, refits, the last fit and its
+    residual, ``freezes`` (channels, 5) [why (0: not frozen), residual, fit] when it froze;
+    ``hold_steps[0]`` and ``thresholds`` [min_rms^2 (m^2), max_residual]."""
+
+    basis: PolynomialState
+    second: SosState
+    asked_filter: SosState
+    curvature_filter: SosState
+    coefficients: np.ndarray
+    asked: np.ndarray
+    fit: FitState
+    since_limited: np.ndarray
+    held_steps: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    frozen: np.ndarray
+    clipped_for: np.ndarray
+    updates: np.ndarray
+    fitted: np.ndarray
+    residual: np.ndarray
+    freezes: np.ndarray
+    hold_steps: np.ndarray
+    thresholds: np.ndarray
 
 
-_REFIT = kernel(_refit_correction) if _SOLVE_CHANNEL is not None else None
-
-
-def _correction_step(w_x: np.ndarray, w_v: np.ndarray, w_a: np.ndarray, acc: np.ndarray,
-                     latest: np.ndarray, shift: bool, second: np.ndarray,
-                     second_state: np.ndarray, asked_filter: np.ndarray,
-                     asked_state: np.ndarray, curvature_filter: np.ndarray,
-                     curvature_state: np.ndarray, theta: np.ndarray, x: np.ndarray,
-                     v: np.ndarray, a: np.ndarray, asked: np.ndarray, out: np.ndarray) -> None:
-    """AdaptiveTwoStageCompensator.step in one call, in its numpy code's order: the basis
-    (the three polynomials of the first stage, then the second stage), the motion asked and
-    the command; ``latest`` keeps the basis' newest acceleration for its next step (shifted
-    into its history then, if ``shift``)."""
+def _correction_step(state: CorrectionState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                     out: np.ndarray) -> None:
+    """The basis (its three polynomials, then the second stage), the motion asked, and
+    u = sum_k theta_k basis_k, the curvature's term low-passed."""
     m = x.shape[0]
     x3, v3, a3 = np.empty(3 * m), np.empty(3 * m), np.empty(3 * m)
     for k in range(3):
         for c in range(m):
             x3[k * m + c], v3[k * m + c], a3[k * m + c] = x[c], v[c], a[c]
     first, basis = np.empty(3 * m), np.empty(3 * m)
-    _POLYNOMIAL_STEP(w_x, w_v, w_a, acc, latest, shift, x3, v3, a3, first)
-    latest[:] = a3
-    _SOS_STEP(second, second_state, first, basis)
+    polynomial_step(state.basis, x3, v3, a3, first)
+    sos_step(state.second, first, basis)
     filtered_a, filtered_curvature, curvature = np.empty(m), np.empty(m), np.empty(m)
-    _SOS_STEP(asked_filter, asked_state, a, filtered_a)
+    sos_step(state.asked_filter, a, filtered_a)
     curvature[:] = basis[2 * m:]
-    _SOS_STEP(curvature_filter, curvature_state, curvature, filtered_curvature)
+    sos_step(state.curvature_filter, curvature, filtered_curvature)
+    theta, asked = state.coefficients, state.asked
     for c in range(m):
         asked[c] = theta[c, 0] * x[c] + theta[c, 1] * v[c] + theta[c, 2] * filtered_a[c]
         out[c] = theta[c, 0] * basis[c] + theta[c, 1] * basis[m + c] + \
             theta[c, 2] * filtered_curvature[c]
 
 
-_CORRECTION_STEP = kernel(_correction_step) \
-    if _POLYNOMIAL_STEP is not None and _SOS_STEP is not None else None
+def _correction_limited(state: CorrectionState, changed: np.ndarray) -> None:
+    """A clipped channel holds until the clipped steps have left its window."""
+    for c in range(changed.shape[0]):
+        if changed[c]:
+            state.since_limited[c] = 0
+
+
+@kernel
+def _refit_correction(state: CorrectionState) -> None:
+    """theta refitted per channel that is clean of clipping, not frozen and excited,
+    clipped to its bounds; a channel freezes on its residual or held at a bound for a whole
+    window (why, with the residual and the fit, in ``freezes``)."""
+    s = state
+    xtx, xty, yty, window_steps = s.fit.xtx, s.fit.xty, s.fit.yty, s.fit.counts[1]
+    min_ms, max_residual = s.thresholds[0], s.thresholds[1]
+    m = s.frozen.shape[0]
+    live = np.zeros(m, dtype=np.bool_)
+    froze = np.zeros(m, dtype=np.int64)
+    for c in range(m):
+        clean = s.since_limited[c] > s.hold_steps[0]
+        if not clean and not s.frozen[c]:
+            s.held_steps[c] += 1
+        live[c] = clean and not s.frozen[c] and xtx[c, 0, 0] / window_steps >= min_ms
+    if not live.any():
+        return
+    for c in range(m):
+        fitted = s.fitted[c]
+        solved = live[c] and solve_channel(xtx, xty, c, fitted)
+        if solved:
+            for i in range(3):
+                solved = solved and np.isfinite(fitted[i])
+        if not solved:
+            s.clipped_for[c] = 0
+            continue
+        s.residual[c] = residual_channel(xtx, xty, yty, c, fitted)
+        clipped = np.empty(3)
+        at_bound = False
+        for i in range(3):
+            clipped[i] = min(max(fitted[i], s.lower[c, i]), s.upper[c, i])
+            at_bound = at_bound or clipped[i] != fitted[i]
+        s.clipped_for[c] = s.clipped_for[c] + 1 if at_bound else 0
+        if s.residual[c] > max_residual:
+            s.frozen[c], froze[c] = True, _RESIDUAL
+        elif s.clipped_for[c] >= window_steps:
+            s.frozen[c], froze[c] = True, _AT_BOUNDS
+        else:
+            for i in range(3):
+                s.coefficients[c, i] = clipped[i]
+            s.updates[c] += 1
+        if froze[c] != 0:
+            s.freezes[c, 0] = froze[c]
+            s.freezes[c, 1] = s.residual[c]
+            for i in range(3):
+                s.freezes[c, 2 + i] = fitted[i]
+
+
+def _correction_measurement(state: CorrectionState, position: np.ndarray,
+                            force: np.ndarray) -> None:
+    """The motion asked and the measured displacement into the fit; a refit once it is
+    full."""
+    window_add(state.fit, state.asked, position)
+    for c in range(state.since_limited.shape[0]):
+        state.since_limited[c] += 1
+    if fit_ready(state.fit):
+        _refit_correction(state)
+
+
+register_compensator(CorrectionState, _correction_step, _correction_limited,
+                     _correction_measurement)
 
 
 class AdaptiveTwoStageCompensator(Compensator):
@@ -192,101 +239,48 @@ class AdaptiveTwoStageCompensator(Compensator):
         lower = np.array([1 - s.gain_range, -s.max_lead, -s.max_curvature], dtype=float)
         upper = np.array([1 + s.gain_range, s.max_lead, s.max_curvature], dtype=float)
         self._lower, self._upper = np.tile(lower, (m, 1)), np.tile(upper, (m, 1))
-        self._fitted, self._residual = np.zeros((m, 3)), np.zeros(m)
-        self._froze = np.zeros(m, dtype=np.int64)
         self.reset()
-        if _REFIT is not None:  # compiled now, not in a loop's first step
-            self._refit()
-            self.reset()
-        if _CORRECTION_STEP is not None:
-            zeros = np.zeros(m)
-            self.step(InterfaceMotion(0, zeros, zeros, zeros))
-            self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
         m = self.channels
-        self._basis.reset()
-        self._second.reset()
-        self._curvature_filter.reset()
-        self._asked_filter.reset()
-        self._fit.reset()
-        self.coefficients = np.tile([1.0, 0.0, 0.0], (m, 1))  # (m, 3): g, tau, kappa
-        self._asked = np.zeros(m)
-        self._clipped_for = np.zeros(m, dtype=int)
-        self._since_limited = np.full(m, self.hold_steps + 1)
-        self.held_steps = np.zeros(m, dtype=int)  # steps held because the safety stage clipped
-        self.frozen = np.zeros(m, dtype=bool)
-        self.frozen_reason = [''] * m
-        self.updates = np.zeros(m, dtype=int)
-        # the kernel's: the basis' newest acceleration, and whether it has one
-        self._basis_latest, self._basis_shift = np.zeros(3 * m), False
+        for part in (self._basis, self._second, self._asked_filter, self._curvature_filter,
+                     self._fit):
+            part.reset()
+        self.state = CorrectionState(
+            self._basis.state, self._second.state, self._asked_filter.state,
+            self._curvature_filter.state, np.tile([1.0, 0.0, 0.0], (m, 1)), np.zeros(m),
+            self._fit.state, np.full(m, self.hold_steps + 1, dtype=np.int64),
+            np.zeros(m, dtype=np.int64), self._lower, self._upper, np.zeros(m, dtype=bool),
+            np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64), np.zeros((m, 3)),
+            np.zeros(m), np.zeros((m, 5)), flags(self.hold_steps),
+            np.array([float(self.settings.min_rms) ** 2, float(self.settings.max_residual)]))
 
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        if _CORRECTION_STEP is not None:
-            out, self._asked = np.empty(self.channels), np.empty(self.channels)
-            _CORRECTION_STEP(*self._basis.kernel_state, self._basis_latest, self._basis_shift,
-                             *self._second.kernel_state, *self._asked_filter.kernel_state,
-                             *self._curvature_filter.kernel_state, self.coefficients,
-                             kernel_array(desired.position), kernel_array(desired.velocity),
-                             kernel_array(desired.acceleration), self._asked, out)
-            self._basis_shift = True
-            return out
-        x, v, a = desired.position, desired.velocity, desired.acceleration
-        basis = self._second.step(self._basis.step(InterfaceMotion(
-            desired.step, np.concatenate((x, x, x)), np.concatenate((v, v, v)),
-            np.concatenate((a, a, a))))).reshape(3, -1)
-        th = self.coefficients
-        self._asked = th[:, 0] * x + th[:, 1] * v + th[:, 2] * self._asked_filter.step(a)
-        return th[:, 0] * basis[0] + th[:, 1] * basis[1] + \
-            th[:, 2] * self._curvature_filter.step(basis[2])
+    @property
+    def coefficients(self) -> np.ndarray:
+        """theta in force, (channels, 3): g, tau (s), kappa (s^2)."""
+        return self.state.coefficients
 
-    def prepare_next(self) -> None:
-        if _CORRECTION_STEP is None:  # the kernel prepares in its step
-            self._basis.prepare_next()
+    @property
+    def frozen(self) -> np.ndarray:
+        """Per channel: the adaptation froze (the last good correction runs on)."""
+        return self.state.frozen
 
-    def limited(self, changed: np.ndarray) -> None:
-        self._since_limited[changed] = 0
+    @property
+    def updates(self) -> np.ndarray:
+        """Per channel: steps at which theta was refitted."""
+        return self.state.updates
 
-    def observe(self, measured: Measurement) -> None:
-        self._fit.add(self._asked, measured.position)
-        self._since_limited += 1
-        if self._fit.ready:
-            self._refit()
+    @property
+    def held_steps(self) -> np.ndarray:
+        """Per channel: steps held because the safety stage clipped."""
+        return self.state.held_steps
 
-    def _refit(self) -> None:
-        if _REFIT is not None:
-            s, fit = self.settings, self._fit
-            _REFIT(fit._xtx, fit._xty, fit._yty, fit.window_steps, float(s.min_rms) ** 2,
-                   self._since_limited, self.hold_steps, self._lower, self._upper,
-                   float(s.max_residual), self.frozen, self.held_steps, self._clipped_for,
-                   self.coefficients, self.updates, self._fitted, self._residual,
-                   self._froze)
-            for i in np.flatnonzero(self._froze):
-                self.frozen_reason[i] = self._freeze_reason(
-                    self._froze[i], self._residual[i], self._fitted[i])
-            return
-        clean = self._since_limited > self.hold_steps
-        self.held_steps += ~clean & ~self.frozen
-        live = clean & ~self.frozen & \
-            (self._fit.output_mean_square() >= self.settings.min_rms ** 2)
-        if not live.any():
-            return
-        fitted = self._fit.solve()
-        solved = np.isfinite(fitted).all(axis=1)
-        live &= solved
-        residual = self._fit.residual_ratio(np.where(solved[:, None], fitted, 0.0))
-        clipped = np.clip(fitted, self._lower, self._upper)
-        at_bound = (clipped != fitted).any(axis=1)
-        self._clipped_for = np.where(live & at_bound, self._clipped_for + 1, 0)
-        for i in np.flatnonzero(live & (residual > self.settings.max_residual)):
-            self.frozen[i] = True
-            self.frozen_reason[i] = self._freeze_reason(_RESIDUAL, residual[i], fitted[i])
-        for i in np.flatnonzero(live & ~self.frozen & (self._clipped_for >= self.window_steps)):
-            self.frozen[i] = True
-            self.frozen_reason[i] = self._freeze_reason(_AT_BOUNDS, residual[i], fitted[i])
-        live &= ~self.frozen
-        self.coefficients = np.where(live[:, None], clipped, self.coefficients)
-        self.updates += live
+    @property
+    def frozen_reason(self) -> list[str]:
+        """Per channel: why it froze ('' where it did not)."""
+        return [self._freeze_reason(int(why), residual, fitted) if why else ''
+                for why, residual, *fitted in self.state.freezes]
 
     def _freeze_reason(self, why: int, residual: float, fitted: np.ndarray) -> str:
         if why == _RESIDUAL:

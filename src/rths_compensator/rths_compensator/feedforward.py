@@ -20,21 +20,35 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from math import comb, factorial
+from typing import NamedTuple
 
 import numpy as np
 from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.signals import InterfaceMotion
 
-from rths_compensator.base import Compensator
+from rths_compensator.base import Compensator, register_compensator
 
 
-def _polynomial_step(w_x: np.ndarray, w_v: np.ndarray, w_a: np.ndarray, acc: np.ndarray,
-                     latest: np.ndarray, shift: bool, x: np.ndarray, v: np.ndarray,
-                     a: np.ndarray, out: np.ndarray) -> None:
-    """PolynomialFeedforward's prepare_next and step in one, channel by channel, in the
-    numpy code's order: the past accelerations shifted (``latest`` in front, if ``shift``),
-    then out = w_x x + w_v v + w_a[0] a + sum_{j>=1} w_a[j] acc[j-1]."""
+class PolynomialState(NamedTuple):
+    """The weights of x_d, v_d and the accelerations (newest first), the past accelerations
+    ((depth, channels), m/s^2), the newest one (shifted in at the next step) and whether
+    there is one (``shift[0]``)."""
+
+    w_x: np.ndarray
+    w_v: np.ndarray
+    w_a: np.ndarray
+    acc: np.ndarray
+    latest: np.ndarray
+    shift: np.ndarray
+
+
+def _polynomial_weights(state: PolynomialState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                        out: np.ndarray) -> None:
+    """Channel by channel: the past accelerations shifted (the newest in front, if there is
+    one), then out = w_x x + w_v v + w_a[0] a + sum_{j>=1} w_a[j] acc[j-1]; ``a`` becomes
+    the newest."""
+    w_x, w_v, w_a, acc, latest = state.w_x, state.w_v, state.w_a, state.acc, state.latest
     depth, channels = acc.shape
+    shift = state.shift[0] != 0
     for c in range(channels):
         if shift:
             for j in range(depth - 1, 0, -1):
@@ -45,9 +59,14 @@ def _polynomial_step(w_x: np.ndarray, w_v: np.ndarray, w_a: np.ndarray, acc: np.
             term = w_a[j, c] * acc[j - 1, c]
             history = term if j == 1 else history + term
         out[c] = w_x[c] * x[c] + w_v[c] * v[c] + w_a[0, c] * a[c] + history
+    for c in range(channels):
+        latest[c] = a[c]
+    state.shift[0] = 1
 
 
-_POLYNOMIAL_STEP = kernel(_polynomial_step)
+#: a polynomial stepped inside another kernel (the two-stage's, the adaptive basis')
+polynomial_step = kernel(_polynomial_weights)
+register_compensator(PolynomialState, _polynomial_weights)
 
 
 @dataclass(frozen=True)
@@ -90,7 +109,7 @@ class PolynomialFeedforward(Compensator):
     order (the adaptive stage's basis, :mod:`rths_compensator.adaptive_two_stage`)."""
 
     def __init__(self, coefficients: np.ndarray, dt: float) -> None:
-        coefficients = np.asarray(coefficients, dtype=float)
+        coefficients = kernel_array(coefficients)
         if coefficients.ndim != 2 or coefficients.shape[0] < 2 or \
                 not np.all(np.isfinite(coefficients)):
             raise ValueError(f'feedforward coefficients must be finite, (order + 1 >= 2, '
@@ -107,49 +126,14 @@ class PolynomialFeedforward(Compensator):
         for k in range(order - 1):
             weights = np.array([(-1) ** j * comb(k, j) for j in range(k + 1)]) / dt ** k
             self._w_a[:k + 1] += np.outer(weights, coefficients[2 + k])
+        self.channels = channels
         self.reset()
-        if _POLYNOMIAL_STEP is not None:  # compiled now, not in a loop's first step
-            zeros = np.zeros(channels)
-            self.step(InterfaceMotion(0, zeros, zeros, zeros))
-            self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
         # The run starts from rest: past accelerations are zero.
-        self._acc = np.zeros_like(self._w_a)  # newest first
-        self._latest: np.ndarray | None = None  # a_d of the step last compensated
-        self._history_term: np.ndarray | None = None
-
-    @property
-    def kernel_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(w_x, w_v, w_a, past accelerations) as :func:`_polynomial_step` takes them, for a
-        kernel that steps this polynomial inside its own and keeps the newest acceleration
-        itself (the history is updated in place; reset replaces it)."""
-        return self._w_x, self._w_v, self._w_a, self._acc
-
-    def prepare_next(self) -> None:
-        """The part of the next command from past accelerations: sum_{j>=1} w_a[j] a_{n-j}."""
-        if self._latest is not None:
-            self._acc[1:] = self._acc[:-1]
-            self._acc[0] = self._latest
-            self._latest = None
-        if self._history_term is None:
-            self._history_term = (self._w_a[1:] * self._acc[:-1]).sum(axis=0)
-
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        if _POLYNOMIAL_STEP is not None and self._history_term is None:
-            out = np.empty(self._w_x.shape)
-            shift = self._latest is not None
-            x, v, a = (kernel_array(s) for s in
-                       (desired.position, desired.velocity, desired.acceleration))
-            _POLYNOMIAL_STEP(self._w_x, self._w_v, self._w_a, self._acc,
-                             self._latest if shift else self._w_x, shift, x, v, a, out)
-            self._latest = a
-            return out
-        self.prepare_next()
-        history, self._history_term = self._history_term, None
-        self._latest = desired.acceleration
-        return (self._w_x * desired.position + self._w_v * desired.velocity
-                + self._w_a[0] * desired.acceleration + history)
+        self.state = PolynomialState(self._w_x, self._w_v, self._w_a, np.zeros_like(self._w_a),
+                                     np.zeros(self.channels), np.zeros(1, dtype=np.int64))
 
 
 def model_coefficients(models: Sequence[AllPoleModel],

@@ -17,11 +17,30 @@ apart. Amplitude errors are not compensated; alpha does not adapt.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.signals import InterfaceMotion
 
-from rths_compensator.base import Compensator
+from rths_compensator.base import Compensator, register_compensator
+
+
+class InverseState(NamedTuple):
+    """alpha per channel, and the desired displacement of the step before (m)."""
+
+    alpha: np.ndarray
+    previous: np.ndarray
+
+
+def _inverse_step(state: InverseState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                  out: np.ndarray) -> None:
+    """u[k] = alpha x_d[k] - (alpha - 1) x_d[k-1], channel by channel."""
+    alpha, previous = state.alpha, state.previous
+    for c in range(x.shape[0]):
+        out[c] = alpha[c] * x[c] - (alpha[c] - 1.0) * previous[c]
+        previous[c] = x[c]
+
+
+register_compensator(InverseState, _inverse_step)
 
 
 class InverseCompensation(Compensator):
@@ -33,13 +52,9 @@ class InverseCompensation(Compensator):
             raise ValueError(f'inverse compensation needs one delay >= 0 s per actuator, got '
                              f'{delays}')
         self.alpha = 1.0 + np.array(delays) / dt
+        self.channels = len(delays)
         self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
-        self._previous = np.zeros(len(self.alpha))
-
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        x = np.asarray(desired.position, dtype=float)
-        u = self.alpha * x - (self.alpha - 1.0) * self._previous
-        self._previous = x.copy()
-        return u
+        self.state = InverseState(self.alpha, np.zeros(self.channels))

@@ -23,20 +23,29 @@ errors are not compensated.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.signals import InterfaceMotion
 
-from rths_compensator.base import Compensator
+from rths_compensator.base import Compensator, register_compensator
 
 AUTO_ALPHA = 2.5  # tau / h of the automatic node spacing
 
 
-def _extrapolate(history: np.ndarray, coefficients: np.ndarray, rows: np.ndarray,
-                 x: np.ndarray, out: np.ndarray) -> None:
-    """PolynomialExtrapolation.step channel by channel, in its operation order: the history
-    shifted (newest first) with x in front, then out = sum_j c_j history[rows_j]."""
+class ExtrapolationState(NamedTuple):
+    """Past desired displacements (newest first, (depth, channels), m), the Lagrange weights
+    ((order + 1, channels)) and the history rows they apply to."""
+
+    history: np.ndarray
+    coefficients: np.ndarray
+    rows: np.ndarray
+
+
+def _extrapolate(state: ExtrapolationState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                 out: np.ndarray) -> None:
+    """The history shifted (newest first) with x in front, then out = sum_j c_j
+    history[rows_j], channel by channel."""
+    history, coefficients, rows = state.history, state.coefficients, state.rows
     for i in range(history.shape[0] - 1, 0, -1):
         for c in range(history.shape[1]):
             history[i, c] = history[i - 1, c]
@@ -48,7 +57,7 @@ def _extrapolate(history: np.ndarray, coefficients: np.ndarray, rows: np.ndarray
         out[c] = total
 
 
-_EXTRAPOLATE = kernel(_extrapolate)
+register_compensator(ExtrapolationState, _extrapolate)
 
 
 def extrapolation_coefficients(alpha: float, order: int) -> np.ndarray:
@@ -79,22 +88,12 @@ class PolynomialExtrapolation(Compensator):
         self.coefficients = np.ascontiguousarray(np.array(weights).T)
         self._rows = np.ascontiguousarray(
             np.array([h * np.arange(order + 1) for h in self.spacing], dtype=np.int64).T)
-        self._columns = np.arange(len(delays))
+        self.channels = len(delays)
         self.reset()
-        if _EXTRAPOLATE is not None:  # compiled now, not in a loop's first step
-            self.step(InterfaceMotion(0, np.zeros(len(delays)), None, None))
-            self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
         # From rest: past desired displacements are zero.
-        self._history = np.zeros((max(self.spacing) * self.order + 1, len(self.delays)))
-
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        if _EXTRAPOLATE is not None:
-            out = np.empty(self._history.shape[1])
-            _EXTRAPOLATE(self._history, self.coefficients, self._rows,
-                         kernel_array(desired.position), out)
-            return out
-        self._history[1:] = self._history[:-1]  # newest first
-        self._history[0] = desired.position
-        return (self.coefficients * self._history[self._rows, self._columns]).sum(axis=0)
+        self.state = ExtrapolationState(
+            np.zeros((max(self.spacing) * self.order + 1, self.channels)), self.coefficients,
+            self._rows)

@@ -182,7 +182,7 @@ def _ats(parameters: Parameters, names: Sequence[str], dt: float) -> Compensator
 
 
 BUILDERS: dict[str, Callable[[Parameters, Sequence[str], float], Compensator]] = {
-    'none': lambda parameters, names, dt: Passthrough(),
+    'none': lambda parameters, names, dt: Passthrough(len(names)),
     'feedforward': _feedforward,
     'two_stage': _two_stage,
     'adaptive_two_stage': _adaptive_two_stage,

@@ -9,22 +9,30 @@ error model as digital second-order sections (second stage, from
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import kernel, kernel_array
-from rths_msgs_py.signals import InterfaceMotion
+from rths_msgs_py.compiled import ENABLED, kernel, kernel_array
 
-from rths_compensator.base import Compensator
-from rths_compensator.feedforward import ModelFeedforward
+from rths_compensator.base import Compensator, register_compensator
+from rths_compensator.feedforward import ModelFeedforward, PolynomialState, polynomial_step
 
 
 IDENTITY_SECTION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
 
 
-def _sos_step(coefficients: np.ndarray, z: np.ndarray, x: np.ndarray,
-              out: np.ndarray) -> None:
-    """SosFilter.step's numpy code, signal by signal: ``coefficients`` (sections, 5,
-    signals) b0 b1 b2 a1 a2, ``z`` (sections, 2, signals) updated, ``x`` in, ``out`` out."""
+class SosState(NamedTuple):
+    """A cascade's coefficients (sections, 5, signals): b0 b1 b2 a1 a2 per signal, and its
+    state (sections, 2, signals)."""
+
+    coefficients: np.ndarray
+    z: np.ndarray
+
+
+def _sos_filter(state: SosState, x: np.ndarray, out: np.ndarray) -> None:
+    """One sample of each signal through its cascade (transposed direct form II), signal by
+    signal: ``x`` in, ``out`` out."""
+    coefficients, z = state.coefficients, state.z
     for j in range(x.shape[0]):
         v = x[j]
         for i in range(coefficients.shape[0]):
@@ -35,7 +43,8 @@ def _sos_step(coefficients: np.ndarray, z: np.ndarray, x: np.ndarray,
         out[j] = v
 
 
-_SOS_STEP = kernel(_sos_step)
+#: a cascade stepped by a kernel (a compensator's, a fit's)
+sos_step = kernel(_sos_filter)
 
 
 class SosFilter:
@@ -62,15 +71,13 @@ class SosFilter:
                              f'{poles[np.argmax(np.abs(poles))]:.4g} (|z| >= 1)')
         self.sos = sos
         self.shape = tuple(shape)
-        # per section: (b0, b1, b2, a1, a2), scalars or one per signal
-        self._sections = [tuple(sos[..., i, j] for j in (0, 1, 2, 4, 5))
-                          for i in range(sos.shape[-2])]
         self._signals = int(np.prod(self.shape, dtype=int))
-        # the kernel's (sections, 5, signals), every coefficient per signal
-        self._coefficients = np.array([[np.broadcast_to(c, self.shape).ravel() for c in sec]
-                                       for sec in self._sections])
+        # (sections, 5, signals): every coefficient per signal
+        self._coefficients = kernel_array([[np.broadcast_to(sos[..., i, j], self.shape).ravel()
+                                            for j in (0, 1, 2, 4, 5)]
+                                           for i in range(sos.shape[-2])])
         self.reset()
-        if _SOS_STEP is not None:  # compiled now, not in a loop's first step
+        if ENABLED:  # compiled now, not in a loop's first step
             self.step(np.zeros(self.shape))
             self.reset()
 
@@ -84,30 +91,35 @@ class SosFilter:
         return cls(stacked, (len(filters),))
 
     def reset(self) -> None:
-        self._z = np.zeros((len(self._sections), 2, *self.shape))
-        self._z_signals = self._z.reshape(len(self._sections), 2, -1)   # the kernel's view
-
-    @property
-    def kernel_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(coefficients, state) as :func:`_sos_step` takes them, for a kernel that steps
-        this filter inside its own (the state is updated in place; reset replaces it)."""
-        return self._coefficients, self._z_signals
+        self.state = SosState(self._coefficients,
+                              np.zeros((len(self._coefficients), 2, self._signals)))
 
     def step(self, x: float | np.ndarray) -> float | np.ndarray:
-        if _SOS_STEP is not None:
-            x = np.asarray(x, dtype=float)
-            if x.shape != self.shape:
-                x = np.broadcast_to(x, self.shape)
-            out = np.empty(self._signals)
-            _SOS_STEP(self._coefficients, self._z_signals, kernel_array(x).reshape(-1), out)
-            return out.reshape(self.shape) if self.shape else out[0]
-        for i, (b0, b1, b2, a1, a2) in enumerate(self._sections):
-            z = self._z[i]
-            y = b0 * x + z[0]
-            z[0] = b1 * x - a1 * y + z[1]
-            z[1] = b2 * x - a2 * y
-            x = y
-        return x
+        x = np.asarray(x, dtype=float)
+        if x.shape != self.shape:
+            x = np.broadcast_to(x, self.shape)
+        out = np.empty(self._signals)
+        sos_step(self.state, kernel_array(x).reshape(-1), out)
+        return out.reshape(self.shape) if self.shape else out[0]
+
+
+class TwoStageState(NamedTuple):
+    """The first stage's polynomial, the second stage's cascades and the first stage's
+    command of the step (a buffer)."""
+
+    first: PolynomialState
+    second: SosState
+    first_out: np.ndarray
+
+
+def _two_stage_step(state: TwoStageState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                    out: np.ndarray) -> None:
+    """u = G_e^-1 (G_m^-1 x_d): the first stage, then the second."""
+    polynomial_step(state.first, x, v, a, state.first_out)
+    sos_step(state.second, state.first_out, out)
+
+
+register_compensator(TwoStageState, _two_stage_step)
 
 
 class TwoStageCompensator(Compensator):
@@ -119,13 +131,12 @@ class TwoStageCompensator(Compensator):
                              f'{len(feedforward.models)} models, {len(filters)} filters')
         self.feedforward = feedforward
         self.second_stage = SosFilter.bank(filters)
+        self.channels = feedforward.channels
+        self.reset()
+        self.compile_kernels()
 
     def reset(self) -> None:
         self.feedforward.reset()
         self.second_stage.reset()
-
-    def step(self, desired: InterfaceMotion) -> np.ndarray:
-        return np.array(self.second_stage.step(self.feedforward.step(desired)))
-
-    def prepare_next(self) -> None:
-        self.feedforward.prepare_next()
+        self.state = TwoStageState(self.feedforward.state, self.second_stage.state,
+                                   np.empty(self.channels))

@@ -1,42 +1,79 @@
-"""Inner loops compiled with numba, where it is installed.
+"""Steps compiled with numba, and the stage protocol that composes them.
 
-A step of a batch run is many small numpy operations per algorithm object, each costing a
-few microseconds of interpreter and dispatch whatever the number of rows; a kernel does one
-object's step in one compiled call. Each kernel is plain Python over numpy arrays, written
-in the operation order of the numpy code it stands in for (and numba compiles IEEE
-arithmetic as written: no fastmath, no fused multiply-add), so both paths give the same
-numbers; the tests hold them to bit equality. The numpy code stays as the reference and
-runs where numba is missing or ``RTHS_COMPILED=0`` is set.
+Every algorithm's per-step arithmetic is written once, as a plain Python function over the
+arrays of its state (a kernel). Where numba is installed (it is pinned) :func:`kernel`
+compiles it (IEEE arithmetic as written: no fastmath, no fused multiply-add); with
+``RTHS_COMPILED=0`` the same function runs uncompiled, for debugging (slowly: it is loops
+over channels).
 
-Kernels are compiled on first use and cached on disk beside their module (numba's cache):
-an object that uses one calls it once when it is built, and passes every array through
-:func:`kernel_array`, so that a real-time loop never compiles in a step (numba compiles
-again for each new argument type: a strided view or a read-only buffer is one; in a
-real-time loop's thread, at real-time priority, that took a core for a second and starved
-the recorder).
+**Stages.** A stepping object keeps its whole state in a :class:`typing.NamedTuple` of
+arrays (its ``state``: scalars as one-element arrays, nested objects' states as fields), and
+its step is a kernel that updates that state in place. The kinds of step a loop composes
+are :func:`stage_function` objects (a compensator's ``compensate``, ``limited`` and
+``observe``, for instance); each class registers its kernel for its own state class. A
+caller, Python or compiled, calls the stage function with any registered state; inside a
+compiled loop the kernel is chosen by the state's type when the loop compiles, so a loop
+over ``numba.literal_unroll(states)`` steps any number of objects of any classes, each with
+its own code, in one compiled call: :mod:`rths_bringup.batch_loop`. Because the arrays are
+the object's own, an object stepped inside such a loop reads as if it had stepped itself.
+
+Kernels are compiled on first use and cached on disk (numba's cache) in a folder named by a
+digest of every kernel's source (:func:`source_digest`): numba checks only the file of the
+function it caches, and a loop compiled over another module's kernel would otherwise keep
+the old kernel's code after that module changed. An object that uses a kernel calls it once
+when it is built, and passes every array through :func:`kernel_array`, so that a real-time
+loop never compiles in a step (numba compiles again for each new argument type: a strided
+view or a read-only buffer is one; in a real-time loop's thread, at real-time priority, that
+took a core for a second and starved the recorder).
 """
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import os
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 try:
     import numba
-except ImportError:  # the numpy path
+    from numba.extending import overload
+except ImportError:  # the functions run as Python
     numba = None
 
-#: kernels are used (numba imports and RTHS_COMPILED is not 0)
+#: kernels are compiled (numba imports and RTHS_COMPILED is not 0)
 ENABLED = numba is not None and os.environ.get('RTHS_COMPILED', '1') != '0'
 
+#: the packages whose sources hold kernels (the cache's digest covers them all)
+KERNEL_PACKAGES = ('rths_msgs_py', 'rths_numerical', 'rths_actuator_sim', 'rths_compensator',
+                   'rths_bringup')
 
-def kernel(function: Callable) -> Callable | None:
+
+def source_digest(packages: tuple[str, ...] = KERNEL_PACKAGES) -> str:
+    """A digest of the Python sources of ``packages`` as installed (found, not imported)."""
+    digest = hashlib.sha256()
+    for name in packages:
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            continue
+        folder = Path(next(iter(spec.submodule_search_locations)))
+        for path in sorted(folder.rglob('*.py')):
+            digest.update(path.relative_to(folder.parent).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:20]
+
+
+if ENABLED and not os.environ.get('NUMBA_CACHE_DIR'):
+    numba.config.CACHE_DIR = str(Path(__file__).parent / '__pycache__' /
+                                 f'kernels-{source_digest()}')
+
+
+def kernel(function: Callable) -> Callable:
     """``function`` compiled (cached, releasing the GIL, dividing by zero as numpy does:
-    inf or NaN, not an exception), or None where kernels are not used: the caller then runs
-    its numpy code."""
+    inf or NaN, not an exception), or ``function`` itself where kernels are off."""
     if not ENABLED:
-        return None
+        return function
     return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
 
 
@@ -47,3 +84,38 @@ def kernel_array(values: object) -> np.ndarray:
     if not (array.flags.c_contiguous and array.flags.writeable):
         array = array.copy()
     return array
+
+
+def flags(*values: int) -> np.ndarray:
+    """Integers of a state (counters, switches) as the int64 array a kernel updates."""
+    return np.array(values, dtype=np.int64)
+
+
+def stage_function(name: str, doc: str) -> Callable:
+    """One kind of step, ``name(state, *arguments)``, implemented by each state class that
+    registers a kernel for it with ``name.register(state_class, function)`` (see the module
+    docstring). Called from Python it runs the kernel of ``type(state)``; called from a
+    kernel it compiles to that kernel."""
+    kernels: dict[type, Callable] = {}
+
+    def dispatch(state, *arguments):
+        return kernels[type(state)](state, *arguments)
+
+    def register(state_class: type, function: Callable) -> Callable:
+        """``function`` (compiled) as this step of ``state_class``'s states; returns it."""
+        kernels[state_class] = compiled = kernel(function)
+        return compiled
+
+    dispatch.__name__ = dispatch.__qualname__ = name
+    dispatch.__doc__ = doc
+    dispatch.register, dispatch.kernels = register, kernels
+    if ENABLED:
+        # not cached itself: it compiles into the (cached) kernel that calls it
+        def typed(state, *arguments):
+            chosen = kernels[state.instance_class]
+
+            def implementation(state, *arguments):
+                return chosen(state, *arguments)
+            return implementation
+        overload(dispatch, jit_options={'nogil': True, 'error_model': 'numpy'})(typed)
+    return dispatch

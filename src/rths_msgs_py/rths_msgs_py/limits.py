@@ -16,18 +16,31 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from rths_msgs_py.compiled import kernel, kernel_array
+from rths_msgs_py.compiled import ENABLED, kernel, kernel_array
 
 LIMIT_KINDS = ('stroke', 'velocity', 'force')
 
 
+class LimiterState(NamedTuple):
+    """The values applied last (m, per channel), ``bounds`` [the largest increment of a step
+    (m), the stroke (m), the force (N)], and per limit (LIMIT_KINDS' order) and channel how
+    often it acted and first at which step (-1: never)."""
+
+    last: np.ndarray
+    bounds: np.ndarray
+    counts: np.ndarray
+    first_step: np.ndarray
+
+
+@kernel
 def _clip(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
           stroke: float, force_limit: float, out: np.ndarray) -> int:
-    """CommandLimiter.prepare and apply's clip, channel by channel: ``out`` = the command
-    within its interval; returns how many channels it changed (a NaN command counts)."""
+    """``out`` = each channel's command within its interval; returns how many channels it
+    changed (a NaN command counts)."""
     changed = 0
     for c in range(command.shape[0]):
         lower, upper = max(last[c] - increment, -stroke), min(last[c] + increment, stroke)
@@ -45,12 +58,13 @@ def _clip(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: f
     return changed
 
 
+@kernel
 def _limited(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment: float,
              stroke: float, force_limit: float, step: int, u: np.ndarray, acted: np.ndarray,
              counts: np.ndarray, first_step: np.ndarray) -> None:
-    """CommandLimiter._limited channel by channel: which limit acted (``acted`` (channels,
-    3)), counted in ``counts`` and ``first_step`` ((3, channels), LIMIT_KINDS' order); a NaN
-    command holds the last value (``u``, the clipped command, updated)."""
+    """Which limit acted on each channel (``acted`` (channels, 3)), counted in ``counts``
+    and ``first_step`` ((3, channels), LIMIT_KINDS' order); a NaN command holds the last
+    value (``u``, the clipped command, updated)."""
     for c in range(command.shape[0]):
         nan = command[c] != command[c]
         in_stroke = command[c] if nan else min(max(command[c], -stroke), stroke)
@@ -70,7 +84,23 @@ def _limited(last: np.ndarray, command: np.ndarray, force: np.ndarray, increment
                     first_step[k, c] = step
 
 
-_CLIP, _LIMITED = kernel(_clip), kernel(_limited)
+def _limit(state: LimiterState, step: int, command: np.ndarray, force: np.ndarray,
+           out: np.ndarray, acted: np.ndarray) -> int:
+    """The commands of ``step`` clipped into ``out`` (and kept as the last applied), with
+    the force (N) measured before; where any channel changed (the count returned), which
+    limit acted on each (``acted``, written only then) is counted."""
+    increment, stroke, force_limit = state.bounds[0], state.bounds[1], state.bounds[2]
+    changed = _clip(state.last, command, force, increment, stroke, force_limit, out)
+    if changed:
+        _limited(state.last, command, force, increment, stroke, force_limit, step, out, acted,
+                 state.counts, state.first_step)
+    for c in range(out.shape[0]):
+        state.last[c] = out[c]
+    return changed
+
+
+#: a limiter stepped by a kernel (the safety stage's, the simulated plant's)
+limit = kernel(_limit)
 
 
 @dataclass(frozen=True)
@@ -118,87 +148,52 @@ class CommandLimiter:
 
     The three limits of one step together bound the command to one interval around the last
     applied value, [max(-stroke, last - v_max dt), min(stroke, last + v_max dt)], closed on
-    the side the force interlock holds. :meth:`prepare` finds it once the force is measured,
-    so applying a command is one clip (and sorting out which limit acted, when one did).
+    the side the force interlock holds; applying a command is one clip (and sorting out
+    which limit acted, when one did). ``state`` holds the arrays (:func:`limit` steps it).
     """
 
     def __init__(self, limits: ActuatorLimits, dt: float, channels: int = 1) -> None:
         self.limits = limits
         self.max_increment = limits.velocity * dt
-        self.last = np.zeros(channels)
         self.events = LimitEvents(channels)
-        self._bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.state = LimiterState(np.zeros(channels), np.array(
+            [self.max_increment, limits.stroke, limits.force], dtype=float),
+            self.events.count_table, self.events.first_step_table)
+        self._force: np.ndarray | None = None
         self._none_acted = np.zeros((channels, 3), dtype=bool)
         self._none_acted.flags.writeable = False
-        if _CLIP is not None:  # compiled now, not in a loop's first step
-            _CLIP(self.last, self.last, self.last, 1.0, 1.0, 1.0, np.empty(channels))
-            _LIMITED(self.last, self.last, self.last, 1.0, 1.0, 1.0, 0, np.empty(channels),
-                     np.zeros((channels, 3), dtype=bool),
-                     np.zeros((3, channels), dtype=np.int64),
-                     np.full((3, channels), -1, dtype=np.int64))
+        if ENABLED:  # compiled now, not in a loop's first step (on copies of the state)
+            limit(LimiterState(np.zeros(channels), self.state.bounds,
+                               np.zeros_like(self.events.count_table),
+                               np.zeros_like(self.events.first_step_table)),
+                  0, np.full(channels, np.nan), np.zeros(channels), np.empty(channels),
+                  np.zeros((channels, 3), dtype=bool))
+
+    @property
+    def last(self) -> np.ndarray:
+        """The values applied last, m."""
+        return self.state.last
 
     def prepare(self, measured_force: np.ndarray) -> None:
-        """The interval of the next command, from the last applied one and the force (N)."""
-        if _CLIP is not None:  # the kernel finds it as it clips
-            force = kernel_array(measured_force)
-            if force.shape != self.last.shape:
-                force = kernel_array(np.broadcast_to(force, self.last.shape))
-            self._bounds = (None, None, force)
-            return
-        lim, inc = self.limits, self.max_increment
-        lower = np.maximum(self.last - inc, -lim.stroke)
-        upper = np.minimum(self.last + inc, lim.stroke)
-        near = np.abs(measured_force) >= lim.force
-        if np.count_nonzero(near):
-            upper = np.where(near & (measured_force > 0), self.last, upper)
-            lower = np.where(near & (measured_force < 0), self.last, lower)
-        self._bounds = (lower, upper, measured_force)
+        """The force (N) that the next command's interlock reads."""
+        force = kernel_array(measured_force)
+        if force.shape != self.state.last.shape:
+            force = kernel_array(np.broadcast_to(force, self.state.last.shape))
+        self._force = force
 
     def apply(self, step: int, command: np.ndarray,
               measured_force: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Clip ``command`` (m); ``measured_force`` (N) unless :meth:`prepare` was called."""
         if measured_force is not None:
             self.prepare(measured_force)
-        elif self._bounds is None:
+        elif self._force is None:
             raise ValueError('CommandLimiter.apply needs the measured force, or prepare() '
                              'with it first: the force interlock depends on it')
-        (lower, upper, force), self._bounds = self._bounds, None
-        if _CLIP is not None:
-            command = kernel_array(command)
-            u = np.empty_like(command)
-            if not _CLIP(self.last, command, force, self.max_increment, self.limits.stroke,
-                         self.limits.force, u):
-                self.last = u
-                return u, self._none_acted
-            acted = np.zeros((len(u), 3), dtype=bool)
-            _LIMITED(self.last, command, force, self.max_increment, self.limits.stroke,
-                     self.limits.force, step, u, acted, self.events.count_table,
-                     self.events.first_step_table)
-            self.last = u
-            return u, acted
-        # minimum/maximum rather than np.clip, count_nonzero rather than any: the same
-        # answers at a third of the cost, every step of every channel
-        u = np.minimum(np.maximum(command, lower), upper)
-        if not np.count_nonzero(u != command):  # NaN != NaN: a NaN command is caught here
-            self.last = u
+        force, self._force = self._force, None
+        u = np.empty(len(self.state.last))
+        acted = np.zeros((len(u), 3), dtype=bool)
+        if not limit(self.state, int(step), kernel_array(command), force, u, acted):
             return u, self._none_acted
-        return self._limited(step, command, u, force)
-
-    def _limited(self, step: int, command: np.ndarray, u: np.ndarray,
-                 force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Which limit acted, in the order they apply; a NaN command holds the last value."""
-        lim, inc = self.limits, self.max_increment
-        nan = np.isnan(command)
-        in_stroke = np.minimum(np.maximum(command, -lim.stroke), lim.stroke)
-        du = in_stroke - self.last
-        velocity = (np.abs(du) > inc) & ~nan
-        du = np.minimum(np.maximum(du, -inc), inc)
-        held = (np.abs(force) >= lim.force) & (du * force > 0)
-        acted = np.stack([(in_stroke != command) | nan, velocity, held], axis=1)
-        u = np.where(nan, self.last, u)
-        for i, kind in enumerate(LIMIT_KINDS):
-            self.events.record(kind, step, acted[:, i])
-        self.last = u
         return u, acted
 
 

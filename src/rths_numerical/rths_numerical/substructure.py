@@ -15,9 +15,10 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import kernel, kernel_array
+from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.ground_motion import integrate_ground_motion
@@ -96,6 +97,58 @@ def _advance_rows(free: np.ndarray, used: np.ndarray, settle: bool, z: np.ndarra
 _ADVANCE_ROWS = kernel(_advance_rows)
 
 
+class RowsState(NamedTuple):
+    """A batch substructure's arrays as :func:`advance_rows` steps them: the state of the
+    current step z (rows, 3 DOFs), the free part of the last step and the force it was taken
+    with (until settled), the next free part (a buffer), ``ints`` [settled once, the current
+    step, ground motion added (absolute interface motion), force delay steps, the delay
+    ring's oldest slot], the step map's matrices, the ground motion per step (or zeros),
+    the displacement of every step (steps, rows, DOFs) and the delayed forces' ring."""
+
+    z: np.ndarray
+    free: np.ndarray
+    free_next: np.ndarray
+    used: np.ndarray
+    ints: np.ndarray
+    phi: np.ndarray
+    ground_term: np.ndarray
+    force_term: np.ndarray
+    output: np.ndarray
+    ground_motion: np.ndarray
+    force_output: np.ndarray
+    displacement: np.ndarray
+    ring: np.ndarray
+
+
+def _advance_state(state: RowsState, force: np.ndarray, motion: np.ndarray) -> None:
+    """NumericalSubstructure.advance of every row (``force`` (rows, actuators) measured at
+    the current step; the force delay from the ring): the last step settled, the motion of
+    the next written to ``motion`` (3, rows, actuators)."""
+    s, ints = state, state.ints
+    step, delay = ints[1], ints[3]
+    now = force
+    if delay > 0:  # the force measured delay steps ago, this one kept in its place
+        slot = ints[4]
+        late = s.ring[slot].copy()
+        s.ring[slot] = force
+        ints[4] = (slot + 1) % delay
+        now = late
+    gm = s.ground_motion[step + 1] if ints[2] else s.ground_motion[0]
+    settle = ints[0] != 0  # a variable, not a literal: the kernel's one type
+    _ADVANCE_ROWS(s.free if settle else s.z, s.used if settle else now, settle, s.z, s.phi,
+                  s.ground_term[step], s.force_term, s.output, gm, now, s.force_output,
+                  s.displacement[step], s.free_next, motion)
+    s.free[:] = s.free_next
+    s.used[:] = now
+    ints[0] = 1
+    ints[1] = step + 1
+
+
+#: a batch substructure advanced by a kernel (a batch's loop)
+advance_rows = kernel(_advance_state)
+
+
+
 class NumericalSubstructure:
     """Steps the NS of an RTHS. ``ground`` has one sample per step 0..n_steps.
 
@@ -154,7 +207,7 @@ class NumericalSubstructure:
         self._forces: deque[np.ndarray] = deque()
         # a batch without stored velocities advances in one kernel call (the numbers to
         # rounding: a single run, the nodes' included, keeps the numpy code)
-        self._compiled = _ADVANCE_ROWS is not None and batch is not None and not store_velocity
+        self._compiled = ENABLED and batch is not None and not store_velocity
         self._phi_rows = kernel_array(self._phi)  # C order, as every kernel takes
         self._no_ground_motion = np.zeros(3 * m)
         if self._compiled:  # compiled now, not in a loop's first step
@@ -252,6 +305,33 @@ class NumericalSubstructure:
         self.step += 1
         self._unsettled = (free, force)
         return self._motion(self.step, y - force @ self._force_output)
+
+    def rows_state(self) -> RowsState | None:
+        """This batch's arrays as :func:`advance_rows` steps them, from :meth:`start` (None
+        but for a batch without stored velocities, at step 0, kernels on). A kernel that
+        advances them in place then says so with :meth:`rows_advanced`."""
+        if not self._compiled or self.step != 0 or self._z is None:
+            return None
+        rows, m, delay = self.batch, self._m, self.force_delay_steps
+        ground = self._ground_motion
+        z = kernel_array(self._z).copy()
+        return RowsState(z, np.zeros_like(z), np.zeros_like(z), np.zeros((rows, m)),
+                         flags(0, 0, ground is not None, delay, 0), self._phi_rows,
+                         kernel_array(self._ground_term), kernel_array(self._force_term),
+                         kernel_array(self._output),
+                         kernel_array(ground if ground is not None else
+                                      self._no_ground_motion[None]),
+                         kernel_array(self._force_output), self._displacement,
+                         np.zeros((max(delay, 1), rows, m)))
+
+    def rows_advanced(self, state: RowsState) -> None:
+        """:meth:`rows_state`, advanced by a kernel: this object reads as if it had advanced
+        itself."""
+        ints = state.ints
+        self._z, self.step, self._next = state.z.copy(), int(ints[1]), None
+        self._unsettled = (state.free.copy(), state.used.copy()) if ints[0] else None
+        delay, oldest = int(ints[3]), int(ints[4])
+        self._forces = deque(state.ring[(oldest + i) % delay].copy() for i in range(delay))
 
     def _advance_compiled(self, force: np.ndarray) -> InterfaceMotion:
         settle = self._unsettled is not None
