@@ -44,6 +44,14 @@ def test_the_kernel_cache_is_named_by_every_kernel_source(tmp_path, monkeypatch)
     assert compiled.source_digest(('pkg',)) != before
 
 
+def test_setup_removes_the_caches_of_other_versions_only():
+    old = compiled.CACHE.parent / 'kernels-0123456789abcdef0123'
+    (old / 'sub').mkdir(parents=True, exist_ok=True)
+    compiled.CACHE.mkdir(parents=True, exist_ok=True)
+    assert old in compiled.remove_other_caches()
+    assert not old.exists() and compiled.CACHE.is_dir()
+
+
 def random_cascade(rng, sections, leading=()):
     """Stable normalized sections: poles and zeros inside the unit circle."""
     out = np.empty(leading + (sections, 6))

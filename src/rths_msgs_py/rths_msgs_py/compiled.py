@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -64,9 +65,21 @@ def source_digest(packages: tuple[str, ...] = KERNEL_PACKAGES) -> str:
     return digest.hexdigest()[:20]
 
 
+#: where this version's kernels are cached (numba's own choice if NUMBA_CACHE_DIR is set)
+CACHE = Path(__file__).parent / '__pycache__' / f'kernels-{source_digest()}'
 if ENABLED and not os.environ.get('NUMBA_CACHE_DIR'):
-    numba.config.CACHE_DIR = str(Path(__file__).parent / '__pycache__' /
-                                 f'kernels-{source_digest()}')
+    numba.config.CACHE_DIR = str(CACHE)
+
+
+def remove_other_caches() -> list[Path]:
+    """Remove the kernel caches of other versions of the sources (setup calls it after a
+    rebuild: each version's folder is some megabytes); returns what it removed."""
+    removed = []
+    for folder in CACHE.parent.glob('kernels-*'):
+        if folder != CACHE and folder.is_dir():
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
 
 
 def kernel(function: Callable) -> Callable:
