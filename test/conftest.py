@@ -3,11 +3,20 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 
 import pytest
 from rths_bringup.config import validate
 
 _domains = itertools.count(40 + (os.getpid() % 40))
+
+
+def pytest_configure(config) -> None:
+    """A suite started in the background (``make test &``) inherits SIGINT ignored, and so
+    would every rths run it starts (an ignored signal survives exec): the Ctrl-C tests need
+    a terminal's disposition."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

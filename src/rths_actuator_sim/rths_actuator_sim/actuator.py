@@ -115,7 +115,6 @@ def _linear_step(bank: LinearBankState, noise: np.ndarray, command: np.ndarray,
 linear_step = kernel(_linear_step)
 
 
-
 @dataclass(frozen=True)
 class ActuatorConfig:
     """Everything that defines one simulated actuator channel (SI units)."""
@@ -227,7 +226,6 @@ class ActuatorBank:
         self._noisy = any(c.noise for c in self.configs)
         self._no_noise = np.zeros((len(self.configs), 2))
         self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
-        # the linear plant without older loop commands steps in one kernel call
         #: the linear plant without older loop commands steps in one kernel call
         self.one_call = ENABLED and not self._keeps_history and self._older is None
         self._bd_rows = kernel_array(self.Bd)  # C order, as every kernel takes

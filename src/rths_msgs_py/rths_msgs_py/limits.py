@@ -133,10 +133,6 @@ class LimitEvents:
         self.counts = dict(zip(LIMIT_KINDS, self.count_table))
         self.first_step = dict(zip(LIMIT_KINDS, self.first_step_table))
 
-    def record(self, kind: str, step: int, acted: np.ndarray) -> None:
-        self.counts[kind] += acted
-        self.first_step[kind][acted & (self.first_step[kind] < 0)] = step
-
     @property
     def total(self) -> np.ndarray:
         return sum(self.counts.values())
