@@ -305,9 +305,8 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
 def compile_batch_loop() -> bool:
     """Compile the batch loop's kernels now (numba caches them beside their modules; the
     caches of other versions are removed), on a few steps of every compensator on two
-    plants: setup calls this, so that the first sweep
-    after it does not spend half a minute per process compiling. False where the compiled
-    loop is not used (the kernels turned off)."""
+    plants: setup calls this, so that the first sweep after it does not spend half a minute
+    per process compiling. False where the compiled loop is not used (kernels off)."""
     from rths_bringup import batch_loop
     from rths_bringup.config import builtin_config_path, validate
     from rths_compensator.parameters import read_parameter_file, resolve_parameter_file

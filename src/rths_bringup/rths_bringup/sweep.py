@@ -18,7 +18,6 @@ run of changed settings, or one computed by other code, is never taken for an ol
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import json
 import multiprocessing
@@ -29,7 +28,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from rths_msgs_py.compiled import KERNEL_PACKAGES, source_digest
+from rths_msgs_py.compiled import SOURCES
 
 #: more tries of a batch on a Dask cluster after its worker died under it or it raised
 RETRIES = 2
@@ -60,12 +59,11 @@ class SweepError(RuntimeError):
     """A batch failed; the message names it and what it raised."""
 
 
-@functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """A digest of the Python sources of every package that computes a run or an
     identification, as installed (the kernels' cache is named by the same digest): a study
     resumed after the code changed runs again rather than mix numbers of two versions."""
-    return source_digest(KERNEL_PACKAGES)
+    return SOURCES
 
 
 def fingerprint(*parts: object) -> str:

@@ -65,8 +65,10 @@ def source_digest(packages: tuple[str, ...] = KERNEL_PACKAGES) -> str:
     return digest.hexdigest()[:20]
 
 
+#: the digest of this version's sources (a sweep's fingerprints carry it too)
+SOURCES = source_digest()
 #: where this version's kernels are cached (numba's own choice if NUMBA_CACHE_DIR is set)
-CACHE = Path(__file__).parent / '__pycache__' / f'kernels-{source_digest()}'
+CACHE = Path(__file__).parent / '__pycache__' / f'kernels-{SOURCES}'
 if ENABLED and not os.environ.get('NUMBA_CACHE_DIR'):
     numba.config.CACHE_DIR = str(CACHE)
 
