@@ -154,7 +154,6 @@ def _refit_correction(state: CorrectionState) -> None:
     min_ms, max_residual = s.thresholds[0], s.thresholds[1]
     m = s.frozen.shape[0]
     live = np.zeros(m, dtype=np.bool_)
-    froze = np.zeros(m, dtype=np.int64)
     for c in range(m):
         clean = s.since_limited[c] > s.hold_steps[0]
         if not clean and not s.frozen[c]:
@@ -178,16 +177,18 @@ def _refit_correction(state: CorrectionState) -> None:
             clipped[i] = min(max(fitted[i], s.lower[c, i]), s.upper[c, i])
             at_bound = at_bound or clipped[i] != fitted[i]
         s.clipped_for[c] = s.clipped_for[c] + 1 if at_bound else 0
+        why = 0
         if s.residual[c] > max_residual:
-            s.frozen[c], froze[c] = True, _RESIDUAL
+            why = _RESIDUAL
         elif s.clipped_for[c] >= window_steps:
-            s.frozen[c], froze[c] = True, _AT_BOUNDS
+            why = _AT_BOUNDS
         else:
             for i in range(3):
                 s.coefficients[c, i] = clipped[i]
             s.updates[c] += 1
-        if froze[c] != 0:
-            s.freezes[c, 0] = froze[c]
+        if why != 0:
+            s.frozen[c] = True
+            s.freezes[c, 0] = why
             s.freezes[c, 1] = s.residual[c]
             for i in range(3):
                 s.freezes[c, 2 + i] = fitted[i]

@@ -28,12 +28,13 @@ def _ignore_measurement(state: NamedTuple, position: np.ndarray, force: np.ndarr
 
 def register_compensator(state_class: type, step: Callable,
                          limited: Callable = _ignore_limited,
-                         measurement: Callable = _ignore_measurement) -> None:
+                         measurement: Callable = _ignore_measurement) -> Callable:
     """A compensator's kernels for its ``state_class``: its step (``compensate``) and, for
-    an adaptive one, what it does when the safety stage clipped and when it measures."""
-    compensate.register(state_class, step)
+    an adaptive one, what it does when the safety stage clipped and when it measures.
+    Returns the compiled step (for kernels that step this compensator inside their own)."""
     on_limited.register(state_class, limited)
     on_measurement.register(state_class, measurement)
+    return compensate.register(state_class, step)
 
 
 class Compensator:

@@ -23,7 +23,7 @@ from math import comb, factorial
 from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import kernel, kernel_array
+from rths_msgs_py.compiled import kernel_array
 
 from rths_compensator.base import Compensator, register_compensator
 
@@ -65,8 +65,7 @@ def _polynomial_weights(state: PolynomialState, x: np.ndarray, v: np.ndarray, a:
 
 
 #: a polynomial stepped inside another kernel (the two-stage's, the adaptive basis')
-polynomial_step = kernel(_polynomial_weights)
-register_compensator(PolynomialState, _polynomial_weights)
+polynomial_step = register_compensator(PolynomialState, _polynomial_weights)
 
 
 @dataclass(frozen=True)
