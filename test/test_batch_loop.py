@@ -108,6 +108,20 @@ def test_a_row_that_diverges_is_stopped_as_the_objects_stop_it(monkeypatch):
     assert rows[1].stable and rows[2].stable
 
 
+@pytest.mark.parametrize('plant', [
+    {'plant__transport_delay': 0.0017, 'plant__controller_rate': 4096.0},
+    {'plant__valve_supply_force': 3.0e4, 'plant__transport_delay': 2 / 1024},
+], ids=['delay-and-sub-steps', 'valve-law'])
+def test_a_plant_with_delay_sub_steps_or_the_valve_law_runs_in_the_loop(monkeypatch, plant):
+    cfg = short_config(duration=1.0, **plant)
+    params = read_parameter_file(resolve_parameter_file('feedforward_two_story_nominal.yaml'))
+    rows = both_loops(monkeypatch, cfg, batch_grid(
+        {alg: {**params, 'algorithm': alg} for alg in ('none', 'feedforward', 'ats')},
+        [None, 3]))
+    assert all(r.stable for r in rows)
+    assert np.max(np.abs(rows[0].measured - rows[2].measured)) > 0
+
+
 def test_two_objects_of_every_compensator_class_in_one_loop(monkeypatch, tmp_path):
     """The loop holds any number of objects of any class: each registered algorithm twice
     (two groups, one object each, their own parameters), each row its objects' loop's."""

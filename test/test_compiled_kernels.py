@@ -155,27 +155,83 @@ def test_the_limiter_clips_and_counts_as_its_equations_say():
         np.testing.assert_array_equal(limiter.events.first_step[kind], first[i])
 
 
-def test_the_plant_bank_steps_the_same_in_one_call_and_in_numpy(monkeypatch):
-    configs = [ActuatorConfig(perturbation_seed=s, noise_seed=i)
-               for i, s in enumerate((None, 1, 2, 3))]
+class BankOracle:
+    """The plant bank's step in numpy, vectorized over channels (the oracle): the loop
+    commands in a deque, the linear plant's loop step Phi z + G u (G's three rows over
+    u_{n-q}, u_{n-q-1}, u_{n-q-2}), or the valve law by RK4 at each controller sub-step;
+    the converters as the benchmark's: saturation, then rounding half to even."""
+
+    def __init__(self, bank):
+        from collections import deque
+        self.bank, self.z = bank, np.zeros_like(bank.state)
+        self.applied = deque([np.zeros(bank.channels)] * (bank.delay_steps + 3),
+                             maxlen=bank.delay_steps + 3)
+        self.limiter = CommandLimiter(bank.configs[0].limits, bank.dt, bank.channels)
+        self.force = np.zeros(bank.channels)
+
+    def derivative(self, z, u):
+        b = self.bank
+        dz = np.einsum('bij,bj->bi', b.A, z) + b.B * u[:, None]
+        q, force = z[:, 0], z[:, 2]
+        phi = np.sqrt(np.maximum(0.0, 1.0 - np.sign(q) * force / b.supply))
+        dz[:, 2] += (phi - 1.0) * q
+        return dz
+
+    def step(self, k, command, noise):
+        b = self.bank
+        step, full_scale = b.converter.step, b.converter.full_scale
+        applied, _ = self.limiter.apply(k, command, self.force)
+        u = np.rint(applied / step) * step
+        q = b.delay_steps
+        if k > 0:
+            self.applied.append(u)
+            loop = np.stack([self.applied[-1 - i - q] for i in range(3)])   # (3, channels)
+            if b.supply is None:
+                gammas = b.bank_state.gammas
+                self.z = np.einsum('bij,bj->bi', b.Ad, self.z) + \
+                    np.einsum('bki,kb->bi', gammas, loop)
+            else:
+                h = b.sub_dt / b.plants[0].substeps
+                for w in b.bank_state.weights:
+                    uw = w @ loop
+                    for _ in range(b.plants[0].substeps):
+                        k1 = self.derivative(self.z, uw)
+                        k2 = self.derivative(self.z + 0.5 * h * k1, uw)
+                        k3 = self.derivative(self.z + 0.5 * h * k2, uw)
+                        k4 = self.derivative(self.z + h * k3, uw)
+                        self.z = self.z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        truth = np.einsum('bri,bi->br', b.bank_state.outputs, self.z)
+        y = truth + noise
+        self.force = y[:, 1]
+        return np.rint(np.clip(y[:, 0], -full_scale, full_scale) / step) * step, y[:, 1], truth
+
+
+@pytest.mark.parametrize('rig', [
+    {},                                                           # the benchmark's
+    {'transport_delay': 3 / 1024},                                # whole loop steps
+    {'controller_rate': 4096.0, 'transport_delay': 0.0017},      # sub-steps, ramped
+    {'controller_rate': 2048.0, 'command_interpolation': 'hold'},
+    {'valve_supply_force': 2.0e4, 'transport_delay': 1 / 1024},  # the valve law
+    {'valve_supply_force': 2.0e4, 'controller_rate': 4096.0},
+], ids=['linear', 'delay', 'substeps', 'hold', 'valve', 'valve-substeps'])
+def test_the_plant_bank_steps_as_its_numpy_oracle(rig):
+    configs = [ActuatorConfig(perturbation_seed=s, noise=False, **rig)
+               for s in (None, 1, 2, 3)]   # (the noise adds to the truth: the next test)
     dt = 1 / 1024
-    fast, reference = ActuatorBank(configs, dt), ActuatorBank(configs, dt)
-    assert fast.one_call == compiled.ENABLED
-    reference.one_call = False       # its prepared path, the free response in numpy
+    bank = ActuatorBank(configs, dt)
+    oracle = BankOracle(bank)
     t = np.arange(600) * dt
     commands = 2e-3 * np.sin(2 * np.pi * np.outer(t, [1.0, 2.0, 5.0, 11.0]))
     for k, command in enumerate(commands):
-        a = fast.step(k, command)
-        monkeypatch.setattr(actuator_module, 'ENABLED', False)
-        b = reference.step(k, command)
-        monkeypatch.undo()
-        # one matrix product in a different summation order: equal to rounding, and the
-        # quantized displacement equal
-        np.testing.assert_array_equal(a.displacement, b.displacement)
-        np.testing.assert_allclose(a.true_displacement, b.true_displacement, rtol=1e-12,
-                                   atol=1e-18)
-        np.testing.assert_allclose(a.force, b.force, rtol=1e-12, atol=1e-9)
-    assert np.abs(fast.state).max() > 0
+        got = bank.step(k, command)
+        x, f, truth = oracle.step(k, command, 0.0)
+        # sums in another order (einsum's, BLAS's): equal to rounding; the displacement's
+        # A/D quantum (1.5e-7 m here) hides that, but for a value on a rounding boundary
+        np.testing.assert_allclose(got.true_displacement, truth[:, 0], rtol=1e-11, atol=1e-17)
+        np.testing.assert_allclose(got.force, f, rtol=1e-10, atol=1e-9)
+        assert np.mean(got.displacement == x) > 0.99
+    assert np.abs(bank.state).max() > 0
+    np.testing.assert_allclose(bank.state, oracle.z, rtol=1e-9, atol=1e-15)
 
 
 def test_the_plant_bank_in_one_call_is_its_prepared_path_bit_for_bit():
@@ -207,36 +263,36 @@ def test_the_plant_bank_in_one_call_is_its_prepared_path_bit_for_bit():
                                       prepared.limiter.events.first_step[kind])
 
 
-def test_a_batch_substructure_advances_in_one_call_as_in_numpy(monkeypatch):
-    """The batch NS's one-call advance against its numpy code (products summed in another
-    order: to rounding, which a closed loop carries on; the batch's 1e-9), relative and
-    absolute interface motion, a delayed force."""
-
-    def close(x, y):
-        assert np.max(np.abs(x - y)) <= 1e-9 * max(np.max(np.abs(y)), 1e-12)
-
-    from rths_numerical import substructure as ns_module
+def test_a_batch_substructures_rows_are_its_single_runs_bit_for_bit():
+    """One kernel for a single run (the nodes', one row) and a batch: each row of a batch is
+    its own single run to the last bit, relative and absolute interface motion, a delayed
+    force, velocities kept or not, prepared or not. (The step's own oracle, the integrator
+    stepped directly, is in test_integrators.py.)"""
     from rths_numerical.factory import substructure_from_parameters
     for structure, delay in (('benchmark_case_1', 1), ('two_story_frame', 0)):
         params = {'structure': structure, 'duration': 0.5, 'force_delay_steps': delay,
                   'ground_motion.source': 'blwn', 'ground_motion.rms': 2.0}
-        dt, rows = 1 / 1024, 4
-        fast = substructure_from_parameters(params, dt, batch=rows, store_velocity=False)
-        monkeypatch.setattr(ns_module, 'ENABLED', False)
-        reference = substructure_from_parameters(params, dt, batch=rows, store_velocity=False)
-        monkeypatch.undo()
-        a, b = fast.start(), reference.start()
-        assert (fast.rows_state() is not None) == compiled.ENABLED
-        assert reference.rows_state() is None    # the numpy code, then
-        stiffness = np.linspace(1e5, 4e5, rows)[:, None]
-        while not fast.finished:
-            assert a.step == b.step
-            for x, y in ((a.position, b.position), (a.velocity, b.velocity),
-                         (a.acceleration, b.acceleration)):
-                close(x, y)
-            a, b = fast.advance(stiffness * a.position), reference.advance(stiffness * b.position)
-        close(fast.displacement, reference.displacement)
-        assert np.abs(fast.displacement).max() > 1e-4
+        dt, rows = 1 / 1024, 3
+        batch = substructure_from_parameters(params, dt, batch=rows, store_velocity=False)
+        singles = [substructure_from_parameters(params, dt) for _ in range(rows)]
+        stiffness = np.linspace(1e5, 4e5, rows)
+        a, bs = batch.start(), [ns.start() for ns in singles]
+        while not batch.finished:
+            for r, b in enumerate(bs):
+                for x, y in ((a.position, b.position), (a.velocity, b.velocity),
+                             (a.acceleration, b.acceleration)):
+                    np.testing.assert_array_equal(x[r], y)
+                assert a.step == b.step
+            if a.step % 2:
+                for ns in singles:   # the node's order: prepared after publishing
+                    ns.prepare_next()
+            a = batch.advance(stiffness[:, None] * a.position)
+            bs = [ns.advance(k * b.position) for ns, k, b in zip(singles, stiffness, bs)]
+        for r, ns in enumerate(singles):
+            np.testing.assert_array_equal(batch.displacement[:, r], ns.displacement)
+            np.testing.assert_array_equal(batch.state.x[r], ns.state.x)
+        assert batch.velocity is None and singles[0].velocity.shape == ns.displacement.shape
+        assert np.abs(batch.displacement).max() > 1e-4
 
 
 @pytest.mark.parametrize('order', [1, 2, 3])
@@ -316,8 +372,10 @@ def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
             comp.limited(np.asarray(x) > 0)
             comp.observe(Measurement(k, x, x))
     # the kernels called from Python (those called only by other kernels compile into them)
-    kernels = [two_stage.sos_step, limits_module.limit, actuator_module.linear_step,
-               windowed_fit.window_add, ns_module._ADVANCE_ROWS]
+    kernels = [two_stage.sos_step, limits_module.limit, actuator_module.bank_step,
+               actuator_module.bank_prepare, actuator_module.bank_apply,
+               windowed_fit.window_add, ns_module.advance_rows, ns_module.prepare_rows,
+               ns_module.start_rows, ns_module.settle_rows]
     for stage in (base.compensate, base.on_limited, base.on_measurement):
         kernels += stage.kernels.values()
     for kernel in kernels:
@@ -369,7 +427,7 @@ def test_the_normal_equations_are_solved_as_lapack_would():
                                rtol=1e-8)
     out = np.empty(3)
     for c in range(40):
-        solved = windowed_fit.solve_channel(xtx, xty, c, out)
+        solved = windowed_fit.solve_channel(xtx, xty, c, out, np.empty((5, 3)))
         if c in good:
             assert solved
             np.testing.assert_array_equal(out, reference[c])

@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rths_msgs_py.compiled import ENABLED, kernel, kernel_array
+from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -45,74 +45,181 @@ from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stif
 NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
 
 
-def _free_response(ad: np.ndarray, state: np.ndarray, outputs: np.ndarray,
-                   noise: np.ndarray, free: np.ndarray, clean: np.ndarray,
-                   reading: np.ndarray) -> None:
-    """The linear plant's free step per channel, free = Ad z, and what the sensors read of
-    it: clean = outputs free, reading = clean + noise (``noise`` (channels, 2), zeros for
-    none); sums in index order."""
-    for c in range(state.shape[0]):
-        for i in range(state.shape[1]):
-            total = 0.0
-            for j in range(state.shape[1]):
-                total += ad[c, i, j] * state[c, j]
-            free[c, i] = total
-        for r in range(2):
-            total = 0.0
-            for j in range(state.shape[1]):
-                total += outputs[c, r, j] * free[c, j]
-            clean[c, r] = total
-            reading[c, r] = total + noise[c, r]
-
-
-_FREE_RESPONSE = kernel(_free_response)
-
-
-class LinearBankState(NamedTuple):
-    """The arrays of a bank of linear plants without older loop commands: per channel the
-    loop step's Ad (states, states) and Bd (states,), the sensors' rows of the state
-    (2, states) and of the command (2,), the plant state, the limiter's state, and the
-    converter's ``[quantum (m), full scale (m)]``."""
+class BankState(NamedTuple):
+    """A bank's arrays as its kernels step them, per channel: the loop step's Phi (states,
+    states) and G0, G1, G2 ((3, states): the weights of u_{n-q}, u_{n-q-1}, u_{n-q-2}), the
+    sensors' rows of the state (2, states) and of the command (2,), the plant state, the
+    limiter's state, the converter's ``[quantum (m), full scale (m)]``, the quantized loop
+    commands applied (a ring of q + 3, newest at ``ints[0]``), ``ints`` [newest, q, keeps
+    older commands, valve law, RK4 steps per sub-step], the valve law's continuous A and B,
+    its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s)], and buffers:
+    the step's noise (channels, 2), the free response and what the sensors read of it, clean
+    and with noise, and the valve law's RK4 stages (6, channels, states)."""
 
     ad: np.ndarray
-    bd: np.ndarray
+    gammas: np.ndarray
     outputs: np.ndarray
     command_outputs: np.ndarray
     state: np.ndarray
     limiter: LimiterState
     converter: np.ndarray
+    history: np.ndarray
+    ints: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    weights: np.ndarray
+    valve: np.ndarray
+    noise: np.ndarray
+    free: np.ndarray
+    clean: np.ndarray
+    reading: np.ndarray
+    stages: np.ndarray
 
 
-def _linear_step(bank: LinearBankState, noise: np.ndarray, command: np.ndarray,
-                 force: np.ndarray, step: int, applied: np.ndarray, acted: np.ndarray,
-                 measured: np.ndarray, truth: np.ndarray) -> int:
-    """ActuatorBank.step of the linear plant with no older loop commands, in one call, in
-    the operation order of its prepared path (free response, the limiter with the force
-    measured before, the converters; the state settled at once): ``applied`` and ``acted``
-    the limiter's, ``measured`` and ``truth`` (2, channels) displacement and force, the
-    state updated (step 0 only samples). Returns how many commands the limiter changed."""
-    state, bd, command_outputs = bank.state, bank.bd, bank.command_outputs
+# the plant state's layout (ServoHydraulicPlant's): spool, its rate, actuator force
+_Q, _F = ServoHydraulicPlant.Q, ServoHydraulicPlant.F
+
+
+@kernel
+def _loop_command(bank: BankState, age: int, c: int) -> float:
+    """Channel ``c``'s quantized loop command ``age`` loop steps before the newest."""
+    history = bank.history
+    return history[(bank.ints[0] - age) % history.shape[0], c]
+
+
+def _bank_prepare(bank: BankState, noise: np.ndarray) -> None:
+    """What of the next step does not need its command: its noise (channels, 2) kept and,
+    for the linear plant, the free response free = Phi z + G1 u_{n-q-1} + G2 u_{n-q-2} and
+    what the sensors read of it (sums in index order)."""
+    state, free, outputs = bank.state, bank.free, bank.outputs
+    channels, states = state.shape
+    q, older, valve = bank.ints[1], bank.ints[2] != 0, bank.ints[3] != 0
+    for c in range(channels):
+        bank.noise[c, 0], bank.noise[c, 1] = noise[c, 0], noise[c, 1]
+    if valve:
+        return
+    for c in range(channels):
+        for i in range(states):
+            total = 0.0
+            for j in range(states):
+                total += bank.ad[c, i, j] * state[c, j]
+            if older:  # the newest command is not yet in the ring: u_{n-q-1} is its age q
+                total += bank.gammas[c, 1, i] * _loop_command(bank, q, c) + \
+                    bank.gammas[c, 2, i] * _loop_command(bank, q + 1, c)
+            free[c, i] = total
+        for r in range(2):
+            total = 0.0
+            for j in range(states):
+                total += outputs[c, r, j] * free[c, j]
+            bank.clean[c, r] = total
+            bank.reading[c, r] = total + noise[c, r]
+
+
+@kernel
+def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
+    """dz/dt of every channel (the valve law): A z + B u, the force's row scaled by the
+    orifice's sqrt(1 - sign(q) f / supply) (0 where the force exceeds the supply)."""
+    a, b, supply = bank.a, bank.b, bank.valve[0]
+    channels, states = z.shape
+    for c in range(channels):
+        for i in range(states):
+            total = 0.0
+            for j in range(states):
+                total += a[c, i, j] * z[c, j]
+            out[c, i] = total + b[c, i] * u[c]
+        q, force = z[c, _Q], z[c, _F]
+        sign = 1.0 if q > 0 else (-1.0 if q < 0 else 0.0)
+        phi = np.sqrt(max(0.0, 1.0 - sign * force / supply))
+        out[c, _F] += (phi - 1.0) * q
+
+
+@kernel
+def _advance_valve_law(bank: BankState) -> None:
+    """One loop step through the nonlinear valve: each controller sub-step's command (its
+    weights of u_{n-q}, u_{n-q-1}, u_{n-q-2}) held for dt / N, RK4 steps in each."""
+    z, stages, weights = bank.state, bank.stages, bank.weights
+    k1, k2, k3, k4, trial, u = stages[0], stages[1], stages[2], stages[3], stages[4], \
+        stages[5, :, 0]
+    channels, states = z.shape
+    q, steps, h = bank.ints[1], bank.ints[4], bank.valve[1]
+    for w in range(weights.shape[0]):
+        for c in range(channels):
+            u[c] = weights[w, 0] * _loop_command(bank, q, c) + \
+                weights[w, 1] * _loop_command(bank, q + 1, c) + \
+                weights[w, 2] * _loop_command(bank, q + 2, c)
+        for _ in range(steps):
+            _valve_derivative(bank, z, u, k1)
+            for c in range(channels):
+                for i in range(states):
+                    trial[c, i] = z[c, i] + 0.5 * h * k1[c, i]
+            _valve_derivative(bank, trial, u, k2)
+            for c in range(channels):
+                for i in range(states):
+                    trial[c, i] = z[c, i] + 0.5 * h * k2[c, i]
+            _valve_derivative(bank, trial, u, k3)
+            for c in range(channels):
+                for i in range(states):
+                    trial[c, i] = z[c, i] + h * k3[c, i]
+            _valve_derivative(bank, trial, u, k4)
+            for c in range(channels):
+                for i in range(states):
+                    z[c, i] = z[c, i] + h / 6.0 * (k1[c, i] + 2 * k2[c, i] + 2 * k3[c, i] +
+                                                   k4[c, i])
+
+
+def _bank_apply(bank: BankState, command: np.ndarray, force: np.ndarray, step: int,
+                applied: np.ndarray, acted: np.ndarray, measured: np.ndarray,
+                truth: np.ndarray) -> int:
+    """The rest of the step, after :func:`bank_prepare`: the limiter (with the force
+    measured before), the D/A, the transport delay, the plant (the linear one settled from
+    its free response, the valve law integrated) and the sensors and A/D: ``applied`` and
+    ``acted`` the limiter's, ``measured`` and ``truth`` (2, channels) displacement and
+    force (step 0 only samples). Returns how many commands the limiter changed."""
+    state, command_outputs = bank.state, bank.command_outputs
     quantum, full_scale = bank.converter[0], bank.converter[1]
     channels, states = state.shape
-    free, clean, reading = np.empty((channels, states)), np.empty((channels, 2)), \
-        np.empty((channels, 2))
-    _FREE_RESPONSE(bank.ad, state, bank.outputs, noise, free, clean, reading)
+    q, older, valve = bank.ints[1], bank.ints[2] != 0, bank.ints[3] != 0
     changed = limit(bank.limiter, step, command, force, applied, acted)
+    if step > 0 and older:
+        bank.ints[0] = newest = (bank.ints[0] + 1) % bank.history.shape[0]
+        for c in range(channels):
+            bank.history[newest, c] = np.rint(applied[c] / quantum) * quantum
+    if valve and step > 0:
+        _advance_valve_law(bank)
     for c in range(channels):
-        u = np.rint(applied[c] / quantum) * quantum if step > 0 else 0.0
-        for r in range(2):
-            measured[r, c] = reading[c, r] + command_outputs[c, r] * u
-            truth[r, c] = clean[c, r] + command_outputs[c, r] * u
+        if valve or step == 0:  # the sensors sample the state
+            for r in range(2):
+                total = 0.0
+                for j in range(states):
+                    total += bank.outputs[c, r, j] * state[c, j]
+                truth[r, c] = total
+                measured[r, c] = total + bank.noise[c, r]
+        else:
+            u = _loop_command(bank, q, c) if older else \
+                np.rint(applied[c] / quantum) * quantum
+            for r in range(2):
+                measured[r, c] = bank.reading[c, r] + command_outputs[c, r] * u
+                truth[r, c] = bank.clean[c, r] + command_outputs[c, r] * u
+            for i in range(states):
+                state[c, i] = bank.free[c, i] + bank.gammas[c, 0, i] * u
         x = min(max(measured[0, c], -full_scale), full_scale)
         measured[0, c] = np.rint(x / quantum) * quantum
-        if step > 0:
-            for i in range(states):
-                state[c, i] = free[c, i] + bd[c, i] * u
     return changed
 
 
-#: a bank of linear plants stepped by a kernel (its own step, a batch's loop)
-linear_step = kernel(_linear_step)
+def _bank_step(bank: BankState, noise: np.ndarray, command: np.ndarray, force: np.ndarray,
+               step: int, applied: np.ndarray, acted: np.ndarray, measured: np.ndarray,
+               truth: np.ndarray) -> int:
+    """:func:`bank_prepare` then :func:`bank_apply`: a whole step in one call."""
+    bank_prepare(bank, noise)
+    return bank_apply(bank, command, force, step, applied, acted, measured, truth)
+
+
+#: the bank's kernels: a step in two parts (the node prepares the next after publishing)
+#: or in one (its own step, a batch's loop)
+bank_prepare = kernel(_bank_prepare)
+bank_apply = kernel(_bank_apply)
+bank_step = kernel(_bank_step)
 
 
 @dataclass(frozen=True)
@@ -201,7 +308,6 @@ class ActuatorBank:
         self.Ad = np.array([phi for phi, _ in steps])
         gammas = np.array([gamma for _, gamma in steps])
         self.Bd = gammas[:, 0]  # the command applied latest: u_{n-q}
-        self._older = gammas[:, 1:] if np.count_nonzero(gammas[:, 1:]) else None
         self._weights = weights
         self.A = np.array([p.A for p in self.plants])
         self.B = np.array([p.B for p in self.plants])
@@ -226,137 +332,72 @@ class ActuatorBank:
         self._noisy = any(c.noise for c in self.configs)
         self._no_noise = np.zeros((len(self.configs), 2))
         self._rngs = [np.random.default_rng(c.noise_seed) for c in self.configs]
-        #: the linear plant without older loop commands steps in one kernel call
-        self.one_call = ENABLED and not self._keeps_history and self._older is None
-        self._bd_rows = kernel_array(self.Bd)  # C order, as every kernel takes
+        self._gammas = kernel_array(gammas)  # (channels, 3, states): G0, G1, G2
         self._converter = np.array([self.converter.step, self.converter.full_scale],
                                    dtype=float)
         self._none_acted = np.zeros((self.channels, 3), dtype=bool)
         self._none_acted.flags.writeable = False
         self.reset()
-        if ENABLED:  # compiled now, not in a loop's first step
-            _FREE_RESPONSE(self.Ad, self._state, self._outputs, self._no_noise,
-                           np.empty_like(self._state), *np.empty((2, self.channels, 2)))
-        if self.one_call:  # on copies: the noise streams and the limiter stay untouched
-            n, bank = self.channels, self.linear_state()
+        if ENABLED:  # compiled now, not in a loop's first step (on copies of the state)
+            n, bank = self.channels, self.bank_state
             limiter = bank.limiter
-            linear_step(bank._replace(state=bank.state.copy(), limiter=LimiterState(
-                np.zeros(n), limiter.bounds, np.zeros_like(limiter.counts),
-                np.zeros_like(limiter.first_step))), self._no_noise, np.zeros(n), np.zeros(n),
-                0, np.empty(n), np.zeros((n, 3), dtype=bool), np.empty((2, n)),
-                np.empty((2, n)))
+            copy = bank._replace(
+                state=bank.state.copy(), history=bank.history.copy(), ints=bank.ints.copy(),
+                limiter=LimiterState(np.zeros(n), limiter.bounds, np.zeros_like(limiter.counts),
+                                     np.zeros_like(limiter.first_step)))
+            signals = (np.zeros(n), np.zeros(n), 0, np.empty(n), np.zeros((n, 3), dtype=bool),
+                       np.empty((2, n)), np.empty((2, n)))
+            bank_step(copy, np.zeros((n, 2)), *signals)
+            bank_prepare(copy, np.zeros((n, 2)))
+            bank_apply(copy, *signals)
 
     @property
     def channels(self) -> int:
         return len(self.configs)
 
     def reset(self) -> None:
-        n = self.channels
-        self._state = np.zeros((n, self.A.shape[1]))
-        # the quantized loop commands applied, newest last: u_{n-q}, and the two before
-        self._applied = deque([np.zeros(n)] * (self.delay_steps + 3),
-                              maxlen=self.delay_steps + 3)
+        n, states = self.channels, self.A.shape[1]
+        first = self.plants[0]
+        rk_steps = first.substeps if self.supply is not None else 0
+        #: the arrays the bank's kernels step (a batch's loop steps them in place)
+        self.bank_state = BankState(
+            self.Ad, self._gammas, self._outputs, self._command_outputs,
+            np.zeros((n, states)), self.limiter.state, self._converter,
+            np.zeros((self.delay_steps + 3, n)),
+            flags(0, self.delay_steps, self._keeps_history, self.supply is not None, rk_steps),
+            self.A, self.B, kernel_array(self._weights),
+            np.array([self.supply or 0.0, self.sub_dt / max(rk_steps, 1)]), np.zeros((n, 2)),
+            np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
+            np.zeros((6, n, states)))
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0
         self.step_count = 0
-        self._unsettled: tuple[np.ndarray, np.ndarray] | None = None  # (free state, u)
-        self._next: tuple | None = None
+        self._prepared = False
 
     @property
     def state(self) -> np.ndarray:
         """Plant states of every channel, (channels, states), after the last step."""
-        self._settle()
-        return self._state
-
-    def _settle(self) -> None:
-        """Complete the state of the step last taken from the command it applied."""
-        if self._unsettled is not None:
-            free, u = self._unsettled
-            self._unsettled = None
-            self._state = free + self.Bd * u[:, None]
+        return self.bank_state.state
 
     def prepare_next(self) -> None:
-        """Everything of the next step that does not need its command: the limits' interval,
-        the sensor noise and, for the linear plant, its free response and what the sensors
-        would read from it. Idempotent; :meth:`step` calls it if the node did not."""
-        self._settle()
-        if self._next is not None:
-            return
-        self.limiter.prepare(self._last_force)
-        noise = self._draw_noise() if self._noisy else None
-        free = clean = reading = None
-        if self.supply is None:
-            if ENABLED and self._older is None:
-                free, clean = np.empty_like(self._state), np.empty((self.channels, 2))
-                reading = np.empty_like(clean) if noise is not None else clean
-                _FREE_RESPONSE(self.Ad, self._state, self._outputs,
-                               noise if noise is not None else self._no_noise, free, clean,
-                               reading)
-                self._next = (noise, free, clean, reading)
-                return
-            free = (self.Ad @ self._state[:, :, None])[:, :, 0]
-            if self._older is not None:  # sub-steps still on the loop commands before
-                q = self.delay_steps
-                free = free + self._older[:, 0] * self._applied[-1 - q][:, None] + \
-                    self._older[:, 1] * self._applied[-2 - q][:, None]
-            clean = (self._outputs @ free[:, :, None])[:, :, 0]
-            reading = clean + noise if noise is not None else clean
-        self._next = (noise, free, clean, reading)
+        """Everything of the next step that does not need its command: the sensor noise and,
+        for the linear plant, its free response and what the sensors would read from it.
+        Idempotent; :meth:`step` calls it if the node did not."""
+        if not self._prepared:
+            bank_prepare(self.bank_state, self._step_noise())
+            self._prepared = True
 
-    def linear_state(self) -> LinearBankState:
-        """The bank's arrays as :func:`linear_step` takes them (``one_call`` banks only; the
-        plant state settled first). A kernel that steps the bank updates them in place and
-        then says so with :meth:`linear_steps_taken`."""
-        self._settle()
-        return LinearBankState(self.Ad, self._bd_rows, self._outputs, self._command_outputs,
-                               self._state, self.limiter.state, self._converter)
-
-    def linear_steps_taken(self, steps: int, last_force: np.ndarray, noise_index: int) -> None:
-        """A kernel stepped :meth:`linear_state` ``steps`` times, the last measuring
+    def steps_taken(self, steps: int, last_force: np.ndarray, noise_index: int) -> None:
+        """A kernel stepped :attr:`bank_state` ``steps`` times, the last measuring
         ``last_force`` (N), and used this block's noise up to ``noise_index``."""
         self.step_count += steps
         self._last_force = np.array(last_force, dtype=float)
         self._noise_index = int(noise_index)
 
-    def _step_linear(self, step: int, command: np.ndarray) -> ActuatorStep:
-        """:meth:`step` in one kernel call (what it does prepared, the same numbers)."""
-        n = self.channels
-        noise = self._draw_noise() if self._noisy else self._no_noise
-        applied, acted = np.empty(n), np.zeros((n, 3), dtype=bool)
-        measured, truth = np.empty((2, n)), np.empty((2, n))
-        if not linear_step(self.linear_state(), noise, command, kernel_array(self._last_force),
-                           int(step), applied, acted, measured, truth):
-            acted = self._none_acted
-        self._last_force = measured[1]
-        self.step_count += 1
-        return ActuatorStep(measured[0], measured[1], applied, acted, truth[0], truth[1])
-
-    def _derivative(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        dz = np.einsum('bij,bj->bi', self.A, z) + self.B * u[:, None]
-        q, force = z[:, ServoHydraulicPlant.Q], z[:, ServoHydraulicPlant.F]
-        phi = np.sqrt(np.maximum(0.0, 1.0 - np.sign(q) * force / self.supply))
-        dz[:, ServoHydraulicPlant.F] += (phi - 1.0) * q
-        return dz
-
-    def _advance_valve_law(self) -> None:
-        """One loop step through the nonlinear valve: each controller sub-step's command held
-        for its dt / N, RK4 steps in each (the linear plant's exact step is split between
-        prepare_next and _settle)."""
-        substeps = self.plants[0].substeps
-        h = self.sub_dt / substeps
-        q = self.delay_steps
-        loop = np.stack([self._applied[-1 - q], self._applied[-2 - q], self._applied[-3 - q]])
-        z = self._state
-        for w in self._weights:  # (N, 3): each sub-step's weights of u_{n-q}, u_{n-q-1}, ...
-            u = w @ loop
-            for _ in range(substeps):
-                k1 = self._derivative(z, u)
-                k2 = self._derivative(z + 0.5 * h * k1, u)
-                k3 = self._derivative(z + 0.5 * h * k2, u)
-                k4 = self._derivative(z + h * k3, u)
-                z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self._state = z
+    def _step_noise(self) -> np.ndarray:
+        """The next step's noise (channels, 2): drawn, or zeros without noise."""
+        return self._draw_noise() if self._noisy else self._no_noise
 
     def _draw_noise(self) -> np.ndarray:
         """(channels, 2) noise of displacement (m) and force (N), sigma applied."""
@@ -385,28 +426,21 @@ class ActuatorBank:
     def step(self, step: int, command: np.ndarray) -> ActuatorStep:
         """Apply each channel's command of ``step`` (held over [t_{step-1}, t_step)) and
         return the measurements sampled at t_step. Step 0 only samples the specimens at rest."""
-        if self.one_call and self._next is None:
-            return self._step_linear(step, kernel_array(command))
-        self.prepare_next()
-        (noise, free, clean, reading), self._next = self._next, None
-        applied, limited = self.limiter.apply(step, np.asarray(command, dtype=float))
-        u = self.converter.quantize(applied)  # within the stroke, so within full scale
-        if step > 0 and self._keeps_history:
-            self._applied.append(u)
-            u = self._applied[-1 - self.delay_steps]
-        if step > 0 and free is not None:
-            y = reading + self._command_outputs * u[:, None]
-            truth = clean + self._command_outputs * u[:, None] if noise is not None else y
-            self._unsettled = (free, u)
+        n = self.channels
+        applied, acted = np.empty(n), np.zeros((n, 3), dtype=bool)
+        measured, truth = np.empty((2, n)), np.empty((2, n))
+        command, force = kernel_array(command), kernel_array(self._last_force)
+        if self._prepared:
+            changed = bank_apply(self.bank_state, command, force, int(step), applied, acted,
+                                 measured, truth)
         else:
-            if step > 0:
-                self._advance_valve_law()
-            truth = (self._outputs @ self._state[:, :, None])[:, :, 0]
-            y = truth + noise if noise is not None else truth
-        x, f = self.converter(y[:, 0]), y[:, 1]
-        self._last_force = f
+            changed = bank_step(self.bank_state, self._step_noise(), command, force,
+                                int(step), applied, acted, measured, truth)
+        self._prepared = False
+        self._last_force = measured[1]
         self.step_count += 1
-        return ActuatorStep(x, f, applied, limited, truth[:, 0], truth[:, 1])
+        return ActuatorStep(measured[0], measured[1], applied,
+                            acted if changed else self._none_acted, truth[0], truth[1])
 
 
 INTERPOLATIONS = ('linear', 'hold')

@@ -22,9 +22,10 @@ not have; code generated per composition compiles the same way as this loop and 
 to manage. A composition's first batch compiles it (about half a minute; cached on disk
 after).
 
-Where a piece has no kernel path here (a trajectory instead of a structure, a plant with
-delay, sub-steps or the valve law, or the kernels turned off) :meth:`BatchLoop.build`
-returns None and run_batch steps the objects from Python.
+Every plant runs here (the transport delay, controller sub-steps and the valve law are the
+bank's own kernel), and every structure (a batch needs one: no trajectories). With the
+kernels turned off (``RTHS_COMPILED=0``) :meth:`BatchLoop.build` returns None and run_batch
+steps the objects from Python, each in its own kernels run as Python.
 """
 from __future__ import annotations
 
@@ -32,9 +33,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from rths_actuator_sim.actuator import ActuatorBank, LinearBankState, linear_step
+from rths_actuator_sim.actuator import ActuatorBank, BankState, bank_step
 from rths_compensator.base import Compensator, compensate, on_limited, on_measurement
-from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
+from rths_msgs_py.compiled import ENABLED, copy_into, flags, kernel, kernel_array
 from rths_msgs_py.limits import CommandLimiter, LimiterState, limit
 from rths_msgs_py.signals import InterfaceMotion
 from rths_numerical.substructure import NumericalSubstructure, RowsState, advance_rows
@@ -85,7 +86,7 @@ def _measured_all(states: tuple, ranges: np.ndarray, position: np.ndarray,
 
 def _batch_steps(first: int, last: int, keep: bool, ns: RowsState, motion: np.ndarray,
                  compensators: tuple, ranges: np.ndarray, safety: LimiterState,
-                 bank: LinearBankState, noise: np.ndarray, noise_index: np.ndarray,
+                 bank: BankState, noise: np.ndarray, noise_index: np.ndarray,
                  signals: tuple, divergence: tuple) -> None:
     """run_batch's steps ``first`` to ``last`` - 1 (each step's motion advanced from the
     last step's force first, but step 0's, which ``motion`` (3, rows, actuators) holds), in
@@ -132,8 +133,8 @@ def _batch_steps(first: int, last: int, keep: bool, ns: RowsState, motion: np.nd
         # the plant bank
         sample = noise[noise_index[0]]
         noise_index[0] += 1
-        linear_step(bank, sample, applied, force, k, b_applied, b_acted, measured, truth)
-        force[:] = measured[1]
+        bank_step(bank, sample, applied, force, k, b_applied, b_acted, measured, truth)
+        copy_into(force, measured[1])
         # the adaptive compensators learn from the measurement
         _measured_all(compensators, ranges, measured[0], measured[1])
         for c in range(channels):  # (channels, steps): each run's signals contiguous
@@ -202,7 +203,7 @@ class BatchLoop:
             [motion.position, motion.velocity, motion.acceleration]))
         self._compensators = tuple(comp.state for comp in comps)
         self._ranges = np.array([(sl.start, sl.stop) for sl in channels], dtype=np.int64)
-        self._bank = bank.linear_state()
+        self._bank = bank.bank_state
         self._noise_index = flags(0)
         self._force = np.zeros(n_channels)
         self.steps = 0
@@ -230,10 +231,10 @@ class BatchLoop:
         (``signals``: xd, xm, xt and the commands, (channels, steps); the commands
         (channels, 1) if not ``keep``), or None where a piece has no kernel path here."""
         if not cls.enabled or not isinstance(ns, NumericalSubstructure) or \
-                not bank.one_call or bank.step_count != 0 or not comps:
+                bank.step_count != 0 or not comps:
             return None
-        rows_state = ns.rows_state()
-        if rows_state is None:
+        rows_state = ns.kernel_state
+        if rows_state is None or ns.step != 0:
             return None
         return cls(ns, rows_state, comps, channels, safety, bank, motion, signals, keep,
                    divergence)
@@ -249,13 +250,11 @@ class BatchLoop:
                          self._ranges, self.safety.state, self._bank, block,
                          self._noise_index, self._signals, self._divergence)
             self.steps += end - k
-            bank.linear_steps_taken(end - k, self._force, int(self._noise_index[0]))
+            bank.steps_taken(end - k, self._force, int(self._noise_index[0]))
             k = end
 
     def finish(self) -> None:
-        """The objects' state where the kernel kept its own: what they would hold had they
-        stepped themselves (the compensators', the safety stage's and the plant's arrays are
-        their own, stepped in place)."""
-        self.ns.rows_advanced(self._rows)
+        """The floors' last step (every object's arrays are its own, stepped in place: each
+        reads as if it had stepped itself)."""
         step = self.ns.step
         self.floors[:, :, step] = self.ns.displacement[step]

@@ -35,8 +35,9 @@ from rths_compensator.windowed_fit import (FitState, WindowedInverseFit, fit_rea
 
 class AtsState(NamedTuple):
     """Coefficients (channels, 3) [a0, a1, a2], the command of the step (m), the fit, the
-    excitation floor (m^2 mean square), bounds (channels, 3), the last fit (a buffer) and
-    ``updates[0]``, the steps at which the coefficients were refitted."""
+    excitation floor (m^2 mean square), bounds (channels, 3), the last fit (a buffer),
+    ``updates[0]``, the steps at which the coefficients were refitted, and which channels
+    refit at the step (a buffer)."""
 
     coefficients: np.ndarray
     command: np.ndarray
@@ -46,6 +47,7 @@ class AtsState(NamedTuple):
     upper: np.ndarray
     fitted: np.ndarray
     updates: np.ndarray
+    excited: np.ndarray
 
 
 def _ats_step(state: AtsState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
@@ -63,13 +65,13 @@ def _refit_ats(state: AtsState) -> None:
     solvable, clipped to their bounds; ``updates`` counts the steps where any was."""
     xtx, xty, window_steps = state.fit.xtx, state.fit.xty, state.fit.counts[1]
     m = xtx.shape[0]
-    excited = np.zeros(m, dtype=np.bool_)
+    excited = state.excited
     for c in range(m):
         excited[c] = xtx[c, 0, 0] / window_steps >= state.min_ms[c]
     if not excited.any():
         return
     for c in range(m):
-        if excited[c] and solve_channel(xtx, xty, c, state.fitted[c]):
+        if excited[c] and solve_channel(xtx, xty, c, state.fitted[c], state.fit.work):
             for i in range(3):
                 excited[c] = excited[c] and np.isfinite(state.fitted[c, i])
         else:
@@ -150,7 +152,8 @@ class AdaptiveTimeSeriesCompensator(Compensator):
         self._fit.reset()
         self.state = AtsState(self._initial.copy(), np.zeros(self.channels), self._fit.state,
                               self._min_ms, self._lower, self._upper,
-                              np.zeros((self.channels, 3)), flags(0))
+                              np.zeros((self.channels, 3)), flags(0),
+                              np.zeros(self.channels, dtype=bool))
 
     @property
     def coefficients(self) -> np.ndarray:

@@ -91,7 +91,9 @@ class CorrectionState(NamedTuple):
     step (m), the fit, and per channel: steps since the safety stage clipped, steps held
     for it, the bounds (channels, 3), frozen, steps at a bound, refits, the last fit and its
     residual, ``freezes`` (channels, 5) [why (0: not frozen), residual, fit] when it froze;
-    ``hold_steps[0]`` and ``thresholds`` [min_rms^2 (m^2), max_residual]."""
+    ``hold_steps[0]``, ``thresholds`` [min_rms^2 (m^2), max_residual], and the step's
+    buffers: ``work`` (8, 3 channels) for the motion, the basis and the filtered terms,
+    ``live`` (channels,) the channels refitted and ``clipped`` (3,) a fit within bounds."""
 
     basis: PolynomialState
     second: SosState
@@ -112,23 +114,26 @@ class CorrectionState(NamedTuple):
     freezes: np.ndarray
     hold_steps: np.ndarray
     thresholds: np.ndarray
+    work: np.ndarray
+    live: np.ndarray
+    clipped: np.ndarray
 
 
 def _correction_step(state: CorrectionState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
                      out: np.ndarray) -> None:
     """The basis (its three polynomials, then the second stage), the motion asked, and
     u = sum_k theta_k basis_k, the curvature's term low-passed."""
-    m = x.shape[0]
-    x3, v3, a3 = np.empty(3 * m), np.empty(3 * m), np.empty(3 * m)
+    m, work = x.shape[0], state.work
+    x3, v3, a3, first, basis = work[0], work[1], work[2], work[3], work[4]
     for k in range(3):
         for c in range(m):
             x3[k * m + c], v3[k * m + c], a3[k * m + c] = x[c], v[c], a[c]
-    first, basis = np.empty(3 * m), np.empty(3 * m)
     polynomial_step(state.basis, x3, v3, a3, first)
     sos_step(state.second, first, basis)
-    filtered_a, filtered_curvature, curvature = np.empty(m), np.empty(m), np.empty(m)
+    filtered_a, filtered_curvature, curvature = work[5, :m], work[6, :m], work[7, :m]
     sos_step(state.asked_filter, a, filtered_a)
-    curvature[:] = basis[2 * m:]
+    for c in range(m):
+        curvature[c] = basis[2 * m + c]
     sos_step(state.curvature_filter, curvature, filtered_curvature)
     theta, asked = state.coefficients, state.asked
     for c in range(m):
@@ -153,7 +158,7 @@ def _refit_correction(state: CorrectionState) -> None:
     xtx, xty, yty, window_steps = s.fit.xtx, s.fit.xty, s.fit.yty, s.fit.counts[1]
     min_ms, max_residual = s.thresholds[0], s.thresholds[1]
     m = s.frozen.shape[0]
-    live = np.zeros(m, dtype=np.bool_)
+    live, clipped = s.live, s.clipped
     for c in range(m):
         clean = s.since_limited[c] > s.hold_steps[0]
         if not clean and not s.frozen[c]:
@@ -163,7 +168,7 @@ def _refit_correction(state: CorrectionState) -> None:
         return
     for c in range(m):
         fitted = s.fitted[c]
-        solved = live[c] and solve_channel(xtx, xty, c, fitted)
+        solved = live[c] and solve_channel(xtx, xty, c, fitted, s.fit.work)
         if solved:
             for i in range(3):
                 solved = solved and np.isfinite(fitted[i])
@@ -171,7 +176,6 @@ def _refit_correction(state: CorrectionState) -> None:
             s.clipped_for[c] = 0
             continue
         s.residual[c] = residual_channel(xtx, xty, yty, c, fitted)
-        clipped = np.empty(3)
         at_bound = False
         for i in range(3):
             clipped[i] = min(max(fitted[i], s.lower[c, i]), s.upper[c, i])
@@ -255,7 +259,8 @@ class AdaptiveTwoStageCompensator(Compensator):
             np.zeros(m, dtype=np.int64), self._lower, self._upper, np.zeros(m, dtype=bool),
             np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64), np.zeros((m, 3)),
             np.zeros(m), np.zeros((m, 5)), flags(self.hold_steps),
-            np.array([float(self.settings.min_rms) ** 2, float(self.settings.max_residual)]))
+            np.array([float(self.settings.min_rms) ** 2, float(self.settings.max_residual)]),
+            np.zeros((8, 3 * m)), np.zeros(m, dtype=bool), np.zeros(3))
 
     @property
     def coefficients(self) -> np.ndarray:

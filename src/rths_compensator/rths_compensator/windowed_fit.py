@@ -28,8 +28,8 @@ class FitState(NamedTuple):
     """The fit's low-pass (inputs then outputs, 2 x channels signals), the step's pair and
     its filtered values (buffers), the filtered inputs and outputs (3, channels) newest
     first, the window's rows (window, channels, 3) and targets (window, channels), the
-    normal equations' sums, ``counts`` [steps added, window steps] and ``steps``
-    [2 dt, dt^2] (s, s^2)."""
+    normal equations' sums, ``counts`` [steps added, window steps], ``steps``
+    [2 dt, dt^2] (s, s^2) and the buffer of :func:`solve_channel` (5, 3)."""
 
     filter: SosState
     pair: np.ndarray
@@ -43,6 +43,7 @@ class FitState(NamedTuple):
     yty: np.ndarray
     counts: np.ndarray
     steps: np.ndarray
+    work: np.ndarray
 
 
 def _window_add(state: FitState, value_in: np.ndarray, value_out: np.ndarray) -> None:
@@ -80,13 +81,15 @@ def _window_add(state: FitState, value_in: np.ndarray, value_out: np.ndarray) ->
         resum_window(rows, targets, xtx, xty, yty)
 
 
-def _solve_channel(xtx: np.ndarray, xty: np.ndarray, c: int, out: np.ndarray) -> bool:
-    """The normal equations of channel ``c`` into ``out`` (3,): scaled to a unit diagonal
+def _solve_channel(xtx: np.ndarray, xty: np.ndarray, c: int, out: np.ndarray,
+                   work: np.ndarray) -> bool:
+    """The normal equations of channel ``c`` into ``out`` (3,) (``work`` (5, 3) a buffer:
+    the scaled system and the scales): scaled to a unit diagonal
     (their columns differ by 1e6), then Gaussian elimination with partial pivoting, as
     LAPACK's gesv (the row swaps, then L, then U column by column; the same numbers on every
     machine, where LAPACK's differ with its BLAS kernels: these systems are ill-conditioned
     enough that they do); False where a pivot is zero (singular)."""
-    a, b, scale = np.empty((3, 3)), np.empty(3), np.empty(3)
+    a, b, scale = work[:3], work[3], work[4]
     for i in range(3):
         scale[i] = np.sqrt(xtx[c, i, i]) + 1e-300
     for i in range(3):
@@ -195,7 +198,8 @@ class WindowedInverseFit:
         self.state = FitState(self._filter.state, np.zeros(2 * m), np.zeros(2 * m),
                               np.zeros((3, m)), np.zeros((3, m)), np.zeros((n, m, 3)),
                               np.zeros((n, m)), np.zeros((m, 3, 3)), np.zeros((m, 3)),
-                              np.zeros(m), flags(0, n), np.array([2 * self.dt, self.dt ** 2]))
+                              np.zeros(m), flags(0, n), np.array([2 * self.dt, self.dt ** 2]),
+                              np.zeros((5, 3)))
 
     def add(self, value_in: np.ndarray, value_out: np.ndarray) -> None:
         """The input and the output of one step, per channel."""
@@ -211,6 +215,6 @@ class WindowedInverseFit:
         normal equations are singular (the others are solved all the same)."""
         out = np.empty((self.channels, 3))
         for c in range(self.channels):
-            if not solve_channel(self.state.xtx, self.state.xty, c, out[c]):
+            if not solve_channel(self.state.xtx, self.state.xty, c, out[c], self.state.work):
                 out[c] = np.nan
         return out

@@ -17,6 +17,16 @@ over ``numba.literal_unroll(states)`` steps any number of objects of any classes
 its own code, in one compiled call: :mod:`rths_bringup.batch_loop`. Because the arrays are
 the object's own, an object stepped inside such a loop reads as if it had stepped itself.
 
+**No allocation, no reference counts.** Kernels compile without numba's runtime (NRT): a
+kernel allocates nothing (its buffers are arrays of its state, or its caller's; an array
+assignment is :func:`copy_into`, as numba's own may copy the source first), so a real-time
+step never calls the allocator and no array it reads costs a reference count. With NRT,
+every array taken out of a state was counted in and out, and numba stopped pruning the
+counts of a tuple of 36 arrays or more (a loop over such a state: 5 ns a pass at 35, 0.7 us
+at 36); the adaptive two-stage compensator's state has 39, and its batch took 2.4 us a step
+more than the same arithmetic over plain arguments. An allocation in a kernel is a compile
+error ("NRT required but not enabled").
+
 Kernels are compiled on first use and cached on disk (numba's cache) in a folder named by a
 digest of every kernel's source (:func:`source_digest`): numba checks only the file of the
 function it caches, and a loop compiled over another module's kernel would otherwise keep
@@ -84,12 +94,28 @@ def remove_other_caches() -> list[Path]:
     return removed
 
 
+#: how every kernel compiles: releasing the GIL, dividing by zero as numpy does (inf or
+#: NaN, not an exception), and without numba's runtime (NRT; see the module docstring)
+JIT_OPTIONS = {'nogil': True, 'error_model': 'numpy', '_nrt': False}
+
+
 def kernel(function: Callable) -> Callable:
-    """``function`` compiled (cached, releasing the GIL, dividing by zero as numpy does:
-    inf or NaN, not an exception), or ``function`` itself where kernels are off."""
+    """``function`` compiled (cached, with :data:`JIT_OPTIONS`), or ``function`` itself
+    where kernels are off."""
     if not ENABLED:
         return function
-    return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
+    return numba.njit(cache=True, **JIT_OPTIONS)(function)
+
+
+def _copy_into(destination: np.ndarray, source: np.ndarray) -> None:
+    """``destination[...] = source`` for contiguous arrays of one size, element by element
+    (numba's array assignment allocates a copy of the source where the two might overlap)."""
+    into, values = destination.reshape(destination.size), source.reshape(source.size)
+    for i in range(values.shape[0]):
+        into[i] = values[i]
+
+
+copy_into = kernel(_copy_into)
 
 
 def kernel_array(values: object) -> np.ndarray:
@@ -132,5 +158,5 @@ def stage_function(name: str, doc: str) -> Callable:
             def implementation(state, *arguments):
                 return chosen(state, *arguments)
             return implementation
-        overload(dispatch, jit_options={'nogil': True, 'error_model': 'numpy'})(typed)
+        overload(dispatch, jit_options=JIT_OPTIONS)(typed)
     return dispatch

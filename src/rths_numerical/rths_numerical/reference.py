@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
-from rths_msgs_py.compiled import kernel, kernel_array
+from rths_msgs_py.compiled import copy_into, kernel, kernel_array
 
 from rths_numerical.structure import Substructure
 
@@ -91,22 +91,17 @@ def simulate_references(refs: Sequence[ReferenceStructure], ag: np.ndarray,
     # the FOH state xi relates to z by z = Cd xi + Dd a_g; from rest, z_0 = 0
     xi = -np.array([np.linalg.lstsq(c, d * ag[0], rcond=None)[0] for c, d in zip(Cd, Dd)])
     out = np.empty((len(refs), len(ag), 2 * n))
-    if _SIMULATE is not None:
-        _SIMULATE(Ad, Bd, Cd, Dd, kernel_array(xi), kernel_array(ag), out)
-        return out[..., :n], out[..., n:]
-    for k, a in enumerate(ag):
-        out[:, k] = np.einsum('bij,bj->bi', Cd, xi) + Dd * a
-        xi = np.einsum('bij,bj->bi', Ad, xi) + Bd * a
+    _SIMULATE(Ad, Bd, Cd, Dd, kernel_array(xi), kernel_array(ag), out, np.empty(2 * n))
     return out[..., :n], out[..., n:]
 
 
 def _simulate(ad: np.ndarray, bd: np.ndarray, cd: np.ndarray, dd: np.ndarray, xi: np.ndarray,
-              ag: np.ndarray, out: np.ndarray) -> None:
+              ag: np.ndarray, out: np.ndarray, following: np.ndarray) -> None:
     """simulate_references' loop, structure by structure: out[b, k] = Cd xi + Dd a_g, then
-    xi = Ad xi + Bd a_g (``xi`` updated; sums in index order: np.einsum's numbers to rounding)."""
+    xi = Ad xi + Bd a_g (``xi`` updated, ``following`` (states,) a buffer; sums in index
+    order)."""
     structures, states = xi.shape
     outputs = cd.shape[1]
-    following = np.empty(states)
     for b in range(structures):
         for k in range(ag.shape[0]):
             a = ag[k]
@@ -120,7 +115,7 @@ def _simulate(ad: np.ndarray, bd: np.ndarray, cd: np.ndarray, dd: np.ndarray, xi
                 for j in range(states):
                     total += ad[b, i, j] * xi[b, j]
                 following[i] = total + bd[b, i] * a
-            xi[b] = following
+            copy_into(xi[b], following)
 
 
 _SIMULATE = kernel(_simulate)

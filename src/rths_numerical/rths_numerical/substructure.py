@@ -13,12 +13,11 @@ the same arithmetic row by row: the offline batch runner's sweeps.
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
+from rths_msgs_py.compiled import ENABLED, copy_into, flags, kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.ground_motion import integrate_ground_motion
@@ -40,75 +39,22 @@ class GroundInput:
         return cls(ag, vg, xg)
 
 
-def _advance_rows(free: np.ndarray, used: np.ndarray, settle: bool, z: np.ndarray,
-                  phi: np.ndarray, ground_term: np.ndarray, force_term: np.ndarray,
-                  output: np.ndarray, ground_motion: np.ndarray, force: np.ndarray,
-                  force_output: np.ndarray, displacement: np.ndarray, free_next: np.ndarray,
-                  motion: np.ndarray) -> None:
-    """NumericalSubstructure's settle, prepare_next and advance of a batch in one (each
-    row's products summed in index order: the numpy code's to rounding): if ``settle``,
-    z = free - used @ force_term and its displacement kept; then free_next = z @ phi +
-    ground_term and y = free_next @ output + ground_motion - force @ force_output, written
-    as ``motion`` (3, rows, actuators): position, velocity, acceleration, each contiguous.
-    The loops run over rows innermost, on transposed copies, so that they vectorize."""
-    rows, states = z.shape
-    dofs, m = displacement.shape[1], force.shape[1]
-    zt, ft, total = np.empty((states, rows)), np.empty((states, rows)), np.empty(rows)
-    for i in range(states):
-        if settle:
-            total[:] = 0.0
-            for j in range(m):
-                for r in range(rows):
-                    total[r] += used[r, j] * force_term[j, i]
-            for r in range(rows):
-                zt[i, r] = free[r, i] - total[r]
-                z[r, i] = zt[i, r]
-        else:
-            for r in range(rows):
-                zt[i, r] = z[r, i]
-    if settle:
-        for r in range(rows):
-            for i in range(dofs):
-                displacement[r, i] = z[r, i]
-    for i in range(states):
-        total[:] = 0.0
-        for j in range(states):
-            weight = phi[j, i]
-            for r in range(rows):
-                total[r] += zt[j, r] * weight
-        for r in range(rows):
-            ft[i, r] = total[r] + ground_term[i]
-            free_next[r, i] = ft[i, r]
-    correction = np.empty(rows)
-    for i in range(3 * m):
-        total[:] = 0.0
-        for j in range(states):
-            weight = output[j, i]
-            for r in range(rows):
-                total[r] += ft[j, r] * weight
-        correction[:] = 0.0
-        for j in range(m):
-            for r in range(rows):
-                correction[r] += force[r, j] * force_output[j, i]
-        for r in range(rows):
-            motion[i // m, r, i % m] = (total[r] + ground_motion[i]) - correction[r]
-
-
-_ADVANCE_ROWS = kernel(_advance_rows)
-
-
 class RowsState(NamedTuple):
-    """A batch substructure's arrays as :func:`advance_rows` steps them: the state of the
-    current step z (rows, 3 DOFs), the free part of the last step and the force it was taken
-    with (until settled), the next free part (a buffer), ``ints`` [settled once, the current
-    step, ground motion added (absolute interface motion), force delay steps, the delay
-    ring's oldest slot], the step map's matrices, the ground motion per step (or zeros),
-    the displacement of every step (steps, rows, DOFs) and the delayed forces' ring."""
+    """A substructure's arrays as its kernels step them, one row per run (a single run is one
+    row): the state z of the current step (rows, 3 DOFs), the free part of the step last
+    taken and the force it was taken with (until settled), the next step's free part and its
+    interface motion (rows, 3 actuators), ``ints`` [unsettled, the current step, ground
+    motion added (absolute interface motion), force delay steps, the delay ring's oldest
+    slot, next step prepared, velocities kept], the step map's matrices, the ground motion
+    per step (or zeros), the displacement and the velocity of every step (steps, rows, DOFs;
+    the velocity (1, rows, DOFs) if not kept), the delayed forces' ring, and buffers: the
+    force of the step (rows, actuators) and ``work`` (2 states + 2, rows)."""
 
     z: np.ndarray
     free: np.ndarray
-    free_next: np.ndarray
     used: np.ndarray
+    free_next: np.ndarray
+    y_next: np.ndarray
     ints: np.ndarray
     phi: np.ndarray
     ground_term: np.ndarray
@@ -117,36 +63,142 @@ class RowsState(NamedTuple):
     ground_motion: np.ndarray
     force_output: np.ndarray
     displacement: np.ndarray
+    velocity: np.ndarray
     ring: np.ndarray
+    late: np.ndarray
+    work: np.ndarray
 
 
-def _advance_state(state: RowsState, force: np.ndarray, motion: np.ndarray) -> None:
-    """NumericalSubstructure.advance of every row (``force`` (rows, actuators) measured at
-    the current step; the force delay from the ring): the last step settled, the motion of
-    the next written to ``motion`` (3, rows, actuators)."""
-    s, ints = state, state.ints
-    step, delay = ints[1], ints[3]
-    now = force
+@kernel
+def _interface_into(s: RowsState, zt: np.ndarray, step: int, y: np.ndarray) -> None:
+    """y = z @ output (+ the ground's motion of ``step``) from the transposed state ``zt``
+    (states, rows), rows innermost (so that it vectorizes), each sum in index order."""
+    output, states = s.output, zt.shape[0]
+    rows, total = zt.shape[1], s.work[2 * states]
+    gm = s.ground_motion[step] if s.ints[2] else s.ground_motion[0]
+    for i in range(output.shape[1]):
+        total[:] = 0.0
+        for j in range(states):
+            weight = output[j, i]
+            for r in range(rows):
+                total[r] += zt[j, r] * weight
+        for r in range(rows):
+            y[r, i] = total[r] + gm[i]
+
+
+def _settle_rows(s: RowsState) -> None:
+    """The state of the step last taken, z = free - used @ force_term, and its displacement
+    (and velocity) kept; nothing if it is settled."""
+    ints = s.ints
+    if ints[0] == 0:
+        return
+    z, free, used, force_term = s.z, s.free, s.used, s.force_term
+    rows, states = z.shape
+    dofs, total = s.displacement.shape[2], s.work[2 * states]
+    for i in range(states):
+        total[:] = 0.0
+        for j in range(used.shape[1]):
+            for r in range(rows):
+                total[r] += used[r, j] * force_term[j, i]
+        for r in range(rows):
+            z[r, i] = free[r, i] - total[r]
+    step = ints[1]
+    for r in range(rows):
+        for i in range(dofs):
+            s.displacement[step, r, i] = z[r, i]
+            if ints[6]:
+                s.velocity[step, r, i] = z[r, dofs + i]
+    ints[0] = 0
+
+
+def _prepare_rows(s: RowsState) -> None:
+    """Everything of the next step that does not need its force (idempotent): the last step
+    settled, free_next = z @ phi + ground_term[step] and y_next = free_next @ output (+ the
+    ground's), rows innermost on transposed copies in ``work``, each sum in index order."""
+    ints = s.ints
+    if ints[5]:
+        return
+    settle_rows(s)
+    z, phi, free_next = s.z, s.phi, s.free_next
+    rows, states = z.shape
+    step, work = ints[1], s.work
+    zt, ft, total = work[:states], work[states:2 * states], work[2 * states]
+    for i in range(states):
+        for r in range(rows):
+            zt[i, r] = z[r, i]
+    for i in range(states):
+        total[:] = 0.0
+        for j in range(states):
+            weight = phi[j, i]
+            for r in range(rows):
+                total[r] += zt[j, r] * weight
+        for r in range(rows):
+            ft[i, r] = total[r] + s.ground_term[step, i]
+            free_next[r, i] = ft[i, r]
+    _interface_into(s, ft, step + 1, s.y_next)
+    ints[5] = 1
+
+
+settle_rows = kernel(_settle_rows)
+prepare_rows = kernel(_prepare_rows)
+
+
+def _advance_state(s: RowsState, force: np.ndarray, motion: np.ndarray) -> None:
+    """The measured force of the current step (rows, actuators; the force delay from the
+    ring) applied: the motion of the next step written to ``motion`` (3, rows, actuators),
+    y_next - force @ force_output, prepared first if it was not; the step taken, its state
+    left to settle from the force."""
+    ints = s.ints
+    now, delay = force, ints[3]
     if delay > 0:  # the force measured delay steps ago, this one kept in its place
         slot = ints[4]
-        late = s.ring[slot].copy()
-        s.ring[slot] = force
+        copy_into(s.late, s.ring[slot])
+        copy_into(s.ring[slot], force)
         ints[4] = (slot + 1) % delay
-        now = late
-    gm = s.ground_motion[step + 1] if ints[2] else s.ground_motion[0]
-    settle = ints[0] != 0  # a variable, not a literal: the kernel's one type
-    _ADVANCE_ROWS(s.free if settle else s.z, s.used if settle else now, settle, s.z, s.phi,
-                  s.ground_term[step], s.force_term, s.output, gm, now, s.force_output,
-                  s.displacement[step], s.free_next, motion)
-    s.free[:] = s.free_next
-    s.used[:] = now
-    ints[0] = 1
-    ints[1] = step + 1
+        now = s.late
+    prepare_rows(s)
+    rows, m = now.shape
+    force_output, correction = s.force_output, s.work[2 * s.z.shape[1] + 1]
+    for i in range(3 * m):
+        correction[:] = 0.0
+        for j in range(m):
+            for r in range(rows):
+                correction[r] += now[r, j] * force_output[j, i]
+        for r in range(rows):
+            motion[i // m, r, i % m] = s.y_next[r, i] - correction[r]
+    copy_into(s.free, s.free_next)
+    copy_into(s.used, now)
+    ints[0], ints[5] = 1, 0
+    ints[1] += 1
 
 
-#: a batch substructure advanced by a kernel (a batch's loop)
+def _start_rows(s: RowsState, motion: np.ndarray) -> None:
+    """Step 0 from its state z: its displacement (and velocity) kept, its interface motion
+    into ``motion`` (3, rows, actuators)."""
+    z, ints = s.z, s.ints
+    rows, states = z.shape
+    dofs, zt = s.displacement.shape[2], s.work[:states]
+    for r in range(rows):
+        for i in range(dofs):
+            s.displacement[0, r, i] = z[r, i]
+            if ints[6]:
+                s.velocity[0, r, i] = z[r, dofs + i]
+    for i in range(states):
+        for r in range(rows):
+            zt[i, r] = z[r, i]
+    y = s.y_next
+    _interface_into(s, zt, 0, y)
+    m = motion.shape[2]
+    for i in range(3 * m):
+        for r in range(rows):
+            motion[i // m, r, i % m] = y[r, i]
+
+
+#: the substructure's kernels: a step in two parts (the node prepares the next after
+#: publishing) or in one (advance_rows prepares first if it was not), its state settled
+#: when it is read; the same for a single run (one row) and a batch
 advance_rows = kernel(_advance_state)
-
+start_rows = kernel(_start_rows)
 
 
 class NumericalSubstructure:
@@ -198,24 +250,28 @@ class NumericalSubstructure:
                 np.stack([ground.displacement, ground.velocity, ag], axis=1), m, axis=1)
         self._shape = (n,) if batch is None else (batch, n)
         self._force_shape = self._shape[:-1] + (m,)
-        self._displacement = np.zeros((self.n_steps + 1, *self._shape))
-        self._velocity = np.zeros((self.n_steps + 1, *self._shape)) if store_velocity else None
-        self.step = 0
-        self._z: np.ndarray | None = None      # state of the current step, once settled
-        self._unsettled: tuple[np.ndarray, np.ndarray] | None = None  # (free part, force)
-        self._next: tuple[np.ndarray, np.ndarray] | None = None  # free parts of z, y at n+1
-        self._forces: deque[np.ndarray] = deque()
-        # a batch without stored velocities advances in one kernel call (the numbers to
-        # rounding: a single run, the nodes' included, keeps the numpy code)
-        self._compiled = ENABLED and batch is not None and not store_velocity
+        self._rows = 1 if batch is None else batch
+        self._displacement = np.zeros((self.n_steps + 1, self._rows, n))
+        self._velocity = np.zeros((self.n_steps + 1 if store_velocity else 1, self._rows, n))
+        self._store_velocity = store_velocity
         self._phi_rows = kernel_array(self._phi)  # C order, as every kernel takes
-        self._no_ground_motion = np.zeros(3 * m)
-        if self._compiled:  # compiled now, not in a loop's first step
-            states, one = np.zeros((1, 3 * n)), np.zeros((1, m))
-            _ADVANCE_ROWS(states, one, True, states.copy(), self._phi_rows, np.zeros(3 * n),
-                          self._force_term, self._output, self._no_ground_motion, one,
-                          self._force_output, np.zeros((1, n)), states.copy(),
-                          np.zeros((3, 1, m)))
+        self._ground_rows = kernel_array(self._ground_term)
+        self._force_rows = kernel_array(self._force_term)
+        self._output_rows = kernel_array(self._output)
+        self._ground_motion_rows = kernel_array(
+            self._ground_motion if self._ground_motion is not None else np.zeros((1, 3 * m)))
+        self._force_output_rows = kernel_array(self._force_output)
+        #: the arrays the kernels step (None before :meth:`start`); a batch's loop steps
+        #: them in place
+        self.kernel_state: RowsState | None = None
+        if ENABLED and self.n_steps > 0:  # compiled now, not in a loop's first step
+            self.start()
+            self.prepare_next()
+            self.advance(np.zeros(self._force_shape))
+            self.displacement
+            self.kernel_state = None
+            self._displacement[:2] = 0.0
+            self._velocity[:2] = 0.0
 
     @property
     def name(self) -> str:
@@ -225,59 +281,59 @@ class NumericalSubstructure:
     def displacement(self) -> np.ndarray:
         """Displacement relative to the ground at every step taken, (steps, *shape), m."""
         self._settle()
-        return self._displacement
+        return self._displacement.reshape(self.n_steps + 1, *self._shape)
 
     @property
     def velocity(self) -> np.ndarray | None:
         """Velocity relative to the ground at every step taken (None if not stored), m/s."""
+        if not self._store_velocity:
+            return None
         self._settle()
-        return self._velocity
+        return self._velocity.reshape(self.n_steps + 1, *self._shape)
+
+    @property
+    def step(self) -> int:
+        """The current step (0 at :meth:`start`)."""
+        return 0 if self.kernel_state is None else int(self.kernel_state.ints[1])
 
     @property
     def state(self) -> State | None:
         """Displacement, velocity and acceleration relative to the ground at the current step."""
-        self._settle()
-        if self._z is None:
+        if self.kernel_state is None:
             return None
-        n = self._n
-        return State(self._z[..., :n], self._z[..., n:2 * n], self._z[..., 2 * n:])
-
-    def _keep(self, step: int, z: np.ndarray) -> None:
-        self._z = z
-        n = self._n
-        self._displacement[step] = z[..., :n]
-        if self._velocity is not None:
-            self._velocity[step] = z[..., n:2 * n]
+        self._settle()
+        n, z = self._n, self.kernel_state.z.reshape(*self._shape[:-1], 3 * self._n).copy()
+        return State(z[..., :n], z[..., n:2 * n], z[..., 2 * n:])
 
     def _settle(self) -> None:
-        """Complete the state of the step last taken from the force it was taken with."""
-        if self._unsettled is not None:
-            free, force = self._unsettled
-            self._unsettled = None
-            self._keep(self.step, free - force @ self._force_term)
+        if self.kernel_state is not None:
+            settle_rows(self.kernel_state)
 
-    def _interface(self, step: int, z: np.ndarray) -> np.ndarray:
-        """[x, v, a] at the interface DOFs of state ``z`` at ``step`` (absolute: + ground)."""
-        y = z @ self._output
-        if self._ground_motion is not None:
-            y = y + self._ground_motion[step]
-        return y
-
-    def _motion(self, step: int, y: np.ndarray) -> InterfaceMotion:
-        m = self._m
-        return InterfaceMotion(step, y[..., :m], y[..., m:2 * m], y[..., 2 * m:])
+    def _motion(self, step: int, motion: np.ndarray) -> InterfaceMotion:
+        """``motion`` (3, rows, actuators) as this substructure's shape."""
+        shape = self._force_shape
+        return InterfaceMotion(step, motion[0].reshape(shape), motion[1].reshape(shape),
+                               motion[2].reshape(shape))
 
     def start(self) -> InterfaceMotion:
         """Rest at step 0 with no restoring force; returns the motion of step 0."""
         zeros = np.zeros(self._shape)
         s = self.integrator.initialize(zeros, zeros, self._p * self.ground.acceleration[0]
                                        + zeros)
-        self.step = 0
-        self._forces = deque([np.zeros(self._force_shape)] * self.force_delay_steps)
-        self._unsettled = self._next = None
-        z = np.concatenate([s.x, s.v, s.a], axis=-1)
-        self._keep(0, z)
-        return self._motion(0, self._interface(0, z))
+        z = kernel_array(np.concatenate([s.x, s.v, s.a], axis=-1).reshape(self._rows, -1))
+        rows, m, delay = self._rows, self._m, self.force_delay_steps
+        states = z.shape[1]
+        self.kernel_state = RowsState(
+            z, np.zeros_like(z), np.zeros((rows, m)), np.zeros_like(z),
+            np.zeros((rows, 3 * m)),
+            flags(0, 0, self._ground_motion is not None, delay, 0, 0, self._store_velocity),
+            self._phi_rows, self._ground_rows, self._force_rows, self._output_rows,
+            self._ground_motion_rows, self._force_output_rows, self._displacement,
+            self._velocity, np.zeros((max(delay, 1), rows, m)), np.zeros((rows, m)),
+            np.zeros((2 * states + 2, rows)))
+        motion = np.empty((3, rows, m))
+        start_rows(self.kernel_state, motion)
+        return self._motion(0, motion)
 
     @property
     def finished(self) -> bool:
@@ -285,65 +341,17 @@ class NumericalSubstructure:
 
     def prepare_next(self) -> None:
         """Everything of the next step that does not need its force; idempotent."""
-        self._settle()
-        if self._next is None and self._z is not None and not self.finished:
-            free = self._z @ self._phi + self._ground_term[self.step]
-            self._next = (free, self._interface(self.step + 1, free))
+        if self.kernel_state is not None and not self.finished:
+            prepare_rows(self.kernel_state)
 
     def advance(self, force: np.ndarray) -> InterfaceMotion:
         """Take the measured force of the current step (N, per actuator); return the
         interface motion of the next step."""
+        if self.kernel_state is None:
+            raise RuntimeError('the numerical substructure has not started: start() first')
         if self.finished:
             raise RuntimeError(f'the numerical substructure has finished its {self.n_steps} steps')
-        if self.force_delay_steps:
-            self._forces.append(np.asarray(force, dtype=float))
-            force = self._forces.popleft()
-        if self._compiled and self._next is None:
-            return self._advance_compiled(kernel_array(force))
-        self.prepare_next()
-        (free, y), self._next = self._next, None
-        self.step += 1
-        self._unsettled = (free, force)
-        return self._motion(self.step, y - force @ self._force_output)
-
-    def rows_state(self) -> RowsState | None:
-        """This batch's arrays as :func:`advance_rows` steps them, from :meth:`start` (None
-        but for a batch without stored velocities, at step 0, kernels on). A kernel that
-        advances them in place then says so with :meth:`rows_advanced`."""
-        if not self._compiled or self.step != 0 or self._z is None:
-            return None
-        rows, m, delay = self.batch, self._m, self.force_delay_steps
-        ground = self._ground_motion
-        z = kernel_array(self._z).copy()
-        return RowsState(z, np.zeros_like(z), np.zeros_like(z), np.zeros((rows, m)),
-                         flags(0, 0, ground is not None, delay, 0), self._phi_rows,
-                         kernel_array(self._ground_term), kernel_array(self._force_term),
-                         kernel_array(self._output),
-                         kernel_array(ground if ground is not None else
-                                      self._no_ground_motion[None]),
-                         kernel_array(self._force_output), self._displacement,
-                         np.zeros((max(delay, 1), rows, m)))
-
-    def rows_advanced(self, state: RowsState) -> None:
-        """:meth:`rows_state`, advanced by a kernel: this object reads as if it had advanced
-        itself."""
-        ints = state.ints
-        self._z, self.step, self._next = state.z.copy(), int(ints[1]), None
-        self._unsettled = (state.free.copy(), state.used.copy()) if ints[0] else None
-        delay, oldest = int(ints[3]), int(ints[4])
-        self._forces = deque(state.ring[(oldest + i) % delay].copy() for i in range(delay))
-
-    def _advance_compiled(self, force: np.ndarray) -> InterfaceMotion:
-        settle = self._unsettled is not None
-        free, used = self._unsettled if settle else (self._z, force)
-        z = np.empty_like(self._z) if settle else self._z
-        free_next, motion = np.empty_like(self._z), np.empty((3, len(z), self._m))
-        ground_motion = self._no_ground_motion if self._ground_motion is None else \
-            self._ground_motion[self.step + 1]
-        _ADVANCE_ROWS(free, used, settle, z, self._phi_rows, self._ground_term[self.step],
-                      self._force_term, self._output, ground_motion, force,
-                      self._force_output, self._displacement[self.step], free_next, motion)
-        self._z = z
-        self.step += 1
-        self._unsettled = (free_next, force)
-        return InterfaceMotion(self.step, motion[0], motion[1], motion[2])
+        motion = np.empty((3, self._rows, self._m))
+        advance_rows(self.kernel_state,
+                     kernel_array(np.reshape(force, (self._rows, self._m))), motion)
+        return self._motion(self.step, motion)
