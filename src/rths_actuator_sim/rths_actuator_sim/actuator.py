@@ -29,7 +29,6 @@ bank.
 from __future__ import annotations
 
 import inspect
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -76,7 +75,7 @@ class BankState(NamedTuple):
     stages: np.ndarray
 
 
-# the plant state's layout (ServoHydraulicPlant's): spool, its rate, actuator force
+# the plant state's layout (ServoHydraulicPlant's): the servo-valve's q, the actuator force
 _Q, _F = ServoHydraulicPlant.Q, ServoHydraulicPlant.F
 
 

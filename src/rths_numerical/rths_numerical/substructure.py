@@ -70,20 +70,19 @@ class RowsState(NamedTuple):
 
 
 @kernel
-def _interface_into(s: RowsState, zt: np.ndarray, step: int, y: np.ndarray) -> None:
-    """y = z @ output (+ the ground's motion of ``step``) from the transposed state ``zt``
-    (states, rows), rows innermost (so that it vectorizes), each sum in index order."""
-    output, states = s.output, zt.shape[0]
-    rows, total = zt.shape[1], s.work[2 * states]
-    gm = s.ground_motion[step] if s.ints[2] else s.ground_motion[0]
-    for i in range(output.shape[1]):
+def _times_plus(xt: np.ndarray, matrix: np.ndarray, offset: np.ndarray, total: np.ndarray,
+                out: np.ndarray) -> None:
+    """out = x @ matrix + offset (rows, columns) from the transposed x (inner, rows), rows
+    innermost (so that it vectorizes), each sum in index order; ``total`` (rows,) a buffer."""
+    rows = total.shape[0]
+    for i in range(matrix.shape[1]):
         total[:] = 0.0
-        for j in range(states):
-            weight = output[j, i]
+        for j in range(matrix.shape[0]):
+            weight = matrix[j, i]
             for r in range(rows):
-                total[r] += zt[j, r] * weight
+                total[r] += xt[j, r] * weight
         for r in range(rows):
-            y[r, i] = total[r] + gm[i]
+            out[r, i] = total[r] + offset[i]
 
 
 def _settle_rows(s: RowsState) -> None:
@@ -126,16 +125,12 @@ def _prepare_rows(s: RowsState) -> None:
     for i in range(states):
         for r in range(rows):
             zt[i, r] = z[r, i]
+    _times_plus(zt, phi, s.ground_term[step], total, free_next)
     for i in range(states):
-        total[:] = 0.0
-        for j in range(states):
-            weight = phi[j, i]
-            for r in range(rows):
-                total[r] += zt[j, r] * weight
         for r in range(rows):
-            ft[i, r] = total[r] + s.ground_term[step, i]
-            free_next[r, i] = ft[i, r]
-    _interface_into(s, ft, step + 1, s.y_next)
+            ft[i, r] = free_next[r, i]
+    gm = s.ground_motion[step + 1] if ints[2] else s.ground_motion[0]
+    _times_plus(ft, s.output, gm, total, s.y_next)
     ints[5] = 1
 
 
@@ -187,7 +182,7 @@ def _start_rows(s: RowsState, motion: np.ndarray) -> None:
         for r in range(rows):
             zt[i, r] = z[r, i]
     y = s.y_next
-    _interface_into(s, zt, 0, y)
+    _times_plus(zt, s.output, s.ground_motion[0], s.work[2 * states], y)
     m = motion.shape[2]
     for i in range(3 * m):
         for r in range(rows):
