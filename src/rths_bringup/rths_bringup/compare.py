@@ -32,7 +32,8 @@ from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import BatchRun, run_batch
-from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
+from rths_bringup.config import RunConfig, builtin_config_path, nested_settings, \
+    settings_values, validate
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
 from rths_bringup.validate import identify_rig
@@ -112,14 +113,27 @@ class ComparisonSettings:
             raise ValueError('compare: plant must be a mapping of run-configuration plant keys '
                              'other than perturbation_seed (the sweep draws the plants), got '
                              f'{self.plant!r}')
-        for case in self.cases:  # a bad plant key is refused now, not after the first batch
+        nested_settings(IdentificationSettings, self.identification, 'compare: identification')
+        nested_settings(ErrorModelSettings, self.error_model, 'compare: error_model')
+        generated = ComparisonSettings.__dataclass_fields__['generated'].default_factory()
+        if not isinstance(self.generated, dict) or set(self.generated) != set(generated):
+            given = sorted(self.generated) if isinstance(self.generated, dict) else self.generated
+            raise ValueError(f'compare: generated must give {sorted(generated)}, got {given}')
+        # a bad plant key is refused now, not after the first batch; each record is read now
+        # (a file's header and samples), not after the identification has run
+        for case in self.cases:
             case_config(self, case, 'generated')
+        for record in self.records:
+            case_config(self, self.cases[0], record)
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:
         if path is None:
             return cls()
-        return cls(**settings_values(cls, path))
+        try:
+            return cls(**settings_values(cls, path))
+        except ValueError as exc:
+            raise ValueError(f'{path}: {exc}') from None
 
     @property
     def seeds(self) -> list[int | None]:

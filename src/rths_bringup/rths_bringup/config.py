@@ -446,6 +446,22 @@ def write_parameter_file(path: Path, node: str, flat: dict[str, object]) -> None
                                    sort_keys=False))
 
 
+def nested_settings(cls: type, values: object, where: str) -> object:
+    """``cls(**values)`` for a settings mapping nested under the key ``where`` (such as
+    ``validate: identification``): a value that is not a mapping, unknown keys (named, with
+    the known ones) and values ``cls`` refuses raise :class:`ConfigError` naming ``where``."""
+    if not isinstance(values, dict):
+        raise ConfigError(f'{where} must be a mapping of {cls.__name__} keys, got {values!r}')
+    known = sorted(cls.__dataclass_fields__)
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f'{where}: unknown key(s) {unknown}; known: {known}')
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{where}: {exc}') from None
+
+
 def settings_values(cls: type, path: Path | str) -> dict:
     """The keys of a settings YAML file (``rths validate``, ``rths compare``), checked against
     the fields of the dataclass ``cls``; unknown keys are named."""

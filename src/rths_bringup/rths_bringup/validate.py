@@ -28,7 +28,8 @@ from rths_compensator.identification import ErrorModelSettings, IdentificationSe
     band_report_lines, identify_bag, identify_error_bag
 from rths_msgs_py.bag import Recording, write_recording
 
-from rths_bringup.config import RunConfig, builtin_config_path, settings_values, validate
+from rths_bringup.config import RunConfig, builtin_config_path, nested_settings, \
+    settings_values, validate
 from rths_bringup.evaluation import reference_response, run_criteria
 from rths_bringup.metrics import normalized_rms_error, show, tracking_metrics
 from rths_bringup.offline import run_offline
@@ -61,17 +62,30 @@ class ValidationSettings:
     error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
     cases: tuple[str, ...] = tuple(CASES)
 
+    def __post_init__(self) -> None:
+        """Every setting checked before anything runs (nested keys, cases, the plant)."""
+        self.cases = tuple(self.cases)
+        bad = sorted(set(self.cases) - set(CASES))
+        if bad or not self.cases:
+            raise ValueError(f'validate: cases must be a non-empty list of {list(CASES)}; '
+                             f'unknown: {bad}')
+        nested_settings(IdentificationSettings, self.identification, 'validate: identification')
+        nested_settings(ErrorModelSettings, self.error_model, 'validate: error_model')
+        if not isinstance(self.plant, dict):
+            raise ValueError(f'validate: plant must be a mapping of run-configuration plant '
+                             f'keys, got {self.plant!r}')
+        # a bad plant key or value is refused now, not after the identification has run
+        _test_config(self, 'plant', self.case_duration, 'blwn', 10.0, 1.0e-4, 'none',
+                     None, 0)
+
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ValidationSettings:
         if path is None:
             return cls()
-        values = settings_values(cls, path)
-        if 'cases' in values:
-            bad = set(values['cases']) - set(CASES)
-            if bad:
-                raise ValueError(f'{path}: unknown case(s) {sorted(bad)}; known: {list(CASES)}')
-            values['cases'] = tuple(values['cases'])
-        return cls(**values)
+        try:
+            return cls(**settings_values(cls, path))
+        except ValueError as exc:
+            raise ValueError(f'{path}: {exc}') from None
 
 
 def _test_config(s: ValidationSettings, name: str, duration: float, kind: str, f_max: float,
