@@ -6,7 +6,7 @@ import pytest
 import yaml
 from conftest import short_config
 from rths_bringup.batch import batch_grid, run_batch
-from rths_bringup.config import validate
+from rths_bringup.config import ConfigError, validate
 from rths_bringup.graph import run_graph
 from rths_bringup.health import run_warnings
 from rths_bringup.offline import run_offline
@@ -164,6 +164,32 @@ def test_parameters_are_checked(tmp_path):
                               ('second_stage.actuator_1.lead', 1.0, 'lead')):
         with pytest.raises(CompensatorConfigError, match=words):
             make_compensator('adaptive_two_stage', {**params, key: value}, ['actuator_1'], DT)
+
+
+@pytest.mark.parametrize('algorithm', ['two_stage', 'adaptive_two_stage'])
+def test_a_second_stage_designed_at_another_rate_is_refused_naming_both(tmp_path, algorithm):
+    """The sections are digital (Tustin at the identification's dt): at another loop rate
+    their frequencies move (a 4096 Hz file at 1024 Hz ran with J4 51 % against 8.4 %)."""
+    params, _ = two_stage_parameters(tmp_path)
+    params = {**params, 'algorithm': algorithm, 'second_stage.actuator_1.dt': DT}
+    make_compensator(algorithm, params, ['actuator_1'], DT)   # at its own rate
+    with pytest.raises(CompensatorConfigError) as err:
+        make_compensator(algorithm, params, ['actuator_1'], 1 / 1024)
+    for words in ('second_stage.actuator_1', f'{1 / DT:g} Hz', '1024 Hz', 'identify'):
+        assert words in str(err.value)
+    with pytest.raises(CompensatorConfigError, match='dt must be a number'):
+        make_compensator(algorithm, {**params, 'second_stage.actuator_1.dt': 'fast'},
+                         ['actuator_1'], DT)
+
+
+def test_a_run_configuration_at_another_rate_than_its_file_is_refused_when_read(tmp_path):
+    params, path = two_stage_parameters(tmp_path)
+    params['second_stage.actuator_1.dt'] = DT
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': nest(params)}}))
+    values = dict(config_with(path).values)
+    values['dt'] = 1 / 1024
+    with pytest.raises(ConfigError, match='1024 Hz'):
+        validate(values, 'slow loop')
 
 
 def config_with(path, duration=1.5, **plant):

@@ -16,7 +16,9 @@ def test_reduced_validation_writes_the_report(tmp_path):
                  'cases_frequency_response.png', 'cases_synchronization.png',
                  'feedforward.yaml', 'two_stage.yaml'):
         assert (tmp_path / name).is_file(), name
-    assert read_parameter_file(tmp_path / 'two_stage.yaml')['algorithm'] == 'two_stage'
+    two_stage = read_parameter_file(tmp_path / 'two_stage.yaml')
+    assert two_stage['algorithm'] == 'two_stage'
+    assert two_stage['second_stage.actuator_1.dt'] == settings.dt   # its sections' rate
     assert json.loads((tmp_path / 'results.json').read_text())['cases'].keys() == {'W10', 'W30'}
     # every test left its recording behind
     assert len(list((tmp_path / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 11

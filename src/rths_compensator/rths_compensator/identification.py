@@ -366,6 +366,7 @@ def two_stage_parameter_text(first_stage: dict[str, object], models: list[Identi
         peak, where = m.model.inverse_peak_gain()
         params[f'second_stage.{m.name}.sos'] = [float(v) for v in m.model.inverse_sos().ravel()]
         params[f'second_stage.{m.name}.lead'] = m.model.lead
+        params[f'second_stage.{m.name}.dt'] = float(m.model.dt)  # the sections' sample time
         lines.append(f'# {m.name}: G_e static gain {m.model.static_gain:.5f}, delay '
                      f'{1e3 * m.model.lead:.3f} ms (the first stage leads by it), sections '
                      f'(w_z, z_z, w_p, z_p) = '

@@ -11,7 +11,9 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
     the feedforward parameters, and ``second_stage.<actuator>.sos``: the inverse error model
     as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened;
     optional ``second_stage.<actuator>.lead`` (s, default 0): the error model's delay, which
-    the first stage absorbs by compensating x_d(t + lead).
+    the first stage absorbs by compensating x_d(t + lead); ``second_stage.<actuator>.dt``
+    (s, written by the identification): the sample time the sections were designed at, and
+    a loop at another rate is refused (a file without it is taken at the loop's rate).
 ``adaptive_two_stage`` (:mod:`rths_compensator.adaptive_two_stage`)
     the two_stage parameters, and optional ``adaptation.window`` (s), ``.cutoff`` (Hz),
     ``.min_rms`` (m), ``.gain_range`` (-), ``.max_lead`` (s), ``.max_curvature`` (s^2),
@@ -87,6 +89,22 @@ def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
     return ModelFeedforward(feedforward_models(parameters, names, algorithm), dt, leads)
 
 
+def _rate(dt: object) -> str:
+    try:
+        return f'{1.0 / float(dt):g} Hz'
+    except (TypeError, ValueError, ZeroDivisionError):
+        return repr(dt)
+
+
+def _same_rate(designed: object, dt: float) -> bool:
+    """``designed`` (s) is this loop's ``dt`` to within 1e-9 of it (a rate written out)."""
+    try:
+        return abs(float(designed) - dt) <= 1e-9 * dt
+    except (TypeError, ValueError):
+        raise CompensatorConfigError(f'two_stage: a second_stage dt must be a number (s), '
+                                     f'got {designed!r}') from None
+
+
 def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoStageCompensator:
     leads = []
     for name in names:
@@ -104,6 +122,13 @@ def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoSt
     for name in names:
         key = f'second_stage.{name}.sos'
         _required('two_stage', parameters, [key])
+        designed = parameters.get(f'second_stage.{name}.dt')
+        if designed is not None and not _same_rate(designed, dt):
+            raise CompensatorConfigError(
+                f'two_stage: second_stage.{name} is digital, designed at {_rate(designed)} '
+                f'(second_stage.{name}.dt), but this loop runs at {_rate(dt)} (dt {dt:g} s): '
+                'identify the error model at the loop\'s rate (rths identify-error on a '
+                'recording at that rate)')
         values = np.asarray(parameters[key], dtype=float)
         if values.size == 0 or values.size % 6:
             raise CompensatorConfigError(f'two_stage: {key} must hold 6 coefficients per '
