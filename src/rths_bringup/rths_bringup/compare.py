@@ -52,6 +52,11 @@ ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynom
 SCORES = CRITERIA + NOISE_CRITERIA
 
 
+#: the generated record's band-limited ground noise: s, Hz, Hz, m/s^2 RMS (before
+#: ``scale``), seed
+GENERATED = {'duration': 40.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7}
+
+
 @dataclass
 class ComparisonSettings:
     """What ``rths compare`` sweeps. ``records``: built-in names, ``generated`` (band-limited
@@ -64,8 +69,7 @@ class ComparisonSettings:
     first_seed: int = 1
     scale: float = 0.4                       # the benchmark's record scaling
     duration: float | None = None            # s; None: each record's own length
-    generated: dict = field(default_factory=lambda: {
-        'duration': 40.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7})
+    generated: dict = field(default_factory=lambda: dict(GENERATED))
     processes: int = 2
     #: where the batches run: None (this machine's process pool, ``processes`` wide), 'local'
     #: (a local Dask cluster of ``processes`` workers) or a Dask scheduler's address
@@ -115,16 +119,17 @@ class ComparisonSettings:
                              f'{self.plant!r}')
         nested_settings(IdentificationSettings, self.identification, 'compare: identification')
         nested_settings(ErrorModelSettings, self.error_model, 'compare: error_model')
-        generated = ComparisonSettings.__dataclass_fields__['generated'].default_factory()
-        if not isinstance(self.generated, dict) or set(self.generated) != set(generated):
+        if not isinstance(self.generated, dict) or set(self.generated) != set(GENERATED):
             given = sorted(self.generated) if isinstance(self.generated, dict) else self.generated
-            raise ValueError(f'compare: generated must give {sorted(generated)}, got {given}')
-        # a bad plant key is refused now, not after the first batch; each record is read now
-        # (a file's header and samples), not after the identification has run
+            raise ValueError(f'compare: generated must give {sorted(GENERATED)}, got {given}')
+        # a bad plant key is refused now, not after the first batch (each case, on the
+        # generated record); each other record is read now (a file's header and samples),
+        # not after the identification has run
         for case in self.cases:
             case_config(self, case, 'generated')
         for record in self.records:
-            case_config(self, self.cases[0], record)
+            if record != 'generated':
+                case_config(self, self.cases[0], record)
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ComparisonSettings:

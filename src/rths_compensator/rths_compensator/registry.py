@@ -89,20 +89,22 @@ def _feedforward(parameters: Parameters, names: Sequence[str], dt: float,
     return ModelFeedforward(feedforward_models(parameters, names, algorithm), dt, leads)
 
 
-def _rate(dt: object) -> str:
+def _check_design_rate(name: str, designed: object, dt: float) -> None:
+    """The digital second stage of actuator ``name``, designed at ``designed`` s, runs at
+    this loop's ``dt`` (to within 1e-9 of it: a rate written out), or is refused."""
+    key = f'second_stage.{name}.dt'
     try:
-        return f'{1.0 / float(dt):g} Hz'
-    except (TypeError, ValueError, ZeroDivisionError):
-        return repr(dt)
-
-
-def _same_rate(designed: object, dt: float) -> bool:
-    """``designed`` (s) is this loop's ``dt`` to within 1e-9 of it (a rate written out)."""
-    try:
-        return abs(float(designed) - dt) <= 1e-9 * dt
+        seconds = float(designed)
     except (TypeError, ValueError):
-        raise CompensatorConfigError(f'two_stage: a second_stage dt must be a number (s), '
-                                     f'got {designed!r}') from None
+        seconds = math.nan
+    if not seconds > 0:
+        raise CompensatorConfigError(f'two_stage: {key} must be a number (s) above 0, got '
+                                     f'{designed!r}')
+    if abs(seconds - dt) > 1e-9 * dt:
+        raise CompensatorConfigError(
+            f'two_stage: second_stage.{name} is digital, designed at {1 / seconds:g} Hz '
+            f'({key}), but this loop runs at {1 / dt:g} Hz (dt {dt:g} s): identify the error '
+            'model at the loop\'s rate (rths identify-error on a recording at that rate)')
 
 
 def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoStageCompensator:
@@ -122,13 +124,8 @@ def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoSt
     for name in names:
         key = f'second_stage.{name}.sos'
         _required('two_stage', parameters, [key])
-        designed = parameters.get(f'second_stage.{name}.dt')
-        if designed is not None and not _same_rate(designed, dt):
-            raise CompensatorConfigError(
-                f'two_stage: second_stage.{name} is digital, designed at {_rate(designed)} '
-                f'(second_stage.{name}.dt), but this loop runs at {_rate(dt)} (dt {dt:g} s): '
-                'identify the error model at the loop\'s rate (rths identify-error on a '
-                'recording at that rate)')
+        if f'second_stage.{name}.dt' in parameters:
+            _check_design_rate(name, parameters[f'second_stage.{name}.dt'], dt)
         values = np.asarray(parameters[key], dtype=float)
         if values.size == 0 or values.size % 6:
             raise CompensatorConfigError(f'two_stage: {key} must hold 6 coefficients per '

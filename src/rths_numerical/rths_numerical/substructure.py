@@ -229,33 +229,28 @@ class NumericalSubstructure:
         # z_{n+1} = z_n @ phi + ground_term[n] - r_n @ force_term, with the loads
         # p a_g - T^T r of step n (now) and n+1 (next), both with the force measured at n
         steps = step_map(self.integrator)
-        self._phi = steps.state.T
+        phi = steps.state.T
         ag = ground.acceleration
-        self._ground_term = (np.outer(ag[:-1], self._p @ steps.now.T)
-                             + np.outer(ag[1:], self._p @ steps.next.T))
-        self._force_term = T @ (steps.now + steps.next).T
+        ground_term = (np.outer(ag[:-1], self._p @ steps.now.T)
+                       + np.outer(ag[1:], self._p @ steps.next.T))
+        force_term = T @ (steps.now + steps.next).T
         # interface motion y = z @ output = [T x, T v, T a] (+ the ground's, if absolute)
-        self._output = np.zeros((3 * n, 3 * m))
+        output = np.zeros((3 * n, 3 * m))
         for i in range(3):
-            self._output[i * n:(i + 1) * n, i * m:(i + 1) * m] = T.T
-        self._force_output = self._force_term @ self._output
-        self._ground_motion = None
-        if structure.interface_motion == 'absolute':
-            self._ground_motion = np.repeat(
-                np.stack([ground.displacement, ground.velocity, ag], axis=1), m, axis=1)
+            output[i * n:(i + 1) * n, i * m:(i + 1) * m] = T.T
+        self._absolute = structure.interface_motion == 'absolute'
+        ground_motion = np.repeat(np.stack([ground.displacement, ground.velocity, ag], axis=1),
+                                  m, axis=1) if self._absolute else np.zeros((1, 3 * m))
+        #: phi, ground term, force term, output, ground motion, force output: C order, as
+        #: every kernel takes them
+        self._matrices = tuple(kernel_array(a) for a in (
+            phi, ground_term, force_term, output, ground_motion, force_term @ output))
         self._shape = (n,) if batch is None else (batch, n)
         self._force_shape = self._shape[:-1] + (m,)
         self._rows = 1 if batch is None else batch
         self._displacement = np.zeros((self.n_steps + 1, self._rows, n))
         self._velocity = np.zeros((self.n_steps + 1 if store_velocity else 1, self._rows, n))
         self._store_velocity = store_velocity
-        self._phi_rows = kernel_array(self._phi)  # C order, as every kernel takes
-        self._ground_rows = kernel_array(self._ground_term)
-        self._force_rows = kernel_array(self._force_term)
-        self._output_rows = kernel_array(self._output)
-        self._ground_motion_rows = kernel_array(
-            self._ground_motion if self._ground_motion is not None else np.zeros((1, 3 * m)))
-        self._force_output_rows = kernel_array(self._force_output)
         #: the arrays the kernels step (None before :meth:`start`); a batch's loop steps
         #: them in place
         self.kernel_state: RowsState | None = None
@@ -321,9 +316,8 @@ class NumericalSubstructure:
         self.kernel_state = RowsState(
             z, np.zeros_like(z), np.zeros((rows, m)), np.zeros_like(z),
             np.zeros((rows, 3 * m)),
-            flags(0, 0, self._ground_motion is not None, delay, 0, 0, self._store_velocity),
-            self._phi_rows, self._ground_rows, self._force_rows, self._output_rows,
-            self._ground_motion_rows, self._force_output_rows, self._displacement,
+            flags(0, 0, self._absolute, delay, 0, 0, self._store_velocity),
+            *self._matrices, self._displacement,
             self._velocity, np.zeros((max(delay, 1), rows, m)), np.zeros((rows, m)),
             np.zeros((2 * states + 2, rows)))
         motion = np.empty((3, rows, m))
