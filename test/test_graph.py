@@ -23,7 +23,7 @@ from rths_bringup.graph import GraphError, executable, run_graph
 from rths_bringup.offline import run_offline
 from rths_bringup.recorder_node import RecorderNode
 from rths_compensator.node import CompensatorNode
-from rths_msgs_py.bag import read_recording
+from rths_msgs_py.bag import RecordingError, read_recording
 from rths_msgs_py.loop_executor import LoopExecutor
 from rths_msgs_py.node_support import STOP, spin_until_done, stop
 from rths_numerical.node import NumericalSubstructureNode
@@ -203,10 +203,14 @@ def test_a_recorder_stopped_mid_run_keeps_every_message_it_took(tmp_path, domain
     with AnyReader(segments) as reader:
         in_bag = sum(1 for _ in reader.messages())
     assert closed and int(closed.group(1)) == in_bag
-    rec = read_recording(result.recording)
+    # the run's end is not in the recording: refused, naming the steps, unless partial
+    with pytest.raises(RecordingError, match=f'-{cfg.n_steps} missing'):
+        read_recording(result.recording)
+    rec = read_recording(result.recording, partial=True)
     complete = rec.steps[rec.complete_rows()]
     assert complete[0] == 0 and cfg.n_steps // 20 <= complete[-1] < cfg.n_steps
     assert np.array_equal(complete, np.arange(complete[-1] + 1))  # no step lost before the end
+    assert rec.steps[-1] == cfg.n_steps and any('no end-of-run report' in g for g in rec.gaps)
 
 
 def test_realtime_mode_runs_on_timers_and_reports_deadlines(tmp_path, domain_id):
@@ -355,7 +359,9 @@ def test_ctrl_c_stops_the_run_and_keeps_the_recording(tmp_path, domain_id, whole
     assert proc.returncode == 130, err
     assert 'interrupted: the nodes are stopped and the recording is kept' in err
     assert 'Traceback' not in err
-    rec = read_recording(run / 'recording')
+    with pytest.raises(RecordingError, match='the run was stopped before its end'):
+        read_recording(run / 'recording')  # it lacks its end: scored only when asked
+    rec = read_recording(run / 'recording', partial=True)
     assert rec.complete_rows().sum() >= 1024  # the run reached 2048 steps; the recorder lags
     assert (run / 'report' / 'metrics.json').exists()
     left = subprocess.run(['pgrep', '-f', str(run / 'params')], capture_output=True, text=True)

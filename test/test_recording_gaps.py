@@ -121,6 +121,47 @@ def test_a_finished_run_whose_end_is_missing_is_a_gap(tmp_path, run):
         read_recording(tmp_path / 'rec')
 
 
+@pytest.mark.parametrize('how', ['folder removed', 'metadata.yaml removed'])
+def test_a_recording_that_lost_its_last_segment_is_refused_naming_the_steps(tmp_path, run, how):
+    """The last segment holds the NS's end-of-run report too; the run configuration still
+    says where the run ends (issue 22, part 1)."""
+    _, rec = run
+    folder = split_recording(rec, tmp_path / 'rec')
+    if how == 'folder removed':
+        shutil.rmtree(folder / 'segment_0002')
+    else:
+        (folder / 'segment_0002' / 'metadata.yaml').unlink()
+    last = int(rec.steps[-1])
+    with pytest.raises(RecordingError) as err:
+        read_recording(folder)
+    text = str(err.value)
+    assert f'desired: steps 1000-{last} missing ({last - 999} steps)' in text
+    assert f'ends at step 999 with no end-of-run report' in text and '--partial' in text
+    assert ('segment_0002 has no metadata.yaml' in text) == (how != 'folder removed')
+    partial = read_recording(folder, partial=True)
+    assert partial.steps[-1] == last and np.isnan(partial.measured_position[1000:]).all()
+    assert not np.isnan(partial.measured_position[:1000]).any()
+    assert any(w.startswith('partial evaluation: ') and f'steps 1000-{last}' in w
+               for w in run_warnings(partial))
+
+
+def test_a_failed_run_ends_where_its_messages_do_and_another_labs_bag_where_it_stops(tmp_path,
+                                                                                     run):
+    """What the NS never reached is not a gap: a run it reported failed, and a bag without
+    this toolkit's run configuration, are read to their last message."""
+    _, rec = run
+    keep = rec.steps < 800
+    failed = rows_of(rec, keep, False)
+    failed.diagnostics = [{'name': 'offline/numerical_substructure', 'level': 2,
+                           'message': 'unstable', 'values': {'state': 'failed',
+                                                             'last_step': '799'}}]
+    back = read_recording(write_recording(failed, tmp_path / 'failed'))
+    assert back.gaps == [] and back.steps[-1] == 799
+    elsewhere = dataclasses.replace(rows_of(rec, keep, False), metadata={})
+    back = read_recording(write_recording(elsewhere, tmp_path / 'elsewhere'))
+    assert back.gaps == [] and back.steps[-1] == 799
+
+
 def test_rths_evaluate_refuses_a_gap_and_scores_it_partially_when_asked(tmp_path, run):
     _, rec = run
     folder = split_recording(rec, tmp_path / 'rec')

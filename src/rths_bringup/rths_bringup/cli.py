@@ -375,7 +375,8 @@ def main(argv: list[str] | None = None) -> None:
                         '(default: estimated where x_d is still for 0.5 s or more)')
         ev.add_argument('--partial', action='store_true',
                         help='score a recording with gaps (a segment missing or damaged, '
-                        'steps without messages) on the steps it holds, with a warning on '
+                        'steps without messages, the end of the run lost or never reached: '
+                        'an interrupted run) on the steps it holds, with a warning on '
                         'every output (default: such a recording is an error naming the gap)')
         ev.set_defaults(func=cmd_evaluate)
     ident = sub.add_parser('identify', help='identify G_m from a recording and write the '

@@ -31,8 +31,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
 from rths_msgs_py.stamps import nanoseconds_to_steps, steps_to_nanoseconds
-from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, MEASUREMENT,
-                                 RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
+from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, END_STATES,
+                                 MEASUREMENT, RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
@@ -210,17 +210,26 @@ class Recording:
                  | np.isnan(self.measured_position).any(axis=1))
 
 
-def _segment_gaps(paths: list[Path]) -> list[str]:
-    """The recorder's segments are numbered from 0: the numbers missing among them."""
-    numbers = []
-    for p in paths:
-        head, _, number = p.name.rpartition('_')
-        if head == 'segment' and number.isdigit():
-            numbers.append(int(number))
+def _segment_number(path: Path) -> int | None:
+    head, _, number = path.name.rpartition('_')
+    return int(number) if head == 'segment' and number.isdigit() else None
+
+
+def _segment_gaps(path: Path | str, paths: list[Path]) -> list[str]:
+    """The recorder's segments are numbered from 0: the numbers missing among them, and the
+    segment folders without ``metadata.yaml`` (a bag never closed: the recorder was killed,
+    or the file lost), which no reader opens."""
+    path = Path(path)
+    unclosed = sorted(p for p in path.iterdir() if p.is_dir() and _segment_number(p) is not None
+                      and not (p / 'metadata.yaml').is_file()) if path.is_dir() else []
+    numbers = [k for k in map(_segment_number, paths) if k is not None]
     if not numbers:
         return []
-    missing = sorted(set(range(max(numbers) + 1)) - set(numbers))
-    return [f'segment_{k:04d} is missing' for k in missing]
+    unclosed_numbers = {_segment_number(p) for p in unclosed}
+    missing = sorted(set(range(max(numbers) + 1)) - set(numbers) - unclosed_numbers)
+    return ([f'segment_{k:04d} is missing' for k in missing]
+            + [f'{p.name} has no metadata.yaml (its bag was never closed, or the file is '
+               'lost): it cannot be read' for p in unclosed])
 
 
 def _unreadable(paths: list[Path]) -> list[tuple[Path, str]]:
@@ -288,7 +297,7 @@ def read_recording(path: Path | str, namespace: str = DEFAULT_NAMESPACE,
     of in the report), so only their desired motion is checked for gaps.
     """
     paths = bag_paths(path)
-    gaps = _segment_gaps(paths)
+    gaps = _segment_gaps(path, paths)
     try:
         return _read(path, paths, gaps, namespace, topic_names, dt, progress, required, partial)
     except _Damaged as exc:
@@ -419,10 +428,8 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     if not len(present):
         raise RecordingError(f'{path}: the bag holds no loop messages')
     first, last = (0 if CUSTOM_DT in custom else int(present[0])), int(present[-1])
-    finished = [int(d['values']['last_step']) for d in diagnostics
-                if d['name'].endswith('numerical_substructure') and 'last_step' in d['values']
-                and d['values'].get('state') == 'finished']
-    end = finished[-1] if finished else None
+    end, lost_end = _run_end(diagnostics, custom, last)
+    gaps = gaps + lost_end
     last = max(last, end or 0)
     realtime = _run_mode(custom) == 'realtime'
     checked = ('desired',) if realtime else ('desired', 'command', 'measurement')
@@ -468,16 +475,60 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
 
 
 #: what every gap error ends with
-PARTIAL_HINT = ('; a segment of the recording is missing or damaged. Nothing was evaluated: '
-                'find the segment, or score what is there with a warning (rths evaluate '
-                '--partial)')
+PARTIAL_HINT = ('. Nothing was evaluated: find what is missing, or score what is there with a '
+                'warning (rths evaluate --partial)')
+
+
+def _run_config(custom: dict[str, str]) -> dict:
+    """The recording's run configuration as plain values ({} if it has none, or none readable:
+    what it says is checked where it is used)."""
+    try:
+        values = yaml.safe_load(custom.get(CUSTOM_RUN_CONFIG, '')) or {}
+    except yaml.YAMLError:
+        return {}
+    return values if isinstance(values, dict) else {}
 
 
 def _run_mode(custom: dict[str, str]) -> str | None:
+    return _run_config(custom).get('mode')
+
+
+def _configured_last_step(custom: dict[str, str]) -> int | None:
+    """The last step of the run the recording's configuration describes (steps 0..N, N =
+    duration / dt), or None if it does not say."""
+    values = _run_config(custom)
     try:
-        return (yaml.safe_load(custom.get(CUSTOM_RUN_CONFIG, '')) or {}).get('mode')
-    except yaml.YAMLError:
+        duration, dt = float(values['duration']), float(values['dt'])
+    except (KeyError, TypeError, ValueError):
         return None
+    if not (np.isfinite(duration) and np.isfinite(dt) and dt > 0 and duration >= 0):
+        return None
+    return int(round(duration / dt))
+
+
+def _run_end(diagnostics: list[dict], custom: dict[str, str], last: int
+             ) -> tuple[int | None, list[str]]:
+    """The step the run ended on, if known, and why the recording's end is missing, if it is.
+
+    The NS reports the end of a run on diagnostics (``state`` finished or failed, its
+    ``last_step``): a finished run ends there; a failed one where its messages do (what it
+    never reached is not a gap). A recording of this toolkit whose end report is missing, and
+    whose messages stop before the step its configuration ends on, has lost its end (the last
+    segment, or the run was stopped before the NS could report): its configured last step is
+    the end, so the steps after its last message are gaps."""
+    ends = [d['values'] for d in diagnostics if d['name'].endswith('numerical_substructure')
+            and d['values'].get('state') in END_STATES]
+    if ends:
+        end = ends[-1]
+        if end['state'] == 'finished' and 'last_step' in end:
+            return int(end['last_step']), []
+        return None, []
+    configured = _configured_last_step(custom)
+    if configured is None or last >= configured:
+        return None, []
+    return configured, [f'the recording ends at step {last} with no end-of-run report of the '
+                        f'NS, where its run configuration ends at step {configured} (the last '
+                        'segment is lost, or the run was stopped before its end)']
 
 
 def stamp_spacing(stamps_ns: Sequence[int]) -> float | None:

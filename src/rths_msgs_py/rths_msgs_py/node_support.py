@@ -19,7 +19,7 @@ from rclpy.task import Future
 
 from rths_msgs_py.loop_executor import LoopExecutor
 from rths_msgs_py.loop_schedule import MODES, DeadlinePacer, realtime_priority
-from rths_msgs_py.topics import DEFAULT_NAMESPACE
+from rths_msgs_py.topics import DEFAULT_NAMESPACE, END_STATES
 
 #: Parameters of every loop node, with defaults.
 LOOP_DEFAULTS: dict[str, object] = {
@@ -230,10 +230,6 @@ def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -
     of the loop; a subscriber with incompatible QoS is still warned on its own side."""
     return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
         use_default_callbacks=False))
-
-
-#: The states with which the numerical substructure ends a run on diagnostics.
-END_STATES = ('finished', 'failed')
 
 
 def run_end(msg: object) -> dict[str, str] | None:

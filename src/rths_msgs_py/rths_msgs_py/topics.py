@@ -68,6 +68,9 @@ LOOP_TOPICS: tuple[Topic, ...] = (DESIRED, COMMAND, MEASUREMENT)
 SIDE_TOPICS: tuple[Topic, ...] = (STRUCTURE, TRUTH)
 #: What a recording of a run holds.
 RECORDED_TOPICS: tuple[Topic, ...] = LOOP_TOPICS + SIDE_TOPICS + (DIAGNOSTICS,)
+#: The ``state`` values with which the numerical substructure ends a run on diagnostics (its
+#: status also gives ``last_step``).
+END_STATES = ('finished', 'failed')
 
 
 def join_namespace(namespace: str, relative: str) -> str:
