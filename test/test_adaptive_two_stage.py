@@ -161,9 +161,13 @@ def test_parameters_are_checked(tmp_path):
     for key, value, words in (('adaptation.window', 0.0, 'window'),
                               ('adaptation.gain_range', 1.5, 'gain_range'),
                               ('adaptation.max_lead', 'soon', 'max_lead'),
-                              ('second_stage.actuator_1.lead', 1.0, 'lead')):
-        with pytest.raises(CompensatorConfigError, match=words):
-            make_compensator('adaptive_two_stage', {**params, key: value}, ['actuator_1'], DT)
+                              ('second_stage.actuator_1.lead', 1.0, 'lead'),
+                              # a negative delay would make the command lag (issue 22, 7)
+                              ('second_stage.actuator_1.lead', -1e-3, r'lead must be a delay '
+                               r'in 0\.\.0\.05 s')):
+        for algorithm in ('two_stage', 'adaptive_two_stage')[key.startswith('adapt'):]:
+            with pytest.raises(CompensatorConfigError, match=words):
+                make_compensator(algorithm, {**params, key: value}, ['actuator_1'], DT)
 
 
 @pytest.mark.parametrize('algorithm', ['two_stage', 'adaptive_two_stage'])
@@ -238,6 +242,21 @@ def test_a_frozen_adaptation_is_a_report_warning(tmp_path):
     rec = run_offline(config_with(path, duration=1.0), progress=False)
     warnings = run_warnings(rec)
     assert any('actuator_1: the adaptive correction froze' in w for w in warnings), warnings
+    # a batch row says it too, and rths compare's warnings (issue 22, part 4)
+    from rths_bringup.compare import run_warnings_of
+    params = {**read_parameter_file(path), 'algorithm': 'adaptive_two_stage'}
+    row, = run_batch(config_with(path, duration=1.0),
+                     batch_grid({'adaptive_two_stage': params}, [None]), progress=False)
+    reason = row.compensator['actuator_1.adaptive_frozen']
+    frozen, = [d['values']['actuator_1.adaptive_frozen'] for d in rec.diagnostics
+               if 'actuator_1.adaptive_frozen' in d['values']]
+    assert reason == frozen
+    run = {'case': 'benchmark_case_1', 'record': 'blwn', 'algorithm': 'adaptive_two_stage',
+           'perturbation_seed': None, 'realization': 0, 'unstable_step': None,
+           'limits': row.limits, 'frozen': {'actuator_1': reason}}
+    said, = run_warnings_of([run])
+    assert said.startswith('benchmark_case_1/blwn adaptive_two_stage: the adaptive correction '
+                           'froze in 1 of 1 runs, the first on the nominal plant') and reason in said
 
 
 def test_the_curvature_term_does_not_turn_acceleration_noise_into_command_rate():

@@ -1,12 +1,15 @@
 """Offline batch runs (= single runs = ROS lock-step runs) and a reduced `rths compare`."""
 import json
+import re
 
 import numpy as np
 import pytest
+import yaml
 from conftest import short_config
+from rths_bringup import cli
 from rths_bringup.batch import (CHECK_EVERY, BatchRun, batch_grid, replicate_parameters,
                                 run_batch)
-from rths_bringup.compare import ComparisonSettings, run_comparison
+from rths_bringup.compare import ComparisonSettings
 from rths_bringup.config import validate, write_parameter_file
 from rths_bringup.graph import run_graph
 from rths_bringup.offline import run_offline
@@ -111,14 +114,22 @@ def test_an_unstable_run_is_stopped_and_the_others_go_on():
     assert ats.stable and np.isfinite(ats.criteria['actuator_1']['J2'])
 
 
-def test_reduced_comparison_writes_the_table(tmp_path):
-    settings = ComparisonSettings(
-        cases=('two_story', 'benchmark_case_1'), records=('el_centro', 'generated'),
+def test_reduced_comparison_writes_the_table_and_says_it_on_the_console(tmp_path, capsys):
+    values = dict(
+        cases=['two_story', 'benchmark_case_1'], records=['el_centro', 'generated'],
         perturbed_plants=2, duration=8.0,
         generated={'duration': 8.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7},
         identification_duration=12.0, error_model_duration=12.0,
         identification={'segment': 2.0}, error_model={'segment': 2.0}, noise_realizations=2)
-    results = run_comparison(settings, tmp_path)
+    (tmp_path / 'settings.yaml').write_text(yaml.safe_dump(values))
+    out = tmp_path / 'study'
+    with pytest.raises(SystemExit) as code:   # as the user runs it: rths compare
+        cli.main(['compare', str(tmp_path / 'settings.yaml'), '--output', str(out)])
+    assert code.value.code == 0
+    console = capsys.readouterr()
+    assert console.out.strip() == str(out / 'results.md')
+    settings = ComparisonSettings(**values)
+    results = json.loads((out / 'results.json').read_text())
     rows = results['summary']
     assert len(rows) == 2 * 2 * len(settings.algorithms)
     # nominal + 2 perturbed with the first identification, the nominal with the second
@@ -129,8 +140,8 @@ def test_reduced_comparison_writes_the_table(tmp_path):
     second = [r for r in results['runs'] if r['realization'] == 1]
     assert {r['perturbation_seed'] for r in second} == {None}
     for name in ('results.md', 'results.json', 'two_story.png', 'benchmark_case_1.png'):
-        assert (tmp_path / name).stat().st_size > 500, name
-    table = (tmp_path / 'results.md').read_text()
+        assert (out / name).stat().st_size > 500, name
+    table = (out / 'results.md').read_text()
     for alg in settings.algorithms:
         assert f'| {alg} |' in table
     assert '2 identification noise realizations' in table and 'J2true' in table
@@ -145,8 +156,14 @@ def test_reduced_comparison_writes_the_table(tmp_path):
             assert row['mean']['J2'] is not None and row['worst']['J2'] >= row['mean']['J2']
     assert by[('benchmark_case_1', 'el_centro', 'feedforward')]['mean']['J9'] is not None
     assert by[('two_story', 'el_centro', 'feedforward')]['mean']['J6'] is None
-    saved = json.loads((tmp_path / 'results.json').read_text())
-    assert saved['summary'] == json.loads(json.dumps(rows, default=str))
+    # every warning on the console and in results.md: here the uncompensated two-story
+    # frame's unstable runs, and whatever the identification said
+    unstable, = [w for w in results['warnings'] if w.startswith('two_story/generated none: ')
+                 and 'stopped as unstable' in w]
+    assert int(re.search(r'(\d) of 4 runs stopped as unstable', unstable).group(1)) >= 2
+    for warning in results['warnings']:
+        assert f'WARNING: {warning}' in console.err and f'- {warning}' in table
+    assert 'J2 (%), mean over the records' in console.err and '| two_stage |' in console.err
 
 
 def test_bad_comparison_settings_are_named():
@@ -154,3 +171,22 @@ def test_bad_comparison_settings_are_named():
         ComparisonSettings(cases=('three_story',))
     with pytest.raises(ValueError, match="record 'nowhere.at2'"):
         ComparisonSettings(records=('nowhere.at2',))
+
+
+def test_the_compare_figure_compares_bars_by_length():
+    """1.19 against 1.63 reads as what it is on a linear axis from zero (issue 22, part 7);
+    an uncompensated run's 400 % is cut at the axis and written on its bar."""
+    from rths_bringup.compare import case_figure
+    rows = [{'case': 'c', 'record': 'r', 'algorithm': alg, 'perturbed': 2,
+             'nominal_unstable': False, 'nominal': None,
+             'mean': {'J2': j2, 'J2true': j2, 'J4': j2},
+             'worst': {'J2': 1.1 * j2, 'J2true': 1.1 * j2, 'J4': 1.1 * j2}}
+            for alg, j2 in (('two_stage', 1.19), ('feedforward', 1.63), ('ats', 1.4),
+                            ('none', 400.0))]
+    fig = case_figure(rows, 'c')
+    for ax in fig.axes:
+        assert ax.get_yscale() == 'linear' and ax.get_ylim()[0] == 0.0
+        assert 1.63 < ax.get_ylim()[1] < 400.0
+        assert [t.get_text() for t in ax.texts] == ['400']
+        heights = sorted(b.get_height() for b in ax.patches)
+        assert heights[:2] == [1.19, 1.4]

@@ -146,8 +146,9 @@ def test_a_real_time_run_whose_ns_gets_no_cpu_is_ended_by_the_graph(tmp_path, do
     assert 'had not ended 4 s after the loop started' in result.overrun
     assert 'watchdog.realtime_overrun' in result.overrun
     assert time.monotonic() - t0 < 40
-    rec = read_recording(result.recording, partial=True)
-    assert 0 < len(rec.steps) < cfg.n_steps
+    rec = read_recording(result.recording, partial=True)  # the NS never reported its end
+    assert 0 < rec.complete_rows().sum() < cfg.n_steps
+    assert any('no end-of-run report' in gap for gap in rec.gaps)
 
 
 @pytest.mark.parametrize('mode, message', [('lockstep', 'stalled: no measurement of step'),

@@ -23,7 +23,10 @@ def run_with_bridge(tmp_path, domain_id, *flags, **overrides):
                               env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        cfg = short_config(actuator_node='external', **overrides)
+        # the bridge is a first-order lag, not the rig the built-in compensator was
+        # identified on (which an external rig refuses): the loop uncompensated
+        cfg = short_config(actuator_node='external', **{'compensator__algorithm': 'none',
+                                                          **overrides})
         result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     finally:
         if bridge.poll() is None:

@@ -13,7 +13,7 @@ from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
 from rths_compensator.identification import IdentificationSettings, identify_bag, \
     identify_recording
 from rths_compensator.model_fit import FitError, all_pole_response, fit_all_pole
-from rths_compensator.parameters import read_parameter_file
+from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.bag import read_recording, write_recording
 
@@ -24,7 +24,7 @@ def actuator_test(duration=20.0, rms=3e-4, f_max=50.0, **overrides):
     """A BLWN actuator test on the benchmark rig, no compensation (u = x_d)."""
     return short_config('benchmark_el_centro', duration=duration, trajectory__kind='blwn',
                         trajectory__f_max=f_max, trajectory__rms=rms, trajectory__seed=3,
-                        trajectory__ramp=1.0, compensator__algorithm='none', **overrides)
+                        trajectory__ramp=1.0, **{'compensator__algorithm': 'none', **overrides})
 
 
 def test_frf_of_the_simulated_plant_within_2_percent_and_2_degrees():
@@ -84,8 +84,14 @@ def test_identify_a_bag_written_with_other_topic_names(tmp_path):
     rec = run_offline(actuator_test(duration=12.0), progress=False)
     bag = write_recording(rec, tmp_path / 'lab_bag', storage='mcap', namespace='/lab/act0')
     out = tmp_path / 'params.yaml'
-    with pytest.raises(Exception, match='no messages on'):
+    with pytest.raises(Exception, match='no messages on the command topic /rths/command, the '
+                                        'measurement topic /rths/measurement'):
         identify_bag(bag, out, IdentificationSettings(segment=2.0), progress=False)
+    # a topic given wrong is named as given, not by its role alone (issue 22, part 4)
+    with pytest.raises(Exception, match='no messages on the command topic /lab/act0/cmd '):
+        identify_bag(bag, out, IdentificationSettings(segment=2.0), progress=False,
+                     topic_names={'command': '/lab/act0/cmd',
+                                  'measurement': '/lab/act0/measurement'})
     plants = identify_bag(bag, out, IdentificationSettings(segment=2.0),
                           topic_names={'command': '/lab/act0/command',
                                        'measurement': '/lab/act0/measurement'}, progress=False)
@@ -144,3 +150,47 @@ def test_the_identify_executable_writes_what_identify_bag_writes(tmp_path, domai
         read_parameter_file(tmp_path / 'library.yaml')
     proc = subprocess.run([exe], capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 2 and 'parameter bag is required' in proc.stdout + proc.stderr
+
+
+def test_another_labs_first_stage_test_gives_its_error_model_through_its_topics(tmp_path,
+                                                                               capsys):
+    """rths identify-error reads a bag with the lab's own topic names (issue 22, part 4):
+    the same second stage as from the same test under the contract's names, and it says
+    which dt it read and from where."""
+    from rths_bringup.cli import main
+    rec = run_offline(actuator_test(duration=12.0, rms=1.2e-4, f_max=40.0,
+                                    compensator__algorithm='feedforward'), progress=False)
+    ours = write_recording(rec, tmp_path / 'ours')
+    theirs = write_recording(rec, tmp_path / 'theirs', namespace='/lab/act0')
+    first = str(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    common = ['--first-stage', first, '--segment', '2']
+
+    def run(argv):
+        with pytest.raises(SystemExit) as end:
+            main(argv)
+        return end.value.code
+
+    assert run(['identify-error', str(ours), '--output', str(tmp_path / 'a.yaml'), *common]) == 0
+    err = capsys.readouterr().err
+    assert "steps of actuator_1 at dt = 0.000244141 s (4096 Hz), from the bag's rths.dt" in err
+    assert run(['identify-error', str(theirs), '--output', str(tmp_path / 'b.yaml'),
+                *common]) != 0   # the contract's topics are not in their bag
+    assert 'no messages on the desired topic /rths/desired' in capsys.readouterr().err
+    assert run(['identify-error', str(theirs), '--output', str(tmp_path / 'b.yaml'), *common,
+                '--desired-topic', '/lab/act0/desired', '--command-topic', '/lab/act0/command',
+                '--measurement-topic', '/lab/act0/measurement']) == 0
+    a, b = (read_parameter_file(tmp_path / f'{n}.yaml') for n in 'ab')
+    assert a['second_stage.actuator_1.sos'] == b['second_stage.actuator_1.sos']
+
+
+def test_a_fit_error_up_to_30_hz_is_warned_of():
+    """The paper's W30 and C30 run to 30 Hz: a 29.5 % miss at 20-30 Hz is warned of, one at
+    30-40 Hz (the servo-valve mode a third-order G_m leaves to the second stage) is not."""
+    from rths_compensator.identification import IdentifiedPlant, fit_warnings
+    from rths_compensator.model_fit import BandError
+    frf = FrequencyResponse(np.array([1.0]), np.array([1.0 + 0j]), np.ones(1))
+    plant = IdentifiedPlant('a1', KNOWN, frf, [BandError(0.0, 10.0, 1.0, 2.0),
+                                                BandError(20.0, 30.0, 29.5, 3.0),
+                                                BandError(30.0, 40.0, 40.0, 3.0)])
+    warned, = fit_warnings(plant, IdentificationSettings())
+    assert warned.startswith('a1 20-30 Hz: G_m misses the measured response by 29.5 %')

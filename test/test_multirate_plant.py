@@ -107,6 +107,6 @@ def test_the_benchmark_plant_under_a_1024_hz_loop():
 def test_a_controller_rate_that_is_not_a_multiple_of_the_loop_rate_is_refused():
     with pytest.raises(ConfigError, match='plant.controller_rate 4000 Hz must be a whole '
                                           'multiple of the loop rate 1024 Hz'):
-        short_config(plant={'controller_rate': 4000.0})
+        short_config(plant__controller_rate=4000.0)
     with pytest.raises(ConfigError, match='command_interpolation'):
-        short_config(plant={'command_interpolation': 'cubic'})
+        short_config(plant__command_interpolation='cubic')

@@ -84,7 +84,8 @@ def test_a_topic_of_another_type_is_a_one_line_error(tmp_path):
 
 
 def test_identify_writes_the_response_as_csv_and_never_overwrites_without_force(tmp_path,
-                                                                                recording):
+                                                                                recording,
+                                                                                capsys):
     from rths_bringup.cli import main
     bag = lab_bag(tmp_path / 'lab', recording)
     out = tmp_path / 'p.yaml'
@@ -96,6 +97,9 @@ def test_identify_writes_the_response_as_csv_and_never_overwrites_without_force(
         return end.value.code
 
     assert run(args) == 0
+    # the dt it took, and from where (issue 22, part 4)
+    assert 'at dt = 0.000976562 s (1024 Hz), from the stamps of command (no rths.dt in the ' \
+        'bag)' in capsys.readouterr().err
     rows = (tmp_path / 'p_frf.csv').read_text().splitlines()
     assert rows[0] == 'actuator,frequency_hz,magnitude,phase_deg,coherence,real,imag'
     first = rows[1].split(',')

@@ -15,7 +15,7 @@ from rths_actuator_sim.specimens import PROPERTY_UNITS, spring_mass_damper
 from rths_bringup.compare import ComparisonSettings, case_config
 from rths_bringup.config import SCHEMA, ConfigError, config_notes, load_config, \
     node_parameters, validate
-from rths_bringup.validate import ValidationSettings, actuator_test_config
+from rths_bringup.validate import VALIDATION_PLANT, ValidationSettings, actuator_test_config
 
 LAB = {'a1_beta0': 1.9e13, 'a2': 3.9e6, 'a3': 4.1, 'beta1': 470.0, 'beta2': 1.05e5,
        'gain': 1.0}
@@ -71,10 +71,10 @@ def test_a_plant_that_cannot_be_is_refused_when_the_configuration_is_read(tmp_pa
 
 
 def test_a_transport_delay_of_a_fraction_of_a_step_says_what_is_used(tmp_path):
-    cfg = short_config(plant={'transport_delay': 0.0015})
+    cfg = short_config(plant__transport_delay=0.0015)
     assert config_notes(cfg) == ['plant.transport_delay 1.5 ms is 1.536 steps of 0.9766 ms; the '
                                  'simulated plant delays by whole steps: 2 steps = 1.953 ms']
-    assert config_notes(short_config(plant={'transport_delay': 2 / 1024})) == []
+    assert config_notes(short_config(plant__transport_delay=2 / 1024)) == []
     (tmp_path / 'run.yaml').write_text(cfg.to_yaml())
     out = subprocess.run(['rths', 'run', str(tmp_path / 'run.yaml'), '--backend', 'offline',
                           '--output', str(tmp_path / 'run')], capture_output=True, text=True)
@@ -99,6 +99,12 @@ def test_validate_and_compare_settings_carry_the_plant():
     test = actuator_test_config(settings.dt, settings.plant, {}, 'w50', 1.0, 'blwn', 50.0, 1e-4,
                                 'none', None, 3)
     assert test['plant.servo_hydraulic.gain'] == 1.0
+    # one meaning of plant in both (issue 22, part 5): keys over validate's own plant, as
+    # compare's are over each case's; the README's example keeps the noise seed 2
+    merged = ValidationSettings(plant={'servo_hydraulic': {'a3': 4.0}}).plant
+    assert merged == {**VALIDATION_PLANT, 'servo_hydraulic': {'a3': 4.0}}
+    assert merged['noise_seed'] == 2 and merged['noise'] is True
+    assert ValidationSettings().plant == VALIDATION_PLANT
 
 
 def test_the_readme_documents_every_plant_key_with_its_unit():

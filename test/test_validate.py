@@ -6,12 +6,30 @@ from rths_bringup.validate import ValidationSettings, run_validation
 from rths_compensator.parameters import read_parameter_file
 
 
-def test_reduced_validation_writes_the_report(tmp_path):
+def test_reduced_validation_writes_the_report_and_says_it_on_the_console(tmp_path, capsys):
+    # a transport delay of 1.23 sub-steps: realized as 1, which must be said (issue 22, 4)
+    plant = {'transport_delay': 3.0e-4}  # over validate's own plant: noise, seed 2 kept
     settings = ValidationSettings(identification_duration=12.0, error_model_duration=12.0,
                                   case_duration=4.0, closed_loop_duration=8.0,
                                   identification={'segment': 2.0}, error_model={'segment': 2.0},
-                                  cases=('W10', 'W30'))
+                                  cases=('W10', 'W30'), plant=plant)
     results = run_validation(settings, tmp_path)
+    console = capsys.readouterr().err
+    assert 'tracking tests: RMSE %' in console and 'closed loop (benchmark case 1' in console
+    for case in ('W10', 'W30'):
+        row, = [line for line in console.splitlines() if line.startswith(case + ' ')]
+        rmse = results['cases'][case]['two_stage']['normalized_rms_error_percent']
+        assert f'{rmse:.2f}' in row
+    for method, v in results['closed_loop'].items():
+        row, = [line for line in console.splitlines() if line.startswith(f'  {method} ')]
+        assert f'{v["criteria"]["J4"]:.2f}' in row
+    assert any('transport_delay 0.3 ms is 1.229' in n for n in results['notes'])
+    for note in results['notes']:
+        assert f'note: {note}' in console
+    for warning in results['warnings']:
+        assert f'WARNING: {warning}' in console
+    if not results['warnings']:
+        assert 'no warnings' in console
     for name in ('index.html', 'results.json', 'plant_bode.png', 'error_model.png',
                  'cases_frequency_response.png', 'cases_synchronization.png',
                  'feedforward.yaml', 'two_stage.yaml'):
@@ -33,5 +51,6 @@ def test_reduced_validation_writes_the_report(tmp_path):
         assert v['criteria']['J2true'] < v['criteria']['J2']
     page = (tmp_path / 'index.html').read_text()
     assert 'W30' in page and 'true RMSE' in page and 'J2true' in page
+    assert 'transport_delay 0.3 ms' in page
     error_model, = results['error_model'].values()
     assert error_model['bands'][0]['f_max'] == 5.0 and error_model['lead_s'] >= 0

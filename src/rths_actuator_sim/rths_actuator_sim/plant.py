@@ -37,6 +37,7 @@ class ServoHydraulicParameters:
     a3: float = 3.3
     beta1: float = 425.0
     beta2: float = 9.9976e4
+    #: on the command ahead of the inner loop (e = gain u - x): the plant's static gain
     gain: float = 1.0261
 
     #: Standard deviations of the benchmark's perturbed plants.

@@ -73,6 +73,9 @@ class RunResult:
     true_position: np.ndarray | None = field(default=None, repr=False)
     command: np.ndarray | None = field(default=None, repr=False)
     structure: np.ndarray | None = field(default=None, repr=False)  # (steps, DOFs)
+    #: the compensator's end-of-run diagnostics, keyed by actuator name as a single run's
+    #: (``<actuator>.adaptive_frozen``: why an adaptive correction froze, ...)
+    compensator: dict[str, object] = field(default_factory=dict)
 
     @property
     def stable(self) -> bool:
@@ -280,6 +283,16 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     # safety stage clips and the plant's own finds nothing, but on a stopped row)
     counts = {kind: np.maximum(bank.limiter.events.counts[kind], safety.events.counts[kind])
               for kind in LIMIT_KINDS}
+    # each group's diagnostics name its channels run<row>_<j>: back to the actuators' names
+    ends = {}
+    for comp, sl in zip(comps, slices):
+        ends.update(comp.diagnostics([f'run{r}_{j}' for r in range(sl.start, sl.stop)
+                                      for j in range(m)]))
+    per_row: list[dict[str, object]] = [{} for _ in range(rows)]
+    for key, value in ends.items():
+        channel, _, what = key.partition('.')
+        row, j = (int(v) for v in channel[len('run'):].split('_'))
+        per_row[row][f'{names[j]}.{what}'] = value
     results: list[RunResult | None] = [None] * len(runs)
     for row, i in enumerate(order):
         run = runs[i]
@@ -298,7 +311,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
             xm[row].T.copy() if keep_signals else None,
             xt[row].T.copy() if keep_signals else None,
             cmd[row].T.copy() if keep_signals else None,
-            floors[row].T.copy() if keep_signals else None)
+            floors[row].T.copy() if keep_signals else None, per_row[row])
     return results
 
 

@@ -221,9 +221,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     _refuse_overwrite(args.output, args.force)
     settings = IdentificationSettings(order=args.order, **_spectral(args))
-    topics = {k: v for k, v in (('command', args.command_topic),
-                                ('measurement', args.measurement_topic)) if v}
-    plants = identify_bag(args.recording, args.output, settings, topics or None, args.dt)
+    plants = identify_bag(args.recording, args.output, settings, _topics(args), args.dt,
+                          log=lambda note: print(f'[rths] read {note}', file=sys.stderr))
     for p in plants:
         print(f'{p.name}: G_m = {p.model.b0:.6g} / (s^{p.model.order} + ...), '
               f'a = {[float(f"{a:.6g}") for a in p.model.a]}', file=sys.stderr)
@@ -234,6 +233,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
             print(f'[rths] WARNING: {warning}', file=sys.stderr)
     print(args.output)
     return 0
+
+
+def _topics(args: argparse.Namespace) -> dict[str, str] | None:
+    """The topic names given for a bag recorded elsewhere, by contract key."""
+    return {key: getattr(args, f'{key}_topic') for key in ('desired', 'command', 'measurement')
+            if getattr(args, f'{key}_topic', None)} or None
 
 
 def cmd_identify_error(args: argparse.Namespace) -> int:
@@ -248,7 +253,9 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
         static_gain_range=args.static_gain_range, out_of_band_weight=args.out_of_band_weight,
         max_lead=args.max_lead, resonances=args.resonances,
         resonance_min_damping=args.resonance_min_damping, **_spectral(args))
-    models = identify_error_bag(args.recording, args.first_stage, args.output, settings)
+    models = identify_error_bag(args.recording, args.first_stage, args.output, settings,
+                                topic_names=_topics(args), dt=args.dt,
+                                log=lambda note: print(f'[rths] read {note}', file=sys.stderr))
     for m in models:
         peak, where = m.model.inverse_peak_gain()
         print(f'{m.name}: G_e static gain {m.model.static_gain:.4f} with '
@@ -258,6 +265,30 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
             print(f'  {line}', file=sys.stderr)
     print(args.output)
     return 0
+
+
+class _HelpWithSettings(argparse.Action):
+    """``--help`` of a command that reads a settings file: the usage, then every settings key
+    with its default (built only when asked: the settings' modules are slow to import)."""
+
+    def __init__(self, option_strings: list[str], dest: str, command: str,
+                 help: str | None = None) -> None:  # noqa: A002 - argparse's name
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+        self.command = command
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
+
+        from rths_bringup.config import settings_keys_text
+        if self.command == 'validate':
+            from rths_bringup.validate import ValidationSettings as settings
+        else:
+            from rths_bringup.compare import ComparisonSettings as settings
+        parser.epilog = settings_keys_text(settings, {'identification': IdentificationSettings,
+                                                      'error_model': ErrorModelSettings})
+        parser.print_help()
+        parser.exit()
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -277,7 +308,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else _run_dir(None, 'compare')
     results = run_comparison(settings, out)
     from rths_bringup.compare import overview_table
-    print(overview_table(results['summary'], 'J2'), file=sys.stderr)
+    print('J2 (%), mean over the records and the perturbed plants:\n'
+          + overview_table(results['summary'], 'J2')
+          + '\nJ2true (%), against the plant\'s true displacement:\n'
+          + overview_table(results['summary'], 'J2true'), file=sys.stderr)
+    for warning in results['warnings']:
+        print(f'WARNING: {warning}', file=sys.stderr)
     print(out / 'results.md')
     return 0
 
@@ -349,6 +385,16 @@ def _add_spectral_options(parser: argparse.ArgumentParser, defaults: type) -> No
                         help='refuse a band whose median coherence is below this')
 
 
+def _add_bag_options(parser: argparse.ArgumentParser, keys: tuple[str, ...]) -> None:
+    """--dt and a --<key>-topic per contract key: reading a bag recorded elsewhere."""
+    parser.add_argument('--dt', type=float, help='s: the loop period (None: the bag\'s rths.dt, '
+                        'else the median spacing of the stamps; a dt they contradict is '
+                        'refused)')
+    for key in keys:
+        parser.add_argument(f'--{key}-topic', help=f'{key} topic in a bag recorded elsewhere '
+                            f'(None: /rths/{key})')
+
+
 def main(argv: list[str] | None = None) -> None:
     from rths_compensator.error_model import TARGET_ENVELOPES, WEIGHTINGS
     from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
@@ -389,12 +435,7 @@ def main(argv: list[str] | None = None) -> None:
     ident.add_argument('--order', type=int, default=IdentificationSettings.order,
                        help='order of the all-pole G_m')
     _add_spectral_options(ident, IdentificationSettings)
-    ident.add_argument('--dt', type=float, help='s: the loop period (None: the bag\'s rths.dt, '
-                       'else the median spacing of the stamps; a dt they contradict is refused)')
-    ident.add_argument('--command-topic', help='command topic in a bag recorded elsewhere '
-                       '(None: /rths/command)')
-    ident.add_argument('--measurement-topic', help='measurement topic in such a bag '
-                       '(None: /rths/measurement)')
+    _add_bag_options(ident, ('command', 'measurement'))
     ident.set_defaults(func=cmd_identify)
     err = sub.add_parser('identify-error', help='identify the error model G_e from a test run '
                          'with the first stage and write a two_stage parameter file',
@@ -404,6 +445,7 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--output', default='two_stage_params.yaml',
                      help='the parameter file (the plot goes beside it)')
     err.add_argument('--force', action='store_true', help='overwrite an existing output')
+    _add_bag_options(err, ('desired', 'command', 'measurement'))
     _add_spectral_options(err, ErrorModelSettings)
     err.add_argument('--magnitude-envelope', choices=TARGET_ENVELOPES,
                      default=ErrorModelSettings.magnitude_envelope,
@@ -440,12 +482,19 @@ def main(argv: list[str] | None = None) -> None:
                      help='damping floor of those sections')
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
-                         'identify, build both stages, run the eight cases and a closed-loop check')
+                         'identify, build both stages, run the eight cases and a closed-loop '
+                         'check', add_help=False,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    val.add_argument('-h', '--help', action=_HelpWithSettings, command='validate',
+                     help='show this help, with every settings key and its default, and exit')
     val.add_argument('config', nargs='?', help='YAML with ValidationSettings keys (optional)')
     val.add_argument('--output', help='report folder (default runs/validate_<time>)')
     val.set_defaults(func=cmd_validate)
     cmp_ = sub.add_parser('compare', help='every compensator on the two-story and benchmark '
-                          'partitions, the benchmark records and perturbed plants: J1-J9 table')
+                          'partitions, the benchmark records and perturbed plants: J1-J9 table',
+                          add_help=False, formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmp_.add_argument('-h', '--help', action=_HelpWithSettings, command='compare',
+                      help='show this help, with every settings key and its default, and exit')
     cmp_.add_argument('config', nargs='?', help='YAML with ComparisonSettings keys (optional)')
     cmp_.add_argument('--output', help='report folder (default runs/compare_<time>)')
     cmp_.set_defaults(func=cmd_compare)

@@ -25,15 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rths_msgs_py.plots import plain_log_yscale
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
 from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import BatchRun, run_batch
-from rths_bringup.config import RunConfig, builtin_config_path, nested_settings, \
-    settings_values, validate
+from rths_bringup.config import RunConfig, builtin_config_path, merged_plant, \
+    nested_settings, settings_values, validate
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
 from rths_bringup.validate import identify_rig
@@ -178,15 +177,6 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
     return validate(values, f'compare/{case}/{record}')
 
 
-def merged_plant(plant: dict, overrides: dict) -> dict:
-    """A run configuration's ``plant`` section with ``overrides`` (sections merged)."""
-    out = dict(plant)
-    for key, value in overrides.items():
-        out[key] = {**(out.get(key) or {}), **value} if isinstance(value, dict) and \
-            isinstance(out.get(key), dict) else value
-    return out
-
-
 #: noise_seed step between identification realizations
 REALIZATION_SEED_STEP = 100
 
@@ -273,7 +263,9 @@ def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Pat
         if result[0]['found']:
             _log(f'  {job.rig} realization {job.realization + 1}: found in {job.folder}')
 
-    _log(f'{len(jobs)} identification(s) (rigs x noise realizations) on the nominal plant')
+    _log(f'{len(jobs)} identification(s) (rigs x noise realizations) on the nominal plant'
+         + (f' (each rig\'s, with the settings\' plant overrides {settings.plant})'
+            if settings.plant else ''))
     run_batches(_identify_job, jobs, [f'{j.rig}/{j.realization + 1}' for j in jobs], done,
                 processes=min(settings.processes, max(len(jobs), 1)), log=_log,
                 kind='identification', costs=[_identification_cost(j) for j in jobs])
@@ -320,6 +312,8 @@ def _run_job(job: tuple) -> list[dict]:
              'limits': r.limits, 'unstable_step': r.unstable_step,
              'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
              'unstable_reason': r.unstable_reason, 'batch_wall_time_s': wall,
+             'frozen': {k[:-len('.adaptive_frozen')]: str(v) for k, v in r.compensator.items()
+                        if k.endswith('.adaptive_frozen')},
              'steps': cfg.n_steps, 'fingerprint': w['fingerprint']}
             for r, w in zip(results, wanted)]
 
@@ -365,6 +359,59 @@ def summarize(runs: list[dict]) -> list[dict]:
                 else None
         rows.append(row)
     return rows
+
+
+def identification_warnings(files: dict[str, list[Path]]) -> list[str]:
+    """The warnings the identification wrote into the parameter files a study uses (the
+    first stage's fit beside each two_stage file, and the second stage's), per rig and
+    realization."""
+    out = []
+    for rig, rig_files in files.items():
+        for r, path in enumerate(rig_files):
+            where = f'{rig} identification {r + 1}' if len(rig_files) > 1 else \
+                f'{rig} parameters'
+            for source in dict.fromkeys((path.with_name('feedforward.yaml'), path)):
+                if source.is_file():
+                    out += [f'{where}: {line[len("# WARNING: "):]}'
+                            for line in source.read_text().splitlines()
+                            if line.startswith('# WARNING: ')]
+    return out
+
+
+def run_warnings_of(runs: list[dict]) -> list[str]:
+    """Per (case, record, compensator): the runs that went unstable, that the safety limits
+    clipped and whose adaptive correction froze, with the first plant of each."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r['case'], r['record'], r['algorithm']), []).append(r)
+
+    def plant(r: dict) -> str:
+        seed = r['perturbation_seed']
+        where = 'the nominal plant' if seed is None else f'perturbed plant {seed}'
+        return where + (f' (identification {r["realization"] + 1})' if r.get('realization')
+                        else '')
+
+    out = []
+    for (case, record, algorithm), group in groups.items():
+        label, n = f'{case}/{record} {algorithm}', len(group)
+        unstable = [r for r in group if r['unstable_step'] is not None]
+        if unstable:
+            first = unstable[0]
+            out.append(f'{label}: {len(unstable)} of {n} runs stopped as unstable, the first on '
+                       f'{plant(first)} at {first["unstable_time_s"]:.2f} s '
+                       f'({first["unstable_reason"]}); mean and worst leave them out')
+        limited = [r for r in group if any(int(v) for v in r['limits'].values())]
+        if limited:
+            out.append(f'{label}: the safety limits clipped commands in {len(limited)} of {n} '
+                       f'runs, the first on {plant(limited[0])}: the specimen did not get the '
+                       'motion the NS asked for')
+        frozen = [r for r in group if r.get('frozen')]
+        if frozen:
+            reason = next(iter(frozen[0]['frozen'].values()))
+            out.append(f'{label}: the adaptive correction froze in {len(frozen)} of {n} runs, '
+                       f'the first on {plant(frozen[0])} ({reason}); from there the fixed '
+                       'stages ran')
+    return out
 
 
 def _cell(value: float | None, key: str) -> str:
@@ -430,9 +477,11 @@ def report_text(results: dict) -> str:
     """results.md: the overview, then nominal, mean and worst tables, then the spread over
     the identification's noise realizations."""
     s, rows = results['settings'], results['summary']
+    overrides = (f'Each case\'s plant with the settings\' overrides {s["plant"]} (identification '
+                 'included): "nominal" is that plant. ') if s['plant'] else ''
     return (f'# rths compare\n\nNominal plant and {s["perturbed_plants"]} perturbed plants '
             f'(seeds {s["first_seed"]}..); records x{s["scale"]} (the benchmark\'s scaling; the '
-            f'two-story rig x0.5 more). J1 in ms, J2-J9 in %. Wall time '
+            f'two-story rig x0.5 more). {overrides}J1 in ms, J2-J9 in %. Wall time '
             f'{results["wall_time_s"]:.0f} s.\n\n'
             f'## Overview: J2 (tracking), mean over records and perturbed plants\n\n'
             f'{overview_table(rows, "J2")}\n\n'
@@ -446,55 +495,79 @@ def report_text(results: dict) -> str:
             f'## Nominal plant over {s["noise_realizations"]} identification noise '
             f'realizations (lowest-highest)\n\nEach rig identified again with another draw of '
             f'the sensor noise; every table above uses the first.\n\n'
-            f'{realization_table(rows)}\n')
+            f'{realization_table(rows)}\n\n'
+            f'## Warnings\n\n'
+            + (''.join(f'- {w}\n' for w in results['warnings']) or 'None.\n'))
 
 
-def _figures(rows: list[dict], out: Path) -> None:
+#: a bar chart's axis runs from 0 to at most this many times the median bar: a bar beyond
+#: it (an uncompensated run's hundreds of percent) is cut there and its value written on it
+BAR_AXIS_MEDIANS = 4.0
+
+
+def case_figure(rows: list[dict], case: str) -> object:
+    """One case's J2, J2true and J4 per record and compensator: bars the mean over the
+    perturbed plants, whiskers the worst; on linear axes from zero, so that bars compare by
+    length (on a log axis 1.19 against 1.63 looked like a tenth)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    mine = [r for r in rows if r['case'] == case]
+    records = list(dict.fromkeys(r['record'] for r in mine))
+    algorithms = list(dict.fromkeys(r['algorithm'] for r in mine))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 4.5))
+    width = 0.8 / len(algorithms)
+    for ax, key, title in ((axes[0], 'J2', 'J2: tracking error, std-based (%)'),
+                           (axes[1], 'J2true', 'J2true: against the true displacement (%)'),
+                           (axes[2], 'J4', 'J4: floor 1 against the reference (%)')):
+        for i, alg in enumerate(algorithms):
+            mean, worst = [], []
+            for rec in records:
+                r = next(x for x in mine if x['record'] == rec and x['algorithm'] == alg)
+                if r['perturbed'] == 0:  # nominal plant only
+                    value = None if r['nominal_unstable'] else (r['nominal'] or {}).get(key)
+                    mean.append(np.nan if value is None else value)
+                    worst.append(mean[-1])
+                else:
+                    mean.append(np.nan if r['mean'][key] is None else r['mean'][key])
+                    worst.append(np.nan if r['worst'][key] is None else r['worst'][key])
+            x = np.arange(len(records)) + (i - (len(algorithms) - 1) / 2) * width
+            ax.bar(x, mean, width, label=alg, color=f'C{i}')
+            ax.errorbar(x, mean, yerr=[np.zeros(len(x)), np.subtract(worst, mean)],
+                        fmt='none', ecolor='k', elinewidth=0.8, capsize=2)
+            for xi, value in zip(x, mean):  # every run of it unstable: no bar, say so
+                if np.isnan(value):
+                    ax.text(xi, 0.02, 'unstable', rotation=90, ha='center', va='bottom',
+                            fontsize=7, color=f'C{i}', transform=ax.get_xaxis_transform())
+        ax.set_xticks(np.arange(len(records)), records)
+        heights = [b.get_height() for b in ax.patches]
+        scored = [h for h in heights if np.isfinite(h) and h > 0]
+        if scored:
+            top = 1.15 * min(max(scored), BAR_AXIS_MEDIANS * float(np.median(scored)))
+            ax.set_ylim(0.0, top)
+            for bar in ax.patches:
+                if np.isfinite(bar.get_height()) and bar.get_height() > top:
+                    ax.text(bar.get_x() + bar.get_width() / 2, 0.98 * top,
+                            f'{bar.get_height():.3g}', rotation=90, ha='center', va='top',
+                            fontsize=7, color='w')
+        else:  # no run scored (too short for its record, or every one unstable)
+            ax.text(0.5, 0.5, 'no scores', ha='center', transform=ax.transAxes)
+        ax.set_title(title)
+    # one legend, in a row below the panels: inside one it hid bars
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=9,
+               frameon=False)
+    fig.suptitle(f'{case}: mean over the perturbed plants (bars), worst (whiskers)')
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return fig
+
+
+def _figures(rows: list[dict], out: Path) -> None:
+    import matplotlib.pyplot as plt
+
     for case in dict.fromkeys(r['case'] for r in rows):
-        mine = [r for r in rows if r['case'] == case]
-        records = list(dict.fromkeys(r['record'] for r in mine))
-        algorithms = list(dict.fromkeys(r['algorithm'] for r in mine))
-        fig, axes = plt.subplots(1, 3, figsize=(18, 4.5))
-        width = 0.8 / len(algorithms)
-        for ax, key, title in ((axes[0], 'J2', 'J2: tracking error, std-based (%)'),
-                               (axes[1], 'J2true', 'J2true: against the true displacement (%)'),
-                               (axes[2], 'J4', 'J4: floor 1 against the reference (%)')):
-            for i, alg in enumerate(algorithms):
-                mean, worst = [], []
-                for rec in records:
-                    r = next(x for x in mine if x['record'] == rec and x['algorithm'] == alg)
-                    if r['perturbed'] == 0:  # nominal plant only
-                        value = None if r['nominal_unstable'] else (r['nominal'] or {}).get(key)
-                        mean.append(np.nan if value is None else value)
-                        worst.append(mean[-1])
-                    else:
-                        mean.append(np.nan if r['mean'][key] is None else r['mean'][key])
-                        worst.append(np.nan if r['worst'][key] is None else r['worst'][key])
-                x = np.arange(len(records)) + (i - (len(algorithms) - 1) / 2) * width
-                ax.bar(x, mean, width, label=alg, color=f'C{i}')
-                ax.errorbar(x, mean, yerr=[np.zeros(len(x)), np.subtract(worst, mean)],
-                            fmt='none', ecolor='k', elinewidth=0.8, capsize=2)
-                for xi, value in zip(x, mean):  # every run of it unstable: no bar, say so
-                    if np.isnan(value):
-                        ax.text(xi, 0.02, 'unstable', rotation=90, ha='center', va='bottom',
-                                fontsize=7, color=f'C{i}', transform=ax.get_xaxis_transform())
-            ax.set_xticks(np.arange(len(records)), records)
-            heights = [b.get_height() for b in ax.patches]
-            if any(np.isfinite(h) and h > 0 for h in heights):
-                plain_log_yscale(ax)  # percent as people write it
-            else:  # no run scored (too short for its record, or every one unstable)
-                ax.text(0.5, 0.5, 'no scores', ha='center', transform=ax.transAxes)
-            ax.set_title(title)
-        # one legend, in a row below the panels: inside one it hid bars
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=9,
-                   frameon=False)
-        fig.suptitle(f'{case}: mean over the perturbed plants (bars), worst (whiskers)')
-        fig.tight_layout(rect=(0, 0.06, 1, 1))
+        fig = case_figure(rows, case)
         fig.savefig(out / f'{case}.png', dpi=110)
         plt.close(fig)
 
@@ -546,6 +619,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
                'parameters': {k: [str(p) for p in v] for k, v in files.items()},
                'identification_wall_time_s': t_ident,
                'wall_time_s': time.monotonic() - t0, 'runs_found': len(planned) - len(missing),
+               'warnings': identification_warnings(files) + run_warnings_of(runs),
                'summary': rows, 'runs': runs}
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
     (out / 'results.md').write_text(report_text(results))

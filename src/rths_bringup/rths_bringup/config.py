@@ -39,6 +39,9 @@ SCHEMA: dict[str, object] = {
     'measurement_grace': (float, 0.4),
     'processes': (str, 'separate'),  # separate: a process per node; composed: the loop in one
     'actuator_node': (str, 'simulated'),  # external: the lab's node (README: the hardware path)
+    # the test rig's name; a compensator identified on one rig is refused on another (none:
+    # 'simulated <plant.specimen>' for the simulated actuator, 'external' for a lab's)
+    'rig': (str, None),
     'actuators': (list, ['actuator_1']),
     'numerical': {
         'structure': (str, 'two_story_frame'),
@@ -75,7 +78,7 @@ SCHEMA: dict[str, object] = {
             'a3': (float, ServoHydraulicParameters.a3),      # 1/s, actuator leakage pole
             'beta1': (float, ServoHydraulicParameters.beta1),  # 1/s, valve damping
             'beta2': (float, ServoHydraulicParameters.beta2),  # 1/s^2, valve stiffness
-            'gain': (float, ServoHydraulicParameters.gain),  # -, controller gain
+            'gain': (float, ServoHydraulicParameters.gain),  # -, e = gain u - x: static gain
         },
         'perturbation_seed': (int, None),
         'noise': (bool, True),
@@ -231,6 +234,7 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
             len(set(names)) != len(names):
         raise ConfigError(f'{source}: actuators must be a non-empty list of unique identifiers, '
                           f'got {names!r}')
+    _check_plant(cfg, source)   # the rig first: the compensator's file must be of it
     if cfg['compensator.algorithm'] != 'none':
         if not cfg['compensator.parameters']:
             raise ConfigError(f'{source}: compensator.parameters must name a parameter file for '
@@ -242,9 +246,13 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
         # built once here, so that a bad coefficient stops the run before any node starts
         try:
             params = read_parameter_file(path)
-            params.pop('algorithm', None)
+        except ParameterFileError as exc:
+            raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
+        _check_rig(cfg, params, f'{source}: compensator.parameters {path}')
+        params.pop('algorithm', None)
+        try:
             make_compensator(cfg['compensator.algorithm'], params, names, cfg['dt'])
-        except (ParameterFileError, CompensatorConfigError) as exc:
+        except CompensatorConfigError as exc:
             raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
     if cfg['trajectory.kind'] == 'none':
         _check_structure(cfg, source)
@@ -252,8 +260,35 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
     if cfg['trajectory.kind'] == 'file' and not Path(cfg['trajectory.path']).is_file():
         raise ConfigError(f'{source}: trajectory.path {cfg["trajectory.path"]!r} is not a '
                           f'file{_LOOKUP}')
-    _check_plant(cfg, source)
     return cfg
+
+
+def rig_name(cfg: RunConfig) -> str:
+    """The name of the rig a run is made on: ``rig`` if given, else the simulated plant's
+    specimen ('simulated spring_mass_damper'), or 'external' for a lab's actuator node."""
+    if cfg['rig']:
+        return cfg['rig']
+    if cfg['actuator_node'] == 'external':
+        return 'external'
+    return f'simulated {cfg["plant.specimen"]}'
+
+
+def _check_rig(cfg: RunConfig, params: dict[str, object], where: str) -> None:
+    """A parameter file that says which rig and actuators it was identified on (``rig.name``,
+    ``rig.actuators``: rths identify writes them from the recording) runs on that rig only; a
+    file without them (written by hand, or from another lab's recording) is taken as it is."""
+    run_rig, names = rig_name(cfg), list(cfg['actuators'])
+    file_rig = params.get('rig.name')
+    if file_rig is not None and str(file_rig) != run_rig:
+        given = 'its rig' if cfg['rig'] else 'its actuator_node and plant.specimen'
+        raise ConfigError(f'{where} was identified on rig {file_rig!r} (its rig.name), but '
+                          f'this run is on rig {run_rig!r} ({given}): identify the compensator '
+                          'on this rig (rths identify on a recording made here), or, if it is '
+                          'the same rig, give its name as rig in the run configuration')
+    file_names = params.get('rig.actuators')
+    if file_names is not None and sorted(map(str, file_names)) != sorted(names):
+        raise ConfigError(f'{where} was identified for actuators {list(file_names)} (its '
+                          f'rig.actuators), but this run has actuators {names}')
 
 
 def _check_plant(cfg: RunConfig, source: str) -> None:
@@ -435,7 +470,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
         compensator.update(file_params)
     recorder = {**common, 'storage': cfg['recording.storage'],
                 'segment_messages': cfg['recording.segment_messages'],
-                'run_config': cfg.to_yaml()}
+                'run_config': cfg.to_yaml(), 'rig': rig_name(cfg)}
     return {'numerical_substructure': numerical, 'compensator': compensator,
             'actuator': actuator, 'recorder': recorder}
 
@@ -444,6 +479,16 @@ def write_parameter_file(path: Path, node: str, flat: dict[str, object]) -> None
     """A ROS 2 parameter file for ``node`` (any namespace)."""
     path.write_text(yaml.safe_dump({f'/**/{node}': {'ros__parameters': nest(flat)}},
                                    sort_keys=False))
+
+
+def merged_plant(plant: dict, overrides: dict) -> dict:
+    """A run configuration's ``plant`` section with ``overrides`` (sections merged): what the
+    ``plant`` of ``rths validate``'s and ``rths compare``'s settings means."""
+    out = dict(plant)
+    for key, value in overrides.items():
+        out[key] = {**(out.get(key) or {}), **value} if isinstance(value, dict) and \
+            isinstance(out.get(key), dict) else value
+    return out
 
 
 def nested_settings(cls: type, values: object, where: str) -> object:
@@ -476,3 +521,28 @@ def settings_values(cls: type, path: Path | str) -> dict:
         raise ConfigError(f'{path}: unknown key(s) {sorted(unknown)}; known: '
                           f'{sorted(cls.__dataclass_fields__)}')
     return values
+
+
+def settings_keys_text(cls: type, nested: dict[str, type] | None = None) -> str:
+    """The keys of a settings file of ``cls`` with their defaults, for ``--help``;
+    ``nested``: the keys that hold a mapping of another dataclass's fields (listed too)."""
+    import dataclasses
+
+    def default(f: dataclasses.Field) -> object:
+        if f.default_factory is not dataclasses.MISSING:
+            return f.default_factory()
+        return f.default
+
+    def shown(value: object) -> str:
+        text = yaml.safe_dump(list(value) if isinstance(value, tuple) else value,
+                              default_flow_style=True, width=10 ** 6).strip()
+        return text[:-len('\n...')].strip() if text.endswith('...') else text
+
+    lines = ['settings keys (a YAML mapping; every key optional, its default after it):']
+    for f in dataclasses.fields(cls):
+        lines.append(f'  {f.name}: {shown(default(f))}'
+                     + (', a mapping of:' if nested and f.name in nested else ''))
+        if nested and f.name in nested:
+            lines += [f'      {g.name}: {shown(default(g))}'
+                      for g in dataclasses.fields(nested[f.name])]
+    return '\n'.join(lines)

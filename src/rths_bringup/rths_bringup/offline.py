@@ -9,12 +9,12 @@ import numpy as np
 from rths_actuator_sim.factory import actuators_from_parameters, limit_report
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, limit_values
 from rths_compensator.registry import make_compensator
-from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
+from rths_msgs_py.bag import CUSTOM_RIG, CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.signals import Measurement
 from rths_numerical.factory import substructure_from_parameters
 from rths_numerical.substructure import NumericalSubstructure
 
-from rths_bringup.config import RunConfig, node_parameters
+from rths_bringup.config import RunConfig, node_parameters, rig_name
 
 
 def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
@@ -69,4 +69,5 @@ def run_offline(cfg: RunConfig, progress: bool = True) -> Recording:
                          {'name': 'offline/numerical_substructure', 'level': 0,
                           'message': 'finished', 'values': {'state': 'finished',
                                                             'last_step': str(n - 1)}}],
-                     metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml()}, **structure)
+                     metadata={CUSTOM_RUN_CONFIG: cfg.to_yaml(), CUSTOM_RIG: rig_name(cfg)},
+                     **structure)

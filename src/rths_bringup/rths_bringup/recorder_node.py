@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
-from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, open_segment
+from rths_msgs_py.bag import CUSTOM_RIG, CUSTOM_RUN_CONFIG, open_segment
 from rths_msgs_py.conversions import OK, diagnostic_array
 from rths_msgs_py.node_support import LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings, \
     read_parameters, run_end, run_node
@@ -33,6 +33,7 @@ NODE_DEFAULTS: dict[str, object] = {
     'end_grace': 0.5,           # s of silence after the run's end before closing
     'end_timeout': 15.0,        # s after the run's end to wait for missing loop messages
     'run_config': '',           # the run configuration (YAML), stored in every segment
+    'rig': '',                  # the rig's name (config.rig_name), stored in every segment
 }
 
 
@@ -47,8 +48,8 @@ class RecorderNode(Node):
         self.end_grace = float(params['end_grace'])
         self.end_timeout = float(params['end_timeout'])
         self.last_step: int | None = None
-        self.custom = {CUSTOM_RUN_CONFIG: str(params['run_config'])} if params['run_config'] \
-            else {}
+        self.custom = {key: str(params[name]) for key, name in
+                       ((CUSTOM_RUN_CONFIG, 'run_config'), (CUSTOM_RIG, 'rig')) if params[name]}
         if self.segment_messages < 1:
             raise ValueError(f'segment_messages must be >= 1, got {self.segment_messages}')
         if self.output.exists() and any(self.output.iterdir()):

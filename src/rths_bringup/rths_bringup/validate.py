@@ -18,6 +18,7 @@ import json
 import sys
 import time
 from dataclasses import asdict, dataclass, field
+from html import escape
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +26,13 @@ import numpy as np
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.frequency_response import estimate_frf
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
-    band_report_lines, identify_bag, identify_error_bag
+    band_report_lines, fit_warnings, identify_bag, identify_error_bag
 from rths_msgs_py.bag import Recording, write_recording
 
-from rths_bringup.config import RunConfig, builtin_config_path, nested_settings, \
-    settings_values, validate
+from rths_bringup.config import RunConfig, builtin_config_path, config_notes, \
+    merged_plant, nested_settings, settings_values, validate
 from rths_bringup.evaluation import reference_response, run_criteria
+from rths_bringup.health import run_warnings
 from rths_bringup.metrics import normalized_rms_error, show, tracking_metrics
 from rths_bringup.offline import run_offline
 
@@ -47,13 +49,19 @@ METHODS = ('feedforward', 'two_stage', 'adaptive_two_stage')
 PHASE_MIN_COHERENCE = 0.95
 
 
+#: the plant of every validation test (a run configuration's ``plant`` section): the
+#: benchmark rig with its sensor noise, drawn from seed 2
+VALIDATION_PLANT = {'specimen': 'spring_mass_damper', 'noise': True, 'noise_seed': 2}
+
+
 @dataclass
 class ValidationSettings:
-    """Durations (s), the plant (a run-config ``plant`` section), envelopes, and seeds."""
+    """Durations (s), the plant, envelopes, and seeds. ``plant`` holds run-configuration
+    ``plant`` keys over :data:`VALIDATION_PLANT` (sections merged, as ``rths compare``'s
+    overrides are over each case's plant); after construction, the whole plant."""
 
     dt: float = 1.0 / 4096.0
-    plant: dict = field(default_factory=lambda: {'specimen': 'spring_mass_damper',
-                                                 'noise': True, 'noise_seed': 2})
+    plant: dict = field(default_factory=dict)
     identification_duration: float = 20.0
     error_model_duration: float = 20.0
     case_duration: float = 10.0
@@ -74,6 +82,7 @@ class ValidationSettings:
         if not isinstance(self.plant, dict):
             raise ValueError(f'validate: plant must be a mapping of run-configuration plant '
                              f'keys, got {self.plant!r}')
+        self.plant = merged_plant(VALIDATION_PLANT, self.plant)
         # a bad plant key or value is refused now, not after the identification has run
         _test_config(self, 'plant', self.case_duration, 'blwn', 10.0, 1.0e-4, 'none',
                      None, 0)
@@ -156,10 +165,17 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
     tests = out / 'tests'
     ident = IdentificationSettings(**settings.identification)
     err = ErrorModelSettings(**settings.error_model)
+    # how the plant is realized (a transport delay in whole sub-steps ...): said first
+    notes = config_notes(_test_config(settings, 'plant', settings.case_duration, 'blwn', 10.0,
+                                      1.0e-4, 'none', None, 0))
+    for note in notes:
+        _log(f'note: {note}')
     ff_file, ts_file, plants, errors = identify_rig(
         settings.dt, settings.plant, {}, out, settings.identification_duration,
         settings.error_model_duration, ident, err,
         log=lambda message: _log(f'1-2/4 {message}'))
+    warnings = [f'identification: {w}' for p in plants for w in fit_warnings(p, ident)]
+    warnings += [f'error model: {w}' for m in errors for w in m.warnings]
 
     files = {'feedforward': ff_file, 'two_stage': ts_file, 'adaptive_two_stage': ts_file}
     cases: dict[str, dict] = {}
@@ -189,6 +205,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
             m['limited_steps'] = sum(int(v) for k, v in rec.limit_counts().items()
                                      if k.endswith('_limited_steps'))
             cases[case][method] = m
+            warnings += [f'{case} {method}: {w}' for w in run_warnings(rec)]
 
     _log('4/4 closed-loop check (benchmark case 1, El Centro x0.4)')
     closed = {}
@@ -199,6 +216,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
                                           rec.measured_position[:, 0], rec.dt)
         closed[method]['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
         closed[method]['limits'] = rec.limit_counts()
+        warnings += [f'closed loop {method}: {w}' for w in run_warnings(rec)]
 
     results = {
         'settings': asdict(settings), 'plant_model': {p.name: {'b0': p.model.b0,
@@ -210,13 +228,39 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
                                  'bands': [asdict(b) for b in m.bands], 'warnings': m.warnings,
                                  'report': band_report_lines(m)}
                         for m in errors},
-        'cases': cases, 'closed_loop': closed, 'wall_time_s': time.monotonic() - t0,
+        'cases': cases, 'closed_loop': closed, 'notes': notes, 'warnings': warnings,
+        'wall_time_s': time.monotonic() - t0,
     }
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))
     _case_figures(frfs, records, settings.cases, out)
     _index_page(results, out)
+    print(summary_text(results), file=sys.stderr, flush=True)
     _log(f'done in {results["wall_time_s"]:.0f} s: {out / "index.html"}')
     return results
+
+
+def summary_text(results: dict) -> str:
+    """The console's account of a validation: the tracking cases (RMSE of x_m and of the
+    true displacement, %, and the largest |phase| to 30 Hz, deg, per compensator), the
+    closed-loop check (RMSE, J2, J2true, J4, %), then every note and warning."""
+    methods = list(next(iter(results['cases'].values())))
+    width = max(len(m) for m in methods) + 2
+    lines = ['tracking tests: RMSE % (true RMSE %) | max |phase| to 30 Hz, deg',
+             'case  ' + ''.join(f'{m:>{width + 16}}' for m in methods)]
+    for case, by_method in results['cases'].items():
+        cells = [f'{show(v["normalized_rms_error_percent"])} '
+                 f'({show(v["normalized_rms_error_percent_true"])}) | '
+                 f'{show(v["max_abs_phase_deg_to_30hz"], spec=".1f")}'
+                 for v in (by_method[m] for m in methods)]
+        lines.append(f'{case:<6}' + ''.join(f'{c:>{width + 16}}' for c in cells))
+    lines += ['closed loop (benchmark case 1, El Centro x0.4): RMSE, J2, J2true, J4 (%)']
+    for method, v in results['closed_loop'].items():
+        c = v['criteria']
+        lines.append(f'  {method:<{width}} {show(v["normalized_rms_error_percent"]):>7} '
+                     + ' '.join(f'{show(c.get(k)):>7}' for k in ('J2', 'J2true', 'J4')))
+    lines += [f'note: {n}' for n in results['notes']]
+    lines += [f'WARNING: {w}' for w in results['warnings']] or ['no warnings']
+    return '\n'.join(lines)
 
 
 def _case_figures(frfs, records, case_names, out: Path) -> None:
@@ -277,6 +321,9 @@ def _index_page(results: dict, out: Path) -> None:
     error_report = '\n'.join(
         f'{name}: static gain {m["static_gain"]:.4f}, delay {1e3 * m["lead_s"]:.3f} ms\n'
         + '\n'.join(m['report']) for name, m in results['error_model'].items())
+    said = [f'<li>note: {escape(n)}</li>' for n in results['notes']] + \
+        [f'<li><b>warning</b>: {escape(w)}</li>' for w in results['warnings']]
+    notes = f'<ul>{"".join(said)}</ul>' if said else '<p>none</p>'
     html = f"""<!doctype html><html><head><meta charset="utf-8"><title>rths validate</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}img{{max-width:100%}}</style>
@@ -296,5 +343,6 @@ phase over the points of coherence &ge; {PHASE_MIN_COHERENCE}.</p>
 <h2>Plant identification (G_m)</h2><img src="plant_bode.png">
 <h2>Error model (G_e): envelope points and fit</h2><img src="error_model.png">
 <pre>{error_report}</pre>
+<h2>Notes and warnings</h2>{notes}
 <p>All numbers: <a href="results.json">results.json</a>.</p></body></html>"""
     (out / 'index.html').write_text(html)

@@ -11,13 +11,13 @@ which uses the same step indexing, must invert.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
-from rths_msgs_py.bag import Recording
+from rths_msgs_py.bag import CUSTOM_RIG, Recording
 from rths_msgs_py.plots import plain_log_yscale
 from rths_msgs_py.progress import progress_bar
 
@@ -121,14 +121,16 @@ def peer_parameters(models: Iterable[tuple[str, AllPoleModel]]) -> dict[str, dic
     return out
 
 
-#: a fit error beyond these (magnitude %, phase deg) in a band below ``FIT_WARNING_BAND`` Hz,
-#: where structures respond and the first stage must hold, is warned of with what to try
+#: a fit error beyond these (magnitude %, phase deg) in a band below ``FIT_WARNING_BAND`` Hz
+#: is warned of with what to try: there structures respond and the paper's tracking cases
+#: run (W30, C30), and the nominal benchmark rig's third-order G_m stays within 2 % and 8 deg;
+#: above it G_m misses the servo-valve's 67 Hz mode by design, which the second stage absorbs
 FIT_WARNING = (5.0, 10.0)
-FIT_WARNING_BAND = 20.0
+FIT_WARNING_BAND = 30.0
 
 
 def fit_warnings(plant: IdentifiedPlant, settings: IdentificationSettings) -> list[str]:
-    """Per band below 20 Hz, a sentence when G_m misses the data by more than 5 % or 10 deg
+    """Per band below 30 Hz, a sentence when G_m misses the data by more than 5 % or 10 deg
     (a lightly damped mode of the specimen or the rig that the order cannot follow)."""
     out = []
     for e in plant.errors:
@@ -153,17 +155,27 @@ def write_frf_csv(plants: list[IdentifiedPlant], path: Path) -> None:
     path.write_text('\n'.join(rows) + '\n')
 
 
+def rig_parameters(rig: str | None, names: Iterable[str]) -> dict[str, object]:
+    """The flat ``rig.*`` parameters of a file identified on ``rig`` (the recording's
+    ``rths.rig``, None if it has none) for the actuators ``names``: a run on another rig, or
+    with other actuators, refuses the file (``rths_bringup.config``)."""
+    return {**({'rig.name': rig} if rig else {}), 'rig.actuators': list(names)}
+
+
 def parameter_file_text(plants: list[IdentifiedPlant], source: str,
-                        settings: IdentificationSettings) -> str:
-    """ROS 2 parameter file of the feedforward compensator, with the fit report as comments."""
-    lines = [f'# Identified by rths identify from {source}',
+                        settings: IdentificationSettings, rig: str | None = None) -> str:
+    """ROS 2 parameter file of the feedforward compensator identified on ``rig``, with the fit
+    report as comments."""
+    lines = [f'# Identified by rths identify from {source}'
+             + (f' (rig {rig!r})' if rig else ''),
              f'# settings: {asdict(settings)}',
              '# G_m(s) = b0 / (s^n + a_{n-1} s^{n-1} + ... + a0), a listed a0 first']
     for p in plants:
         for e in p.errors:
             lines.append(f'# {p.name} {e.f_min:g}-{e.f_max:g} Hz: magnitude error '
                          f'{e.magnitude_percent:.2f} %, phase error {e.phase_deg:.2f} deg')
-    params = {'algorithm': 'feedforward', **peer_parameters((p.name, p.model) for p in plants)}
+    params = {'algorithm': 'feedforward', **nest(rig_parameters(rig, (p.name for p in plants))),
+              **peer_parameters((p.name, p.model) for p in plants)}
     for p in plants:
         lines.append(f'# {p.name}: delay {1e3 * params["delay"][p.name]:.2f} ms (a1 / a0)')
     lines += [f'# WARNING: {w}' for p in plants for w in fit_warnings(p, settings)]
@@ -213,21 +225,31 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
     plt.close(fig)
 
 
+def recording_note(rec: Recording, bag: Path | str) -> str:
+    """What an identification read: the steps, the loop period and where it came from."""
+    return (f'{bag}: {len(rec.steps)} steps of {", ".join(rec.names)} at dt = {rec.dt:.6g} s '
+            f'({1 / rec.dt:.6g} Hz), from {rec.dt_source}')
+
+
 def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSettings,
                  topic_names: dict[str, str] | None = None, dt: float | None = None,
-                 plot: Path | str | None = None, progress: bool = True) -> list[IdentifiedPlant]:
+                 plot: Path | str | None = None, progress: bool = True,
+                 log: Callable[[str], None] | None = None) -> list[IdentifiedPlant]:
     """Read ``bag``, identify every actuator, write the parameter file ``output``, the Bode
     plot (default: next to ``output``, ``<stem>_bode.png``) and the measured response as data
-    (``<stem>_frf.csv``)."""
+    (``<stem>_frf.csv``). ``log`` is told what was read (:func:`recording_note`)."""
     from rths_msgs_py.bag import read_recording
 
     rec = read_recording(bag, topic_names=topic_names, dt=dt,
                          progress=progress_bar(f'reading {bag}') if progress else None,
                          required=('command', 'measurement'))
+    if log is not None:
+        log(recording_note(rec, bag))
     plants = identify_recording(rec, settings)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(parameter_file_text(plants, str(bag), settings))
+    output.write_text(parameter_file_text(plants, str(bag), settings,
+                                          rec.metadata.get(CUSTOM_RIG)))
     bode_plot(plants, Path(plot) if plot else output.with_name(f'{output.stem}_bode.png'),
               settings)
     write_frf_csv(plants, output.with_name(f'{output.stem}_frf.csv'))
@@ -356,10 +378,13 @@ def first_stage_models(params: dict[str, object], names: list[str],
 
 
 def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],
-                             source: str, settings: ErrorModelSettings) -> str:
-    """The first stage's flat parameters plus the second stages, as a two_stage file."""
+                             source: str, settings: ErrorModelSettings,
+                             rig: str | None = None) -> str:
+    """The first stage's flat parameters plus the second stages identified on ``rig`` (None:
+    the first stage's), as a two_stage file."""
     params = {k: v for k, v in first_stage.items() if k != 'algorithm'}
     params['algorithm'] = 'two_stage'
+    params.update(rig_parameters(rig or first_stage.get('rig.name'), (m.name for m in models)))
     lines = [f'# Error model identified by rths identify-error from {source}',
              f'# settings: {asdict(settings)}']
     for m in models:
@@ -429,19 +454,29 @@ def error_model_plot(models: list[IdentifiedErrorModel], path: Path) -> None:
 
 
 def identify_error_bag(bag: Path | str, first_stage: Path | str, output: Path | str,
-                       settings: ErrorModelSettings, progress: bool = True
-                       ) -> list[IdentifiedErrorModel]:
-    """Read a first-stage test recording, identify G_e, write the two_stage parameter file
-    (first stage copied from ``first_stage``) and the envelope/fit plot."""
+                       settings: ErrorModelSettings, progress: bool = True,
+                       topic_names: dict[str, str] | None = None, dt: float | None = None,
+                       log: Callable[[str], None] | None = None) -> list[IdentifiedErrorModel]:
+    """Read a first-stage test recording (``topic_names`` and ``dt`` as for
+    :func:`identify_bag`, for a bag recorded elsewhere), identify G_e, write the two_stage
+    parameter file (first stage copied from ``first_stage``) and the envelope/fit plot."""
     from rths_msgs_py.bag import read_recording
 
     from rths_compensator.parameters import read_parameter_file
     first = read_parameter_file(first_stage)
-    rec = read_recording(bag, progress=progress_bar(f'reading {bag}') if progress else None)
+    rec = read_recording(bag, topic_names=topic_names, dt=dt,
+                         progress=progress_bar(f'reading {bag}') if progress else None)
+    if log is not None:
+        log(recording_note(rec, bag))
+    rig = rec.metadata.get(CUSTOM_RIG)
+    if rig and first.get('rig.name') and first['rig.name'] != rig:
+        raise FitError(f'{first_stage} was identified on rig {first["rig.name"]!r} (its '
+                       f'rig.name), but {bag} was recorded on rig {rig!r}: the error model is '
+                       'the first stage\'s error on its own rig')
     models = identify_error_recording(rec, settings, first_stage_models(first, rec.names,
                                                                         first_stage))
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(two_stage_parameter_text(first, models, str(bag), settings))
+    output.write_text(two_stage_parameter_text(first, models, str(bag), settings, rig))
     error_model_plot(models, output.with_name(f'{output.stem}_error_model.png'))
     return models

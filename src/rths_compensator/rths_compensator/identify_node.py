@@ -38,7 +38,7 @@ def main(args: list[str] | None = None) -> None:
         topics = {k: p[f'topics.{k}'] for k in ('command', 'measurement', 'desired')
                   if p[f'topics.{k}']}
         plants = identify_bag(p['bag'], p['output'], settings, topics or None,
-                              float(p['dt']) or None)
+                              float(p['dt']) or None, log=node.get_logger().info)
         for plant in plants:
             node.get_logger().info(f'{plant.name}: b0 = {plant.model.b0:.6g}, '
                                    f'a = {[round(a, 6) for a in plant.model.a]}')

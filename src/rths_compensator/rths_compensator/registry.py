@@ -10,8 +10,8 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
 ``two_stage`` (:mod:`rths_compensator.two_stage`, Zhou et al.)
     the feedforward parameters, and ``second_stage.<actuator>.sos``: the inverse error model
     as digital second-order sections at the loop rate, rows [b0 b1 b2 1 a1 a2] flattened;
-    optional ``second_stage.<actuator>.lead`` (s, default 0): the error model's delay, which
-    the first stage absorbs by compensating x_d(t + lead); ``second_stage.<actuator>.dt``
+    optional ``second_stage.<actuator>.lead`` (s, 0..0.05, default 0): the error model's
+    delay, which the first stage absorbs by compensating x_d(t + lead); ``second_stage.<actuator>.dt``
     (s, written by the identification): the sample time the sections were designed at, and
     a loop at another rate is refused (a file without it is taken at the loop's rate).
 ``adaptive_two_stage`` (:mod:`rths_compensator.adaptive_two_stage`)
@@ -116,9 +116,12 @@ def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoSt
         except (TypeError, ValueError):
             raise CompensatorConfigError(f'two_stage: {key} must be a number (s), got '
                                          f'{parameters[key]!r}') from None
-        if not np.isfinite(leads[-1]) or abs(leads[-1]) > MAX_LEAD:
-            raise CompensatorConfigError(f'two_stage: {key} must be finite and within +-'
-                                         f'{MAX_LEAD} s, got {leads[-1]}')
+        # the error model's delay, 0..max_lead as identified: the first stage leads x_d by
+        # it; a negative lead would make the command lag, which no fit asks for
+        if not np.isfinite(leads[-1]) or not 0.0 <= leads[-1] <= MAX_LEAD:
+            raise CompensatorConfigError(f'two_stage: {key} must be a delay in 0..{MAX_LEAD} s '
+                                         f'(the error model\'s, which the first stage leads '
+                                         f'by), got {leads[-1]}')
     feedforward = _feedforward(parameters, names, dt, 'two_stage', leads)
     filters = []
     for name in names:

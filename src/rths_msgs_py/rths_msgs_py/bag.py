@@ -8,7 +8,8 @@ single plain bag, recorded by anyone, reads the same way.
 
 Every segment stores the loop ``dt`` and the actuator names as rosbag2 ``custom_data`` so the
 reader can turn stamps back into steps, and a run's recording also stores its run
-configuration (``rths.run_config``, YAML) so it can be evaluated from the bag alone. This
+configuration (``rths.run_config``, YAML) so it can be evaluated from the bag alone, and its
+rig (``rths.rig``) so a compensator identified from it is used on that rig only. This
 module needs ``rosbags`` only, no ROS.
 
 The loop messages of a bag are written and read in place (a
@@ -40,6 +41,9 @@ STORAGE_PLUGINS = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 CUSTOM_DT = 'rths.dt'
 CUSTOM_NAMES = 'rths.actuator_names'
 CUSTOM_RUN_CONFIG = 'rths.run_config'
+#: the rig the run was made on (``rths_bringup.config.rig_name``): what a parameter file
+#: identified from the recording is valid for
+CUSTOM_RIG = 'rths.rig'
 
 
 class RecordingError(RuntimeError):
@@ -183,6 +187,8 @@ class Recording:
     #: what a partial read left out (:func:`read_recording` with ``partial``): one sentence
     #: per gap, naming the topic and the steps, or the segment that could not be read
     gaps: list[str] = field(default_factory=list)
+    #: where ``dt`` came from: the bag's ``rths.dt``, the reader's caller, or the stamps
+    dt_source: str = ''
 
     @property
     def time(self) -> np.ndarray:
@@ -345,7 +351,9 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                                          ' of the recording contract)')
             missing = set(required) - {wanted[c.topic].key for c in conns}
             if missing:
-                raise RecordingError(f'{path}: no messages on {sorted(missing)} (topics in the bag: '
+                named = ', '.join(f'the {t.key} topic {name}' for name, t in wanted.items()
+                                  if t.key in missing)
+                raise RecordingError(f'{path}: no messages on {named} (topics in the bag: '
                                      f'{sorted({c.topic for c in reader.connections})})')
             total = max(1, sum(c.msgcount for c in conns))
             every = max(1, total // 100)
@@ -414,6 +422,8 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                              'metadata: pass dt')
     else:
         dt, source = spacing, None
+    dt_source = source.replace('its ', 'the bag\'s ') if source else \
+        f'the stamps of {loop[0]} (no {CUSTOM_DT} in the bag)'
     if spacing is not None and source is not None and abs(spacing / dt - 1) > 0.01:
         raise RecordingError(f'{path}: {source} = {dt:g} s contradicts the stamps, which are '
                              f'{spacing:g} s apart on {loop[0]} (median spacing); '
@@ -471,7 +481,8 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                      true_position=table('truth', 0) if has_truth else None,
                      true_force=table('truth', 1) if has_truth else None,
                      metadata={k: v for k, v in custom.items()
-                               if k not in (CUSTOM_DT, CUSTOM_NAMES)}, gaps=gaps)
+                               if k not in (CUSTOM_DT, CUSTOM_NAMES)}, gaps=gaps,
+                     dt_source=dt_source)
 
 
 #: what every gap error ends with

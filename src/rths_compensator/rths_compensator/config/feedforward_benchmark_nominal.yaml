@@ -7,6 +7,9 @@
 /**:
   ros__parameters:
     algorithm: feedforward
+    rig:    # a run on another rig, or with other actuators, refuses this file
+      name: simulated spring_mass_damper
+      actuators: [actuator_1]
     model:
       actuator_1:
         b0: 2953207.83

@@ -8,6 +8,9 @@
 /**:
   ros__parameters:
     algorithm: feedforward
+    rig:    # a run on another rig, or with other actuators, refuses this file
+      name: simulated base_excited_story
+      actuators: [actuator_1]
     model:
       actuator_1:
         b0: 2828347.50
