@@ -82,15 +82,56 @@ def test_below_the_excitation_floor_it_holds():
     np.testing.assert_array_equal(comp.coefficients[0], [1.0, 0.0, 0.0])
 
 
-def test_a_correction_beyond_its_bounds_is_clipped_then_frozen():
-    """Half the gain needs g = 2: it is held at 1.1 and, after a window there, frozen."""
-    comp = near_identity(AdaptationSettings(window=1.0))
-    drive(comp, delayed(0.5, 4), duration=6.0)
-    assert comp.coefficients[0, 0] == pytest.approx(1.1)
-    assert comp.frozen[0] and 'bounds' in comp.frozen_reason[0]
+def fixed_stages():
+    """The two fixed stages of :func:`near_identity`, on their own."""
+    model = AllPoleModel(P ** 3, (P ** 3, 3 * P ** 2, 3 * P))
+    return TwoStageCompensator(ModelFeedforward([model], DT),
+                               [SosFilter(np.array([[1.0, 0, 0, 1.0, 0, 0]]))])
+
+
+def test_a_correction_beyond_its_bounds_is_clipped_frozen_and_falls_back():
+    """Half the gain needs g = 2: it is held at 1.1 and, after a window there, frozen; then
+    it returns to what is known to be good, the fixed stages' own command (issue 22, 6)."""
+    comp, fixed = near_identity(AdaptationSettings(window=1.0)), fixed_stages()
+    t = np.arange(int(8.0 / DT)) * DT
+    x = 2e-3 * np.sin(2 * np.pi * 1.9 * t) + 1e-3 * np.sin(2 * np.pi * 0.7 * t)
+    v, a = np.gradient(x, DT), np.gradient(np.gradient(x, DT), DT)
+    u, u_fixed, gain = (np.zeros(len(t)) for _ in range(3))
+    frozen_at = None
+    for k in range(len(t)):
+        motion = InterfaceMotion(k, x[k:k + 1], v[k:k + 1], a[k:k + 1])
+        u[k], u_fixed[k] = comp.step(motion)[0], fixed.step(motion)[0]
+        comp.observe(Measurement(k, np.array([0.5 * u[k - 4] if k >= 4 else 0.0]),
+                                 np.zeros(1)))
+        gain[k] = comp.coefficients[0, 0]
+        if frozen_at is None and comp.frozen[0]:
+            frozen_at = k
+    assert frozen_at is not None and 'bounds' in comp.frozen_reason[0]
+    assert gain[frozen_at - 1] == pytest.approx(1.1)   # held at its bound until then
     state = comp.diagnostics(['actuator_1'])
     assert 'bounds' in state['actuator_1.adaptive_frozen']
-    assert state['actuator_1.adaptive_gain'] == pytest.approx(1.1)
+    # 0.25 s later a third of the way back, 2 s later the fixed stages' command
+    quarter = frozen_at + int(0.25 / DT)
+    assert gain[quarter] - 1 == pytest.approx(0.1 * np.exp(-1), rel=0.05)
+    late = slice(frozen_at + int(2.0 / DT), None)
+    assert np.max(np.abs(u[late] - u_fixed[late])) < 1e-3 * np.max(np.abs(u_fixed))
+    np.testing.assert_allclose(comp.coefficients[0], [1.0, 0.0, 0.0], atol=1e-3)
+
+
+def test_outside_its_band_the_correction_leaves_the_fixed_stages_alone():
+    """The loop 5 % weak and 8 steps late: with motion inside the band the correction finds
+    it; with a fifth of x_d's power at 25 Hz (a broadband test) it stays at identity, the
+    fixed stages' command, and says how long (issue 22, part 6)."""
+    inside = near_identity()
+    drive(inside, delayed(0.95, 8), duration=6.0)
+    assert inside.updates[0] > 0 and inside.outside_steps[0] == 0
+    comp = near_identity()
+    drive(comp, delayed(0.95, 8), duration=6.0, frequencies=(0.7, 1.9, 3.7, 25.0),
+          weights=(1.0, 0.5, 0.25, 0.6))
+    assert comp.updates[0] == 0 and not comp.frozen[0]
+    np.testing.assert_array_equal(comp.coefficients[0], [1.0, 0.0, 0.0])
+    outside = comp.diagnostics(['a'])['a.adaptive_outside_band_steps']
+    assert outside == comp.outside_steps[0] > 0.8 * int(6.0 / DT)
 
 
 def test_a_fit_that_explains_nothing_freezes():
@@ -161,6 +202,10 @@ def test_parameters_are_checked(tmp_path):
     for key, value, words in (('adaptation.window', 0.0, 'window'),
                               ('adaptation.gain_range', 1.5, 'gain_range'),
                               ('adaptation.max_lead', 'soon', 'max_lead'),
+                              ('adaptation.band', 0.0, 'band'),
+                              ('adaptation.band', 3000.0, 'Nyquist'),
+                              ('adaptation.max_power_above', 1.5, 'share of the power'),
+                              ('adaptation.fallback', -1.0, 'fallback'),
                               ('second_stage.actuator_1.lead', 1.0, 'lead'),
                               # a negative delay would make the command lag (issue 22, 7)
                               ('second_stage.actuator_1.lead', -1e-3, r'lead must be a delay '

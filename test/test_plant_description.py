@@ -101,6 +101,15 @@ def test_validate_and_compare_settings_carry_the_plant():
     assert test['plant.servo_hydraulic.gain'] == 1.0
     # one meaning of plant in both (issue 22, part 5): keys over validate's own plant, as
     # compare's are over each case's; the README's example keeps the noise seed 2
+    # compare says how the override is realized, per case, before it runs
+    from rths_bringup.compare import plant_notes
+    notes = plant_notes(ComparisonSettings(cases=('two_story', 'benchmark_case_1'),
+                                           records=('el_centro',),
+                                           plant={'transport_delay': 0.0015}))
+    assert notes == ['two_story: plant.transport_delay 1.5 ms is 1.536 steps of 0.9766 ms; the '
+                     'simulated plant delays by whole steps: 2 steps = 1.953 ms',
+                     'benchmark_case_1: plant.transport_delay 1.5 ms is 6.144 steps of 0.2441 '
+                     'ms; the simulated plant delays by whole steps: 6 steps = 1.465 ms']
     merged = ValidationSettings(plant={'servo_hydraulic': {'a3': 4.0}}).plant
     assert merged == {**VALIDATION_PLANT, 'servo_hydraulic': {'a3': 4.0}}
     assert merged['noise_seed'] == 2 and merged['noise'] is True
@@ -119,3 +128,23 @@ def test_the_readme_documents_every_plant_key_with_its_unit():
     for name, unit in PROPERTY_UNITS.items():
         assert rows[f'specimen_properties.{name}'].strip() == unit
     assert validate(yaml_values('two_story_el_centro'))['plant.servo_hydraulic.a3'] == 3.3
+
+
+def test_the_servo_controller_gain_scales_the_static_gain_as_the_readme_says():
+    """plant.servo_hydraulic.gain acts on the command (e = gain u - x): the plant's x/u at rest
+    is proportional to it and its bandwidth is not; the README said "the controller gain of
+    the inner displacement loop" (issue 22, part 7)."""
+    import scipy.signal
+    responses = {}
+    for gain in (1.0261, 2 * 1.0261):
+        num, den = ServoHydraulicPlant(ServoHydraulicParameters(gain=gain),
+                                       spring_mass_damper(), 1 / 4096).transfer_function()
+        f = np.array([0.0, 20.0])
+        responses[gain] = scipy.signal.freqs(num, den, worN=2 * np.pi * f)[1]
+    low, high = responses.values()
+    assert high[0] / low[0] == pytest.approx(2.0, rel=1e-9)   # static gain: proportional
+    assert high[1] / low[1] == pytest.approx(2.0, rel=1e-9)   # the same shape at 20 Hz
+    assert abs(low[0]) == pytest.approx(1.0075, abs=2e-4)
+    readme = (Path(__file__).parents[1] / 'README.md').read_text()
+    row, = [line for line in readme.splitlines() if line.startswith('| `servo_hydraulic.gain`')]
+    assert 'e = gain u - x' in row and 'static gain' in row and '1.0075' in row

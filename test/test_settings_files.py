@@ -60,3 +60,26 @@ def test_the_settings_classes_refuse_what_their_files_refuse():
         ComparisonSettings(cases=('two_story',), records=('el_centro',),
                            error_model={'f_min': 60.0})
     ValidationSettings(identification={'order': 4}, error_model={'sections': 2})
+
+
+@pytest.mark.parametrize('command, keys', [
+    ('validate', ['case_duration: 10.0', 'cases: [W10, W20', 'identification: {}, a mapping of:',
+                  '      order: 3', 'plant: {}']),
+    ('compare', ['perturbed_plants: 20', 'noise_realizations: 3', 'scheduler: null',
+                 'error_model: {}, a mapping of:', '      sections: 2', 'plant: {}']),
+])
+def test_the_help_of_a_settings_command_names_every_key_with_its_default(capsys, command,
+                                                                        keys):
+    """rths validate --help and rths compare --help list their settings keys (issue 22, 4)."""
+    import dataclasses
+
+    from rths_bringup.cli import main
+    with pytest.raises(SystemExit) as end:
+        main([command, '--help'])
+    assert end.value.code == 0
+    text = capsys.readouterr().out
+    for key in keys:
+        assert key in text, key
+    settings = ValidationSettings if command == 'validate' else ComparisonSettings
+    for f in dataclasses.fields(settings):
+        assert f'\n  {f.name}: ' in text, f.name

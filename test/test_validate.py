@@ -54,3 +54,22 @@ def test_reduced_validation_writes_the_report_and_says_it_on_the_console(tmp_pat
     assert 'transport_delay 0.3 ms' in page
     error_model, = results['error_model'].values()
     assert error_model['bands'][0]['f_max'] == 5.0 and error_model['lead_s'] >= 0
+
+
+def test_on_the_nominal_plant_the_adaptive_stage_is_never_worse_than_the_two_stages(tmp_path):
+    """The paper's eight tracking cases as rths validate runs them (issue 22, part 6): the
+    adaptive correction is no worse than the two fixed stages it wraps by more than 2 % of
+    their RMSE in any case, measured and against the plant's truth. Before, W30 and C30 were
+    1.24 and 1.40 times two_stage's measured RMSE (its correction acted where it had not
+    fitted), W20 and C20 1.03 and 1.07."""
+    results = run_validation(ValidationSettings(closed_loop_duration=8.0), tmp_path)
+    assert list(results['cases']) == ['W10', 'W20', 'W30', 'W40', 'C10', 'C20', 'C30', 'C40']
+    for case, by_method in results['cases'].items():
+        fixed, adaptive = by_method['two_stage'], by_method['adaptive_two_stage']
+        for key in ('normalized_rms_error_percent', 'normalized_rms_error_percent_true'):
+            assert adaptive[key] <= 1.02 * fixed[key], (case, key, adaptive[key], fixed[key])
+    # where the motion is inside its band it still corrects what the fixed stages leave
+    for case in ('W10', 'C10'):
+        by_method = results['cases'][case]
+        assert by_method['adaptive_two_stage']['normalized_rms_error_percent_true'] < \
+            0.8 * by_method['two_stage']['normalized_rms_error_percent_true']

@@ -312,6 +312,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
           + overview_table(results['summary'], 'J2')
           + '\nJ2true (%), against the plant\'s true displacement:\n'
           + overview_table(results['summary'], 'J2true'), file=sys.stderr)
+    for note in results['notes']:
+        print(f'note: {note}', file=sys.stderr)
     for warning in results['warnings']:
         print(f'WARNING: {warning}', file=sys.stderr)
     print(out / 'results.md')

@@ -31,7 +31,7 @@ from rths_compensator.parameters import read_parameter_file
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import BatchRun, run_batch
-from rths_bringup.config import RunConfig, builtin_config_path, merged_plant, \
+from rths_bringup.config import RunConfig, builtin_config_path, config_notes, merged_plant, \
     nested_settings, settings_values, validate
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
@@ -409,8 +409,8 @@ def run_warnings_of(runs: list[dict]) -> list[str]:
         if frozen:
             reason = next(iter(frozen[0]['frozen'].values()))
             out.append(f'{label}: the adaptive correction froze in {len(frozen)} of {n} runs, '
-                       f'the first on {plant(frozen[0])} ({reason}); from there the fixed '
-                       'stages ran')
+                       f'the first on {plant(frozen[0])} ({reason}); from there it returned '
+                       'to the fixed stages alone')
     return out
 
 
@@ -496,8 +496,9 @@ def report_text(results: dict) -> str:
             f'realizations (lowest-highest)\n\nEach rig identified again with another draw of '
             f'the sensor noise; every table above uses the first.\n\n'
             f'{realization_table(rows)}\n\n'
-            f'## Warnings\n\n'
-            + (''.join(f'- {w}\n' for w in results['warnings']) or 'None.\n'))
+            f'## Notes and warnings\n\n'
+            + (''.join(f'- note: {n}\n' for n in results.get('notes', []))
+               + ''.join(f'- {w}\n' for w in results['warnings']) or 'None.\n'))
 
 
 #: a bar chart's axis runs from 0 to at most this many times the median bar: a bar beyond
@@ -572,12 +573,22 @@ def _figures(rows: list[dict], out: Path) -> None:
         plt.close(fig)
 
 
+def plant_notes(settings: ComparisonSettings) -> list[str]:
+    """How each case's plant is realized (a transport delay in whole steps, the
+    servo-controller's sub-steps), per case."""
+    return list(dict.fromkeys(f'{case}: {note}' for case in settings.cases
+                              for note in config_notes(case_config(settings, case, 'generated'))))
+
+
 def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     """The whole sweep into ``out``; returns what results.json holds. Each finished batch is
     kept in ``out/batches`` as it completes: run again into the same folder (interrupted,
     or with more plants, records or compensators), only the runs not found there run."""
     t0 = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
+    notes = plant_notes(settings)   # said first
+    for note in notes:
+        _log(f'note: {note}')
     files = identify_rigs(settings, out)
     t_ident = time.monotonic() - t0
     parameters = {rig: [read_parameter_file(f) for f in rig_files]
@@ -619,6 +630,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
                'parameters': {k: [str(p) for p in v] for k, v in files.items()},
                'identification_wall_time_s': t_ident,
                'wall_time_s': time.monotonic() - t0, 'runs_found': len(planned) - len(missing),
+               'notes': notes,
                'warnings': identification_warnings(files) + run_warnings_of(runs),
                'summary': rows, 'runs': runs}
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=str))

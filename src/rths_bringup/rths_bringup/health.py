@@ -54,8 +54,8 @@ def run_warnings(rec: Recording) -> list[str]:
         for key, value in status['values'].items():
             if key.endswith('.adaptive_frozen'):
                 frozen[key[:-len('.adaptive_frozen')]] = value
-    warnings += [f'{name}: the adaptive correction froze ({reason}); from there the fixed '
-                 'stages ran with its last good value' for name, reason in frozen.items()]
+    warnings += [f'{name}: the adaptive correction froze ({reason}); from there it returned '
+                 'to the fixed stages alone' for name, reason in frozen.items()]
     warnings += [f'partial evaluation: {gap}; the scores cover only what was read'
                  for gap in rec.gaps]
     incomplete = ~rec.complete_rows()

@@ -17,8 +17,8 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
 ``adaptive_two_stage`` (:mod:`rths_compensator.adaptive_two_stage`)
     the two_stage parameters, and optional ``adaptation.window`` (s), ``.cutoff`` (Hz),
     ``.min_rms`` (m), ``.gain_range`` (-), ``.max_lead`` (s), ``.max_curvature`` (s^2),
-    ``.max_residual`` (-) (defaults:
-    :class:`~rths_compensator.adaptive_two_stage.AdaptationSettings`).
+    ``.max_residual`` (-), ``.band`` (Hz), ``.max_power_above`` (-), ``.fallback`` (s)
+    (defaults: :class:`~rths_compensator.adaptive_two_stage.AdaptationSettings`).
 ``polynomial`` (:mod:`rths_compensator.polynomial_extrapolation`, Horiuchi et al. 1999)
     ``delay.<actuator>`` (s); optional ``extrapolation.order`` (1-3, default 3) and
     ``extrapolation.spacing_steps`` (default 0: automatic).
@@ -151,11 +151,11 @@ def _adaptive_two_stage(parameters: Parameters, names: Sequence[str],
             except (TypeError, ValueError):
                 raise CompensatorConfigError(f'adaptive_two_stage: {key} must be a number, got '
                                              f'{parameters[key]!r}') from None
+    two_stage = _two_stage(parameters, names, dt)
     try:
-        settings = AdaptationSettings(**options)
-    except ValueError as exc:
+        return AdaptiveTwoStageCompensator(two_stage, AdaptationSettings(**options), dt)
+    except ValueError as exc:   # a setting out of range, or of this loop's rate
         raise CompensatorConfigError(f'adaptive_two_stage: {exc}') from None
-    return AdaptiveTwoStageCompensator(_two_stage(parameters, names, dt), settings, dt)
 
 
 def _delays(algorithm: str, parameters: Parameters, names: Sequence[str]) -> list[float]:
