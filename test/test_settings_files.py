@@ -25,6 +25,7 @@ NPTS=   9000, DT=   .0100 SEC
     ('validate', {'error_model': 'three'}, ['validate: error_model must be a mapping']),
     ('validate', {'plant': {'specimn': 'x'}}, ['plant.specimn']),
     ('validate', {'cases': ['W50']}, ["unknown: ['W50']", 'W10']),
+    ('validate', {'processes': 0}, ['validate: processes must be a whole number >= 1']),
     ('compare', {'identification': {'ordr': 5}},
      ['compare: identification: unknown key(s)', "'ordr'", "'order'"]),
     ('compare', {'error_model': {'sectons': 3}},

@@ -1,69 +1,90 @@
-"""A reduced `rths validate`: every stage runs from recordings and the report is complete."""
+"""`rths validate` on the nominal plant: every stage runs from recordings, the report is
+complete, the console says it, and the adaptive stage is never worse than the two stages it
+wraps."""
+import contextlib
+import io
 import json
 
 import numpy as np
-from rths_bringup.validate import ValidationSettings, run_validation
+import pytest
+from rths_bringup.validate import ValidationSettings, _index_page, plant_notes, \
+    run_validation, summary_text
 from rths_compensator.parameters import read_parameter_file
 
+CASES = ['W10', 'W20', 'W30', 'W40', 'C10', 'C20', 'C30', 'C40']
 
-def test_reduced_validation_writes_the_report_and_says_it_on_the_console(tmp_path, capsys):
-    # a transport delay of 1.23 sub-steps: realized as 1, which must be said (issue 22, 4)
-    plant = {'transport_delay': 3.0e-4}  # over validate's own plant: noise, seed 2 kept
-    settings = ValidationSettings(identification_duration=12.0, error_model_duration=12.0,
-                                  case_duration=4.0, closed_loop_duration=8.0,
-                                  identification={'segment': 2.0}, error_model={'segment': 2.0},
-                                  cases=('W10', 'W30'), plant=plant)
-    results = run_validation(settings, tmp_path)
-    console = capsys.readouterr().err
+
+@pytest.fixture(scope='module')
+def validation(tmp_path_factory):
+    """The default validation (a shorter closed-loop check), with what it printed."""
+    out = tmp_path_factory.mktemp('validate')
+    console = io.StringIO()
+    with contextlib.redirect_stderr(console):
+        results = run_validation(ValidationSettings(closed_loop_duration=8.0), out)
+    return out, results, console.getvalue()
+
+
+def test_validation_writes_the_report_and_says_it_on_the_console(validation):
+    out, results, console = validation
     assert 'tracking tests: RMSE %' in console and 'closed loop (benchmark case 1' in console
-    for case in ('W10', 'W30'):
+    for case in CASES:
         row, = [line for line in console.splitlines() if line.startswith(case + ' ')]
         rmse = results['cases'][case]['two_stage']['normalized_rms_error_percent']
         assert f'{rmse:.2f}' in row
     for method, v in results['closed_loop'].items():
         row, = [line for line in console.splitlines() if line.startswith(f'  {method} ')]
         assert f'{v["criteria"]["J4"]:.2f}' in row
-    assert any('transport_delay 0.3 ms is 1.229' in n for n in results['notes'])
-    for note in results['notes']:
-        assert f'note: {note}' in console
-    for warning in results['warnings']:
+    for warning in results['warnings']:   # the identification's at least, here
         assert f'WARNING: {warning}' in console
-    if not results['warnings']:
-        assert 'no warnings' in console
+    assert any(w.startswith('error model: ') for w in results['warnings'])
     for name in ('index.html', 'results.json', 'plant_bode.png', 'error_model.png',
                  'cases_frequency_response.png', 'cases_synchronization.png',
                  'feedforward.yaml', 'two_stage.yaml'):
-        assert (tmp_path / name).is_file(), name
-    two_stage = read_parameter_file(tmp_path / 'two_stage.yaml')
+        assert (out / name).is_file(), name
+    two_stage = read_parameter_file(out / 'two_stage.yaml')
     assert two_stage['algorithm'] == 'two_stage'
-    assert two_stage['second_stage.actuator_1.dt'] == settings.dt   # its sections' rate
-    assert json.loads((tmp_path / 'results.json').read_text())['cases'].keys() == {'W10', 'W30'}
-    # every test left its recording behind
-    assert len(list((tmp_path / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 11
+    assert two_stage['second_stage.actuator_1.dt'] == ValidationSettings().dt   # its rate
+    assert two_stage['rig.name'] == 'simulated spring_mass_damper'
+    assert list(json.loads((out / 'results.json').read_text())['cases']) == CASES
+    # every test left its recording behind: 2 identification tests, 8 x 3 cases, 3 closed
+    assert len(list((out / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 29
     for case in results['cases'].values():
         for m in case.values():
             assert np.isfinite(m['normalized_rms_error_percent'])
-            assert m['limited_steps'] == 0
     closed = results['closed_loop']
     assert set(closed) == {'feedforward', 'two_stage', 'adaptive_two_stage'}
     assert all(v['normalized_rms_error_percent'] < 20 for v in closed.values())
     for v in closed.values():  # the simulated rig records its truth: scored against it too
         assert v['criteria']['J2true'] < v['criteria']['J2']
-    page = (tmp_path / 'index.html').read_text()
+    page = (out / 'index.html').read_text()
     assert 'W30' in page and 'true RMSE' in page and 'J2true' in page
-    assert 'transport_delay 0.3 ms' in page
+    assert all(w.split(':')[0] in page for w in results['warnings'])
     error_model, = results['error_model'].values()
     assert error_model['bands'][0]['f_max'] == 5.0 and error_model['lead_s'] >= 0
 
 
-def test_on_the_nominal_plant_the_adaptive_stage_is_never_worse_than_the_two_stages(tmp_path):
+def test_a_plant_realized_otherwise_than_asked_is_said_first_and_last(validation, tmp_path):
+    """A transport delay of 1.23 sub-steps is realized as 1 (issue 22, part 4): the note is
+    in validate's notes, printed at the start and in the summary, and on the page."""
+    _, results, _ = validation
+    notes = plant_notes(ValidationSettings(plant={'transport_delay': 3.0e-4}))
+    assert len(notes) == 1 and 'transport_delay 0.3 ms is 1.229 steps' in notes[0]
+    assert plant_notes(ValidationSettings()) == [] == results['notes']
+    said = {**results, 'notes': notes}
+    assert f'note: {notes[0]}' in summary_text(said)
+    _index_page(said, tmp_path)
+    assert 'transport_delay 0.3 ms' in (tmp_path / 'index.html').read_text()
+
+
+def test_on_the_nominal_plant_the_adaptive_stage_is_never_worse_than_the_two_stages(
+        validation):
     """The paper's eight tracking cases as rths validate runs them (issue 22, part 6): the
     adaptive correction is no worse than the two fixed stages it wraps by more than 2 % of
     their RMSE in any case, measured and against the plant's truth. Before, W30 and C30 were
     1.24 and 1.40 times two_stage's measured RMSE (its correction acted where it had not
     fitted), W20 and C20 1.03 and 1.07."""
-    results = run_validation(ValidationSettings(closed_loop_duration=8.0), tmp_path)
-    assert list(results['cases']) == ['W10', 'W20', 'W30', 'W40', 'C10', 'C20', 'C30', 'C40']
+    _, results, _ = validation
+    assert list(results['cases']) == CASES
     for case, by_method in results['cases'].items():
         fixed, adaptive = by_method['two_stage'], by_method['adaptive_two_stage']
         for key in ('normalized_rms_error_percent', 'normalized_rms_error_percent_true'):

@@ -35,6 +35,7 @@ from rths_bringup.evaluation import reference_response, run_criteria
 from rths_bringup.health import run_warnings
 from rths_bringup.metrics import normalized_rms_error, show, tracking_metrics
 from rths_bringup.offline import run_offline
+from rths_bringup.sweep import run_batches
 
 #: case -> (kind, top frequency Hz, RMS (blwn) or amplitude (chirp) m)
 CASES = {
@@ -69,6 +70,8 @@ class ValidationSettings:
     identification: dict = field(default_factory=dict)   # IdentificationSettings fields
     error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
     cases: tuple[str, ...] = tuple(CASES)
+    #: the tests after the identification run side by side in this many processes
+    processes: int = 2
 
     def __post_init__(self) -> None:
         """Every setting checked before anything runs (nested keys, cases, the plant)."""
@@ -77,6 +80,9 @@ class ValidationSettings:
         if bad or not self.cases:
             raise ValueError(f'validate: cases must be a non-empty list of {list(CASES)}; '
                              f'unknown: {bad}')
+        if not isinstance(self.processes, int) or self.processes < 1:
+            raise ValueError(f'validate: processes must be a whole number >= 1, got '
+                             f'{self.processes!r}')
         nested_settings(IdentificationSettings, self.identification, 'validate: identification')
         nested_settings(ErrorModelSettings, self.error_model, 'validate: error_model')
         if not isinstance(self.plant, dict):
@@ -158,6 +164,13 @@ def _log(message: str) -> None:
     print(f'[validate] {message}', file=sys.stderr, flush=True)
 
 
+def plant_notes(settings: ValidationSettings) -> list[str]:
+    """How the plant of every test is realized (a transport delay in whole sub-steps, the
+    servo-controller's sub-steps)."""
+    return config_notes(_test_config(settings, 'plant', settings.case_duration, 'blwn', 10.0,
+                                     1.0e-4, 'none', None, 0))
+
+
 def run_validation(settings: ValidationSettings, out: Path) -> dict:
     """Run the whole workflow into ``out``; returns the results written to results.json."""
     t0 = time.monotonic()
@@ -165,9 +178,7 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
     tests = out / 'tests'
     ident = IdentificationSettings(**settings.identification)
     err = ErrorModelSettings(**settings.error_model)
-    # how the plant is realized (a transport delay in whole sub-steps ...): said first
-    notes = config_notes(_test_config(settings, 'plant', settings.case_duration, 'blwn', 10.0,
-                                      1.0e-4, 'none', None, 0))
+    notes = plant_notes(settings)   # said first
     for note in notes:
         _log(f'note: {note}')
     ff_file, ts_file, plants, errors = identify_rig(
@@ -180,43 +191,34 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
     files = {'feedforward': ff_file, 'two_stage': ts_file, 'adaptive_two_stage': ts_file}
     cases: dict[str, dict] = {}
     frfs: dict[tuple[str, str], object] = {}
-    records: dict[tuple[str, str], Recording] = {}
-    for i, case in enumerate(settings.cases):
-        kind, f_top, size = CASES[case]
-        _log(f'3/4 case {case} ({i + 1}/{len(settings.cases)})')
-        cases[case] = {}
-        for method in METHODS:
-            cfg = _test_config(settings, f'{case}_{method}', settings.case_duration, kind, f_top,
-                               size, method, files[method], 11 + i)
-            rec, _ = _record(cfg, tests)
-            xd, xm = rec.desired_position[:, 0], rec.measured_position[:, 0]
-            frf = estimate_frf(xd, xm, rec.dt, segment=2.0).band(1.0, f_top)
-            frfs[(case, method)], records[(case, method)] = frf, rec
-            m = tracking_metrics(xd, xm, rec.dt)
-            to_30 = frf.band(1.0, 30.0)
-            coherent = to_30.coherence >= PHASE_MIN_COHERENCE
-            m.update({'normalized_rms_error_percent_true': normalized_rms_error(
-                          xd, rec.true_position[:, 0]),
-                      'max_magnitude': float(frf.magnitude.max()),
-                      'max_abs_phase_deg': float(np.max(np.abs(frf.phase_deg))),
-                      'max_abs_phase_deg_to_30hz': float(np.max(np.abs(
-                          to_30.phase_deg[coherent]))) if coherent.any() else None,
-                      'phase_points_below_coherence': int((~coherent).sum())})
-            m['limited_steps'] = sum(int(v) for k, v in rec.limit_counts().items()
-                                     if k.endswith('_limited_steps'))
-            cases[case][method] = m
-            warnings += [f'{case} {method}: {w}' for w in run_warnings(rec)]
+    records: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+    by_case: dict[str, list[str]] = {}
+    jobs = [_Job(settings, case, i, files, tests) for i, case in enumerate(settings.cases)]
+    jobs += [_Job(settings, None, 0, {m: files[m]}, tests) for m in METHODS]
+    closed: dict[str, dict] = {}
+    closed_warnings: dict[str, list[str]] = {}
 
-    _log('4/4 closed-loop check (benchmark case 1, El Centro x0.4)')
-    closed = {}
-    for method in METHODS:
-        cfg = _closed_loop_config(settings, method, files[method])
-        rec, _ = _record(cfg, tests)
-        closed[method] = tracking_metrics(rec.desired_position[:, 0],
-                                          rec.measured_position[:, 0], rec.dt)
-        closed[method]['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
-        closed[method]['limits'] = rec.limit_counts()
-        warnings += [f'closed loop {method}: {w}' for w in run_warnings(rec)]
+    def done(i: int, result: list[dict]) -> None:
+        for run in result:
+            if run['case'] is None:
+                closed[run['method']] = run['metrics']
+                closed_warnings[run['method']] = run['warnings']
+                continue
+            cases.setdefault(run['case'], {})[run['method']] = run['metrics']
+            frfs[(run['case'], run['method'])] = run['frf']
+            records[(run['case'], run['method'])] = run['sync']
+            by_case.setdefault(run['case'], []).extend(
+                f'{run["case"]} {run["method"]}: {w}' for w in run['warnings'])
+
+    _log(f'3-4/4 the {len(settings.cases)} tracking cases and the closed-loop check (benchmark '
+         f'case 1, El Centro x0.4), in {settings.processes} process(es)')
+    run_batches(_run_job, jobs, [j.name for j in jobs], done, processes=settings.processes,
+                log=lambda m: _log(f'  {m}'), kind='test',
+                costs=[j.duration for j in jobs])
+    cases = {case: {m: cases[case][m] for m in METHODS} for case in settings.cases}
+    closed = {m: closed[m] for m in METHODS}
+    warnings += [w for case in settings.cases for w in by_case.get(case, [])]
+    warnings += [f'closed loop {m}: {w}' for m in METHODS for w in closed_warnings[m]]
 
     results = {
         'settings': asdict(settings), 'plant_model': {p.name: {'b0': p.model.b0,
@@ -263,6 +265,65 @@ def summary_text(results: dict) -> str:
     return '\n'.join(lines)
 
 
+@dataclass(frozen=True)
+class _Job:
+    """One tracking case with each compensator (``case``), or the closed-loop check with
+    the one compensator of ``files`` (``case`` None); its recordings go to ``tests``."""
+
+    settings: ValidationSettings
+    case: str | None
+    index: int
+    files: dict
+    tests: Path
+
+    @property
+    def name(self) -> str:
+        return self.case or f'closed loop {next(iter(self.files))}'
+
+    @property
+    def duration(self) -> float:
+        s = self.settings
+        return s.closed_loop_duration if self.case is None else s.case_duration * len(METHODS)
+
+
+def _run_job(job: _Job) -> list[dict]:
+    """The job's runs, each recorded: metrics, warnings and, for a case, its X_m / X_d and
+    its x_d, x_m (for the figures)."""
+    s, out = job.settings, []
+    if job.case is None:
+        method, params = next(iter(job.files.items()))
+        cfg = _closed_loop_config(s, method, params)
+        rec, _ = _record(cfg, job.tests)
+        metrics = tracking_metrics(rec.desired_position[:, 0], rec.measured_position[:, 0],
+                                   rec.dt)
+        metrics['criteria'] = run_criteria(rec, reference_response(cfg))[rec.names[0]]
+        metrics['limits'] = rec.limit_counts()
+        return [{'case': None, 'method': method, 'metrics': metrics,
+                 'warnings': run_warnings(rec)}]
+    kind, f_top, size = CASES[job.case]
+    for method in METHODS:
+        cfg = _test_config(s, f'{job.case}_{method}', s.case_duration, kind, f_top, size,
+                           method, job.files[method], 11 + job.index)
+        rec, _ = _record(cfg, job.tests)
+        xd, xm = rec.desired_position[:, 0], rec.measured_position[:, 0]
+        frf = estimate_frf(xd, xm, rec.dt, segment=2.0).band(1.0, f_top)
+        m = tracking_metrics(xd, xm, rec.dt)
+        to_30 = frf.band(1.0, 30.0)
+        coherent = to_30.coherence >= PHASE_MIN_COHERENCE
+        m.update({'normalized_rms_error_percent_true': normalized_rms_error(
+                      xd, rec.true_position[:, 0]),
+                  'max_magnitude': float(frf.magnitude.max()),
+                  'max_abs_phase_deg': float(np.max(np.abs(frf.phase_deg))),
+                  'max_abs_phase_deg_to_30hz': float(np.max(np.abs(
+                      to_30.phase_deg[coherent]))) if coherent.any() else None,
+                  'phase_points_below_coherence': int((~coherent).sum())})
+        m['limited_steps'] = sum(int(v) for k, v in rec.limit_counts().items()
+                                 if k.endswith('_limited_steps'))
+        out.append({'case': job.case, 'method': method, 'metrics': m, 'frf': frf,
+                    'sync': (xd, xm), 'warnings': run_warnings(rec)})
+    return out
+
+
 def _case_figures(frfs, records, case_names, out: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
@@ -277,10 +338,9 @@ def _case_figures(frfs, records, case_names, out: Path) -> None:
             frf = frfs[(case, method)]
             axes[0, j].plot(frf.frequency, frf.magnitude, color=color, lw=0.9, label=method)
             axes[1, j].plot(frf.frequency, frf.phase_deg, color=color, lw=0.9)
-            rec = records[(case, method)]
+            xd, xm = records[(case, method)]
             ax = saxes.flat[j]
-            ax.plot(1e3 * rec.desired_position[:, 0], 1e3 * rec.measured_position[:, 0],
-                    color=color, lw=0.4, alpha=0.7, label=method)
+            ax.plot(1e3 * xd, 1e3 * xm, color=color, lw=0.4, alpha=0.7, label=method)
         axes[0, j].set_title(case)
         axes[0, j].axhline(1.0, color='k', lw=0.5)
         axes[1, j].axhspan(-5, 5, color='0.9', zorder=0)
