@@ -42,7 +42,7 @@ def test_the_launch_file_starts_every_node_with_the_files_rths_params_writes(tmp
 
     launch = Path(get_package_share_directory('rths_bringup')) / 'launch' / 'rths.launch.xml'
     root = ET.parse(launch).getroot()
-    assert [a.get('name') for a in root.iter('arg')] == ['params_dir']
+    assert [a.get('name') for a in root.iter('arg')] == ['params_dir', 'simulated_actuator']
     assert [n.get('namespace') for n in root.iter('push_ros_namespace')] == ['rths']
     cfg_file = tmp_path / 'short.yaml'
     cfg_file.write_text(short_config().to_yaml())
@@ -62,3 +62,30 @@ def test_the_launch_file_starts_every_node_with_the_files_rths_params_writes(tmp
         text = Path(path).read_text()
         assert f'/**/{name}:' in text and 'ros__parameters' in text
     assert str(tmp_path / 'run' / 'recording') in Path(started['recorder']).read_text()
+
+
+def test_an_external_actuator_is_started_by_no_file_rths_params_writes(tmp_path, capsys):
+    """actuator_node: external: ros2_run.txt lists no simulated actuator and says what the lab
+    starts; the launch file leaves it out when told, and rths params says how (issue 23,
+    part 5)."""
+    import xml.etree.ElementTree as ET
+
+    from conftest import short_config
+    from rths_bringup.cli import main
+
+    cfg_file = tmp_path / 'external.yaml'
+    cfg_file.write_text(short_config(actuator_node='external',
+                                     compensator__algorithm='none').to_yaml())
+    with pytest.raises(SystemExit) as done:
+        main(['params', str(cfg_file), '--output', str(tmp_path / 'run')])
+    assert done.value.code == 0
+    lines = (tmp_path / 'run' / 'ros2_run.txt').read_text().splitlines()
+    assert not any('rths_actuator_sim' in line for line in lines)
+    assert sum(line.startswith('ros2 run ') for line in lines) == 3
+    assert lines[-1].startswith("# actuator_node: external: no simulated actuator; start the "
+                                "lab's driver")
+    said = capsys.readouterr().err
+    assert 'simulated_actuator:=false' in said and "start the lab's driver" in said
+    launch = Path(get_package_share_directory('rths_bringup')) / 'launch' / 'rths.launch.xml'
+    actuator, = [n for n in ET.parse(launch).getroot().iter('node') if n.get('name') == 'actuator']
+    assert actuator.get('if') == '$(var simulated_actuator)'

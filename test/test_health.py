@@ -126,5 +126,7 @@ def test_steps_a_recording_lacks_are_a_warning():
     rec.command[10:20] = np.nan
     rec.measured_position[50] = np.nan
     lacking, = [w for w in run_warnings(rec) if 'lack' in w]
-    assert lacking.startswith(f'11 of {len(rec.steps)} steps lack') and '(steps 10-19, 50)' in lacking
+    assert lacking.startswith(f'11 of {len(rec.steps)} steps lack') and 'steps 10-19, 50)' in lacking
+    # which topic lacks them (issue 23, part 2)
+    assert '(10 without a command, 1 without a measurement; steps' in lacking
     assert step_ranges([1, 2, 3, 7, 9, 10]) == [(1, 3), (7, 7), (9, 10)]

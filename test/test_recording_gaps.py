@@ -176,3 +176,51 @@ def test_rths_evaluate_refuses_a_gap_and_scores_it_partially_when_asked(tmp_path
     assert json.loads(done.stdout[:done.stdout.rindex('}') + 1])['partial']
     metrics = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
     assert any(w.startswith('partial evaluation') for w in metrics['warnings'])
+
+
+def restamp(folder, topic, offset_ns):
+    """Add ``offset_ns`` to the header stamps of ``topic``'s JointState messages in a sqlite3
+    recording: what a driver stamping with its own clock leaves."""
+    from rths_msgs_py.bag import TYPESTORE
+    db = next((folder / 'segment_0000').glob('*.db3'))
+    with sqlite3.connect(db) as con:
+        topic_id, = con.execute('SELECT id FROM topics WHERE name = ?', (topic,)).fetchone()
+        for row, data in con.execute('SELECT id, data FROM messages WHERE topic_id = ?',
+                                     (topic_id,)).fetchall():
+            msg = TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + offset_ns
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            con.execute('UPDATE messages SET data = ? WHERE id = ?',
+                        (bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__)), row))
+
+
+def test_answers_stamped_by_another_clock_are_refused_not_a_memory_error(tmp_path, run):
+    """A driver that stamps its measurements with its own (epoch) clock: the recording is
+    refused naming the topic and where its stamps are, --partial too (nothing is scored),
+    never an attempt to lay out 10^12 steps (issue 23, part 3)."""
+    _, rec = run
+    folder = write_recording(rec, tmp_path / 'rec')
+    restamp(folder, '/rths/measurement', 1_765_000_000_000_000_000)
+    last = int(rec.steps[-1])
+    with pytest.raises(RecordingError) as err:
+        read_recording(folder)
+    assert (f'measurement: {last + 1} of {last + 1} messages stamped outside the run (steps '
+            f'0-{last}), at steps 1807360000000-') in str(err.value)
+    assert 'another clock' in str(err.value)
+    with pytest.raises(RecordingError, match='nothing to score even in part'):
+        read_recording(folder, partial=True)
+    for flags in ([], ['--partial']):
+        done = subprocess.run(['rths', 'evaluate', str(folder), *flags], capture_output=True,
+                              text=True)
+        assert done.returncode != 0 and 'Traceback' not in done.stderr, done.stderr
+        assert 'messages stamped outside the run' in done.stderr
+
+
+def test_a_few_answers_a_step_late_at_the_end_are_still_the_runs(tmp_path, run):
+    """Another lab's clock may put its last answers a step or two past the last command:
+    within the margin they are the run's, not stray."""
+    _, rec = run
+    folder = write_recording(dataclasses.replace(rec, metadata={}), tmp_path / 'rec')
+    restamp(folder, '/rths/measurement', int(round(2 * rec.dt * 1e9)))
+    back = read_recording(folder, partial=True)
+    assert not any('outside the run' in gap for gap in back.gaps)

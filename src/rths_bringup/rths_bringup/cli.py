@@ -321,14 +321,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
-    from rths_bringup.graph import write_run_parameters
+    from rths_bringup.graph import EXTERNAL_ACTUATOR, launch_line, started_nodes, \
+        write_run_parameters
 
     cfg, run_dir = _run_folder(args)
     write_run_parameters(cfg, run_dir)
+    external = '' if 'actuator' in started_nodes(cfg) else f'\n{EXTERNAL_ACTUATOR[2:]}'
     print(f'[rths] parameter files of {cfg["name"]} in {run_dir / "params"}; on a full ROS 2 '
-          f'install:\n  ros2 launch rths_bringup rths.launch.xml params_dir:='
-          f'{run_dir / "params"}\nor the ros2 run lines in {run_dir / "ros2_run.txt"}; then '
-          f'rths evaluate {run_dir / "recording"}', file=sys.stderr)
+          f'install:\n  {launch_line(cfg, run_dir)}\nor the ros2 run lines in '
+          f'{run_dir / "ros2_run.txt"}{external}; then rths evaluate {run_dir / "recording"}',
+          file=sys.stderr)
     print(run_dir / 'params')
     return 0
 

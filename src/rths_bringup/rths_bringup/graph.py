@@ -66,11 +66,31 @@ class GraphResult:
     overrun: str = ''
 
 
-def ros_run_lines(run_dir: Path, domain_id: int | None = None) -> list[str]:
+#: what the lab starts in place of the simulated actuator (``actuator_node: external``)
+EXTERNAL_ACTUATOR = ('# actuator_node: external: no simulated actuator; start the lab\'s '
+                     'driver node in namespace /rths (README: the hardware path)')
+
+
+def started_nodes(cfg: RunConfig) -> list[str]:
+    """The nodes a run of ``cfg`` starts, in start order: all of :data:`NODES` but the
+    simulated actuator where the lab's node replaces it."""
+    return [n for n in NODES if not (n == 'actuator' and cfg['actuator_node'] == 'external')]
+
+
+def ros_run_lines(cfg: RunConfig, run_dir: Path, domain_id: int | None = None) -> list[str]:
     """The equivalent ``ros2 run`` commands of a run, for the README and the run folder."""
     env = '' if domain_id is None else f'ROS_DOMAIN_ID={domain_id} '
-    return [f'{env}ros2 run {pkg} {exe} --ros-args -r __ns:=/rths --params-file '
-            f'{run_dir / "params" / (node + ".yaml")}' for node, (pkg, exe) in NODES.items()]
+    lines = [f'{env}ros2 run {NODES[node][0]} {NODES[node][1]} --ros-args -r __ns:=/rths '
+             f'--params-file {run_dir / "params" / (node + ".yaml")}'
+             for node in started_nodes(cfg)]
+    return lines + ([EXTERNAL_ACTUATOR] if 'actuator' not in started_nodes(cfg) else [])
+
+
+def launch_line(cfg: RunConfig, run_dir: Path) -> str:
+    """The ``ros2 launch`` command of a run (its simulated actuator left out if external)."""
+    external = '' if 'actuator' in started_nodes(cfg) else ' simulated_actuator:=false'
+    return (f'ros2 launch rths_bringup rths.launch.xml params_dir:={run_dir / "params"}'
+            f'{external}')
 
 
 def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True,
@@ -88,7 +108,8 @@ def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True,
             continue
         files[node] = run_dir / 'params' / f'{node}.yaml'
         write_parameter_file(files[node], node, params[node])
-    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(run_dir, domain_id)) + '\n')
+    (run_dir / 'ros2_run.txt').write_text('\n'.join(ros_run_lines(cfg, run_dir, domain_id))
+                                         + '\n')
     return files
 
 
@@ -199,8 +220,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
                         threads['recorder'].join(timeout=2.0)  # the whole of its last words
                         raise GraphError('the recorder did not start:\n' + _tail(log))
                     time.sleep(0.05)
-            loop = [n for n in LOOP if not (cfg['actuator_node'] == 'external'
-                                            and n == 'actuator')]
+            loop = [n for n in LOOP if n in started_nodes(cfg)]
             for node in ('loop_container',) if composed else loop:
                 start(node)
             # The NS ends the run (finished, stalled or failed). A node that exits with an

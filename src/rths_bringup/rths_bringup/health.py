@@ -8,6 +8,7 @@ next to the metrics instead of leaving them in the recording.
 """
 from __future__ import annotations
 
+import numpy as np
 from rths_msgs_py.limits import LIMIT_KINDS
 from rths_msgs_py.bag import Recording, step_ranges
 
@@ -62,8 +63,13 @@ def run_warnings(rec: Recording) -> list[str]:
     if incomplete.any():
         ranges = step_ranges(rec.steps[incomplete])
         shown = ', '.join(f'{a}-{b}' if b > a else f'{a}' for a, b in ranges[:3])
+        # which topic, so the late node is found: the NS's, the compensator's or the actuator's
+        topics = ', '.join(f'{int(lost.sum())} without a {topic}' for topic, lost in (
+            ('desired motion', np.isnan(rec.desired_position).any(axis=1)),
+            ('command', np.isnan(rec.command).any(axis=1)),
+            ('measurement', np.isnan(rec.measured_position).any(axis=1))) if lost.any())
         warnings.append(f'{int(incomplete.sum())} of {len(rec.steps)} steps lack a desired '
-                        f'motion, a command or a measurement (steps {shown}'
+                        f'motion, a command or a measurement ({topics}; steps {shown}'
                         f'{", ..." if len(ranges) > 3 else ""}): the scores leave them out')
     return warnings
 

@@ -19,6 +19,7 @@ field, and both give the same arrays.
 """
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -433,8 +434,10 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     # (the first message read of each loop topic is one deserialized: stamped's first)
     origin = 0 if CUSTOM_DT in custom else min(stamped[k][0][0] for k in loop)
     steps_of = {key: nanoseconds_to_steps(value - origin, dt) for key, value in stamps.items()}
-    present = np.unique(np.concatenate([steps_of[k] for k in ('desired', 'command',
-                                                              'measurement')]))
+    inside, stray = _within_the_run(steps_of, custom)
+    gaps = gaps + stray
+    present = np.unique(np.concatenate([inside[k] for k in ('desired', 'command',
+                                                            'measurement')]))
     if not len(present):
         raise RecordingError(f'{path}: the bag holds no loop messages')
     first, last = (0 if CUSTOM_DT in custom else int(present[0])), int(present[-1])
@@ -443,8 +446,13 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     last = max(last, end or 0)
     realtime = _run_mode(custom) == 'realtime'
     checked = ('desired',) if realtime else ('desired', 'command', 'measurement')
-    gaps = gaps + step_gaps({k: np.unique(v) for k, v in steps_of.items()}, first, end,
+    gaps = gaps + step_gaps({k: np.unique(v) for k, v in inside.items()}, first, end,
                             [k for k in checked if len(stamps[k])])
+    together = [np.unique(inside[k]) for k in required if len(stamps[k])]
+    if partial and together and not len(functools.reduce(np.intersect1d, together)):
+        raise RecordingError(f'{path}: no step holds a message of each of {list(required)}, '
+                             f'so there is nothing to score even in part: '
+                             + '; '.join(gaps[:3]))
     if gaps and not partial:
         raise RecordingError(f'{path}: {"; ".join(gaps[:6])}'
                              + (f'; and {len(gaps) - 6} more gaps' if len(gaps) > 6 else '')
@@ -483,6 +491,37 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                      metadata={k: v for k, v in custom.items()
                                if k not in (CUSTOM_DT, CUSTOM_NAMES)}, gaps=gaps,
                      dt_source=dt_source)
+
+
+def _within_the_run(steps_of: dict[str, np.ndarray], custom: dict[str, str]
+                    ) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Per topic, the steps of its messages within the run, and a sentence per topic with
+    messages far outside it (stamped by another clock than the loop's: a driver's own).
+
+    The run is the steps of the topic that paces it (the NS's desired motion, else the
+    command): from 0 (this contract's recordings; another lab's from its first message) to
+    its last message or the recorded configuration's last step, give or take a hundredth of
+    it (at least 16 steps: another clock's answers a step late are still the run's)."""
+    reference = next((k for k in ('desired', 'command', 'measurement') if len(steps_of[k])),
+                     None)
+    if reference is None:
+        return steps_of, []
+    ours = CUSTOM_DT in custom
+    lo = 0 if ours else int(steps_of[reference].min())
+    hi = max(int(steps_of[reference].max()), (_configured_last_step(custom) or 0) if ours
+             else 0)
+    margin = max(16, (hi - lo) // 100)
+    inside, stray = {}, []
+    for key, steps in steps_of.items():
+        far = (steps < lo - margin) | (steps > hi + margin)
+        inside[key] = steps[~far]
+        if far.any():
+            stray.append(f'{key}: {int(far.sum())} of {len(steps)} messages stamped outside '
+                         f'the run (steps {lo}-{hi}), at steps {int(steps[far].min())}-'
+                         f'{int(steps[far].max())}: stamped by another clock than the '
+                         f'{reference} topic\'s (the contract stamps the answer to step k '
+                         'with the stamp of step k, k dt)')
+    return inside, stray
 
 
 #: what every gap error ends with
