@@ -5,13 +5,14 @@ classic mistakes each end the run with a message naming the cause."""
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import short_config
 from rths_bringup.graph import run_graph
-from rths_msgs_py.bag import read_recording
+from rths_msgs_py.bag import RecordingError, read_recording
 
 BRIDGE = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware_bridge' / \
     'bridge.py'
@@ -66,13 +67,20 @@ def test_a_volatile_publisher_is_named(tmp_path, domain_id):
         'volatile' in log, log
 
 
-def test_stamps_from_the_hardware_clock_are_named(tmp_path, domain_id):
-    _, result, _ = run_with_bridge(tmp_path, domain_id, '--own-clock', duration=0.5,
-                                   watchdog__stall_timeout=1.0, watchdog__startup_timeout=4.0)
+def test_stamps_from_the_hardware_clock_end_the_run_in_a_second(tmp_path, domain_id):
+    """A driver stamping with its own clock: the run ends a second after its first answer,
+    not at the 30 s start-up timeout, with the cause (exit code 5), and what it recorded is
+    refused naming the stamps, --partial too, without a traceback (issue 23, part 3)."""
+    t0 = time.monotonic()
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--own-clock', duration=0.5)
     log = result.logs['numerical_substructure'].read_text()
-    assert result.exit_codes['numerical_substructure'] == 3, log
-    assert 'stalled: no measurement of step 0' in log and 'answers no step the NS published' \
-        in log and "not the hardware's clock" in log, log
+    assert result.exit_codes['numerical_substructure'] == 5, log
+    assert 'refusing the measurements: for 1 s none answered a step the NS published' in log
+    assert 'answers no step the NS published' in log and "not the hardware's clock" in log, log
+    assert time.monotonic() - t0 < 20
+    for partial in (False, True):
+        with pytest.raises(RecordingError, match='stamped outside the run'):
+            read_recording(result.recording, partial=partial)
 
 
 def test_a_wrong_joint_name_ends_the_run_with_its_message(tmp_path, domain_id):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import numpy as np
 from rclpy.node import Node
@@ -45,6 +46,9 @@ EXIT_BAD_INPUT = 5  # a measurement that is not of this run (names, sizes)
 #: what a measurement must carry, for the messages that refuse one (README: the hardware path)
 STAMP_RULE = ('a measurement carries the stamp of the step it answers (header.stamp = step x '
               'dt, copied from that step\'s command), not the hardware\'s clock')
+#: s: answers of no published step, with no answer of one since, for this long end the run
+#: (one is a stale message a restarted driver still holds; a second of them is its clock)
+FOREIGN_STAMP_GRACE = 1.0
 #: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
 #: a viewer that joins later gets it within this many steps).
 STRUCTURE_CHECK_EVERY = 256
@@ -88,6 +92,7 @@ class NumericalSubstructureNode(Node):
         self._seen_step = -1  # the newest measurement step a tick has seen
         self._missed = 0
         self._foreign_stamp: str | None = None  # the first measurement of no published step
+        self._foreign_since: float | None = None  # when, since the last answer of one
         self._ending = False  # real time: the last step taken, its measurement awaited
         self._end_wait = 0
         self.stats = RealtimeStats(self.loop.dt)
@@ -227,7 +232,10 @@ class NumericalSubstructureNode(Node):
                 self._foreign_stamp = f'a measurement stamped as step {m.step} answers no step ' \
                     f'the NS published (it is at step {self.ns.step}): {STAMP_RULE}'
                 self.get_logger().error(self._foreign_stamp + '; ignoring such measurements')
+            if self._foreign_since is None:
+                self._foreign_since = time.monotonic()
             return
+        self._foreign_since = None
         if self.loop.mode == 'realtime':
             if m.step > self._latest_step:
                 self._latest_step, self._latest_force = m.step, m.force
@@ -240,11 +248,24 @@ class NumericalSubstructureNode(Node):
         self._publish(self.ns.advance(m.force))
         self.watchdog.progress()
 
+    def _foreign_stamps_persist(self) -> bool:
+        """End the run if the measurements have answered no published step for
+        FOREIGN_STAMP_GRACE s (a driver stamping with its own clock), rather than wait out
+        the start-up or stall timeout."""
+        since = self._foreign_since
+        if since is None or self.done.done() or time.monotonic() - since < FOREIGN_STAMP_GRACE:
+            return False
+        self.finish(EXIT_BAD_INPUT, cv.ERROR,
+                    f'refusing the measurements: for {FOREIGN_STAMP_GRACE:g} s none answered a '
+                    f'step the NS published ({self._foreign_stamp}); the actuator holds its '
+                    'last command')
+        return True
+
     def _check_stall(self) -> None:
         # Until the first measurement, DDS matching may still be under way: allow the
         # start-up timeout for step 0, the stall timeout for every later step.
         timeout = self.loop.stall_timeout if self.ns.step > 0 else self.startup_timeout
-        if self._other_graph_found():
+        if self._other_graph_found() or self._foreign_stamps_persist():
             return
         if not self.done.done() and self.watchdog.idle_for() > timeout:
             self.finish(EXIT_STALLED, cv.ERROR,
@@ -257,7 +278,7 @@ class NumericalSubstructureNode(Node):
         return self._latest_step >= self.ns.step
 
     def _tick(self) -> None:
-        if self.done.done():
+        if self.done.done() or self._foreign_stamps_persist():
             return
         if self._latest_step < 0:
             # The loop has not closed yet: the compensator's and the actuator's own DDS
