@@ -3,6 +3,7 @@ against an actuator node written only from the README's contract
 (docs/examples/hardware_bridge/bridge.py, plain rclpy, another process); a lab's three
 classic mistakes each end the run with a message naming the cause."""
 import os
+import re
 import subprocess
 import sys
 import time
@@ -57,14 +58,19 @@ def test_the_loop_runs_against_a_node_written_from_the_contract(tmp_path, domain
     assert np.abs(x).max() > 1e-6  # it moved (El Centro is quiet in its first 0.5 s)
 
 
-def test_a_volatile_publisher_is_named(tmp_path, domain_id):
-    _, result, _ = run_with_bridge(tmp_path, domain_id, '--volatile', duration=0.5,
-                                   watchdog__startup_timeout=4.0)
+def test_a_volatile_publisher_is_named_at_once(tmp_path, domain_id):
+    """A publisher no loop reader can match is the cause, said first, a second after it is
+    discovered, not at the 30 s start-up timeout (issue 23, part 4)."""
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--volatile', duration=0.5)
     log = result.logs['numerical_substructure'].read_text()
     assert result.exit_codes['numerical_substructure'] == 3, log
-    assert 'startup timed out' in log and \
-        'the publisher of /rths/measurement in node /rths/actuator offers durability ' \
-        'volatile' in log, log
+    assert 'refusing to start: the publisher of /rths/measurement in node /rths/actuator ' \
+        'offers durability volatile' in log, log
+    # within 5 s of the NS's first line, by its own log's clock
+    stamps = [float(m.group(1)) for m in re.finditer(r'^\[\w+\] \[(\d+\.\d+)\]', log, re.M)]
+    refused = next(float(m.group(1)) for m in re.finditer(
+        r'^\[ERROR\] \[(\d+\.\d+)\].*refusing to start', log, re.M))
+    assert refused - min(stamps) < 5.0, log
 
 
 def test_stamps_from_the_hardware_clock_end_the_run_in_a_second(tmp_path, domain_id):

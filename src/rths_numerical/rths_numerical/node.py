@@ -47,7 +47,8 @@ EXIT_BAD_INPUT = 5  # a measurement that is not of this run (names, sizes)
 STAMP_RULE = ('a measurement carries the stamp of the step it answers (header.stamp = step x '
               'dt, copied from that step\'s command), not the hardware\'s clock')
 #: s: answers of no published step, with no answer of one since, for this long end the run
-#: (one is a stale message a restarted driver still holds; a second of them is its clock)
+#: (one is a stale message a restarted driver still holds; a second of them is its clock);
+#: a loop publisher of a QoS no reader matches, for this long, ends the start-up
 FOREIGN_STAMP_GRACE = 1.0
 #: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
 #: a viewer that joins later gets it within this many steps).
@@ -93,6 +94,7 @@ class NumericalSubstructureNode(Node):
         self._missed = 0
         self._foreign_stamp: str | None = None  # the first measurement of no published step
         self._foreign_since: float | None = None  # when, since the last answer of one
+        self._mismatch_since: float | None = None  # a publisher of a QoS no reader matches
         self._ending = False  # real time: the last step taken, its measurement awaited
         self._end_wait = 0
         self.stats = RealtimeStats(self.loop.dt)
@@ -130,8 +132,6 @@ class NumericalSubstructureNode(Node):
         if len(self._ready_recorders) < self.recorders:
             missing.append(f'{self.recorders} recorder(s) matched on every loop topic (have '
                            f'{len(self._ready_recorders)})')
-        if missing:
-            missing += self._qos_mismatches()
         return missing
 
     def _qos_mismatches(self) -> list[str]:
@@ -184,7 +184,18 @@ class NumericalSubstructureNode(Node):
             return
         missing = self._missing_peers()
         if missing:
-            if self.watchdog.idle_for() > self.startup_timeout:
+            # a publisher the loop's readers cannot match never will: said at once, cause
+            # first (a moment's grace for a right one still being discovered beside it)
+            mismatches = self._qos_mismatches()
+            now = time.monotonic()
+            if not mismatches:
+                self._mismatch_since = None
+            elif self._mismatch_since is None:
+                self._mismatch_since = now
+            if mismatches and now - self._mismatch_since > FOREIGN_STAMP_GRACE:
+                self.finish(EXIT_STALLED, cv.ERROR, 'refusing to start: '
+                            + '; '.join(mismatches) + f'; missing: {"; ".join(missing)}')
+            elif self.watchdog.idle_for() > self.startup_timeout:
                 self.finish(EXIT_STALLED, cv.ERROR, 'startup timed out after '
                             f'{self.startup_timeout:g} s; missing: {"; ".join(missing)}')
             return
