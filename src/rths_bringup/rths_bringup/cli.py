@@ -222,7 +222,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     _refuse_overwrite(args.output, args.force)
     settings = IdentificationSettings(order=args.order, **_spectral(args))
     plants = identify_bag(args.recording, args.output, settings, _topics(args), args.dt,
-                          log=lambda note: print(f'[rths] read {note}', file=sys.stderr))
+                          log=_say_read)
     for p in plants:
         print(f'{p.name}: G_m = {p.model.b0:.6g} / (s^{p.model.order} + ...), '
               f'a = {[float(f"{a:.6g}") for a in p.model.a]}', file=sys.stderr)
@@ -233,6 +233,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
             print(f'[rths] WARNING: {warning}', file=sys.stderr)
     print(args.output)
     return 0
+
+
+def _say_read(note: str) -> None:
+    """What an identification read (identification.recording_note), on the console."""
+    print(f'[rths] read {note}', file=sys.stderr)
 
 
 def _topics(args: argparse.Namespace) -> dict[str, str] | None:
@@ -254,8 +259,7 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
         max_lead=args.max_lead, resonances=args.resonances,
         resonance_min_damping=args.resonance_min_damping, **_spectral(args))
     models = identify_error_bag(args.recording, args.first_stage, args.output, settings,
-                                topic_names=_topics(args), dt=args.dt,
-                                log=lambda note: print(f'[rths] read {note}', file=sys.stderr))
+                                topic_names=_topics(args), dt=args.dt, log=_say_read)
     for m in models:
         peak, where = m.model.inverse_peak_gain()
         print(f'{m.name}: G_e static gain {m.model.static_gain:.4f} with '

@@ -33,6 +33,7 @@ from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.config import RunConfig, builtin_config_path, config_notes, merged_plant, \
     nested_settings, settings_values, validate
+from rths_bringup.health import frozen_reasons
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
 from rths_bringup.validate import identify_rig
@@ -312,8 +313,7 @@ def _run_job(job: tuple) -> list[dict]:
              'limits': r.limits, 'unstable_step': r.unstable_step,
              'unstable_time_s': None if r.stable else r.unstable_step * cfg['dt'],
              'unstable_reason': r.unstable_reason, 'batch_wall_time_s': wall,
-             'frozen': {k[:-len('.adaptive_frozen')]: str(v) for k, v in r.compensator.items()
-                        if k.endswith('.adaptive_frozen')},
+             'frozen': frozen_reasons(r.compensator),
              'steps': cfg.n_steps, 'fingerprint': w['fingerprint']}
             for r, w in zip(results, wanted)]
 
@@ -497,7 +497,7 @@ def report_text(results: dict) -> str:
             f'the sensor noise; every table above uses the first.\n\n'
             f'{realization_table(rows)}\n\n'
             f'## Notes and warnings\n\n'
-            + (''.join(f'- note: {n}\n' for n in results.get('notes', []))
+            + (''.join(f'- note: {n}\n' for n in results['notes'])
                + ''.join(f'- {w}\n' for w in results['warnings']) or 'None.\n'))
 
 

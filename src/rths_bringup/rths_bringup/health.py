@@ -26,6 +26,14 @@ def real_time(rec: Recording) -> dict[str, dict[str, str]]:
     return dict(sorted(last.items(), key=lambda item: item[0] != 'numerical_substructure'))
 
 
+def frozen_reasons(values: dict[str, object]) -> dict[str, str]:
+    """Per actuator, why its adaptive correction froze, from a compensator's diagnostics
+    values (``<actuator>.adaptive_frozen``)."""
+    suffix = '.adaptive_frozen'
+    return {key[:-len(suffix)]: str(value) for key, value in values.items()
+            if key.endswith(suffix)}
+
+
 def run_warnings(rec: Recording) -> list[str]:
     """Sentences a person must read before the metrics: one if a real-time node missed more
     than :data:`MAX_MISSED_FRACTION` of its periods, one for each safety limit that clipped
@@ -52,9 +60,7 @@ def run_warnings(rec: Recording) -> list[str]:
                     'specimen did not get the motion the NS asked for')
     frozen: dict[str, str] = {}
     for status in rec.diagnostics:  # an adaptive compensator that stopped adapting
-        for key, value in status['values'].items():
-            if key.endswith('.adaptive_frozen'):
-                frozen[key[:-len('.adaptive_frozen')]] = value
+        frozen.update(frozen_reasons(status['values']))
     warnings += [f'{name}: the adaptive correction froze ({reason}); from there it returned '
                  'to the fixed stages alone' for name, reason in frozen.items()]
     warnings += [f'partial evaluation: {gap}; the scores cover only what was read'

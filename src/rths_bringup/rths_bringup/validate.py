@@ -89,9 +89,7 @@ class ValidationSettings:
             raise ValueError(f'validate: plant must be a mapping of run-configuration plant '
                              f'keys, got {self.plant!r}')
         self.plant = merged_plant(VALIDATION_PLANT, self.plant)
-        # a bad plant key or value is refused now, not after the identification has run
-        _test_config(self, 'plant', self.case_duration, 'blwn', 10.0, 1.0e-4, 'none',
-                     None, 0)
+        _plant_config(self)   # a bad plant key or value refused now, not after identifying
 
     @classmethod
     def from_yaml(cls, path: Path | str | None) -> ValidationSettings:
@@ -164,11 +162,15 @@ def _log(message: str) -> None:
     print(f'[validate] {message}', file=sys.stderr, flush=True)
 
 
+def _plant_config(s: ValidationSettings) -> RunConfig:
+    """A short actuator test of the settings' plant: the plant every test runs on."""
+    return _test_config(s, 'plant', s.case_duration, 'blwn', 10.0, 1.0e-4, 'none', None, 0)
+
+
 def plant_notes(settings: ValidationSettings) -> list[str]:
     """How the plant of every test is realized (a transport delay in whole sub-steps, the
     servo-controller's sub-steps)."""
-    return config_notes(_test_config(settings, 'plant', settings.case_duration, 'blwn', 10.0,
-                                     1.0e-4, 'none', None, 0))
+    return config_notes(_plant_config(settings))
 
 
 def run_validation(settings: ValidationSettings, out: Path) -> dict:

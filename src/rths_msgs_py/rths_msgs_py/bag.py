@@ -434,17 +434,21 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     # (the first message read of each loop topic is one deserialized: stamped's first)
     origin = 0 if CUSTOM_DT in custom else min(stamped[k][0][0] for k in loop)
     steps_of = {key: nanoseconds_to_steps(value - origin, dt) for key, value in stamps.items()}
-    inside, stray = _within_the_run(steps_of, custom)
+    # this contract's recordings carry their run configuration: read once, for its last
+    # step and its mode
+    run_config = _run_config(custom)
+    configured = _configured_last_step(run_config) if CUSTOM_DT in custom else None
+    inside, stray = _within_the_run(steps_of, CUSTOM_DT in custom, configured)
     gaps = gaps + stray
     present = np.unique(np.concatenate([inside[k] for k in ('desired', 'command',
                                                             'measurement')]))
     if not len(present):
         raise RecordingError(f'{path}: the bag holds no loop messages')
     first, last = (0 if CUSTOM_DT in custom else int(present[0])), int(present[-1])
-    end, lost_end = _run_end(diagnostics, custom, last)
+    end, lost_end = _run_end(diagnostics, _configured_last_step(run_config), last)
     gaps = gaps + lost_end
     last = max(last, end or 0)
-    realtime = _run_mode(custom) == 'realtime'
+    realtime = run_config.get('mode') == 'realtime'
     checked = ('desired',) if realtime else ('desired', 'command', 'measurement')
     gaps = gaps + step_gaps({k: np.unique(v) for k, v in inside.items()}, first, end,
                             [k for k in checked if len(stamps[k])])
@@ -493,23 +497,22 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                      dt_source=dt_source)
 
 
-def _within_the_run(steps_of: dict[str, np.ndarray], custom: dict[str, str]
+def _within_the_run(steps_of: dict[str, np.ndarray], ours: bool, configured: int | None
                     ) -> tuple[dict[str, np.ndarray], list[str]]:
     """Per topic, the steps of its messages within the run, and a sentence per topic with
     messages far outside it (stamped by another clock than the loop's: a driver's own).
 
     The run is the steps of the topic that paces it (the NS's desired motion, else the
-    command): from 0 (this contract's recordings; another lab's from its first message) to
-    its last message or the recorded configuration's last step, give or take a hundredth of
-    it (at least 16 steps: another clock's answers a step late are still the run's)."""
+    command): from 0 (``ours``: this contract's recordings; another lab's from its first
+    message) to its last message or the recorded configuration's last step (``configured``),
+    give or take a hundredth of it (at least 16 steps: another clock's answers a step late
+    are still the run's)."""
     reference = next((k for k in ('desired', 'command', 'measurement') if len(steps_of[k])),
                      None)
     if reference is None:
         return steps_of, []
-    ours = CUSTOM_DT in custom
     lo = 0 if ours else int(steps_of[reference].min())
-    hi = max(int(steps_of[reference].max()), (_configured_last_step(custom) or 0) if ours
-             else 0)
+    hi = max(int(steps_of[reference].max()), configured or 0)
     margin = max(16, (hi - lo) // 100)
     inside, stray = {}, []
     for key, steps in steps_of.items():
@@ -539,14 +542,9 @@ def _run_config(custom: dict[str, str]) -> dict:
     return values if isinstance(values, dict) else {}
 
 
-def _run_mode(custom: dict[str, str]) -> str | None:
-    return _run_config(custom).get('mode')
-
-
-def _configured_last_step(custom: dict[str, str]) -> int | None:
-    """The last step of the run the recording's configuration describes (steps 0..N, N =
-    duration / dt), or None if it does not say."""
-    values = _run_config(custom)
+def _configured_last_step(values: dict) -> int | None:
+    """The last step of the run a recording's configuration (:func:`_run_config`) describes
+    (steps 0..N, N = duration / dt), or None if it does not say."""
     try:
         duration, dt = float(values['duration']), float(values['dt'])
     except (KeyError, TypeError, ValueError):
@@ -556,7 +554,7 @@ def _configured_last_step(custom: dict[str, str]) -> int | None:
     return int(round(duration / dt))
 
 
-def _run_end(diagnostics: list[dict], custom: dict[str, str], last: int
+def _run_end(diagnostics: list[dict], configured: int | None, last: int
              ) -> tuple[int | None, list[str]]:
     """The step the run ended on, if known, and why the recording's end is missing, if it is.
 
@@ -565,7 +563,7 @@ def _run_end(diagnostics: list[dict], custom: dict[str, str], last: int
     never reached is not a gap). A recording of this toolkit whose end report is missing, and
     whose messages stop before the step its configuration ends on, has lost its end (the last
     segment, or the run was stopped before the NS could report): its configured last step is
-    the end, so the steps after its last message are gaps."""
+    the end (``configured``), so the steps after its last message are gaps."""
     ends = [d['values'] for d in diagnostics if d['name'].endswith('numerical_substructure')
             and d['values'].get('state') in END_STATES]
     if ends:
@@ -573,7 +571,6 @@ def _run_end(diagnostics: list[dict], custom: dict[str, str], last: int
         if end['state'] == 'finished' and 'last_step' in end:
             return int(end['last_step']), []
         return None, []
-    configured = _configured_last_step(custom)
     if configured is None or last >= configured:
         return None, []
     return configured, [f'the recording ends at step {last} with no end-of-run report of the '
