@@ -6,7 +6,7 @@
 SHELL := /bin/bash
 SOURCES := $(shell find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.txt' -o -name '*.json' \)) requirements.txt colcon.meta
 
-.PHONY: setup demo test bench bench-sweep clean
+.PHONY: setup demo test bench bench-driver bench-sweep clean
 setup: install/.built
 
 install/.built: $(SOURCES) scripts/setup.sh
@@ -21,6 +21,9 @@ test: setup
 
 bench: setup
 	source env.sh && python benchmarks/loop_rate.py
+
+bench-driver: setup
+	source env.sh && python benchmarks/driver_rate.py --plain
 
 bench-sweep: setup
 	source env.sh && python benchmarks/compare_sweep.py

@@ -3,6 +3,7 @@ import os
 from pathlib import Path
 
 import pytest
+import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory, \
     get_resource
 from rths_bringup.graph import CONTAINER, NODES, executable
@@ -84,6 +85,12 @@ def test_an_external_actuator_is_started_by_no_file_rths_params_writes(tmp_path,
     assert sum(line.startswith('ros2 run ') for line in lines) == 3
     assert lines[-1].startswith("# actuator_node: external: no simulated actuator; start the "
                                 "lab's driver")
+    # the driver's parameter file: the loop's settings, none of the simulated plant's
+    driver_params = tmp_path / 'run' / 'params' / 'actuator.yaml'
+    assert f'--params-file {driver_params}' in lines[-1]
+    values = yaml.safe_load(driver_params.read_text())['/**/actuator']['ros__parameters']
+    assert values['dt'] == pytest.approx(1 / 1024) and values['actuator_names'] == ['actuator_1']
+    assert 'plant' not in values and 'limits' not in values and values['mode'] == 'lockstep'
     said = capsys.readouterr().err
     assert 'simulated_actuator:=false' in said and "start the lab's driver" in said
     launch = Path(get_package_share_directory('rths_bringup')) / 'launch' / 'rths.launch.xml'

@@ -89,3 +89,14 @@ def test_a_node_failing_at_start_up_ends_the_graph_at_once(tmp_path, monkeypatch
     assert 'no_such_algorithm' in lines[-1]
     ns_log = (tmp_path / 'run' / 'logs' / 'numerical_substructure.log').read_text()
     assert 'startup timed out' not in ns_log and 'stalled' not in ns_log
+
+
+def test_a_node_whose_middleware_teardown_hung_keeps_the_code_it_meant():
+    """The teardown watchdog (run_nodes: Fast DDS can deadlock destroying a participant)
+    ends the process with 1 after faulthandler's timeout; the graph reads back the code the
+    node printed before its teardown."""
+    from rths_msgs_py.node_support import EXITING, exit_code_of
+    hung = f'[ERROR] diverged at step 9\n{EXITING}6\nTimeout (0:00:10)!\nThread 0x1 ...\n'
+    assert exit_code_of(1, hung) == 6
+    assert exit_code_of(1, f'{EXITING}0\n[ERROR] crashed\n') == 1  # no timeout: its own 1
+    assert exit_code_of(0, f'{EXITING}0\n') == 0 and exit_code_of(None, '') is None

@@ -1,7 +1,8 @@
-"""The hardware path (issue 11, part 6): the loop runs, in lock step and in real time,
-against an actuator node written only from the README's contract
-(docs/examples/hardware_bridge/bridge.py, plain rclpy, another process); a lab's three
-classic mistakes each end the run with a message naming the cause."""
+"""The hardware path (issues 11 and 23): the loop runs, in lock step and in real time,
+against a lab's actuator driver in another process, on the driver kit
+(docs/examples/hardware_bridge/bridge.py, rths_msgs_py.driver) and written only from the
+README's contract (plain_rclpy_bridge.py, plain rclpy); a lab's classic mistakes each end
+the run with a message naming the cause."""
 import os
 import re
 import subprocess
@@ -12,23 +13,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import short_config
-from rths_bringup.graph import run_graph
+from rths_bringup.graph import run_graph, write_run_parameters
 from rths_msgs_py.bag import RecordingError, read_recording
 
-BRIDGE = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware_bridge' / \
-    'bridge.py'
+EXAMPLES = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware_bridge'
+KIT_BRIDGE, PLAIN_BRIDGE = EXAMPLES / 'bridge.py', EXAMPLES / 'plain_rclpy_bridge.py'
 ALPHA = 1.0 - np.exp(-(1 / 1024) / 0.002)
 
 
-def run_with_bridge(tmp_path, domain_id, *flags, **overrides):
-    bridge = subprocess.Popen([sys.executable, str(BRIDGE), *flags],
+def run_with_bridge(tmp_path, domain_id, *flags, bridge=PLAIN_BRIDGE, **overrides):
+    """A run of the two-story frame with ``bridge`` as its actuator (the kit's started as
+    ros2_run.txt says, on the run's actuator.yaml, ``flags`` its -p overrides)."""
+    # the bridge is a first-order lag, not the rig the built-in compensator was identified
+    # on (which an external rig refuses): the loop uncompensated
+    cfg = short_config(actuator_node='external', **{'compensator__algorithm': 'none',
+                                                      **overrides})
+    if bridge == KIT_BRIDGE:
+        params = write_run_parameters(cfg, tmp_path)['actuator']
+        flags = ('--ros-args', '-r', '__ns:=/rths', '--params-file', str(params),
+                 *(a for flag in flags for a in ('-p', flag)))
+    bridge = subprocess.Popen([sys.executable, str(bridge), *flags],
                               env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        # the bridge is a first-order lag, not the rig the built-in compensator was
-        # identified on (which an external rig refuses): the loop uncompensated
-        cfg = short_config(actuator_node='external', **{'compensator__algorithm': 'none',
-                                                          **overrides})
         result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     finally:
         if bridge.poll() is None:
@@ -37,11 +44,17 @@ def run_with_bridge(tmp_path, domain_id, *flags, **overrides):
     return cfg, result, out
 
 
-@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_the_loop_runs_against_a_node_written_from_the_contract(tmp_path, domain_id, mode):
-    cfg, result, out = run_with_bridge(tmp_path, domain_id, mode=mode, duration=0.5)
+@pytest.mark.parametrize('bridge, mode', [(KIT_BRIDGE, 'lockstep'), (KIT_BRIDGE, 'realtime'),
+                                          (PLAIN_BRIDGE, 'lockstep')],
+                         ids=['kit-lockstep', 'kit-realtime', 'plain-lockstep'])
+def test_the_loop_runs_against_a_lab_driver(tmp_path, domain_id, bridge, mode):
+    cfg, result, out = run_with_bridge(tmp_path, domain_id, bridge=bridge, mode=mode,
+                                       duration=0.5)
     log = result.logs['numerical_substructure'].read_text()
     assert result.exit_codes['numerical_substructure'] == 0, log + out
+    if bridge == KIT_BRIDGE:  # it ended with the run, by itself, holding the actuator
+        assert 'run finished: holding the actuator at' in out, out
+        assert out.rstrip().endswith('[rths] exiting with code 0'), out  # before teardown
     assert 'actuator' not in result.exit_codes  # the lab's node, not started by rths
     rec = read_recording(result.recording)
     assert len(rec.steps) == cfg.n_steps + 1
@@ -51,6 +64,10 @@ def test_the_loop_runs_against_a_node_written_from_the_contract(tmp_path, domain
     else:  # the run ends on the wall clock: the bridge stops with what it has not answered
         last = int(np.flatnonzero(whole)[-1])
         assert whole[:last + 1].all() and last > 0.8 * cfg.n_steps
+    # the recorder's receive times: each answer after what it answers (issue 23, part 2)
+    hops = [rec.received[b] - rec.received[a] for a, b in (('desired', 'command'),
+                                                         ('command', 'measurement'))]
+    assert all(np.nanmedian(hop) > 0 for hop in hops), hops
     u, x = rec.command[whole, 0], rec.measured_position[whole, 0]
     # the bridge's own first-order lag, step by step: it answered each command it got
     np.testing.assert_allclose(x[1:], x[:-1] + ALPHA * (u[1:] - x[:-1]), rtol=1e-9,
@@ -110,3 +127,59 @@ def test_commands_beyond_the_limits_never_reach_a_lab_actuator(tmp_path, domain_
     assert np.abs(rec.command).max() <= 2e-6 < np.abs(rec.desired_position).max()
     stroke, = [w for w in run_warnings(rec) if 'stroke limit clipped' in w]
     assert stroke.startswith('actuator_1: the stroke limit clipped the command on ')
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_a_diverging_live_test_is_stopped(tmp_path, domain_id, mode):
+    """A load cell wired the wrong way round (the kit bridge's force_sign -1, on a spring
+    stiffer than the frame's story): the hybrid loop diverges, and the NS stops it with the
+    batch's rule within a step of crossing the bound, exit code 6, the reason in the report
+    (issue 23, part 6)."""
+    from rths_bringup.health import run_warnings
+    from rths_numerical.divergence import EXIT_DIVERGED
+    cfg, result, out = run_with_bridge(tmp_path, domain_id, 'force_sign:=-1.0',
+                                       'stiffness:=1e6', bridge=KIT_BRIDGE, mode=mode,
+                                       duration=3.0)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == EXIT_DIVERGED, log + out
+    assert 'run failed: holding the actuator' in out, out  # the driver heard the end
+    rec = read_recording(result.recording)  # complete up to the stop
+    stopped, = [w for w in run_warnings(rec) if w.startswith('the run was stopped: ')]
+    assert re.match(r'the run was stopped: diverged at step \d+ \(\d\.\d{3} s\): actuator_1: '
+                    r'tracking error [\d.]+ mm, beyond the bound [\d.]+ mm', stopped), stopped
+    last = int(re.search(r'diverged at step (\d+)', stopped).group(1))
+    assert 0 < last < cfg.n_steps // 2 and rec.steps[-1] >= last
+    bound = float(re.search(r'beyond the bound ([\d.]+) mm', stopped).group(1)) * 1e-3
+    error = np.abs(rec.measured_position - rec.desired_position)[:last + 1, 0]
+    assert error[last] > bound >= np.nanmax(error[:last]) - 1e-5  # the first beyond it
+
+
+def test_a_controller_clock_from_zero_is_refused_however_near_the_steps(tmp_path, domain_id):
+    """A controller's clock started with the test stamps its answers among the run's own
+    steps, never exactly on one: each is refused (not taken as the step it rounds to), and
+    the run ends a second later with the cause (issue 23, part 3)."""
+    _, result, _ = run_with_bridge(tmp_path, domain_id, '--clock-from-zero', duration=0.5)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 5, log
+    assert re.search(r"a measurement whose measurement: stamp \d+\.\d{9} s is no step's: "
+                     r"-?\d+ ns from step \d+'s answers no step the NS published", log), log
+    assert 'refusing the measurements: for 1 s none answered a step the NS published' in log
+    # what it recorded is refused naming those stamps, not read as the steps they round to
+    with pytest.raises(RecordingError, match=r'measurement: \d+ of \d+ messages stamped between '
+                                             r'the steps, the first at \d+\.\d{9} s'):
+        read_recording(result.recording)
+
+
+def test_a_driver_never_started_is_named_first_when_the_start_up_times_out(tmp_path,
+                                                                          domain_id):
+    """The start-up's timeout names the node it never saw, the cause, before the counts
+    (issue 23, part 4)."""
+    cfg = short_config(actuator_node='external', compensator__algorithm='none',
+                       watchdog__startup_timeout=2.0)
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    log = result.logs['numerical_substructure'].read_text()
+    assert result.exit_codes['numerical_substructure'] == 3, log
+    assert re.search(r'startup timed out after 2 s in ROS domain \d+: not seen: the actuator '
+                     r'\(no publisher of /rths/measurement: the simulated one, or the lab\'s '
+                     r'driver, started in this ROS domain\?\); missing: ', log), log
+    assert 'the compensator (' not in log  # it was there

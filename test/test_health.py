@@ -26,13 +26,13 @@ def test_a_clean_run_has_no_warnings(tmp_path):
 
 
 def test_clipped_commands_are_named_with_their_count_and_first_step(tmp_path):
-    rec = run_offline(short_config(ground_motion=GROUND, limits__stroke=2e-5),
+    rec = run_offline(short_config(ground_motion=GROUND, limits__stroke=2e-4),
                       progress=False)
     # the compensator's safety stage clips; the simulated plant's own limits find nothing
     limits = next(d['values'] for d in rec.diagnostics if d['name'].endswith('compensator'))
     steps, first = int(limits['actuator_1.stroke_limited_steps']), \
         int(limits['actuator_1.stroke_first_step'])
-    assert steps > 0 and abs(rec.command).max() <= 2e-5
+    assert steps > 0 and abs(rec.command).max() <= 2e-4
     plant = next(d['values'] for d in rec.diagnostics if d['name'].endswith('actuator'))
     assert plant['actuator_1.stroke_limited_steps'] == '0'
     warnings = run_warnings(rec)
@@ -105,8 +105,9 @@ def test_over_dds_the_warnings_quote_the_final_counts(tmp_path, domain_id):
     is once a second): a lock-step run over DDS warns exactly as its offline twin."""
     from rths_bringup.graph import run_graph
     from rths_msgs_py.bag import read_recording
-    # 2 s: DDS has matched the actuator's diagnostics reader with the NS's writer by the end
-    cfg = short_config(ground_motion=GROUND, limits__stroke=2e-5, duration=2.0)
+    # 2 s: DDS has matched the actuator's diagnostics reader with the NS's writer by the end;
+    # the stroke clips the peaks near its end (most steps clipped would stop the run)
+    cfg = short_config(ground_motion=GROUND, limits__stroke=2.6e-2, duration=2.0)
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0
     offline = run_warnings(run_offline(cfg, progress=False))
@@ -130,3 +131,38 @@ def test_steps_a_recording_lacks_are_a_warning():
     # which topic lacks them (issue 23, part 2)
     assert '(10 without a command, 1 without a measurement; steps' in lacking
     assert step_ranges([1, 2, 3, 7, 9, 10]) == [(1, 3), (7, 7), (9, 10)]
+
+
+def lag_status(mean, p99, maximum):
+    return {'name': '/rths/numerical_substructure', 'level': 0, 'message': 'running',
+            'values': {'ticks': '1000', 'deadline_misses': '0', 'mean_lateness_s': '0.0',
+                       'max_lateness_s': '0.0', 'mean_measurement_lag_steps': mean,
+                       'p99_measurement_lag_steps': str(p99),
+                       'max_measurement_lag_steps': str(maximum), 'steps_with_lag': '9'}}
+
+
+def test_measurements_that_lag_are_a_warning_naming_the_late_node():
+    """A driver 0.9 s behind missed few periods but lagged: a warning of its own, naming the
+    node whose answers reached the recorder late (issue 23, part 2)."""
+    import numpy as np
+    import yaml
+    from rths_bringup.health import lag_warning
+    rec = run_offline(short_config(ground_motion=GROUND), progress=False)
+    t = rec.steps * rec.dt
+    rec.received = {'desired': t, 'command': t + 4e-5, 'measurement': t + 0.9}
+    rec.diagnostics.append(lag_status('921.40', 931, 940))
+    lagged, = [w for w in run_warnings(rec) if w.startswith('measurements late')]
+    assert lagged.startswith("measurements late: the NS's were 921.40 steps older than in lock "
+                             'step on average, 931 at the 99th percentile and 940 at most '
+                             '(watchdog.max_lag_steps 1); the late node is the actuator: its '
+                             'measurement reached the recorder 899.96 ms (921.6 steps) after '
+                             "its input on average, against the compensator's 0.04 ms"), lagged
+    # within the run's own bound, or within a step: no warning
+    rec.metadata['rths.run_config'] = yaml.safe_dump({'watchdog': {'max_lag_steps': 1000}})
+    assert lag_warning(rec, lag_status('921.40', 931, 940)['values']) is None
+    del rec.metadata['rths.run_config']
+    assert lag_warning(rec, lag_status('0.03', 1, 2)['values']) is None
+    rec.received = {}  # an offline recording: no receive times, the lag still said
+    assert lag_warning(rec, lag_status('2.00', 5, 9)['values']).endswith(
+        '(watchdog.max_lag_steps 1); a loop that answers late adds delay a lab test would '
+        'not have')

@@ -1,91 +1,45 @@
 #!/usr/bin/env python3
-"""A lab's actuator node written only from the README's hardware contract ("The hardware
-path"): plain rclpy and the standard message types, no rths package imported.
+"""A lab's actuator driver on the driver kit (rths_msgs_py.driver, README: the hardware path):
+the lab writes only :meth:`apply`, "apply this command, read these sensors"; the kit does the
+topics, QoS, stamps, the end of the run and the real-time scheduling.
 
 It stands in for a servo-controller driver: each command is "applied" by a first-order lag
-of time constant TAU (s) towards it (the lab's hardware would move the rod), and answered
-with the displacement and the specimen's force (a spring of STIFFNESS N/m) at once, stamped
-with the command's stamp. It exits when the NS announces the end of the run.
+of time constant ``tau`` (s) towards it (the lab's hardware would move the rod), and answered
+with the displacement and the specimen's force (a spring of ``stiffness`` N/m, times
+``force_sign``: -1 is a load cell wired the wrong way round, a lab's mistake the NS's
+divergence stop catches). Its parameters are the loop's, from the run's parameter file, and
+these three:
 
-    python3 bridge.py [--ros-args -r __ns:=/rths]
-
-The tests also run it with a lab's three classic mistakes, each of which the NS names:
-``--volatile`` (a driver's default durability), ``--own-clock`` (stamps from the hardware's
-clock), ``--name NAME`` (another joint name).
+    rths params RUN.yaml --output RUN_DIR      (actuator_node: external)
+    python3 bridge.py --ros-args -r __ns:=/rths --params-file RUN_DIR/params/actuator.yaml \\
+        [-p tau:=0.002 -p stiffness:=9.47e4 -p force_sign:=1.0]
 """
 import math
-import sys
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+import numpy as np
+from rths_msgs_py.driver import ActuatorDriverNode, run_driver
 
-NAMES = ['actuator_1']    # the run's `actuators`, in order
-DT = 1.0 / 1024.0         # the run's dt (s)
-TAU = 0.002               # s
-STIFFNESS = 9.47e4        # N/m
-
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+DRIVER_DEFAULTS = {'tau': 0.002, 'stiffness': 9.47e4, 'force_sign': 1.0}  # s, N/m, 1
 
 
-class Bridge(Node):
-    def __init__(self, volatile=False, own_clock=False, names=None):
-        super().__init__('actuator', namespace='/rths')
-        self.own_clock = own_clock
-        self.names = names or NAMES
-        self.x = [0.0] * len(NAMES)
-        self.alpha = 1.0 - math.exp(-DT / TAU)
-        qos = QoSProfile(depth=10) if volatile else LOOP_QOS  # rclpy's default: volatile
-        self.pub = self.create_publisher(JointState, 'measurement', qos)
-        self.create_subscription(JointState, 'command', self.on_command, LOOP_QOS)
-        self.create_subscription(DiagnosticArray, 'diagnostics', self.on_diagnostics,
-                                 DIAGNOSTICS_QOS)
-        self.ended = False
+class Bridge(ActuatorDriverNode):
+    def __init__(self) -> None:
+        super().__init__('actuator', DRIVER_DEFAULTS)
+        tau = float(self.parameters['tau'])
+        if not tau > 0:
+            raise ValueError(f'tau must be positive (s), got {tau}')
+        self.alpha = 1.0 - math.exp(-self.loop.dt / tau)
+        self.stiffness = float(self.parameters['stiffness']) * \
+            float(self.parameters['force_sign'])
+        self.x = np.zeros(len(self.loop.names))  # m, the rod
 
-    def on_command(self, msg):
-        if list(msg.name) != NAMES:
-            self.get_logger().error(f'command for {list(msg.name)}, expected {NAMES}')
-            return
-        for i, u in enumerate(msg.position):
-            self.x[i] += self.alpha * (u - self.x[i])
-        out = JointState()
-        out.header.stamp = self.get_clock().now().to_msg() if self.own_clock \
-            else msg.header.stamp                    # the step it answers
-        out.name = self.names
-        out.position = list(self.x)
-        out.effort = [STIFFNESS * x for x in self.x]
-        self.pub.publish(out)
+    def apply(self, step, command):
+        self.x += self.alpha * (command - self.x)  # the controller moves the rod ...
+        return self.x, self.stiffness * self.x      # ... the sensors read it at t_step
 
-    def on_diagnostics(self, msg):
-        for status in msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            if status.name.endswith('numerical_substructure') and \
-                    values.get('state') in ('finished', 'failed'):
-                self.ended = True
-
-
-def main():
-    from rclpy.utilities import remove_ros_args
-    plain = remove_ros_args(sys.argv)[1:]
-    names = [plain[plain.index('--name') + 1]] if '--name' in plain else None
-    rclpy.init(args=sys.argv)
-    node = Bridge('--volatile' in plain, '--own-clock' in plain, names)
-    try:
-        while rclpy.ok() and not node.ended:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    def on_run_end(self, values):
+        self.get_logger().info(f'run {values["state"]}: holding the actuator at {self.x} m')
 
 
 if __name__ == '__main__':
-    main()
+    run_driver(Bridge)

@@ -7,10 +7,9 @@ own, e.g. from another identification) and the plant's perturbation seed; each r
 :func:`rths_bringup.offline.run_offline` of that single run (and so the ROS lock-step run) to
 rounding, because every object computes each row with the row's own state. What a batch
 adds is speed (one numpy operation per step for all rows) and instability handling: a row
-whose tracking error exceeds the reference interface motion's peak (plus
-:data:`DIVERGENCE_MARGIN`, for records that start at rest), or that turns
-non-finite, is declared unstable at that step and stopped (command and fed-back force zero
-from then on), so the others run on.
+that diverged (:mod:`rths_numerical.divergence`, the rule a live run's NS applies too) is
+declared unstable at that step and stopped (command and fed-back force zero from then on),
+so the others run on.
 """
 from __future__ import annotations
 
@@ -25,6 +24,8 @@ from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.limits import LIMIT_KINDS, ActuatorLimits, CommandLimiter
 from rths_compensator.registry import make_compensator
 from rths_msgs_py.signals import InterfaceMotion, Measurement
+from rths_numerical.divergence import BEYOND_BOUND, NON_FINITE, UNSTABLE_REASONS, \
+    divergence_bound
 from rths_numerical.factory import substructure_from_parameters
 
 from rths_bringup.batch_loop import BatchLoop, Divergence
@@ -121,14 +122,9 @@ def merged_parameters(runs: Sequence[BatchRun], names: Sequence[str],
     return out
 
 
-#: m added to the reference interface peak: an error beyond both marks a run unstable
-DIVERGENCE_MARGIN = 1.0e-3
 #: steps between divergence checks (each checks every step since the last one); a row is
 #: stopped at most this many steps after it diverged
 CHECK_EVERY = 16
-#: why a row was stopped, by the compiled loop's codes
-UNSTABLE_REASONS = {1: 'non-finite response',
-                    2: 'tracking error beyond the reference interface peak'}
 
 
 def rows_first(signals: np.ndarray, block: int = 512) -> np.ndarray:
@@ -222,8 +218,8 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     # the reference of each plant (its actual specimen) gives the divergence bound
     seeds = list(dict.fromkeys(run.perturbation_seed for run in runs))
     references = dict(zip(seeds, reference_responses(cfg, seeds)))
-    bound = np.array([references[runs[i].perturbation_seed].interface_peak for i in order]) \
-        + DIVERGENCE_MARGIN  # (rows, actuators)
+    bound = divergence_bound([references[runs[i].perturbation_seed].interface_peak
+                              for i in order])  # (rows, actuators)
     n = ns.n_steps + 1
     # signals (rows * actuators, steps): each group's channels are one slice of them, each
     # channel's steps contiguous (the criteria's dot products over a column strided by the
@@ -248,7 +244,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
         for row in np.flatnonzero(hit.any(axis=1)):
             first = int(np.argmax(hit[row]))
             unstable_step[row] = window.start + first
-            reasons[row] = UNSTABLE_REASONS[1 if bad[row, first] else 2]
+            reasons[row] = UNSTABLE_REASONS[NON_FINITE if bad[row, first] else BEYOND_BOUND]
             stopped[row] = True
             stopped_channels[row * m:(row + 1) * m] = True
 

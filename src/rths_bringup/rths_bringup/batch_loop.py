@@ -38,6 +38,7 @@ from rths_compensator.base import Compensator, compensate, on_limited, on_measur
 from rths_msgs_py.compiled import ENABLED, copy_into, flags, kernel, kernel_array
 from rths_msgs_py.limits import CommandLimiter, LimiterState, limit
 from rths_msgs_py.signals import InterfaceMotion
+from rths_numerical.divergence import BEYOND_BOUND, NON_FINITE
 from rths_numerical.substructure import NumericalSubstructure, RowsState, advance_rows
 
 try:
@@ -143,8 +144,8 @@ def _batch_steps(first: int, last: int, keep: bool, ns: RowsState, motion: np.nd
             xt[c, k] = truth[0, c]
             if keep:
                 cmd[c, k] = applied[c]
-        # divergence: a run's first step of the stretch with an error beyond its bound (or
-        # not finite) stops it at the stretch's end
+        # divergence (rths_numerical.divergence's rule, compiled): a run's first step of
+        # the stretch with an error beyond its bound (or not finite) stops it at its end
         for r in range(rows):
             if stopped_rows[r] or first_hit[r] >= 0:
                 continue
@@ -161,7 +162,7 @@ def _batch_steps(first: int, last: int, keep: bool, ns: RowsState, motion: np.nd
             for r in range(rows):
                 if first_hit[r] >= 0:
                     unstable_step[r] = first_hit[r]
-                    reason[r] = 1 if first_bad[r] else 2
+                    reason[r] = NON_FINITE if first_bad[r] else BEYOND_BOUND
                     first_hit[r] = -1
                     stopped_rows[r] = halted = True
                     for j in range(m):
@@ -213,7 +214,7 @@ class BatchLoop:
         self.floors = np.empty((rows, displacement.shape[2], n))
         self.floors[:, :, 0] = displacement[0]
         d = divergence
-        self.reason = np.zeros(rows, dtype=np.int64)   # 1 non-finite, 2 beyond the bound
+        self.reason = np.zeros(rows, dtype=np.int64)   # divergence's codes, 0: none
         self._divergence = (kernel_array(d.bound), d.stopped, d.stopped_channels,
                             d.unstable_step, self.reason, np.full(rows, -1, dtype=np.int64),
                             np.zeros(rows, dtype=bool), self.floors, flags(d.every, n))

@@ -20,6 +20,8 @@ import math
 import sys
 from pathlib import Path
 
+from rths_numerical.divergence import EXIT_DIVERGED
+
 from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builtin_config_path,
                                  config_notes, load_config)
 
@@ -27,7 +29,8 @@ DEFAULT_CONFIG = 'two_story_el_centro'
 EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
 EXIT_STALLED = 3
 EXIT_CODES = {0: 'finished', 2: 'configuration error', EXIT_STALLED: 'stalled',
-              4: 'another graph in the ROS domain', EXIT_INTERRUPTED: 'interrupted'}
+              4: 'another graph in the ROS domain', 5: 'refused the measurements',
+              EXIT_DIVERGED: 'diverged', EXIT_INTERRUPTED: 'interrupted'}
 
 
 def _run_dir(base: Path | None, name: str) -> Path:
@@ -76,15 +79,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         from rths_msgs_py.bag import write_recording
 
         from rths_bringup.offline import run_offline
-        rec = run_offline(cfg)
+        rec = run_offline(cfg, reference=reference)
         extra['recording'] = str(write_recording(rec, run_dir / 'recording',
                                                  cfg['recording.storage']))
-        code = 0
+        code = EXIT_DIVERGED if rec.diagnostics[-1]['values']['state'] == 'failed' else 0
+        extra['run_status'] = EXIT_CODES[code]
     else:
         from rths_msgs_py.bag import RecordingError, read_recording
 
         from rths_bringup.graph import run_graph
-        result = run_graph(cfg, run_dir, domain_id=args.domain_id)
+        result = run_graph(cfg, run_dir, domain_id=args.domain_id, reference=reference)
         # the NS's own code where it has one (a stall it diagnosed), else the failed node's
         code = EXIT_INTERRUPTED if result.interrupted else \
             EXIT_STALLED if result.overrun else \
@@ -325,12 +329,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
-    from rths_bringup.graph import EXTERNAL_ACTUATOR, launch_line, started_nodes, \
+    from rths_bringup.graph import external_actuator_line, launch_line, started_nodes, \
         write_run_parameters
 
     cfg, run_dir = _run_folder(args)
     write_run_parameters(cfg, run_dir)
-    external = '' if 'actuator' in started_nodes(cfg) else f'\n{EXTERNAL_ACTUATOR[2:]}'
+    external = '' if 'actuator' in started_nodes(cfg) else \
+        f'\n{external_actuator_line(run_dir)[2:]}'
     print(f'[rths] parameter files of {cfg["name"]} in {run_dir / "params"}; on a full ROS 2 '
           f'install:\n  {launch_line(cfg, run_dir)}\nor the ros2 run lines in '
           f'{run_dir / "ros2_run.txt"}{external}; then rths evaluate {run_dir / "recording"}',

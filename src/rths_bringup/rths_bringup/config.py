@@ -110,6 +110,8 @@ SCHEMA: dict[str, object] = {
         # realtime: s past the run's duration (from the loop's start) after which rths run
         # ends a run the NS has not ended (an NS starved of the CPU cannot watch itself)
         'realtime_overrun': (float, 30.0),
+        # realtime: a p99 of the NS's measurement lag beyond this many steps is a warning
+        'max_lag_steps': (int, 1),
     },
     'recording': {
         'storage': (str, 'sqlite3'),
@@ -134,7 +136,7 @@ MAX_STEPS = 10 ** 7  # 1024 Hz for 2.7 h; each step is held in memory and record
 POSITIVE = ('dt', 'duration', 'limits.stroke', 'limits.velocity', 'limits.force',
             *(f'plant.servo_hydraulic.{k}' for k in ('a1_beta0', 'beta1', 'beta2', 'gain')),
             'watchdog.stall_timeout', 'watchdog.startup_timeout', 'recording.segment_messages',
-            'watchdog.max_missed_steps', 'watchdog.realtime_overrun')
+            'watchdog.max_missed_steps', 'watchdog.realtime_overrun', 'watchdog.max_lag_steps')
 
 
 class ConfigError(ValueError):

@@ -17,6 +17,7 @@ from rths_msgs_py.yaml_files import load_yaml
 from rths_numerical.factory import ground_acceleration
 from rths_numerical.ground_motion import GENERATED_SOURCES, load_ground_motion
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
+from rths_numerical.divergence import divergence_bound
 from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
 
@@ -75,6 +76,18 @@ def reference_response(cfg: RunConfig) -> ReferenceResponse:
     """Exact response of the whole structure of ``cfg`` to its ground motion."""
     seed = cfg['plant.perturbation_seed']
     return reference_responses(cfg, [seed])[0]
+
+
+def divergence_parameters(cfg: RunConfig, reference: ReferenceResponse | None = None
+                          ) -> dict[str, list[float]]:
+    """The NS's ``divergence_bound`` of a run of ``cfg`` (m, per actuator: the reference
+    interface peak + the margin, :mod:`rths_numerical.divergence`); none for an actuator
+    test, which has no structure and no closed loop. ``reference``: ``cfg``'s, if already
+    simulated."""
+    if cfg['trajectory.kind'] != 'none':
+        return {}
+    reference = reference or reference_response(cfg)
+    return {'divergence_bound': [float(b) for b in divergence_bound(reference.interface_peak)]}
 
 
 def reference_responses(cfg: RunConfig,

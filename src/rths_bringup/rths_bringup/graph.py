@@ -19,6 +19,8 @@ from ament_index_python.packages import get_package_prefix
 
 from rths_bringup.config import RunConfig, node_parameters, write_parameter_file
 from rths_bringup.domains import DomainInUse, asked_domain, lease_domain
+from rths_bringup.evaluation import ReferenceResponse, divergence_parameters
+from rths_msgs_py.node_support import EXITING, LOOP_DEFAULTS, exit_code_of
 
 #: node name -> (package, executable), in start order (the recorder first, the NS last).
 NODES = {
@@ -66,9 +68,13 @@ class GraphResult:
     overrun: str = ''
 
 
-#: what the lab starts in place of the simulated actuator (``actuator_node: external``)
-EXTERNAL_ACTUATOR = ('# actuator_node: external: no simulated actuator; start the lab\'s '
-                     'driver node in namespace /rths (README: the hardware path)')
+def external_actuator_line(run_dir: Path) -> str:
+    """What the lab starts in place of the simulated actuator (``actuator_node: external``),
+    as a comment of ``ros2_run.txt``."""
+    return ('# actuator_node: external: no simulated actuator; start the lab\'s driver in its '
+            f'place: DRIVER --ros-args -r __ns:=/rths --params-file '
+            f'{run_dir / "params" / "actuator.yaml"} (the loop\'s dt, actuator names, mode and '
+            'real-time priority, which rths_msgs_py.driver reads; README: the hardware path)')
 
 
 def started_nodes(cfg: RunConfig) -> list[str]:
@@ -83,7 +89,8 @@ def ros_run_lines(cfg: RunConfig, run_dir: Path, domain_id: int | None = None) -
     lines = [f'{env}ros2 run {NODES[node][0]} {NODES[node][1]} --ros-args -r __ns:=/rths '
              f'--params-file {run_dir / "params" / (node + ".yaml")}'
              for node in started_nodes(cfg)]
-    return lines + ([EXTERNAL_ACTUATOR] if 'actuator' not in started_nodes(cfg) else [])
+    return lines + ([external_actuator_line(run_dir)] if 'actuator' not in started_nodes(cfg)
+                    else [])
 
 
 def launch_line(cfg: RunConfig, run_dir: Path) -> str:
@@ -94,11 +101,18 @@ def launch_line(cfg: RunConfig, run_dir: Path) -> str:
 
 
 def write_run_parameters(cfg: RunConfig, run_dir: Path, record: bool = True,
-                         domain_id: int | None = None) -> dict[str, Path]:
+                         domain_id: int | None = None,
+                         reference: ReferenceResponse | None = None) -> dict[str, Path]:
     """The ROS 2 parameter file of each node of ``cfg`` in ``run_dir/params`` (the recorder
-    writing to ``run_dir/recording``), and ``run_dir/ros2_run.txt``; what ``rths run`` starts
-    and what ``ros2 launch rths_bringup rths.launch.xml params_dir:=run_dir/params`` reads."""
+    writing to ``run_dir/recording``, the NS stopping a diverged loop by ``cfg``'s reference
+    response, given or simulated here), and ``run_dir/ros2_run.txt``; what ``rths run``
+    starts and what ``ros2 launch rths_bringup rths.launch.xml params_dir:=run_dir/params``
+    reads."""
     params = node_parameters(cfg)
+    params['numerical_substructure'].update(divergence_parameters(cfg, reference))
+    if 'actuator' not in started_nodes(cfg):
+        # the lab's driver (rths_msgs_py.driver) reads the loop's parameters, not the plant's
+        params['actuator'] = {k: params['actuator'][k] for k in LOOP_DEFAULTS}
     params['recorder']['output'] = str(run_dir / 'recording')
     params['numerical_substructure']['recorders'] = 1 if record else 0
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
@@ -122,7 +136,8 @@ def _tail(path: Path, lines: int = 15) -> str:
 
 def last_words(path: Path) -> str:
     """The line a failing node's log ends on: its last error, else its last line."""
-    lines = [line.strip() for line in _tail(path, 40).splitlines() if line.strip()]
+    lines = [line.strip() for line in _tail(path, 40).splitlines()
+             if line.strip() and not line.startswith(EXITING)]
     errors = [line for line in lines if 'ERROR' in line or 'Error' in line]
     return (errors or lines or ['(no output)'])[-1]
 
@@ -141,7 +156,8 @@ def _follow(proc: subprocess.Popen, log: Path, echo_prefix: str | None) -> threa
 
 
 def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
-              quiet: bool = False, record: bool = True) -> GraphResult:
+              quiet: bool = False, record: bool = True,
+              reference: ReferenceResponse | None = None) -> GraphResult:
     """Run ``cfg`` as four processes (three with ``record=False``, for benchmarks), or with
     ``processes: composed`` the recorder and one container of the loop nodes; returns exit
     codes (per node: a container's is each of its nodes') and where the recording is.
@@ -162,12 +178,12 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     except DomainInUse as exc:
         raise GraphError(str(exc)) from None
     with lease:
-        return _run_graph(cfg, run_dir, lease.domain_id, lease.fd, quiet, record)
+        return _run_graph(cfg, run_dir, lease.domain_id, lease.fd, quiet, record, reference)
 
 
 def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, quiet: bool,
-               record: bool) -> GraphResult:
-    files = write_run_parameters(cfg, run_dir, record, domain_id)
+               record: bool, reference: ReferenceResponse | None) -> GraphResult:
+    files = write_run_parameters(cfg, run_dir, record, domain_id, reference)
     recording = run_dir / 'recording'
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0',
@@ -265,7 +281,8 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
         stop(list(procs))
         for thread in threads.values():
             thread.join(timeout=2.0)
-    codes = {n: p.returncode for n, p in procs.items()}
+    codes = {n: exit_code_of(p.returncode, logs[n].read_text(errors='replace'))
+             for n, p in procs.items()}
     if 'loop_container' in procs:
         for node in LOOP:
             codes[node] = codes['loop_container']

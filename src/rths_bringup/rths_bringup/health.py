@@ -10,10 +10,55 @@ from __future__ import annotations
 
 import numpy as np
 from rths_msgs_py.limits import LIMIT_KINDS
-from rths_msgs_py.bag import Recording, step_ranges
+from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording, step_ranges
+from rths_msgs_py.yaml_files import load_yaml
 
 #: A real-time node that misses more than this fraction of its periods did not hold dt.
 MAX_MISSED_FRACTION = 0.01
+#: steps: a real-time NS whose measurements were older than in lock step by more than this
+#: on more than 1 % of its steps (p99) ran late (the run configuration's
+#: ``watchdog.max_lag_steps`` overrides it)
+MAX_LAG_STEPS = 1
+#: the loop's hops, in order: (node, the topic it answers, the topic it publishes)
+HOPS = (('compensator', 'desired', 'command'), ('actuator', 'command', 'measurement'))
+
+
+def hop_delays(rec: Recording) -> dict[str, float]:
+    """s: per loop node, the mean time from its input's arrival at the recorder to its
+    answer's, over the steps that hold both (what names the node that answered late)."""
+    out = {}
+    for node, before, after in HOPS:
+        if before in rec.received and after in rec.received:
+            delay = rec.received[after] - rec.received[before]
+            if np.isfinite(delay).any():
+                out[node] = float(np.nanmean(delay))
+    return out
+
+
+def lag_warning(rec: Recording, values: dict[str, str]) -> str | None:
+    """The sentence for a real-time NS whose measurements lagged (p99 beyond the run's
+    ``watchdog.max_lag_steps``), naming the node and topic that answered late."""
+    if 'p99_measurement_lag_steps' not in values:
+        return None
+    config = load_yaml(rec.metadata.get(CUSTOM_RUN_CONFIG, '') or '{}') or {}
+    limit = int((config.get('watchdog') or {}).get('max_lag_steps', MAX_LAG_STEPS))
+    p99 = int(values['p99_measurement_lag_steps'])
+    if p99 <= limit:
+        return None
+    delays = hop_delays(rec)
+    late = ''
+    if delays:
+        node = max(delays, key=delays.get)
+        topic = dict((n, a) for n, _, a in HOPS)[node]
+        others = ', '.join(f'the {n}\'s {1e3 * d:.2f} ms' for n, d in delays.items()
+                           if n != node)
+        late = (f'; the late node is the {node}: its {topic} reached the recorder '
+                f'{1e3 * delays[node]:.2f} ms ({delays[node] / rec.dt:.1f} steps) after its '
+                f'input on average' + (f', against {others}' if others else ''))
+    return (f'measurements late: the NS\'s were {values["mean_measurement_lag_steps"]} steps '
+            f'older than in lock step on average, {p99} at the 99th percentile and '
+            f'{values.get("max_measurement_lag_steps", "?")} at most (watchdog.max_lag_steps '
+            f'{limit}){late}; a loop that answers late adds delay a lab test would not have')
 
 
 def real_time(rec: Recording) -> dict[str, dict[str, str]]:
@@ -35,9 +80,10 @@ def frozen_reasons(values: dict[str, object]) -> dict[str, str]:
 
 
 def run_warnings(rec: Recording) -> list[str]:
-    """Sentences a person must read before the metrics: one if a real-time node missed more
-    than :data:`MAX_MISSED_FRACTION` of its periods, one for each safety limit that clipped
-    a command."""
+    """Sentences a person must read before the metrics: why the NS stopped a run it did not
+    finish (diverged, stalled, refused), one if a real-time node missed more than
+    :data:`MAX_MISSED_FRACTION` of its periods, one for each safety limit that clipped a
+    command, ..."""
     late = []
     for node, values in real_time(rec).items():
         misses = int(values['deadline_misses'])
@@ -46,8 +92,14 @@ def run_warnings(rec: Recording) -> list[str]:
             late.append(f'{node} missed {misses} of {periods} periods '
                         f'({100 * misses / periods:.1f} %) and ended '
                         f'{1e3 * float(values["max_lateness_s"]):.0f} ms behind the wall clock')
-    warnings = ['not real time: ' + ', '.join(late) + '; a slower loop adds delay a lab test '
-                'would not have'] if late else []
+    warnings = [f'the run was stopped: {end["message"]}' for end in rec.diagnostics
+                if end['name'].endswith('numerical_substructure')
+                and end['values'].get('state') == 'failed'][-1:]
+    warnings += ['not real time: ' + ', '.join(late) + '; a slower loop adds delay a lab test '
+                 'would not have'] if late else []
+    ns = real_time(rec).get('numerical_substructure')
+    lagged = lag_warning(rec, ns) if ns else None
+    warnings += [lagged] if lagged else []
     limits = rec.limit_counts()
     for name in rec.names:
         for kind in LIMIT_KINDS:

@@ -99,10 +99,14 @@ class RecorderNode(Node):
             self.writer = None
 
     def _callback(self, topic: str):
-        def write(raw: bytes) -> None:
+        def write(raw: bytes, info: dict) -> None:
             self.last_message = time.monotonic()
             try:
-                self.writer.write(self.connections[topic], time.time_ns(), raw)
+                # the middleware's reception time, not this callback's: a recorder whose
+                # executor is behind takes each topic's queue at once, and the times of its
+                # callbacks would put an answer before what it answers
+                self.writer.write(self.connections[topic],
+                                  info.get('received_timestamp') or time.time_ns(), raw)
             except Exception as exc:  # one bad message must not abort the bag
                 self.failed_writes += 1
                 self.get_logger().error(f'could not write a message of {topic}: {exc}')

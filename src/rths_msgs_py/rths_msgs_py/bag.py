@@ -32,9 +32,10 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from rths_msgs_py.fixed_layout import CdrCodec, FixedLayout
-from rths_msgs_py.stamps import nanoseconds_to_steps, steps_to_nanoseconds
+from rths_msgs_py.stamps import STAMP_TOLERANCE_NS, nanoseconds_to_steps, steps_to_nanoseconds
 from rths_msgs_py.topics import (COMMAND, DEFAULT_NAMESPACE, DESIRED, DIAGNOSTICS, END_STATES,
-                                 MEASUREMENT, RECORDED_TOPICS, STRUCTURE, TRUTH, Topic)
+                                 LOOP_TOPICS, MEASUREMENT, RECORDED_TOPICS, STRUCTURE, TRUTH,
+                                 Topic)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
@@ -190,6 +191,10 @@ class Recording:
     gaps: list[str] = field(default_factory=list)
     #: where ``dt`` came from: the bag's ``rths.dt``, the reader's caller, or the stamps
     dt_source: str = ''
+    #: per loop topic (desired, command, measurement), when the recorder received each
+    #: step's message (s, from the first loop message; NaN: none): the bag's own times,
+    #: which show which node answered late (an offline recording's are the step stamps)
+    received: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def time(self) -> np.ndarray:
@@ -342,6 +347,9 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     laid: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {t.key: [] for t in RECORDED_TOPICS}
     structure_names: list[str] = []
     diagnostics: list[dict] = []
+    # bag times (ns) of the messages, in the order of laid's chunks and stamped's entries
+    laid_received: dict[str, list[np.ndarray]] = {t.key: [] for t in RECORDED_TOPICS}
+    stamped_times: dict[str, list[int]] = {t.key: [] for t in RECORDED_TOPICS}
     try:
         with AnyReader(paths, default_typestore=TYPESTORE) as reader:
             conns = [c for c in reader.connections if c.topic in wanted]
@@ -360,8 +368,9 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
             every = max(1, total // 100)
             layouts: dict[int, FixedLayout | None] = {}
             laid_out: dict[int, list[bytes]] = {}   # the rest of a connection's messages
+            laid_times: dict[int, list[int]] = {}   # and when they were received (bag ns)
 
-            def decode(conn, raw: bytes) -> None:
+            def decode(conn, raw: bytes, received: int) -> None:
                 """One message, deserialized (a connection's first message learns its
                 layout; the messages of no layout, and those not in it, come here)."""
                 nonlocal names, structure_names
@@ -387,20 +396,25 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                     raise RecordingError(f'{conn.topic}: actuator names {msg_names} differ from '
                                          f'{names}')
                 stamped[topic.key].append((stamp, _arrays(msg, topic.key)))
+                stamped_times[topic.key].append(received)
 
-            for count, (conn, _, raw) in enumerate(reader.messages(connections=conns), 1):
+            for count, (conn, received, raw) in enumerate(reader.messages(connections=conns),
+                                                          1):
                 if progress is not None and (count % every == 0 or count == total):
                     progress(count / total)
                 if layouts.get(conn.id) is not None:   # read in place below, all at once
                     laid_out.setdefault(conn.id, []).append(raw)
+                    laid_times.setdefault(conn.id, []).append(received)
                 else:
-                    decode(conn, raw)
+                    decode(conn, raw, received)
             by_id = {c.id: c for c in conns}
             for conn_id, raws in laid_out.items():
                 stamps, values, others = layouts[conn_id].read_many(raws)
-                laid[wanted[by_id[conn_id].topic].key].append((stamps, values))
+                key = wanted[by_id[conn_id].topic].key
+                laid[key].append((stamps, values))
+                laid_received[key].append(np.delete(np.asarray(laid_times[conn_id]), others))
                 for i in others:   # the layout of its first message, names too, or not read
-                    decode(by_id[conn_id], raws[i])
+                    decode(by_id[conn_id], raws[i], laid_times[conn_id][i])
     except RecordingError:
         raise
     except Exception as exc:  # rosbags raises several unrelated types for damaged bags
@@ -438,8 +452,14 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
     # step and its mode
     run_config = _run_config(custom)
     configured = _configured_last_step(run_config) if CUSTOM_DT in custom else None
-    inside, stray = _within_the_run(steps_of, CUSTOM_DT in custom, configured)
+    # this contract's stamps are its steps' to the nanosecond: any other is another clock's
+    off_grid = {key: np.abs(stamps[key] - steps_to_nanoseconds(steps_of[key], dt))
+                > STAMP_TOLERANCE_NS for key in loop} if CUSTOM_DT in custom else {}
+    inside, stray = _within_the_run(steps_of, CUSTOM_DT in custom, configured, stamps,
+                                    off_grid)
     gaps = gaps + stray
+    for key, off in off_grid.items():  # placed at no step (table, received_at)
+        steps_of[key][off] = _NO_STEP
     present = np.unique(np.concatenate([inside[k] for k in ('desired', 'command',
                                                             'measurement')]))
     if not len(present):
@@ -480,6 +500,20 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                 out[step - steps[0]] = values[index]
         return out
 
+    received = {key: np.concatenate(laid_received[key]
+                                    + [np.array(stamped_times[key], dtype=np.int64)])
+                for key in (t.key for t in LOOP_TOPICS) if len(stamps[key])}
+    t0 = min(int(r.min()) for r in received.values())
+
+    def received_at(key: str) -> np.ndarray:
+        """(steps,) s from t0 at which each step's message of ``key`` was received, NaN where
+        none (a later message of a step over an earlier one, as :func:`table`)."""
+        out = np.full(n, np.nan)
+        at = steps_of[key] - steps[0]
+        inside = (at >= 0) & (at < n)
+        out[at[inside]] = (received[key][inside] - t0) * 1e-9
+        return out
+
     has_structure, has_truth = bool(len(stamps['structure'])), bool(len(stamps['truth']))
     return Recording(dt=dt, names=names, steps=steps, desired_position=table('desired', 0),
                      desired_velocity=table('desired', 1), desired_acceleration=table('desired', 2),
@@ -494,30 +528,46 @@ def _read(path: Path | str, paths: list[Path], gaps: list[str], namespace: str,
                      true_force=table('truth', 1) if has_truth else None,
                      metadata={k: v for k, v in custom.items()
                                if k not in (CUSTOM_DT, CUSTOM_NAMES)}, gaps=gaps,
-                     dt_source=dt_source)
+                     dt_source=dt_source, received={k: received_at(k) for k in received})
 
 
-def _within_the_run(steps_of: dict[str, np.ndarray], ours: bool, configured: int | None
+#: the step of a message placed at none (a value no table index reaches)
+_NO_STEP = np.iinfo(np.int64).min // 4
+
+
+def _within_the_run(steps_of: dict[str, np.ndarray], ours: bool, configured: int | None,
+                    stamps: dict[str, np.ndarray], off_grid: dict[str, np.ndarray]
                     ) -> tuple[dict[str, np.ndarray], list[str]]:
     """Per topic, the steps of its messages within the run, and a sentence per topic with
-    messages far outside it (stamped by another clock than the loop's: a driver's own).
+    messages far outside it or stamped between its steps (``off_grid``, per topic: stamped
+    by another clock than the loop's: a driver's own, or a controller's from zero).
 
     The run is the steps of the topic that paces it (the NS's desired motion, else the
     command): from 0 (``ours``: this contract's recordings; another lab's from its first
     message) to its last message or the recorded configuration's last step (``configured``),
     give or take a hundredth of it (at least 16 steps: another clock's answers a step late
     are still the run's)."""
-    reference = next((k for k in ('desired', 'command', 'measurement') if len(steps_of[k])),
+    on_grid = {key: steps[~off_grid[key]] if key in off_grid else steps
+               for key, steps in steps_of.items()}
+    reference = next((k for k in ('desired', 'command', 'measurement') if len(on_grid[k])),
                      None)
     if reference is None:
-        return steps_of, []
-    lo = 0 if ours else int(steps_of[reference].min())
-    hi = max(int(steps_of[reference].max()), configured or 0)
+        return on_grid, []
+    lo = 0 if ours else int(on_grid[reference].min())
+    hi = max(int(on_grid[reference].max()), configured or 0)
     margin = max(16, (hi - lo) // 100)
     inside, stray = {}, []
     for key, steps in steps_of.items():
-        far = (steps < lo - margin) | (steps > hi + margin)
-        inside[key] = steps[~far]
+        far = (steps < lo - margin) | (steps > hi + margin)  # said as such, not as off grid
+        odd = off_grid.get(key, np.zeros(len(steps), dtype=bool)) & ~far
+        if odd.any():
+            first = int(np.flatnonzero(odd)[0])
+            stray.append(f'{key}: {int(odd.sum())} of {len(steps)} messages stamped between '
+                         f'the steps, the first at {stamps[key][first] * 1e-9:.9f} s (near step '
+                         f'{int(steps[first])}): stamped by another clock than the loop\'s (the '
+                         'contract stamps the answer to step k with the stamp of step k, k dt, '
+                         'to the nanosecond)')
+        inside[key] = steps[~far & ~odd]
         if far.any():
             stray.append(f'{key}: {int(far.sum())} of {len(steps)} messages stamped outside '
                          f'the run (steps {lo}-{hi}), at steps {int(steps[far].min())}-'

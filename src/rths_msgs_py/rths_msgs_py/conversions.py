@@ -17,7 +17,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rths_msgs_py.fixed_layout import FixedLayout
 from rths_msgs_py.signals import InterfaceMotion, Measurement
-from rths_msgs_py.stamps import nanoseconds_to_step, step_to_nanoseconds
+from rths_msgs_py.stamps import STAMP_TOLERANCE_NS, nanoseconds_to_step, step_to_nanoseconds
 
 # DiagnosticStatus levels (bytes, as the message defines them), re-exported.
 OK = DiagnosticStatus.OK
@@ -43,6 +43,11 @@ def _step(sec: int, nanosec: int, dt: float) -> int:
 def step_of(header_stamp: Time, dt: float) -> int:
     """Step index carried by a header stamp."""
     return _step(header_stamp.sec, header_stamp.nanosec, dt)
+
+
+class StampError(ValueError):
+    """A loop message whose stamp is no step's (``step x dt`` to the nanosecond): stamped by
+    another clock than the loop's."""
 
 
 class LoopCodec:
@@ -147,16 +152,30 @@ class LoopCodec:
         measurement."""
         return self._write(self._truth, m.step, (m.position, m.force))
 
-    def measurement(self, msg: bytes | JointState) -> Measurement:
+    def measurement(self, msg: bytes | JointState, exact: bool = False) -> Measurement:
+        """The measurement in ``msg``; ``exact``: raise :class:`StampError` unless its stamp
+        is a step's (the loop's answers copy the command's: a clock's stamp is refused,
+        however near a step it falls)."""
         if isinstance(msg, bytes):
-            fast = self._read(self._measurement, msg)
-            if fast is not None:
-                step, (x, f) = fast
-                return Measurement(step, x, f)
+            read = self._measurement.read(msg)
+            if read is not None:
+                (sec, nanosec), (x, f) = read
+                return Measurement(self._step_of(sec, nanosec, exact, 'measurement'), x, f)
             msg = deserialize_message(msg, JointState)
         self._check(msg.name, 'measurement')
         x, f = self._values((msg.position, msg.effort), 'measurement')
-        return Measurement(step_of(msg.header.stamp, self.dt), x, f)
+        return Measurement(self._step_of(msg.header.stamp.sec, msg.header.stamp.nanosec,
+                                         exact, 'measurement'), x, f)
+
+    def _step_of(self, sec: int, nanosec: int, exact: bool, topic: str) -> int:
+        step = _step(sec, nanosec, self.dt)
+        if exact:
+            stamp = int(sec) * 1_000_000_000 + int(nanosec)
+            off = stamp - step_to_nanoseconds(step, self.dt)
+            if abs(off) > STAMP_TOLERANCE_NS:
+                raise StampError(f'{topic}: stamp {stamp * 1e-9:.9f} s is no step\'s: '
+                                 f'{off} ns from step {step}\'s')
+        return step
 
 
 class StructureCodec:

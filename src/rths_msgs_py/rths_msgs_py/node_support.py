@@ -3,6 +3,8 @@ flat dict, the entry point (:func:`run_node`: signals, spin, shutdown), the stal
 and the end-of-run report hook. How the loop is paced: :mod:`rths_msgs_py.loop_schedule`."""
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
 import socket
 import threading
@@ -40,6 +42,7 @@ class LoopSettings:
     stall_timeout: float
     max_missed_steps: int
     realtime_priority: int = 0
+    cpu: int = -1  # real time: the CPU the spinning thread keeps to (-1: any)
 
     @classmethod
     def from_parameters(cls, p: Mapping[str, object]) -> LoopSettings:
@@ -58,8 +61,12 @@ class LoopSettings:
         priority = int(p.get('realtime_priority', 0))
         if not 0 <= priority <= 99:
             raise ValueError(f'realtime_priority must be in 0..99, got {priority}')
+        cpu = int(p.get('cpu', -1))
+        if cpu < -1 or cpu >= (os.cpu_count() or 1):
+            raise ValueError(f'cpu must be -1 (any) or one of this machine\'s CPUs 0..'
+                             f'{(os.cpu_count() or 1) - 1}, got {cpu}')
         return cls(dt, names, str(p['mode']), float(p['stall_timeout']),
-                   int(p['max_missed_steps']), priority)
+                   int(p['max_missed_steps']), priority, cpu)
 
 
 #: Node options of every RTHS node: it accepts every parameter its params file sets.
@@ -154,7 +161,9 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
         loops = [n for n in nodes if getattr(n, 'LOOP_NODE', False)]
         if loops and loops[0].loop.mode == 'realtime' and loops[0].loop.realtime_priority > 0:
             # the spinning thread, and the middleware's that wake it (realtime_priority)
-            scheduling = realtime_priority(loops[0].loop.realtime_priority)
+            loop = loops[0].loop
+            scheduling = realtime_priority(loop.realtime_priority,
+                                           cpu=loop.cpu if loop.cpu >= 0 else None)
             for node in loops:
                 node.scheduling = scheduling
             loops[0].get_logger().info(f'real-time scheduling: {scheduling}')
@@ -186,9 +195,36 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
         for node in reversed(nodes):
             if hasattr(node, 'close'):
                 node.close()
+        # What the node had to do is done; the middleware's teardown must not hang the
+        # process: Fast DDS 2.14 can deadlock destroying a participant while a peer's
+        # endpoints leave at that moment (seen here: the NS spinning for good in
+        # DomainParticipant::set_listener, its UDP thread in onReaderDiscovery). A C-level
+        # watchdog, which needs no GIL, ends it after TEARDOWN_TIMEOUT s (exit code 1, its
+        # traceback on stderr); the line before says which code it meant
+        # (exit_code_of reads it back).
+        print(f'{EXITING}{code}', flush=True)
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()  # under the context's lock: the signal thread may do it too
+        faulthandler.cancel_dump_traceback_later()
     return code
+
+
+#: s the middleware's teardown may take before the process is ended (see run_nodes)
+TEARDOWN_TIMEOUT = 10.0
+#: what a node process prints, with its exit code, before the middleware's teardown
+EXITING = '[rths] exiting with code '
+
+
+def exit_code_of(returncode: int | None, log: str) -> int | None:
+    """A node process's exit code: its own, or, if its middleware's teardown hung and the
+    watchdog ended it (exit code 1 after faulthandler's "Timeout"), the code it meant."""
+    if returncode == 1 and 'Timeout (' in log:
+        meant = [line for line in log.splitlines() if line.startswith(EXITING)]
+        if meant:
+            return int(meant[-1][len(EXITING):])
+    return returncode
 
 
 def spin_until_done(executor: Executor, future: Future,

@@ -13,6 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: ns a loop message's stamp may differ from its step's and still be that step's: a driver
+#: that computes step x dt itself, not copying the command's stamp, may round the other way;
+#: any other stamp is another clock's, however near a step it falls
+STAMP_TOLERANCE_NS = 1
+
 
 def step_to_nanoseconds(step: int, dt: float) -> int:
     """Stamp of step ``step`` in integer nanoseconds."""

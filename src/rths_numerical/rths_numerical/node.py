@@ -25,9 +25,11 @@ from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings
                                        create_side_publisher, flush_publishers,
                                        Watchdog, read_parameters, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
-from rths_msgs_py.signals import InterfaceMotion
+from rths_msgs_py.signals import InterfaceMotion, Measurement
 from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT, STRUCTURE
 
+from rths_numerical.divergence import EXIT_DIVERGED, ClippingWatch, divergence_code, \
+    divergence_message
 from rths_numerical.factory import DEFAULTS, substructure_from_parameters
 from rths_numerical.substructure import NumericalSubstructure
 
@@ -38,6 +40,9 @@ NODE_DEFAULTS: dict[str, object] = {
     # real time: periods past a deadline to wait for the answer to the last step before
     # going on with the newest measurement (loop_schedule.DeadlinePacer), in [0, 0.5)
     'measurement_grace': 0.4,
+    # m, per actuator (one value: each): a tracking error beyond it ends the run as diverged
+    # (rths_numerical.divergence; rths writes the reference interface peak + 1 mm); 0: none
+    'divergence_bound': [0.0],
 }
 
 EXIT_STALLED = 3
@@ -50,6 +55,8 @@ STAMP_RULE = ('a measurement carries the stamp of the step it answers (header.st
 #: (one is a stale message a restarted driver still holds; a second of them is its clock);
 #: a loop publisher of a QoS no reader matches, for this long, ends the start-up
 FOREIGN_STAMP_GRACE = 1.0
+#: Steps of desired motion kept to check a measurement against (real time answers late)
+DESIRED_KEPT = 1024
 #: Steps between looks for a subscriber of the NS state (a recorder is there from step 0;
 #: a viewer that joins later gets it within this many steps).
 STRUCTURE_CHECK_EVERY = 256
@@ -65,6 +72,8 @@ class NumericalSubstructureNode(Node):
         self.startup_timeout = float(params['startup_timeout'])
         self.ns = substructure_from_parameters(params, self.loop.dt)
         self.codec = cv.LoopCodec(self.loop.names, self.loop.dt)
+        self.divergence_bound = _bound(params['divergence_bound'], self.loop.names)
+        self._desired_kept = np.zeros((DESIRED_KEPT, len(self.loop.names)))
         self.done = Future()
         qos = control_loop_qos()
         self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
@@ -80,9 +89,12 @@ class NumericalSubstructureNode(Node):
                                             self._on_measurement, qos, raw=True)
         self._ready_recorders: set[str] = set()
         self._structure_wanted = False
-        self._recorder_sub = self.create_subscription(
+        # the recorders' readiness before the start; the stages' clipping during the run
+        self.clipping = ClippingWatch(self.loop.names, self.loop.dt) \
+            if self.divergence_bound is not None else None
+        self._diagnostics_sub = self.create_subscription(
             cv.DiagnosticArray, DIAGNOSTICS.relative_name, self._on_diagnostics,
-            diagnostics_qos()) if self.recorders else None
+            diagnostics_qos()) if self.recorders or self.clipping is not None else None
         self._command_topic = self.resolve_topic_name(COMMAND.relative_name)
         self._measurement_topic = self.resolve_topic_name(MEASUREMENT.relative_name)
         self.watchdog = Watchdog()
@@ -111,6 +123,20 @@ class NumericalSubstructureNode(Node):
             f'{self.loop.mode}; waiting for the graph')
 
     # -- startup -------------------------------------------------------------------------
+    def _absent_nodes(self) -> list[str]:
+        """The loop nodes the NS has not seen at all, by the topics they serve (what a
+        start-up that times out names first: the likely cause, not the counts)."""
+        absent = []
+        if self.count_publishers(self._command_topic) < 1:
+            absent.append(f'the compensator (no publisher of {self._command_topic})')
+        if self.count_publishers(self._measurement_topic) < 1:
+            absent.append(f'the actuator (no publisher of {self._measurement_topic}: the '
+                          'simulated one, or the lab\'s driver, started in this ROS domain?)')
+        if not absent and len(self._ready_recorders) < self.recorders:  # not for want of them
+            absent.append(f'{self.recorders - len(self._ready_recorders)} recorder(s) not '
+                          'ready')
+        return absent
+
     def _missing_peers(self) -> list[str]:
         """What the graph still lacks: the compensator and the actuator, and each recorder
         on every topic (a recorder discovered late would miss the first steps)."""
@@ -160,7 +186,15 @@ class NumericalSubstructureNode(Node):
 
     def _on_diagnostics(self, msg: cv.DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.endswith('recorder') and \
+            if self.started:
+                if self.clipping is None or self.done.done():
+                    return
+                stopped = self.clipping.update(
+                    status.name.rsplit('/', 1)[-1], cv.step_of(msg.header.stamp, self.loop.dt),
+                    {kv.key: kv.value for kv in status.values})
+                if stopped:
+                    self.finish(EXIT_DIVERGED, cv.ERROR, stopped)
+            elif status.name.endswith('recorder') and \
                     any(kv.key == 'ready' and kv.value == 'true' for kv in status.values):
                 self._ready_recorders.add(status.name)
 
@@ -196,13 +230,17 @@ class NumericalSubstructureNode(Node):
                 self.finish(EXIT_STALLED, cv.ERROR, 'refusing to start: '
                             + '; '.join(mismatches) + f'; missing: {"; ".join(missing)}')
             elif self.watchdog.idle_for() > self.startup_timeout:
+                absent = self._absent_nodes()
                 self.finish(EXIT_STALLED, cv.ERROR, 'startup timed out after '
-                            f'{self.startup_timeout:g} s; missing: {"; ".join(missing)}')
+                            f'{self.startup_timeout:g} s in ROS domain '
+                            f'{os.environ.get("ROS_DOMAIN_ID", "0")}: '
+                            + (f'not seen: {"; ".join(absent)}; ' if absent else '')
+                            + f'missing: {"; ".join(missing)}')
             return
         # what only the start-up needed goes: a cancelled timer stays in every wait set
         self.destroy_timer(self._startup_timer)
-        if self._recorder_sub is not None:
-            self.destroy_subscription(self._recorder_sub)
+        if self._diagnostics_sub is not None and self.clipping is None:
+            self.destroy_subscription(self._diagnostics_sub)
         self.started = True
         self.watchdog.progress()
         self.get_logger().info('every peer matched: the loop starts')  # graph.LOOP_STARTED
@@ -218,8 +256,9 @@ class NumericalSubstructureNode(Node):
     def _publish(self, motion: InterfaceMotion) -> None:
         self.pub.publish(self.codec.desired_cdr(motion))
         # the rest is off the loop's critical path: the compensator is already at work
-        self.ns.prepare_next()
         n = motion.step
+        self._desired_kept[n % DESIRED_KEPT] = motion.position
+        self.ns.prepare_next()
         if self.structure_pub is not None and n % STRUCTURE_CHECK_EVERY == 0:
             self._structure_wanted = self.structure_pub.get_subscription_count() > 0
         if self._structure_wanted:
@@ -233,20 +272,21 @@ class NumericalSubstructureNode(Node):
         if self.done.done():
             return
         try:
-            m = self.codec.measurement(msg)
+            m = self.codec.measurement(msg, exact=True)
+        except cv.StampError as exc:  # another clock's, however near a step
+            self._foreign(f'a measurement whose {exc} answers no step the NS published')
+            return
         except ValueError as exc:  # not this run's: end it, with the end-of-run message
             self.finish(EXIT_BAD_INPUT, cv.ERROR, f'refusing a measurement: {exc}; the '
                         'actuator holds its last command')
             return
         if not 0 <= m.step <= self.ns.step:
-            if self._foreign_stamp is None:
-                self._foreign_stamp = f'a measurement stamped as step {m.step} answers no step ' \
-                    f'the NS published (it is at step {self.ns.step}): {STAMP_RULE}'
-                self.get_logger().error(self._foreign_stamp + '; ignoring such measurements')
-            if self._foreign_since is None:
-                self._foreign_since = time.monotonic()
+            self._foreign(f'a measurement stamped as step {m.step} answers no step the NS '
+                          f'published (it is at step {self.ns.step})')
             return
         self._foreign_since = None
+        if self._diverged(m):
+            return
         if self.loop.mode == 'realtime':
             if m.step > self._latest_step:
                 self._latest_step, self._latest_force = m.step, m.force
@@ -258,6 +298,27 @@ class NumericalSubstructureNode(Node):
             return
         self._publish(self.ns.advance(m.force))
         self.watchdog.progress()
+
+    def _foreign(self, what: str) -> None:
+        """A measurement of no published step: ignored, said once, and timed (for
+        :meth:`_foreign_stamps_persist`)."""
+        if self._foreign_stamp is None:
+            self._foreign_stamp = f'{what}: {STAMP_RULE}'
+            self.get_logger().error(self._foreign_stamp + '; ignoring such measurements')
+        if self._foreign_since is None:
+            self._foreign_since = time.monotonic()
+
+    def _diverged(self, m: Measurement) -> bool:
+        """End the run if the measurement of step ``m.step`` says the loop diverged
+        (:mod:`rths_numerical.divergence`, the batch's rule)."""
+        if self.divergence_bound is None or self.ns.step - m.step >= DESIRED_KEPT:
+            return False
+        desired = self._desired_kept[m.step % DESIRED_KEPT]
+        if not divergence_code(desired, m.position, self.divergence_bound):
+            return False
+        self.finish(EXIT_DIVERGED, cv.ERROR, divergence_message(
+            m.step, self.loop.dt, self.loop.names, desired, m.position, self.divergence_bound))
+        return True
 
     def _foreign_stamps_persist(self) -> bool:
         """End the run if the measurements have answered no published step for
@@ -359,6 +420,21 @@ class NumericalSubstructureNode(Node):
 
     def close(self) -> None:
         flush_publishers(self, (self.pub, self.diag, self.structure_pub))
+
+
+def _bound(values: object, names: list[str]) -> np.ndarray | None:
+    """The ``divergence_bound`` parameter (m): one value or one per actuator, positive, or 0
+    for no check (None)."""
+    bound = np.atleast_1d(np.asarray(values, dtype=float))
+    if len(bound) not in (1, len(names)) or not np.isfinite(bound).all() or (bound < 0).any():
+        raise ValueError(f'divergence_bound must be one value or one per actuator {names}, '
+                         f'in m, >= 0 (0: no check), got {list(bound)}')
+    if not bound.any():
+        return None
+    if not bound.all():
+        raise ValueError(f'divergence_bound: either every actuator\'s bound is 0 (no check) or '
+                         f'none is, got {list(bound)}')
+    return np.broadcast_to(bound, (len(names),)).copy()
 
 
 def main(args: list[str] | None = None) -> None:
