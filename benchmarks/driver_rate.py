@@ -5,14 +5,17 @@ says, against the same bridge in lock step in the same run (the baseline of J2 a
 
     source env.sh && python benchmarks/driver_rate.py [--seconds 10] [--repeat 3] [--plain]
 
-Per run: the NS's missed periods, the measurement lag (mean, p99, max steps older than in
+The J4 of these runs compares the frame with a spring the bridge is not (the reference
+holds the configured specimen): only its ratio to lock step means anything. Per run: the
+NS's missed periods, the measurement lag (mean, p99, max steps older than in
 lock step), the steps the recording lacks, and J2, J4 as ratios to lock step's. A run holds
 real time when it misses fewer than 0.1 % of its periods, lacks no step, lags 0.1 steps or
 less on average and 1 or less at p99, and its J2 and J4 are within 10 % of lock step's
 (issue 23's figures). ``--plain`` adds, for information, one real-time run of the plain
 rclpy bridge beside it (plain_rclpy_bridge.py: rclpy.spin_once at the default priority).
-The compensator is off (the bridge is no rig the built-in one was identified on): the
-figures are the loop's, not a compensator's.
+The bridge runs uncompensated (it is no rig the built-in compensator was identified on),
+the simulated actuator with the built-in compensator: the figures compared are each one's
+real time against its own lock step.
 """
 from __future__ import annotations
 
@@ -27,9 +30,11 @@ EXAMPLES = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware
 HELD = {'missed': 0.001, 'lag_mean': 0.1, 'lag_p99': 1, 'criteria': 0.10}
 
 
-def run_once(seconds: float, mode: str, domain: int, bridge: str = 'bridge.py') -> dict:
-    """One run of the frame with ``bridge`` as its actuator: the NS's timing, the steps the
-    recording lacks, J2 and J4 (%)."""
+def run_once(seconds: float, mode: str, domain: int, bridge: str | None = 'bridge.py'
+             ) -> dict:
+    """One run of the frame with ``bridge`` as its actuator (None: the simulated actuator,
+    the same kit with the plant behind it): the NS's timing, the steps the recording lacks,
+    J2 and J4 (%)."""
     from rths_bringup.config import load_config, validate
     from rths_bringup.graph import run_graph, write_run_parameters
     from rths_bringup.health import real_time
@@ -38,8 +43,11 @@ def run_once(seconds: float, mode: str, domain: int, bridge: str = 'bridge.py') 
     from rths_msgs_py.bag import read_recording
 
     base = load_config('two_story_el_centro')
-    cfg = validate(dict(base.values, duration=seconds, mode=mode, actuator_node='external',
-                        compensator={**base.values.get('compensator', {}), 'algorithm': 'none'}),
+    # the bridge is no rig the built-in compensator was identified on: uncompensated; the
+    # simulated actuator keeps it (uncompensated, the frame's stiff story diverges)
+    external = {'actuator_node': 'external', 'compensator': {
+        **base.values.get('compensator', {}), 'algorithm': 'none'}} if bridge else {}
+    cfg = validate(dict(base.values, duration=seconds, mode=mode, **external),
                    'driver benchmark')
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)
@@ -49,13 +57,15 @@ def run_once(seconds: float, mode: str, domain: int, bridge: str = 'bridge.py') 
             if bridge == 'bridge.py' else []
         proc = subprocess.Popen([sys.executable, str(EXAMPLES / bridge), *args],
                                 env=dict(os.environ, ROS_DOMAIN_ID=str(domain)),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) \
+            if bridge is not None else None
         try:
             result = run_graph(cfg, run_dir, domain_id=domain, quiet=True, reference=reference)
         finally:
-            if proc.poll() is None:
+            if proc is not None and proc.poll() is None:
                 proc.terminate()
-            proc.wait(timeout=10)
+            if proc is not None:
+                proc.wait(timeout=10)
         rec = read_recording(result.recording, partial=True)
         ns = dict(real_time(rec).get('numerical_substructure', {}))
         metrics = write_report(rec, run_dir / 'report', 'driver benchmark', None, reference)
@@ -88,16 +98,24 @@ def main() -> None:
     parser.add_argument('--domain', type=int, default=61)
     parser.add_argument('--plain', action='store_true')
     args = parser.parse_args()
-    lock = run_once(args.seconds, 'lockstep', args.domain)
-    print(f'lock step (baseline): J2 {lock["J2"]:.3f} %, J4 {lock["J4"]:.3f} %, '
-          f'{lock["missing_steps"]} steps missing, exit code {lock["exit_code"]}', flush=True)
-    held = 0
-    for k in range(args.repeat):
-        ok, line = verdict(run_once(args.seconds, 'realtime', args.domain), lock)
-        held += ok
-        print(f'kit driver, real time, run {k + 1}: {line}{"  held" if ok else ""}', flush=True)
-    print(f'kit driver: real time held in {held} of {args.repeat} runs at 1024 Hz '
-          f'({args.seconds:g} s, recorder on)')
+    locks = {name: run_once(args.seconds, 'lockstep', args.domain, bridge)
+             for name, bridge in (('kit driver', 'bridge.py'), ('simulated actuator', None))}
+    for name, lock in locks.items():
+        print(f'{name}, lock step (baseline): J2 {lock["J2"]:.3f} %, J4 {lock["J4"]:.3f} %, '
+              f'{lock["missing_steps"]} steps missing, exit code {lock["exit_code"]}',
+              flush=True)
+    held = {name: 0 for name in locks}
+    for k in range(args.repeat):  # alternating: the machine's drift hits both alike
+        for name, bridge in (('kit driver', 'bridge.py'), ('simulated actuator', None)):
+            ok, line = verdict(run_once(args.seconds, 'realtime', args.domain, bridge),
+                               locks[name])
+            held[name] += ok
+            print(f'{name}, real time, run {k + 1}: {line}{"  held" if ok else ""}',
+                  flush=True)
+    for name, count in held.items():
+        print(f'{name}: real time held in {count} of {args.repeat} runs at 1024 Hz '
+              f'({args.seconds:g} s, recorder on)')
+    lock = locks['kit driver']
     if args.plain:
         ok, line = verdict(run_once(args.seconds, 'realtime', args.domain,
                                     'plain_rclpy_bridge.py'), lock)
