@@ -36,6 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
+from rths_msgs_py.hysteresis import bouc_wen_rate
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -50,10 +51,14 @@ class BankState(NamedTuple):
     sensors' rows of the state (2, states) and of the command (2,), the plant state, the
     limiter's state, the converter's ``[quantum (m), full scale (m)]``, the quantized loop
     commands applied (a ring of q + 3, newest at ``ints[0]``), ``ints`` [newest, q, keeps
-    older commands, valve law, RK4 steps per sub-step], the valve law's continuous A and B,
-    its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s)], and buffers:
-    the step's noise (channels, 2), the free response and what the sensors read of it, clean
-    and with noise, and the valve law's RK4 stages (6, channels, states)."""
+    older commands, integrated, RK4 steps per sub-step, hysteretic], the continuous A and B,
+    its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s)], a hysteretic
+    specimen's ``hysteresis`` per channel (channels, 7): [zeta's state index, the rod
+    velocity's, A, beta, gamma, n, x_y] (specimens.bouc_wen_rate), and buffers: the step's
+    noise (channels, 2), the free response and what the sensors read of it, clean and with
+    noise, and the RK4 stages (6, channels, states). ``ints[3]`` says the plant is
+    integrated (RK4: the valve law or a hysteretic specimen), ``ints[5]`` that it is
+    hysteretic."""
 
     ad: np.ndarray
     gammas: np.ndarray
@@ -68,6 +73,7 @@ class BankState(NamedTuple):
     b: np.ndarray
     weights: np.ndarray
     valve: np.ndarray
+    hysteresis: np.ndarray
     noise: np.ndarray
     free: np.ndarray
     clean: np.ndarray
@@ -116,8 +122,9 @@ def _bank_prepare(bank: BankState, noise: np.ndarray) -> None:
 
 @kernel
 def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
-    """dz/dt of every channel (the valve law): A z + B u, the force's row scaled by the
-    orifice's sqrt(1 - sign(q) f / supply) (0 where the force exceeds the supply)."""
+    """dz/dt of every channel: A z + B u, the force's row scaled by the orifice's
+    sqrt(1 - sign(q) f / supply) (0 where the force exceeds the supply; 1 with no valve
+    law, an infinite supply), and a hysteretic specimen's zeta by its own law."""
     a, b, supply = bank.a, bank.b, bank.valve[0]
     channels, states = z.shape
     for c in range(channels):
@@ -130,6 +137,12 @@ def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.nda
         sign = 1.0 if q > 0 else (-1.0 if q < 0 else 0.0)
         phi = np.sqrt(max(0.0, 1.0 - sign * force / supply))
         out[c, _F] += (phi - 1.0) * q
+    if bank.ints[5] != 0:
+        for c in range(channels):
+            h = bank.hysteresis[c]
+            zeta = int(h[0])
+            out[c, zeta] = bouc_wen_rate(z[c, zeta], z[c, int(h[1])], h[2], h[3], h[4], h[5],
+                                         h[6])
 
 
 @kernel
@@ -256,7 +269,7 @@ def build_plant(config: ActuatorConfig, dt: float) -> ServoHydraulicPlant:
             props.get('stiffness', _default_stiffness(config.specimen)), rng)
     plant = ServoHydraulicPlant(servo, make_specimen(config.specimen, **props), dt,
                                 valve_supply_force=config.valve_supply_force)
-    poles = np.linalg.eigvals(plant.A)
+    poles = np.linalg.eigvals(plant.small_motion()[0])
     if np.max(poles.real) >= 0:
         raise ValueError(f'the configured plant (specimen {config.specimen}) is unstable: '
                          f'pole at {poles[np.argmax(poles.real)]:.3g} rad/s')
@@ -321,10 +334,15 @@ class ActuatorBank:
                              f'plant.converter_full_scale ({first.converter.full_scale} m): the '
                              'D/A converter cannot command the whole stroke')
         self.supply = first.valve_supply_force
+        hysteretic = [p for p in self.plants if p.zeta is not None]
+        self._hysteresis = np.array([[p.zeta, 3 + p.specimen.n_dofs,
+                                      *p.specimen.hysteresis.parameters()] for p in hysteretic]
+                                    if hysteretic else np.zeros((self.channels, 7)))
+        #: integrated by RK4 sub-steps (the valve law, a hysteretic specimen), not by Phi
+        self.integrated = self.supply is not None or bool(hysteretic)
         # the loop commands before the newest matter only with a delay, sub-steps that ramp
-        # or hold them, or the valve law (which reads them all); else the newest is all
-        self._keeps_history = bool(self.delay_steps or self.substeps > 1 or
-                                   self.supply is not None)
+        # or hold them, or an integrated plant (which reads them all); else the newest is all
+        self._keeps_history = bool(self.delay_steps or self.substeps > 1 or self.integrated)
         self.limiter = CommandLimiter(first.limits, dt, len(self.configs))
         self._sigma = np.array([[c.sensor_noise.displacement, c.sensor_noise.force]
                                 if c.noise else [0.0, 0.0] for c in self.configs])
@@ -357,15 +375,17 @@ class ActuatorBank:
     def reset(self) -> None:
         n, states = self.channels, self.A.shape[1]
         first = self.plants[0]
-        rk_steps = first.substeps if self.supply is not None else 0
+        rk_steps = first.substeps if self.integrated else 0
         #: the arrays the bank's kernels step (a batch's loop steps them in place)
         self.bank_state = BankState(
             self.Ad, self._gammas, self._outputs, self._command_outputs,
             np.zeros((n, states)), self.limiter.state, self._converter,
             np.zeros((self.delay_steps + 3, n)),
-            flags(0, self.delay_steps, self._keeps_history, self.supply is not None, rk_steps),
+            flags(0, self.delay_steps, self._keeps_history, self.integrated, rk_steps,
+                  self.plants[0].zeta is not None),
             self.A, self.B, kernel_array(self._weights),
-            np.array([self.supply or 0.0, self.sub_dt / max(rk_steps, 1)]), np.zeros((n, 2)),
+            np.array([self.supply if self.supply is not None else np.inf,
+                      self.sub_dt / max(rk_steps, 1)]), self._hysteresis, np.zeros((n, 2)),
             np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
             np.zeros((6, n, states)))
         self._last_force = np.zeros(n)

@@ -1,7 +1,8 @@
 """The servo-hydraulic actuator of the RTHS benchmark (Silva et al. 2020) with its specimen.
 
 Blocks of the benchmark (method.md section 4), as time-domain equations. States
-z = [q, q', F, x, x', (specimen internal DOFs: positions, then velocities)]:
+z = [q, q', F, x, x', (specimen internal DOFs: positions, then velocities), (a hysteretic
+specimen's zeta, specimens.BoucWen)]:
 
     e     = gain u - x                         (inner displacement loop, unit feedback)
     q''   = a1 beta0 e - beta1 q' - beta2 q    (servo-valve, G_s)
@@ -75,10 +76,15 @@ class ServoHydraulicPlant:
     # state layout
     Q, QD, F, X = 0, 1, 2, 3
 
+    @property
+    def zeta(self) -> int | None:
+        """The state index of a hysteretic specimen's zeta (the last), else None."""
+        return 3 + 2 * self.specimen.n_dofs if self.specimen.hysteresis is not None else None
+
     def _continuous(self) -> tuple[np.ndarray, np.ndarray]:
         p, sp = self.params, self.specimen
         nd = sp.n_dofs  # specimen DOFs, the rod first
-        n = 3 + 2 * nd
+        n = 3 + 2 * nd + (sp.hysteresis is not None)
         A = np.zeros((n, n))
         B = np.zeros(n)
         pos, vel = slice(3, 3 + nd), slice(3 + nd, 3 + 2 * nd)
@@ -92,12 +98,31 @@ class ServoHydraulicPlant:
         A[vel, pos] = -Minv @ sp.K
         A[vel, vel] = -Minv @ sp.C
         A[vel, 2] = Minv[:, 0]  # actuator force drives the rod DOF
+        if sp.hysteresis is not None:  # r's hysteretic part on DOF 0, and zeta's row
+            h = sp.hysteresis
+            A[vel, self.zeta] = -Minv[:, 0] * h.hysteretic_force
+            # linearized at rest (zeta = 0); the bank integrates zeta's own law
+            A[self.zeta, V] = h.a / h.yield_displacement
         return A, B
+
+    def small_motion(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of the plant for motion well within a hysteretic specimen's yield: zeta =
+        A x / x_y, so the hysteretic spring is a linear one of (1 - alpha) k A (no zeta
+        state: linearized, zeta - A x / x_y would be a mode of its own, at s = 0, which is
+        the specimen's residual offset, not an instability). The plant itself if linear."""
+        if self.zeta is None:
+            return self.A, self.B
+        h, nd = self.specimen.hysteresis, self.specimen.n_dofs
+        keep = np.arange(len(self.B)) != self.zeta
+        A = self.A[np.ix_(keep, keep)].copy()
+        A[3 + nd:3 + 2 * nd, 3] -= np.linalg.inv(self.specimen.M)[:, 0] * \
+            h.hysteretic_force * h.a / h.yield_displacement
+        return A, self.B[keep]
 
     def force_row(self) -> np.ndarray:
         """Measured force as a linear function of the state."""
         nd = self.specimen.n_dofs
-        row = np.zeros(3 + 2 * nd)
+        row = np.zeros(len(self.B))
         if self.specimen.force_is_actuator_force:
             row[2] = 1.0
         else:
@@ -106,8 +131,10 @@ class ServoHydraulicPlant:
         return row
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) in s of the linear plant, command u -> displacement x."""
-        C = np.zeros((1, len(self.B)))
+        """(num, den) in s of the linear plant, command u -> displacement x (of its
+        :meth:`small_motion` model if the specimen is hysteretic)."""
+        A, B = self.small_motion()
+        C = np.zeros((1, len(B)))
         C[0, self.X] = 1.0
-        num, den = scipy.signal.ss2tf(self.A, self.B[:, None], C, np.zeros((1, 1)))
+        num, den = scipy.signal.ss2tf(A, B[:, None], C, np.zeros((1, 1)))
         return num[0], den

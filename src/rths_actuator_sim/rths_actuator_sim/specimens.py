@@ -1,4 +1,5 @@
-"""Specimens the actuator rod drives, as linear mechanical systems (kg, N s/m, N/m).
+"""Specimens the actuator rod drives: mechanical systems (kg, N s/m, N/m), linear or with a
+hysteretic restoring force on the rod's DOF (:class:`rths_msgs_py.hysteresis.BoucWen`).
 
 DOF 0 is the rod / specimen attachment point. ``force_*`` define what the load cell reads.
 """
@@ -9,6 +10,8 @@ import inspect
 from dataclasses import dataclass
 
 import numpy as np
+
+from rths_msgs_py.hysteresis import BoucWen
 
 
 @dataclass(frozen=True)
@@ -27,6 +30,8 @@ class Specimen:
     #: of DOFs 1.. (DOF 0 is the interface DOF of the NS).
     structural: tuple[np.ndarray, np.ndarray, np.ndarray] = ()
     structural_dof_names: tuple[str, ...] = ()
+    #: a hysteretic restoring force on DOF 0 beside K's linear one (None: linear)
+    hysteresis: BoucWen | None = None
 
     @property
     def n_dofs(self) -> int:
@@ -66,10 +71,30 @@ def base_excited_story(mass: float = 150.0, stiffness: float = 9.47e4, damping_r
                     ('floor_2',))
 
 
-SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story}
+def bouc_wen(mass: float = 29.13, stiffness: float = 1.19e6, damping_ratio: float = 0.0097,
+             yield_displacement: float = 1.0e-3, post_yield_ratio: float = 0.1,
+             beta: float = 0.5, gamma: float = 0.5, exponent: float = 2.0) -> Specimen:
+    """A hysteretic spring (:class:`BoucWen`, A = 1) with the benchmark specimen's mass,
+    initial stiffness and viscous damping (of the initial stiffness): a yielding brace, a
+    steel damper or an isolator at the benchmark's scale, yielding at 1 mm (1190 N) by
+    default. The load cell reads the actuator's force, as on the benchmark's specimen; as a
+    part of the structure it is that mass, damping and spring, hysteresis included."""
+    c = 2 * damping_ratio * np.sqrt(stiffness * mass)
+    one = np.ones((1, 1))
+    hysteresis = BoucWen(stiffness, yield_displacement, post_yield_ratio, 1.0, beta, gamma,
+                         exponent)
+    linear = post_yield_ratio * stiffness * one
+    return Specimen('bouc_wen', mass * one, c * one, linear, True, np.zeros(1), np.zeros(1),
+                    (mass * one, c * one, linear), hysteresis=hysteresis)
+
+
+SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story,
+             'bouc_wen': bouc_wen}
 #: the unit of every specimen property (a property's default is its function's)
 PROPERTY_UNITS = {'mass': 'kg', 'stiffness': 'N/m', 'damping_ratio': '-', 'base_mass': 'kg',
-                  'base_stiffness': 'N/m', 'base_damping_ratio': '-'}
+                  'base_stiffness': 'N/m', 'base_damping_ratio': '-',
+                  'yield_displacement': 'm', 'post_yield_ratio': '-', 'beta': '-',
+                  'gamma': '-', 'exponent': '-'}
 
 
 def specimen_properties(kind: str) -> dict[str, tuple[str, float]]:

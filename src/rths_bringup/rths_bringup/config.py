@@ -19,7 +19,7 @@ from rths_actuator_sim.actuator import INTERPOLATIONS, build_plant, controller_s
 from rths_actuator_sim.factory import actuator_configs
 from rths_actuator_sim.plant import ServoHydraulicParameters
 from rths_actuator_sim.sensors import SensorNoise
-from rths_actuator_sim.specimens import specimen_properties
+from rths_actuator_sim.specimens import SPECIMENS, specimen_properties
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
@@ -125,7 +125,7 @@ CHOICES = {
     'actuator_node': ('simulated', 'external'),
     'numerical.integrator': ('cr', 'newmark'),
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
-    'plant.specimen': ('spring_mass_damper', 'base_excited_story'),
+    'plant.specimen': tuple(SPECIMENS),
     'plant.command_interpolation': INTERPOLATIONS,
     'compensator.algorithm': ALGORITHMS,
     'recording.storage': ('sqlite3', 'mcap'),

@@ -109,7 +109,8 @@ def reference_responses(cfg: RunConfig,
             if not specimen.structural:
                 raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural '
                                   'model for the reference structure')
-            parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names))
+            parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names,
+                                      specimen.hysteresis))
         refs.append(assemble_reference(ns, parts))
     ground = GroundInput.from_acceleration(
         ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps), cfg['dt'])

@@ -8,6 +8,11 @@ Equation of motion relative to the ground, every mass accelerated by the ground:
 
 integrated exactly for a ground acceleration linear between samples (first-order hold of
 the state-space form z = [x, x']), so the reference carries no integration error of its own.
+A physical part with a hysteretic restoring force (``PhysicalPart.hysteresis``, a Bouc-Wen
+law at its interface DOF) adds its force (1 - alpha) k x_y zeta there and zeta's law; such a
+structure is integrated by RK4 at :data:`HYSTERETIC_SUBSTEPS` steps per sample, the same
+ground acceleration linear between samples (halving the step changes its floors by far
+less than 0.1 % of their peak: test_nonlinear_specimens).
 """
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
+from rths_msgs_py.hysteresis import BoucWen, bouc_wen_rate
 
 from rths_numerical.structure import Substructure
 
@@ -31,6 +37,12 @@ class PhysicalPart:
     K: np.ndarray
     interface_dof: int
     dof_names: tuple[str, ...] = ()
+    #: a hysteretic restoring force at DOF 0 beside K's (None: linear)
+    hysteresis: BoucWen | None = None
+
+
+#: RK4 steps per sample of a reference with a hysteretic part
+HYSTERETIC_SUBSTEPS = 16
 
 
 @dataclass(frozen=True)
@@ -41,6 +53,8 @@ class ReferenceStructure:
     K: np.ndarray
     iota: np.ndarray
     dof_names: tuple[str, ...]
+    #: (DOF, law) of each hysteretic restoring force
+    hysteretic: tuple[tuple[int, BoucWen], ...] = ()
 
 
 def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> ReferenceStructure:
@@ -52,6 +66,8 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
     names = list(ns.dof_names)
     iota = np.concatenate([ns.iota, np.ones(n - ns.n_dofs)])
     start = ns.n_dofs
+    hysteretic = tuple((part.interface_dof, part.hysteresis) for part in parts
+                       if part.hysteresis is not None)
     for part in parts:
         p = part.M.shape[0]
         if len(part.dof_names) != p - 1:
@@ -62,7 +78,8 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
             total[np.ix_(index, index)] += own
         names += part.dof_names
         start += p - 1
-    return ReferenceStructure(f'{ns.name} (reference)', M, C, K, iota, tuple(names))
+    return ReferenceStructure(f'{ns.name} (reference)', M, C, K, iota, tuple(names),
+                              hysteretic)
 
 
 def simulate_reference(ref: ReferenceStructure, ag: np.ndarray,
@@ -77,6 +94,8 @@ def simulate_references(refs: Sequence[ReferenceStructure], ag: np.ndarray,
                         dt: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`simulate_reference` of several structures of equal size under one ground
     motion, stepped together; arrays (structures, n_samples, n_dofs)."""
+    if any(ref.hysteretic for ref in refs):
+        return simulate_hysteretic(refs, ag, dt)
     n = refs[0].M.shape[0]
     systems = []
     for ref in refs:
@@ -119,3 +138,96 @@ def _simulate(ad: np.ndarray, bd: np.ndarray, cd: np.ndarray, dd: np.ndarray, xi
 
 
 _SIMULATE = kernel(_simulate)
+
+
+def simulate_hysteretic(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: float,
+                        substeps: int = HYSTERETIC_SUBSTEPS) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simulate_references` of structures with hysteretic parts (the same DOFs and
+    count in each): RK4 at ``substeps`` steps per sample of ``ag`` (m/s^2, linear between
+    samples), from rest; arrays (structures, n_samples, n_dofs)."""
+    counts = {len(ref.hysteretic) for ref in refs}
+    if len(counts) != 1:
+        raise ValueError('the structures simulated together must have the same hysteretic '
+                         'parts')
+    n, h = refs[0].M.shape[0], counts.pop()
+    minv = [np.linalg.inv(ref.M) for ref in refs]
+    stiffness = np.array([mi @ ref.K for mi, ref in zip(minv, refs)])
+    damping = np.array([mi @ ref.C for mi, ref in zip(minv, refs)])
+    # M^-1 times each hysteretic force's direction, scaled by its (1 - alpha) k x_y
+    pushes = np.array([[mi[:, dof] * law.hysteretic_force for dof, law in ref.hysteretic]
+                       for mi, ref in zip(minv, refs)]).reshape(len(refs), h, n)
+    dofs = np.array([[dof for dof, _ in ref.hysteretic] for ref in refs],
+                    dtype=np.int64).reshape(len(refs), h)
+    laws = np.array([[law.parameters() for _, law in ref.hysteretic] for ref in refs]
+                    ).reshape(len(refs), h, 5)
+    iota = np.array([ref.iota for ref in refs], dtype=float)
+    ag = kernel_array(np.asarray(ag, dtype=float))
+    x = np.zeros((len(refs), len(ag), n))
+    v = np.zeros((len(refs), len(ag), n))
+    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, dofs, laws, iota, ag, float(dt),
+                         int(substeps), x, v, np.zeros((6, 2 * n + h)))
+    return x, v
+
+
+def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
+                     dofs: np.ndarray, laws: np.ndarray, iota: np.ndarray, b: int,
+                     z: np.ndarray, a_g: float, out: np.ndarray) -> None:
+    """dz/dt of structure ``b``, z = [x, v, zeta]: x' = v, v' = -M^-1 (C v + K x +
+    sum_j f_j zeta_j e_j) - iota a_g, zeta_j' by its law at its DOF's velocity."""
+    n, h = stiffness.shape[1], dofs.shape[1]
+    for i in range(n):
+        out[i] = z[n + i]
+        total = -iota[b, i] * a_g
+        for j in range(n):
+            total -= stiffness[b, i, j] * z[j] + damping[b, i, j] * z[n + j]
+        for j in range(h):
+            total -= pushes[b, j, i] * z[2 * n + j]
+        out[n + i] = total
+    for j in range(h):
+        law = laws[b, j]
+        out[2 * n + j] = bouc_wen_rate(z[2 * n + j], z[n + dofs[b, j]], law[0], law[1],
+                                       law[2], law[3], law[4])
+
+
+_HYSTERETIC_RATE = kernel(_hysteretic_rate)
+
+
+def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
+                         dofs: np.ndarray, laws: np.ndarray, iota: np.ndarray, ag: np.ndarray,
+                         dt: float, substeps: int, x: np.ndarray, v: np.ndarray,
+                         work: np.ndarray) -> None:
+    """simulate_hysteretic's loop: RK4 per structure and sample, the ground acceleration
+    interpolated linearly at each stage; ``work`` (6, states): the state, four stages and a
+    trial state."""
+    structures, n = stiffness.shape[0], stiffness.shape[1]
+    states = work.shape[1]
+    z, k1, k2, k3, k4, trial = work[0], work[1], work[2], work[3], work[4], work[5]
+    step = dt / substeps
+    for b in range(structures):
+        for i in range(states):
+            z[i] = 0.0
+        for k in range(ag.shape[0] - 1):
+            slope = (ag[k + 1] - ag[k]) / substeps
+            for s in range(substeps):
+                a0 = ag[k] + slope * s
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, z, a0, k1)
+                for i in range(states):
+                    trial[i] = z[i] + 0.5 * step * k1[i]
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
+                                 a0 + 0.5 * slope, k2)
+                for i in range(states):
+                    trial[i] = z[i] + 0.5 * step * k2[i]
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
+                                 a0 + 0.5 * slope, k3)
+                for i in range(states):
+                    trial[i] = z[i] + step * k3[i]
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
+                                 a0 + slope, k4)
+                for i in range(states):
+                    z[i] += step / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            for i in range(n):
+                x[b, k + 1, i] = z[i]
+                v[b, k + 1, i] = z[n + i]
+
+
+_SIMULATE_HYSTERETIC = kernel(_simulate_hysteretic)
