@@ -1,6 +1,8 @@
 """Nonlinear specimens (issue 24, part 1, first increment): the Bouc-Wen hysteretic spring
 in the simulated plant, integrated by the bank's RK4 sub-steps, against scipy's solve_ivp and
 against the elastic-perfectly-plastic limit's closed form."""
+import re
+
 import numpy as np
 import pytest
 from conftest import short_config
@@ -42,41 +44,93 @@ def test_a_sharp_bouc_wen_loop_is_the_elastic_perfectly_plastic_one():
     assert abs(loop_area(10, 1e-5)) < 1e-4 * k * 1e-5 ** 2
 
 
-def test_the_plant_with_a_bouc_wen_specimen_follows_solve_ivp():
-    """The bank's RK4 sub-steps against solve_ivp (rtol 1e-10) of the same ODE, the command
-    held over each loop step: a 2 Hz sine of 3 mm (3 x_y) for 2 s, rod displacement within
-    1e-6 of its peak."""
+def plant_against_solve_ivp(config: ActuatorConfig, amplitude: float, steps: int = 2048):
+    """The bank's rod displacement and solve_ivp's (DOP853, rtol 1e-10) of the same ODE (A z
+    + B u, the specimen law's states by their own rates), under a 2 Hz sine command of
+    ``amplitude`` m held over each loop step; and the bank."""
     from scipy.integrate import solve_ivp
+    from rths_msgs_py.hysteresis import mr_damper_rates
 
-    config = ActuatorConfig(specimen='bouc_wen', noise=False)
     bank = ActuatorBank([config], DT)
     plant = bank.plants[0]
     quantum = config.converter.step
-    n = 2048
-    commands = np.rint(3e-3 * np.sin(2 * np.pi * 2.0 * np.arange(n) * DT) / quantum) * quantum
+    commands = np.rint(amplitude * np.sin(2 * np.pi * 2.0 * np.arange(steps) * DT)
+                       / quantum) * quantum
     x_bank = np.array([bank.step(k, commands[k:k + 1]).true_displacement[0]
-                       for k in range(n)])
-    h, zeta = plant.specimen.hysteresis, plant.zeta
-    A, B, params = plant.A.copy(), plant.B, plant.specimen.hysteresis.parameters()
-    A[zeta] = 0.0
+                       for k in range(steps)])
+    law, first, nd = plant.specimen.hysteresis, plant.law_state, plant.specimen.n_dofs
+    A, B, params = plant.A.copy(), plant.B, law.parameters()
+    x, v = plant.X, plant.X + nd
 
     def rate(t, z, u):
         out = A @ z + B * u
-        out[zeta] = bouc_wen_rate(z[zeta], z[3 + plant.specimen.n_dofs], *params)
+        if plant.law_kind == 1:
+            out[first] = bouc_wen_rate(z[first], z[v], *params)
+        else:
+            dy, dz, du, force = mr_damper_rates(z[x], z[v], z[first], z[first + 1],
+                                                z[first + 2], params)
+            out[first:first + 3] = dy, dz, du
+            out[v] -= force / plant.specimen.M[0, 0]
         return out
 
     z = np.zeros(len(B))
+    if plant.law_kind == 2:
+        z[first + 2] = law.voltage
     x_ivp = [0.0]
-    for k in range(1, n):
+    for k in range(1, steps):
         z = solve_ivp(rate, (0.0, DT), z, args=(commands[k],), rtol=1e-10, atol=1e-14,
                       method='DOP853').y[:, -1]
-        x_ivp.append(z[plant.X])
-    x_ivp = np.array(x_ivp)
+        x_ivp.append(z[x])
+    return x_bank, np.array(x_ivp), bank
+
+
+def test_the_plant_with_a_bouc_wen_specimen_follows_solve_ivp():
+    """A 2 Hz sine of 3 mm (3 x_y) for 2 s: the rod displacement within 1e-6 of its peak."""
+    x_bank, x_ivp, bank = plant_against_solve_ivp(
+        ActuatorConfig(specimen='bouc_wen', noise=False), 3e-3)
     peak = np.abs(x_ivp).max()
-    assert peak > 2.5 * h.yield_displacement  # it yielded
+    assert peak > 2.5e-3  # it yielded
     assert np.abs(x_bank - x_ivp).max() < 1e-6 * peak
     # and it is hysteretic: at rest after the sine the specimen keeps a residual zeta
-    assert abs(bank.state[0, zeta]) > 0.1
+    assert abs(bank.state[0, bank.plants[0].law_state]) > 0.1
+
+
+@pytest.mark.parametrize('voltage', [0.0, 2.25])
+def test_the_plant_with_an_mr_damper_follows_solve_ivp(voltage):
+    """The MR damper passive-off and passive-on, a 2 Hz sine of 5 mm: the rod within 1e-6 of
+    its peak, and the damper's force (the load cell: the actuator's) grows with the
+    voltage."""
+    config = ActuatorConfig(specimen='mr_damper', specimen_properties={'voltage': voltage},
+                            noise=False)
+    x_bank, x_ivp, bank = plant_against_solve_ivp(config, 5e-3, steps=1024)
+    assert np.abs(x_bank - x_ivp).max() < 1e-6 * np.abs(x_ivp).max()
+
+
+def test_the_mr_damper_force_grows_with_the_voltage_as_its_model_says():
+    """Spencer et al.'s (1997) test motion, a 1.5 cm sine at 2.5 Hz, on the law alone: the
+    peak force rises from about 0.55 kN at 0 V to 1.6 kN at 2.25 V (this model's figures;
+    the paper's force plots are of that order), within the benchmark actuator's 8.9 kN."""
+    from scipy.integrate import solve_ivp
+    from rths_msgs_py.hysteresis import MRDamper, mr_damper_rates
+
+    peaks = []
+    for voltage in (0.0, 0.75, 1.5, 2.25):
+        p = MRDamper(voltage=voltage).parameters()
+        w, amplitude = 2 * np.pi * 2.5, 0.015
+        t = np.linspace(0.8, 1.2, 801)
+
+        def rate(time, s):
+            return mr_damper_rates(amplitude * np.sin(w * time),
+                                   amplitude * w * np.cos(w * time), s[0], s[1], s[2], p)[:3]
+
+        sol = solve_ivp(rate, (0.0, 1.2), [0.0, 0.0, voltage], t_eval=t, rtol=1e-8,
+                        atol=1e-12, method='LSODA')
+        force = [mr_damper_rates(amplitude * np.sin(w * ti), amplitude * w * np.cos(w * ti),
+                                 *sol.y[:, i], p)[3] + 500.0 * amplitude * np.sin(w * ti)
+                 for i, ti in enumerate(t)]
+        peaks.append(np.abs(force).max())
+    assert np.all(np.diff(peaks) > 0)
+    assert 400 < peaks[0] < 700 and 1400 < peaks[-1] < 1800 < 8900, peaks
 
 
 def test_a_bouc_wen_rig_is_identified_by_its_small_motion_plant():
@@ -211,3 +265,42 @@ def test_batch_rows_with_a_bouc_wen_specimen_equal_single_runs():
         assert_row_is_run(row, run_offline(single(cfg, 'feedforward', row.perturbation_seed),
                                            progress=False))
     assert np.abs(rows[0].measured - rows[1].measured).max() > 1e-6  # another plant
+
+
+def test_an_mr_damper_runs_in_an_actuator_test_and_is_refused_in_a_hybrid_one():
+    """Until the reference structure holds a damper, a hybrid run with one is refused when
+    it is scored, naming what is missing; an actuator test of it runs, its force voltage
+    dependent."""
+    from conftest import yaml_values
+    from rths_bringup.config import BUILTIN_CONFIGS, ConfigError, validate
+    from rths_bringup.evaluation import reference_response
+    from rths_bringup.offline import run_offline
+
+    with pytest.raises(ConfigError, match='specimen mr_damper has no structural model for '
+                                          'the reference structure'):
+        reference_response(short_config(plant__specimen='mr_damper',
+                                        compensator__algorithm='none'))
+    name = next(n for n in BUILTIN_CONFIGS
+                if yaml_values(n).get('trajectory', {}).get('kind', 'none') != 'none')
+    forces = []
+    for voltage in (0.0, 2.25):
+        values = yaml_values(name)
+        values.update(duration=1.0, plant={**values.get('plant', {}), 'specimen': 'mr_damper',
+                                           'specimen_properties': {'voltage': voltage}})
+        rec = run_offline(validate(values, 'mr damper test'), progress=False)
+        assert rec.diagnostics[-1]['values']['state'] == 'finished'
+        forces.append(np.abs(rec.true_force).max())
+    assert forces[1] > 1.5 * forces[0], forces
+
+
+@pytest.mark.parametrize('specimen, properties, named', [
+    ('bouc_wen', {'post_yield_ratio': 1.5}, 'post_yield_ratio = 1.5 is out of range'),
+    ('bouc_wen', {'exponent': 0.5}, 'exponent = 0.5 is out of range'),
+    ('mr_damper', {'mr_exponent': 0.5}, 'exponent = 0.5 must be >= 1'),
+    ('mr_damper', {'voltage': -1.0}, 'voltage must be a non-negative number (V)')])
+def test_a_law_out_of_range_is_refused_when_the_configuration_is_read(specimen, properties,
+                                                                       named):
+    from rths_bringup.config import ConfigError
+    with pytest.raises(ConfigError, match=re.escape(named)):
+        short_config(plant__specimen=specimen, plant__specimen_properties=properties,
+                     compensator__algorithm='none')

@@ -36,13 +36,15 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
-from rths_msgs_py.hysteresis import bouc_wen_rate
+from rths_msgs_py.hysteresis import bouc_wen_rate, mr_damper_rates
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
 from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stiffness
 
 NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
+#: numbers per channel of BankState.hysteresis: 4 indices and M^-1, then the longest law's
+LAW_WIDTH = 4 + 13
 
 
 class BankState(NamedTuple):
@@ -53,12 +55,13 @@ class BankState(NamedTuple):
     commands applied (a ring of q + 3, newest at ``ints[0]``), ``ints`` [newest, q, keeps
     older commands, integrated, RK4 steps per sub-step, hysteretic], the continuous A and B,
     its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s)], a hysteretic
-    specimen's ``hysteresis`` per channel (channels, 7): [zeta's state index, the rod
-    velocity's, A, beta, gamma, n, x_y] (specimens.bouc_wen_rate), and buffers: the step's
-    noise (channels, 2), the free response and what the sensors read of it, clean and with
-    noise, and the RK4 stages (6, channels, states). ``ints[3]`` says the plant is
-    integrated (RK4: the valve law or a hysteretic specimen), ``ints[5]`` that it is
-    hysteretic."""
+    specimen's ``hysteresis`` per channel (channels, LAW_WIDTH): [its first state's index,
+    the rod displacement's, the rod velocity's, M^-1's (0, 0), then its law's parameters]
+    (rths_msgs_py.hysteresis), and buffers: the step's noise (channels, 2), the free
+    response and what the sensors read of it, clean and with noise, and the RK4 stages (6,
+    channels, states). ``ints[3]`` says the plant is integrated (RK4: the valve law or a
+    hysteretic specimen), ``ints[5]`` which law the specimen has (ServoHydraulicPlant's
+    LAW_KINDS: 0 none, 1 Bouc-Wen, 2 MR damper)."""
 
     ad: np.ndarray
     gammas: np.ndarray
@@ -137,12 +140,19 @@ def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.nda
         sign = 1.0 if q > 0 else (-1.0 if q < 0 else 0.0)
         phi = np.sqrt(max(0.0, 1.0 - sign * force / supply))
         out[c, _F] += (phi - 1.0) * q
-    if bank.ints[5] != 0:
-        for c in range(channels):
-            h = bank.hysteresis[c]
-            zeta = int(h[0])
-            out[c, zeta] = bouc_wen_rate(z[c, zeta], z[c, int(h[1])], h[2], h[3], h[4], h[5],
-                                         h[6])
+    law = bank.ints[5]
+    if law == 0:
+        return
+    for c in range(channels):
+        h = bank.hysteresis[c]
+        first, x, v = int(h[0]), int(h[1]), int(h[2])
+        if law == 1:  # Bouc-Wen: its force is A's, linear in zeta
+            out[c, first] = bouc_wen_rate(z[c, first], z[c, v], h[4], h[5], h[6], h[7], h[8])
+        else:  # MR damper: y, z, u, and its force on the rod
+            dy, dz, du, force = mr_damper_rates(z[c, x], z[c, v], z[c, first],
+                                                z[c, first + 1], z[c, first + 2], h[4:])
+            out[c, first], out[c, first + 1], out[c, first + 2] = dy, dz, du
+            out[c, v] -= h[3] * force
 
 
 @kernel
@@ -334,12 +344,15 @@ class ActuatorBank:
                              f'plant.converter_full_scale ({first.converter.full_scale} m): the '
                              'D/A converter cannot command the whole stroke')
         self.supply = first.valve_supply_force
-        hysteretic = [p for p in self.plants if p.zeta is not None]
-        self._hysteresis = np.array([[p.zeta, 3 + p.specimen.n_dofs,
-                                      *p.specimen.hysteresis.parameters()] for p in hysteretic]
-                                    if hysteretic else np.zeros((self.channels, 7)))
+        self._hysteresis = np.zeros((self.channels, LAW_WIDTH))
+        for row, p in zip(self._hysteresis, self.plants):
+            if p.law_kind:
+                law = p.specimen.hysteresis.parameters()
+                row[:4 + len(law)] = [p.law_state, p.X, p.X + p.specimen.n_dofs,
+                                      np.linalg.inv(p.specimen.M)[0, 0], *law]
+        hysteretic = any(p.law_kind for p in self.plants)
         #: integrated by RK4 sub-steps (the valve law, a hysteretic specimen), not by Phi
-        self.integrated = self.supply is not None or bool(hysteretic)
+        self.integrated = self.supply is not None or hysteretic
         # the loop commands before the newest matter only with a delay, sub-steps that ramp
         # or hold them, or an integrated plant (which reads them all); else the newest is all
         self._keeps_history = bool(self.delay_steps or self.substeps > 1 or self.integrated)
@@ -382,12 +395,15 @@ class ActuatorBank:
             np.zeros((n, states)), self.limiter.state, self._converter,
             np.zeros((self.delay_steps + 3, n)),
             flags(0, self.delay_steps, self._keeps_history, self.integrated, rk_steps,
-                  self.plants[0].zeta is not None),
+                  self.plants[0].law_kind),
             self.A, self.B, kernel_array(self._weights),
             np.array([self.supply if self.supply is not None else np.inf,
                       self.sub_dt / max(rk_steps, 1)]), self._hysteresis, np.zeros((n, 2)),
             np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
             np.zeros((6, n, states)))
+        for c, p in enumerate(self.plants):
+            if p.law_kind == 2:  # an MR damper's coil is energized before the test
+                self.bank_state.state[c, p.law_state + 2] = p.specimen.hysteresis.voltage
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0

@@ -76,15 +76,26 @@ class ServoHydraulicPlant:
     # state layout
     Q, QD, F, X = 0, 1, 2, 3
 
+    #: the states a specimen's law adds after the DOFs', by its type's name
+    LAW_STATES = {'BoucWen': 1, 'MRDamper': 3}
+    #: a law's kind, as the bank's kernels tell them apart (0: a linear specimen)
+    LAW_KINDS = {'BoucWen': 1, 'MRDamper': 2}
+
     @property
-    def zeta(self) -> int | None:
-        """The state index of a hysteretic specimen's zeta (the last), else None."""
+    def law_state(self) -> int | None:
+        """The state index of a hysteretic specimen's first state of its own (Bouc-Wen: its
+        zeta; MR damper: y, z, the coil's u), after the DOFs', else None."""
         return 3 + 2 * self.specimen.n_dofs if self.specimen.hysteresis is not None else None
+
+    @property
+    def law_kind(self) -> int:
+        return self.LAW_KINDS.get(type(self.specimen.hysteresis).__name__, 0)
 
     def _continuous(self) -> tuple[np.ndarray, np.ndarray]:
         p, sp = self.params, self.specimen
         nd = sp.n_dofs  # specimen DOFs, the rod first
-        n = 3 + 2 * nd + (sp.hysteresis is not None)
+        law = sp.hysteresis
+        n = 3 + 2 * nd + (self.LAW_STATES[type(law).__name__] if law is not None else 0)
         A = np.zeros((n, n))
         B = np.zeros(n)
         pos, vel = slice(3, 3 + nd), slice(3 + nd, 3 + 2 * nd)
@@ -98,25 +109,39 @@ class ServoHydraulicPlant:
         A[vel, pos] = -Minv @ sp.K
         A[vel, vel] = -Minv @ sp.C
         A[vel, 2] = Minv[:, 0]  # actuator force drives the rod DOF
-        if sp.hysteresis is not None:  # r's hysteretic part on DOF 0, and zeta's row
-            h = sp.hysteresis
-            A[vel, self.zeta] = -Minv[:, 0] * h.hysteretic_force
-            # linearized at rest (zeta = 0); the bank integrates zeta's own law
-            A[self.zeta, V] = h.a / h.yield_displacement
+        if self.law_kind == 1:  # Bouc-Wen: r's hysteretic part on DOF 0, linear in zeta
+            zeta = self.law_state
+            A[vel, zeta] = -Minv[:, 0] * law.hysteretic_force
+            # zeta's row linearized at rest (zeta = 0); the bank integrates its own law
+            A[zeta, V] = law.a / law.yield_displacement
+        # an MR damper's force and its states' rows are all the bank's kernel's (nonlinear
+        # in them): zero here, linearized in small_motion
         return A, B
 
     def small_motion(self) -> tuple[np.ndarray, np.ndarray]:
-        """(A, B) of the plant for motion well within a hysteretic specimen's yield: zeta =
-        A x / x_y, so the hysteretic spring is a linear one of (1 - alpha) k A (no zeta
-        state: linearized, zeta - A x / x_y would be a mode of its own, at s = 0, which is
-        the specimen's residual offset, not an instability). The plant itself if linear."""
-        if self.zeta is None:
+        """(A, B) of the plant for motion well within a hysteretic specimen's yield, the
+        plant itself if linear. Bouc-Wen: zeta = A x / x_y, so the hysteretic spring is a
+        linear one of (1 - alpha) k A (no zeta state: linearized, zeta - A x / x_y would be a
+        mode of its own, at s = 0, which is the specimen's residual offset, not an
+        instability). MR damper: about rest at its voltage (``MRDamper.small_motion``): y
+        linear, z = A (x - y), the coil's u held."""
+        law, nd = self.specimen.hysteresis, self.specimen.n_dofs
+        if law is None:
             return self.A, self.B
-        h, nd = self.specimen.hysteresis, self.specimen.n_dofs
-        keep = np.arange(len(self.B)) != self.zeta
+        first, minv = self.law_state, np.linalg.inv(self.specimen.M)[:, 0]
+        vel = slice(3 + nd, 3 + 2 * nd)
+        if self.law_kind == 1:
+            keep = np.arange(len(self.B)) != first
+            A = self.A[np.ix_(keep, keep)].copy()
+            A[vel, 3] -= minv * law.hysteretic_force * law.a / law.yield_displacement
+            return A, self.B[keep]
+        keep = np.arange(len(self.B)) < first + 1  # y kept; z = A (x - y), u = v
         A = self.A[np.ix_(keep, keep)].copy()
-        A[3 + nd:3 + 2 * nd, 3] -= np.linalg.inv(self.specimen.M)[:, 0] * \
-            h.hysteretic_force * h.a / h.yield_displacement
+        row, c1 = law.small_motion()
+        dy = np.zeros(len(A))
+        dy[[3, 3 + nd, first]] = row  # y' in x, x', y
+        A[first] = dy
+        A[vel] -= minv[:, None] * c1 * dy[None]  # the damper's force c1 y' on the rod
         return A, self.B[keep]
 
     def force_row(self) -> np.ndarray:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rths_msgs_py.hysteresis import BoucWen
+from rths_msgs_py.hysteresis import BoucWen, MRDamper
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class Specimen:
     structural: tuple[np.ndarray, np.ndarray, np.ndarray] = ()
     structural_dof_names: tuple[str, ...] = ()
     #: a hysteretic restoring force on DOF 0 beside K's linear one (None: linear)
-    hysteresis: BoucWen | None = None
+    hysteresis: BoucWen | MRDamper | None = None
 
     @property
     def n_dofs(self) -> int:
@@ -88,13 +88,41 @@ def bouc_wen(mass: float = 29.13, stiffness: float = 1.19e6, damping_ratio: floa
                     (mass * one, c * one, linear), hysteresis=hysteresis)
 
 
+def mr_damper(mass: float = 29.13, stiffness: float = 500.0, voltage: float = 0.0,
+              c0a: float = 2100.0, c0b: float = 350.0, k0: float = 4690.0,
+              c1a: float = 28300.0, c1b: float = 295.0, alpha_a: float = 14000.0,
+              alpha_b: float = 69500.0, mr_gamma: float = 3.63e6, mr_beta: float = 3.63e6,
+              mr_a: float = 301.0, mr_exponent: float = 2.0, eta: float = 190.0) -> Specimen:
+    """A magnetorheological damper on the rod (:class:`rths_msgs_py.hysteresis.MRDamper`,
+    Spencer et al. 1997, its published parameters by default; ``stiffness`` its accumulator
+    spring k1), the rod and piston of ``mass``, at a fixed coil ``voltage`` (0 V passive-off,
+    2.25 V passive-on): at the paper's 1.5 cm, 2.5 Hz sine it needs about 1.5 kN at 2.25 V,
+    within the benchmark actuator's force limit (8.9 kN). The load cell reads the actuator's
+    force. No structural model yet (the reference structure with a damper in it is still to
+    come): actuator tests only."""
+    law = MRDamper(c0a, c0b, k0, c1a, c1b, alpha_a, alpha_b, mr_gamma, mr_beta, mr_a,
+                   mr_exponent, eta, voltage)
+    one = np.ones((1, 1))
+    return Specimen('mr_damper', mass * one, 0.0 * one, stiffness * one, True, np.zeros(1),
+                    np.zeros(1), hysteresis=law)
+
+
 SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story,
-             'bouc_wen': bouc_wen}
+             'bouc_wen': bouc_wen, 'mr_damper': mr_damper}
 #: the unit of every specimen property (a property's default is its function's)
 PROPERTY_UNITS = {'mass': 'kg', 'stiffness': 'N/m', 'damping_ratio': '-', 'base_mass': 'kg',
                   'base_stiffness': 'N/m', 'base_damping_ratio': '-',
                   'yield_displacement': 'm', 'post_yield_ratio': '-', 'beta': '-',
-                  'gamma': '-', 'exponent': '-'}
+                  'gamma': '-', 'exponent': '-', 'voltage': 'V', 'c0a': 'N s/m',
+                  'c0b': 'N s/(m V)', 'k0': 'N/m', 'c1a': 'N s/m', 'c1b': 'N s/(m V)',
+                  'alpha_a': 'N/m', 'alpha_b': 'N/(m V)', 'mr_gamma': '1/m^2',
+                  'mr_beta': '1/m^2', 'mr_a': '-', 'mr_exponent': '-', 'eta': '1/s'}
+
+
+#: the properties that may be 0 (the rest must be positive)
+NON_NEGATIVE_PROPERTIES = frozenset({'damping_ratio', 'base_damping_ratio', 'post_yield_ratio',
+                                     'beta', 'gamma', 'voltage', 'c0b', 'c1b', 'k0', 'alpha_b',
+                                     'mr_gamma', 'mr_beta'})
 
 
 def specimen_properties(kind: str) -> dict[str, tuple[str, float]]:

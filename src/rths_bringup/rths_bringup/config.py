@@ -19,7 +19,8 @@ from rths_actuator_sim.actuator import INTERPOLATIONS, build_plant, controller_s
 from rths_actuator_sim.factory import actuator_configs
 from rths_actuator_sim.plant import ServoHydraulicParameters
 from rths_actuator_sim.sensors import SensorNoise
-from rths_actuator_sim.specimens import SPECIMENS, specimen_properties
+from rths_actuator_sim.specimens import NON_NEGATIVE_PROPERTIES, SPECIMENS, \
+    specimen_properties
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
@@ -303,10 +304,12 @@ def _check_plant(cfg: RunConfig, source: str) -> None:
                 f'specimen has no property {key!r}; its properties: '
                 + ', '.join(f'{k} ({unit}, default {default:g})'
                             for k, (unit, default) in known.items()))
+        zero = key in NON_NEGATIVE_PROPERTIES
         if not isinstance(value, (int, float)) or isinstance(value, bool) or \
-                not math.isfinite(value) or not value > 0:
-            raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a positive '
-                              f'number ({known[key][0]}), got {value!r}')
+                not math.isfinite(value) or not (value >= 0 if zero else value > 0):
+            raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a '
+                              f'{"non-negative" if zero else "positive"} number '
+                              f'({known[key][0]}), got {value!r}')
     for key in ('a2', 'a3'):
         if cfg[f'plant.servo_hydraulic.{key}'] < 0:
             raise ConfigError(f'{source}: plant.servo_hydraulic.{key} must be >= 0, got '

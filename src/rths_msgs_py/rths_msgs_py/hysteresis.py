@@ -1,6 +1,7 @@
 """Hysteretic restoring forces, the laws a plant's specimen and a reference structure (and
-yielding numerical stories) share: the Bouc-Wen model (Wen 1976). Plain numbers, SI; the rate
-law is a compiled kernel the plant's and the reference's integrators call per stage."""
+yielding numerical stories) share: the Bouc-Wen model (Wen 1976) and the MR damper of Spencer
+et al. (1997). Plain numbers, SI; each rate law is a compiled kernel the integrators call per
+stage."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -60,3 +61,79 @@ def bouc_wen_rate(zeta: float, velocity: float, a: float, beta: float, gamma: fl
     size = abs(zeta)
     return (a * velocity - beta * abs(velocity) * size ** (n - 1.0) * zeta
             - gamma * velocity * size ** n) / x_y
+
+
+@dataclass(frozen=True)
+class MRDamper:
+    """A magnetorheological damper, the phenomenological model of Spencer, Dyke, Sain and
+    Carlson (1997), "Phenomenological model for magnetorheological dampers", J. Eng. Mech.
+    123(3), 230-238 (its Bouc-Wen element in series with the dashpot c1, the accumulator's
+    spring k1 in parallel):
+
+        F  = c1 y' + k1 (x - x0)
+        y' = (alpha z + c0 x' + k0 (x - y)) / (c0 + c1)
+        z' = -gamma |x' - y'| z |z|^(n-1) - beta (x' - y') |z|^n + A (x' - y')
+        alpha = alpha_a + alpha_b u,  c1 = c1a + c1b u,  c0 = c0a + c0b u
+        u' = -eta (u - v)              (the coil's first-order lag; v the command, V)
+
+    Defaults: the paper's identified parameters (0-2.25 V damper), in SI: c0a 21.0 N s/cm,
+    c0b 3.50 N s/(cm V), k0 46.9 N/cm, c1a 283 N s/cm, c1b 2.95 N s/(cm V), alpha_a 140 N/cm,
+    alpha_b 695 N/(cm V), gamma = beta = 363 cm^-2, A 301, n 2, eta 190 1/s. k1 (5.00 N/cm)
+    is the specimen's linear spring (its ``stiffness``); the accumulator's preload k1 x0 is a
+    constant force a zeroed load cell does not read, left out. The voltage v is fixed over a
+    run (0: passive-off, 2.25 V: passive-on). Stepped by :func:`mr_damper_rates`."""
+
+    c0a: float = 2100.0       # N s/m
+    c0b: float = 350.0        # N s/(m V)
+    k0: float = 4690.0        # N/m
+    c1a: float = 28300.0      # N s/m
+    c1b: float = 295.0        # N s/(m V)
+    alpha_a: float = 14000.0  # N/m
+    alpha_b: float = 69500.0  # N/(m V)
+    gamma: float = 3.63e6     # 1/m^2
+    beta: float = 3.63e6      # 1/m^2
+    a: float = 301.0
+    exponent: float = 2.0
+    eta: float = 190.0        # 1/s
+    voltage: float = 0.0      # V
+
+    def __post_init__(self) -> None:
+        positive = ('c0a', 'c1a', 'eta', 'a')
+        non_negative = ('c0b', 'k0', 'c1b', 'alpha_a', 'alpha_b', 'gamma', 'beta', 'voltage')
+        for name in positive + non_negative:
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0 or (name in positive and value == 0):
+                raise ValueError(f'mr_damper: {name} = {value} must be '
+                                 f'{"positive" if name in positive else ">= 0"}')
+        if self.exponent < 1:
+            raise ValueError(f'mr_damper: exponent = {self.exponent} must be >= 1')
+
+    def parameters(self) -> np.ndarray:
+        """The 13 numbers :func:`mr_damper_rates` takes, in its order."""
+        return np.array([self.c0a, self.c0b, self.k0, self.c1a, self.c1b, self.alpha_a,
+                         self.alpha_b, self.gamma, self.beta, self.a, self.exponent, self.eta,
+                         self.voltage])
+
+    def small_motion(self) -> tuple[np.ndarray, float]:
+        """About rest at its voltage (u = v, |z| small: z' = A (x' - y'), so z = A (x - y)
+        from rest; z - A (x - y) would be a mode of its own at s = 0, the damper's offset,
+        not an instability): y' = row . [x, x', y] and the force c1 y', returned as (row
+        (3,), c1): the linear damper a stability check sees."""
+        u = self.voltage
+        alpha, c0, c1 = self.alpha_a + self.alpha_b * u, self.c0a + self.c0b * u, \
+            self.c1a + self.c1b * u
+        spring = alpha * self.a + self.k0
+        return np.array([spring, c0, -spring]) / (c0 + c1), c1
+
+
+@kernel
+def mr_damper_rates(x: float, v: float, y: float, z: float, u: float,
+                    p: np.ndarray) -> tuple[float, float, float, float]:
+    """(y', z', u', F - k1 x) of :class:`MRDamper` at the rod's x (m) and x' (m/s), the
+    internal y (m), z (m) and the coil's u (V); ``p`` its :meth:`MRDamper.parameters`."""
+    alpha, c0, c1 = p[5] + p[6] * u, p[0] + p[1] * u, p[3] + p[4] * u
+    dy = (alpha * z + c0 * v + p[2] * (x - y)) / (c0 + c1)
+    rel = v - dy
+    size = abs(z)
+    dz = -p[7] * abs(rel) * z * size ** (p[10] - 1.0) - p[8] * rel * size ** p[10] + p[9] * rel
+    return dy, dz, -p[11] * (u - p[12]), c1 * dy
