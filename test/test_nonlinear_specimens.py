@@ -1,6 +1,7 @@
-"""Nonlinear specimens (issue 24, part 1, first increment): the Bouc-Wen hysteretic spring
-in the simulated plant, integrated by the bank's RK4 sub-steps, against scipy's solve_ivp and
-against the elastic-perfectly-plastic limit's closed form."""
+"""Nonlinear specimens (issue 24, parts 1 and 3): the Bouc-Wen hysteretic spring and the MR
+damper in the simulated plant, integrated by the bank's RK4 sub-steps, against scipy's
+solve_ivp, the elastic-perfectly-plastic limit's closed form and the damper model's own
+figures; the reference structure that holds them; ROS, offline and batch alike."""
 import re
 
 import numpy as np
@@ -167,19 +168,14 @@ def test_the_reference_of_a_yielding_specimen_converges_and_yields():
     """The reference structure holds the Bouc-Wen part (RK4 at 16 steps per sample):
     halving the step changes the floor displacements by less than 0.1 % of their peak; it
     yields (its interface goes past x_y) and so differs from the linear specimen's."""
-    from rths_bringup.config import node_parameters
     from rths_bringup.evaluation import reference_response
     from rths_numerical import reference as ref_module
-    from rths_numerical.factory import ground_acceleration
-    from rths_numerical.substructure import GroundInput
 
     cfg = benchmark_with_bouc_wen(yield_displacement=2e-4)
     ref = reference_response(cfg)
     structure = ref_module.assemble_reference(*_parts(cfg))
-    ag = GroundInput.from_acceleration(ground_acceleration(
-        node_parameters(cfg)['numerical_substructure'], cfg['dt'], cfg.n_steps),
-        cfg['dt']).acceleration
-    fine, _ = ref_module.simulate_hysteretic([structure], ag, cfg['dt'], substeps=32)
+    fine, _ = ref_module.simulate_hysteretic([structure], _ground(cfg), cfg['dt'],
+                                             substeps=32)
     peak = np.abs(fine[0]).max(axis=0)
     assert (np.abs(ref.displacement - fine[0]).max(axis=0) < 1e-3 * peak).all()
     assert ref.interface_peak[0] > 2e-4  # past the yield displacement
@@ -267,19 +263,63 @@ def test_batch_rows_with_a_bouc_wen_specimen_equal_single_runs():
     assert np.abs(rows[0].measured - rows[1].measured).max() > 1e-6  # another plant
 
 
-def test_an_mr_damper_runs_in_an_actuator_test_and_is_refused_in_a_hybrid_one():
-    """Until the reference structure holds a damper, a hybrid run with one is refused when
-    it is scored, naming what is missing; an actuator test of it runs, its force voltage
-    dependent."""
+def benchmark_with_mr_damper(voltage: float, duration: float = 10.0):
+    """The benchmark's structure with an MR damper as its physical part, uncompensated (no
+    compensator has been identified on this rig)."""
     from conftest import yaml_values
-    from rths_bringup.config import BUILTIN_CONFIGS, ConfigError, validate
+    from rths_bringup.config import validate
+    values = yaml_values('benchmark_el_centro')
+    values.update(duration=duration, dt=1 / 1024, compensator={'algorithm': 'none'},
+                  plant={**values['plant'], 'specimen': 'mr_damper',
+                         'specimen_properties': {'voltage': voltage}})
+    values['numerical'] = {**values['numerical'], 'force_delay_steps': 0}
+    return validate(values, 'benchmark with an MR damper')
+
+
+def test_a_hybrid_run_with_an_mr_damper_is_scored_against_a_reference_that_holds_it(
+        tmp_path):
+    """The reference holds the damper's law (massless, its spring k1): it converges
+    (halving the step changes the floors by less than 0.1 % of their peak) and the damper
+    passive-on (2.25 V) cuts the interface's peak against passive-off; the offline hybrid
+    run of each ends and its floors follow the reference (J4)."""
     from rths_bringup.evaluation import reference_response
     from rths_bringup.offline import run_offline
+    from rths_bringup.report import write_report
+    from rths_numerical import reference as ref_module
 
-    with pytest.raises(ConfigError, match='specimen mr_damper has no structural model for '
-                                          'the reference structure'):
-        reference_response(short_config(plant__specimen='mr_damper',
-                                        compensator__algorithm='none'))
+    peaks = {}
+    for voltage in (0.0, 2.25):
+        cfg = benchmark_with_mr_damper(voltage)
+        ref = reference_response(cfg)
+        structure = ref_module.assemble_reference(*_parts(cfg))
+        fine, _ = ref_module.simulate_hysteretic([structure], _ground(cfg), cfg['dt'],
+                                                 substeps=32)
+        peak = np.abs(fine[0]).max(axis=0)
+        assert (np.abs(ref.displacement - fine[0]).max(axis=0) < 1e-3 * peak).all()
+        peaks[voltage] = ref.interface_peak[0]
+        rec = run_offline(cfg, progress=False)
+        assert rec.diagnostics[-1]['values']['state'] == 'finished'
+        j = write_report(rec, tmp_path / str(voltage), 'mr', None, ref)['criteria'][
+            'actuator_1']
+        assert j['J4'] < 20.0, j
+    assert peaks[2.25] < 0.9 * peaks[0.0], peaks
+
+
+def _ground(cfg):
+    from rths_bringup.config import node_parameters
+    from rths_numerical.factory import ground_acceleration
+    from rths_numerical.substructure import GroundInput
+    return GroundInput.from_acceleration(ground_acceleration(
+        node_parameters(cfg)['numerical_substructure'], cfg['dt'], cfg.n_steps),
+        cfg['dt']).acceleration
+
+
+def test_an_mr_damper_runs_in_an_actuator_test():
+    """An actuator test of the damper: its force grows with the voltage."""
+    from conftest import yaml_values
+    from rths_bringup.config import BUILTIN_CONFIGS, validate
+    from rths_bringup.offline import run_offline
+
     name = next(n for n in BUILTIN_CONFIGS
                 if yaml_values(n).get('trajectory', {}).get('kind', 'none') != 'none')
     forces = []

@@ -98,13 +98,13 @@ def mr_damper(mass: float = 29.13, stiffness: float = 500.0, voltage: float = 0.
     spring k1), the rod and piston of ``mass``, at a fixed coil ``voltage`` (0 V passive-off,
     2.25 V passive-on): at the paper's 1.5 cm, 2.5 Hz sine it needs about 1.5 kN at 2.25 V,
     within the benchmark actuator's force limit (8.9 kN). The load cell reads the actuator's
-    force. No structural model yet (the reference structure with a damper in it is still to
-    come): actuator tests only."""
+    force. As a part of the structure it is the damper alone: no mass (the rod and piston
+    are the rig's), its spring k1 and its law."""
     law = MRDamper(c0a, c0b, k0, c1a, c1b, alpha_a, alpha_b, mr_gamma, mr_beta, mr_a,
                    mr_exponent, eta, voltage)
     one = np.ones((1, 1))
     return Specimen('mr_damper', mass * one, 0.0 * one, stiffness * one, True, np.zeros(1),
-                    np.zeros(1), hysteresis=law)
+                    np.zeros(1), (0.0 * one, 0.0 * one, stiffness * one), hysteresis=law)
 
 
 SPECIMENS = {'spring_mass_damper': spring_mass_damper, 'base_excited_story': base_excited_story,

@@ -8,9 +8,9 @@ Equation of motion relative to the ground, every mass accelerated by the ground:
 
 integrated exactly for a ground acceleration linear between samples (first-order hold of
 the state-space form z = [x, x']), so the reference carries no integration error of its own.
-A physical part with a hysteretic restoring force (``PhysicalPart.hysteresis``, a Bouc-Wen
-law at its interface DOF) adds its force (1 - alpha) k x_y zeta there and zeta's law; such a
-structure is integrated by RK4 at :data:`HYSTERETIC_SUBSTEPS` steps per sample, the same
+A physical part with a hysteretic restoring force (``PhysicalPart.hysteresis``: a Bouc-Wen
+spring or an MR damper at its interface DOF, rths_msgs_py.hysteresis) adds its force there
+and its states' laws; such a structure is integrated by RK4 at :data:`HYSTERETIC_SUBSTEPS` steps per sample, the same
 ground acceleration linear between samples (halving the step changes its floors by far
 less than 0.1 % of their peak: test_nonlinear_specimens).
 """
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
-from rths_msgs_py.hysteresis import BoucWen, bouc_wen_rate
+from rths_msgs_py.hysteresis import BoucWen, MRDamper, bouc_wen_rate, mr_damper_rates
 
 from rths_numerical.structure import Substructure
 
@@ -38,7 +38,7 @@ class PhysicalPart:
     interface_dof: int
     dof_names: tuple[str, ...] = ()
     #: a hysteretic restoring force at DOF 0 beside K's (None: linear)
-    hysteresis: BoucWen | None = None
+    hysteresis: BoucWen | MRDamper | None = None
 
 
 #: RK4 steps per sample of a reference with a hysteretic part
@@ -54,7 +54,7 @@ class ReferenceStructure:
     iota: np.ndarray
     dof_names: tuple[str, ...]
     #: (DOF, law) of each hysteretic restoring force
-    hysteretic: tuple[tuple[int, BoucWen], ...] = ()
+    hysteretic: tuple[tuple[int, BoucWen | MRDamper], ...] = ()
 
 
 def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> ReferenceStructure:
@@ -140,89 +140,115 @@ def _simulate(ad: np.ndarray, bd: np.ndarray, cd: np.ndarray, dd: np.ndarray, xi
 _SIMULATE = kernel(_simulate)
 
 
+#: a law's kind in the hysteretic kernel (as the plant's: 1 Bouc-Wen, 2 MR damper), the
+#: states it adds, and the most parameters one takes
+LAW_KINDS = {'BoucWen': (1, 1), 'MRDamper': (2, 3)}
+LAW_PARAMETERS = 13
+
+
 def simulate_hysteretic(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: float,
                         substeps: int = HYSTERETIC_SUBSTEPS) -> tuple[np.ndarray, np.ndarray]:
     """:func:`simulate_references` of structures with hysteretic parts (the same DOFs and
-    count in each): RK4 at ``substeps`` steps per sample of ``ag`` (m/s^2, linear between
-    samples), from rest; arrays (structures, n_samples, n_dofs)."""
-    counts = {len(ref.hysteretic) for ref in refs}
-    if len(counts) != 1:
+    laws in each): RK4 at ``substeps`` steps per sample of ``ag`` (m/s^2, linear between
+    samples), from rest (an MR damper's coil at its voltage); arrays (structures,
+    n_samples, n_dofs)."""
+    shapes = {tuple((dof, type(law).__name__) for dof, law in ref.hysteretic) for ref in refs}
+    if len(shapes) != 1:
         raise ValueError('the structures simulated together must have the same hysteretic '
                          'parts')
-    n, h = refs[0].M.shape[0], counts.pop()
+    parts = shapes.pop()
+    n, h = refs[0].M.shape[0], len(parts)
+    kinds = np.array([LAW_KINDS[name][0] for _, name in parts], dtype=np.int64)
+    sizes = [LAW_KINDS[name][1] for _, name in parts]
+    offsets = np.array(np.cumsum([0] + sizes[:-1]) + 2 * n, dtype=np.int64)
     minv = [np.linalg.inv(ref.M) for ref in refs]
     stiffness = np.array([mi @ ref.K for mi, ref in zip(minv, refs)])
     damping = np.array([mi @ ref.C for mi, ref in zip(minv, refs)])
-    # M^-1 times each hysteretic force's direction, scaled by its (1 - alpha) k x_y
-    pushes = np.array([[mi[:, dof] * law.hysteretic_force for dof, law in ref.hysteretic]
+    # M^-1 times each force's direction (a Bouc-Wen's scaled by its (1 - alpha) k x_y: its
+    # force is that times zeta; an MR damper's force comes from its rates)
+    pushes = np.array([[mi[:, dof] * (law.hysteretic_force if kind == 1 else 1.0)
+                        for (dof, law), kind in zip(ref.hysteretic, kinds)]
                        for mi, ref in zip(minv, refs)]).reshape(len(refs), h, n)
-    dofs = np.array([[dof for dof, _ in ref.hysteretic] for ref in refs],
-                    dtype=np.int64).reshape(len(refs), h)
-    laws = np.array([[law.parameters() for _, law in ref.hysteretic] for ref in refs]
-                    ).reshape(len(refs), h, 5)
+    dofs = np.array([dof for dof, _ in parts], dtype=np.int64)
+    laws = np.zeros((len(refs), h, LAW_PARAMETERS))
+    start = np.zeros((len(refs), 2 * n + sum(sizes)))
+    for b, ref in enumerate(refs):
+        for j, (_, law) in enumerate(ref.hysteretic):
+            values = law.parameters()
+            laws[b, j, :len(values)] = values
+            if kinds[j] == 2:  # the coil energized before the test
+                start[b, offsets[j] + 2] = law.voltage
     iota = np.array([ref.iota for ref in refs], dtype=float)
     ag = kernel_array(np.asarray(ag, dtype=float))
     x = np.zeros((len(refs), len(ag), n))
     v = np.zeros((len(refs), len(ag), n))
-    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, dofs, laws, iota, ag, float(dt),
-                         int(substeps), x, v, np.zeros((6, 2 * n + h)))
+    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota, ag,
+                         float(dt), int(substeps), x, v, start, np.zeros((5, start.shape[1])))
     return x, v
 
 
 def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
-                     dofs: np.ndarray, laws: np.ndarray, iota: np.ndarray, b: int,
-                     z: np.ndarray, a_g: float, out: np.ndarray) -> None:
-    """dz/dt of structure ``b``, z = [x, v, zeta]: x' = v, v' = -M^-1 (C v + K x +
-    sum_j f_j zeta_j e_j) - iota a_g, zeta_j' by its law at its DOF's velocity."""
-    n, h = stiffness.shape[1], dofs.shape[1]
+                     dofs: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
+                     laws: np.ndarray, iota: np.ndarray, b: int, z: np.ndarray, a_g: float,
+                     out: np.ndarray) -> None:
+    """dz/dt of structure ``b``, z = [x, v, each law's states]: x' = v, v' = -M^-1 (C v +
+    K x + each law's force at its DOF) - iota a_g, each law's states by their rates."""
+    n, h = stiffness.shape[1], dofs.shape[0]
     for i in range(n):
         out[i] = z[n + i]
         total = -iota[b, i] * a_g
         for j in range(n):
             total -= stiffness[b, i, j] * z[j] + damping[b, i, j] * z[n + j]
-        for j in range(h):
-            total -= pushes[b, j, i] * z[2 * n + j]
         out[n + i] = total
     for j in range(h):
-        law = laws[b, j]
-        out[2 * n + j] = bouc_wen_rate(z[2 * n + j], z[n + dofs[b, j]], law[0], law[1],
-                                       law[2], law[3], law[4])
+        law, first, dof = laws[b, j], offsets[j], dofs[j]
+        if kinds[j] == 1:
+            force = z[first]  # zeta: the push holds (1 - alpha) k x_y
+            out[first] = bouc_wen_rate(z[first], z[n + dof], law[0], law[1], law[2], law[3],
+                                       law[4])
+        else:
+            dy, dz, du, force = mr_damper_rates(z[dof], z[n + dof], z[first], z[first + 1],
+                                                z[first + 2], law)
+            out[first], out[first + 1], out[first + 2] = dy, dz, du
+        for i in range(n):
+            out[n + i] -= pushes[b, j, i] * force
 
 
 _HYSTERETIC_RATE = kernel(_hysteretic_rate)
 
 
 def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
-                         dofs: np.ndarray, laws: np.ndarray, iota: np.ndarray, ag: np.ndarray,
-                         dt: float, substeps: int, x: np.ndarray, v: np.ndarray,
+                         dofs: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
+                         laws: np.ndarray, iota: np.ndarray, ag: np.ndarray, dt: float,
+                         substeps: int, x: np.ndarray, v: np.ndarray, start: np.ndarray,
                          work: np.ndarray) -> None:
-    """simulate_hysteretic's loop: RK4 per structure and sample, the ground acceleration
-    interpolated linearly at each stage; ``work`` (6, states): the state, four stages and a
-    trial state."""
+    """simulate_hysteretic's loop: RK4 per structure and sample from ``start`` (structures,
+    states), the ground acceleration interpolated linearly at each stage; ``work`` (5,
+    states): four stages and a trial state."""
     structures, n = stiffness.shape[0], stiffness.shape[1]
     states = work.shape[1]
-    z, k1, k2, k3, k4, trial = work[0], work[1], work[2], work[3], work[4], work[5]
+    k1, k2, k3, k4, trial = work[0], work[1], work[2], work[3], work[4]
     step = dt / substeps
     for b in range(structures):
-        for i in range(states):
-            z[i] = 0.0
+        z = start[b]
         for k in range(ag.shape[0] - 1):
             slope = (ag[k + 1] - ag[k]) / substeps
             for s in range(substeps):
                 a0 = ag[k] + slope * s
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, z, a0, k1)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
+                                 b, z, a0, k1)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k1[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
-                                 a0 + 0.5 * slope, k2)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
+                                 b, trial, a0 + 0.5 * slope, k2)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k2[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
-                                 a0 + 0.5 * slope, k3)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
+                                 b, trial, a0 + 0.5 * slope, k3)
                 for i in range(states):
                     trial[i] = z[i] + step * k3[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, laws, iota, b, trial,
-                                 a0 + slope, k4)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
+                                 b, trial, a0 + slope, k4)
                 for i in range(states):
                     z[i] += step / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             for i in range(n):
