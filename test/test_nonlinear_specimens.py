@@ -169,18 +169,26 @@ def test_the_reference_of_a_yielding_specimen_converges_and_yields():
     halving the step changes the floor displacements by less than 0.1 % of their peak; it
     yields (its interface goes past x_y) and so differs from the linear specimen's."""
     from rths_bringup.evaluation import reference_response
-    from rths_numerical import reference as ref_module
 
     cfg = benchmark_with_bouc_wen(yield_displacement=2e-4)
-    ref = reference_response(cfg)
-    structure = ref_module.assemble_reference(*_parts(cfg))
-    fine, _ = ref_module.simulate_hysteretic([structure], _ground(cfg), cfg['dt'],
-                                             substeps=32)
-    peak = np.abs(fine[0]).max(axis=0)
-    assert (np.abs(ref.displacement - fine[0]).max(axis=0) < 1e-3 * peak).all()
+    ref = converged_reference(cfg)
     assert ref.interface_peak[0] > 2e-4  # past the yield displacement
     linear = reference_response(_linear_twin(cfg))
     assert abs(ref.interface_peak[0] / linear.interface_peak[0] - 1) > 0.01
+
+
+def converged_reference(cfg):
+    """``cfg``'s reference response, checked against the same structure at half the step:
+    the floors within 0.1 % of their peak."""
+    from rths_bringup.evaluation import reference_response
+    from rths_numerical import reference as ref_module
+    ref = reference_response(cfg)
+    structure = ref_module.assemble_reference(*_parts(cfg))
+    fine, _ = ref_module.simulate_hysteretic([structure], _ground(cfg), cfg['dt'],
+                                             substeps=2 * ref_module.HYSTERETIC_SUBSTEPS)
+    peak = np.abs(fine[0]).max(axis=0)
+    assert (np.abs(ref.displacement - fine[0]).max(axis=0) < 1e-3 * peak).all()
+    return ref
 
 
 def _linear_twin(cfg):
@@ -282,20 +290,13 @@ def test_a_hybrid_run_with_an_mr_damper_is_scored_against_a_reference_that_holds
     (halving the step changes the floors by less than 0.1 % of their peak) and the damper
     passive-on (2.25 V) cuts the interface's peak against passive-off; the offline hybrid
     run of each ends and its floors follow the reference (J4)."""
-    from rths_bringup.evaluation import reference_response
     from rths_bringup.offline import run_offline
     from rths_bringup.report import write_report
-    from rths_numerical import reference as ref_module
 
     peaks = {}
     for voltage in (0.0, 2.25):
         cfg = benchmark_with_mr_damper(voltage)
-        ref = reference_response(cfg)
-        structure = ref_module.assemble_reference(*_parts(cfg))
-        fine, _ = ref_module.simulate_hysteretic([structure], _ground(cfg), cfg['dt'],
-                                                 substeps=32)
-        peak = np.abs(fine[0]).max(axis=0)
-        assert (np.abs(ref.displacement - fine[0]).max(axis=0) < 1e-3 * peak).all()
+        ref = converged_reference(cfg)
         peaks[voltage] = ref.interface_peak[0]
         rec = run_offline(cfg, progress=False)
         assert rec.diagnostics[-1]['values']['state'] == 'finished'
