@@ -226,6 +226,15 @@ def test_a_hybrid_run_with_a_bouc_wen_specimen_is_scored_against_its_reference(t
     j = metrics['criteria']['actuator_1']
     assert all(np.isfinite(j[k]) for k in ('J2', 'J4', 'J5')), j
     assert j['J4'] < 20.0, j  # the hybrid test follows the reference it is scored against
+    # the loops: the yielding specimen took several times the work of its linear twin,
+    # and the load cell says what the truth does
+    work = metrics['specimen']['actuator_1']
+    assert (tmp_path / 'specimen_loops.png').stat().st_size > 10_000
+    assert work['work_measured_J'] == pytest.approx(work['work_true_J'], rel=0.05)
+    twin = _linear_twin(cfg)
+    linear = write_report(run_offline(twin, progress=False), tmp_path / 'linear', 'linear',
+                          None, reference_response(twin))['specimen']['actuator_1']
+    assert work['work_true_J'] > 3 * linear['work_true_J'] > 0, (work, linear)
 
 
 def yielding_in_a_second():

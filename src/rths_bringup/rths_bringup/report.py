@@ -1,5 +1,5 @@
-"""The report of one run: time history, synchronization and (with a reference structure)
-floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9, every NS
+"""The report of one run: time history, synchronization, the specimen's force-displacement
+loops and (with a reference structure) floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9, every NS
 DOF's error against the reference structure, the real-time loop's timing and the run's
 warnings (:mod:`health`), which the time history also shows."""
 from __future__ import annotations
@@ -84,9 +84,47 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     metrics['structure'] = structure_errors(rec, reference)
     if reference is not None and rec.structure_position is not None:
         _floors_plot(rec, reference, folder / 'floors.png', title)
+    metrics['specimen'] = _loops_plot(rec, rows, folder / 'specimen_loops.png', title)
     metrics.update(extra or {})
     (folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     return metrics
+
+
+def specimen_work(force: np.ndarray, displacement: np.ndarray) -> float:
+    """J: the work the actuator did on the specimen, the integral of F dx over the record
+    (trapezoid): what a hysteretic or viscous specimen dissipated, plus what it holds at
+    the end."""
+    ok = np.isfinite(force) & np.isfinite(displacement)
+    return float(np.trapezoid(force[ok], displacement[ok])) if ok.sum() > 1 else 0.0
+
+
+def _loops_plot(rec: Recording, rows: np.ndarray, path: Path, title: str) -> dict:
+    """Each actuator's force-displacement loops, measured and (in a rehearsal) true, with
+    the work each says the specimen took (J): hysteresis is what a test of a damper or a
+    yielding part is about. Returns the work per actuator."""
+    fig, axes = plt.subplots(1, len(rec.names), figsize=(5.5 * len(rec.names), 5.0),
+                             squeeze=False)
+    out = {}
+    for i, name in enumerate(rec.names):
+        ax = axes[0, i]
+        x, f = rec.measured_position[rows, i], rec.measured_force[rows, i]
+        out[name] = {'work_measured_J': specimen_work(f, x)}
+        ax.plot(1e3 * x, 1e-3 * f, color='0.55', lw=0.6,
+                label=f'measured ({out[name]["work_measured_J"]:.3g} J)')
+        if rec.true_position is not None and rec.true_force is not None:
+            xt, ft = rec.true_position[rows, i], rec.true_force[rows, i]
+            out[name]['work_true_J'] = specimen_work(ft, xt)
+            ax.plot(1e3 * xt, 1e-3 * ft, color='C1', lw=0.8,
+                    label=f'true ({out[name]["work_true_J"]:.3g} J)')
+        ax.set_xlabel('displacement (mm)')
+        ax.set_ylabel('force (kN)')
+        ax.set_title('\n'.join(textwrap.wrap(f'{title}: {name}, force-displacement', 60)),
+                     fontsize=10)
+        ax.legend(loc='upper left', title='work on the specimen')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def _floors_plot(rec: Recording, reference: ReferenceResponse, path: Path, title: str) -> None:
