@@ -354,3 +354,27 @@ def test_a_law_out_of_range_is_refused_when_the_configuration_is_read(specimen, 
     with pytest.raises(ConfigError, match=re.escape(named)):
         short_config(plant__specimen=specimen, plant__specimen_properties=properties,
                      compensator__algorithm='none')
+
+
+def test_the_built_in_mr_damper_run_over_dds_equals_offline(tmp_path, domain_id):
+    """mr_damper_el_centro (its first 6 s: El Centro's motion starts after 5 s) over ROS
+    equals its offline run to 1e-9; its feedforward, identified on the damper rig, tracks
+    within a few percent where the uncompensated loop does not."""
+    from rths_bringup.config import load_config, validate
+    from rths_bringup.graph import run_graph
+    from rths_bringup.metrics import normalized_std_error
+    from rths_bringup.offline import run_offline
+    from rths_msgs_py.bag import read_recording
+    from test_graph import assert_same_run
+
+    cfg = validate({**load_config('mr_damper_el_centro').values, 'duration': 6.0}, 'short')
+    result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
+    assert result.exit_codes['numerical_substructure'] == 0, \
+        result.logs['numerical_substructure'].read_text()
+    offline = run_offline(cfg, progress=False)
+    assert_same_run(read_recording(result.recording), offline)
+    bare = run_offline(validate({**cfg.values, 'compensator': {'algorithm': 'none'}}, 'bare'),
+                       progress=False)
+    j2 = [normalized_std_error(r.desired_position[:, 0], r.true_position[:, 0])
+          for r in (offline, bare)]
+    assert j2[0] < 5.0 < 20.0 < j2[1], j2

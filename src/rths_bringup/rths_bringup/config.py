@@ -410,7 +410,8 @@ def _check_structure(cfg: RunConfig, source: str) -> None:
 
 
 BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_realtime_1024',
-                   'benchmark_w50_identification')
+                   'benchmark_w50_identification', 'mr_damper_el_centro',
+                   'mr_damper_w50_identification')
 
 
 def builtin_config_path(name: str) -> Path:

@@ -134,8 +134,18 @@ def benchmark_three_story(case: int = 1) -> Substructure:
                         ('floor_1', 'floor_2', 'floor_3'))
 
 
+def benchmark_frame(case: int = 1) -> Substructure:
+    """The benchmark's whole reference three-story structure (partition case ``case``) as
+    the NS, a device between floor 1 and the ground as the physical part (relative interface
+    motion): a frame whose first story holds a damper or a yielding brace on the rig."""
+    ref = benchmark_reference(case)
+    return Substructure(f'benchmark_frame_{case}', ref['M'], ref['C'], ref['K'], np.ones(3),
+                        ref['M'], (0,), 'relative', ('floor_1', 'floor_2', 'floor_3'))
+
+
 BUILTIN_STRUCTURES = {
     'two_story_frame': two_story_frame,
+    'benchmark_frame': benchmark_frame,
     'benchmark_case_1': lambda: benchmark_three_story(1),
     'benchmark_case_2': lambda: benchmark_three_story(2),
     'benchmark_case_3': lambda: benchmark_three_story(3),
