@@ -3,6 +3,7 @@ damper in the simulated plant, integrated by the bank's RK4 sub-steps, against s
 solve_ivp, the elastic-perfectly-plastic limit's closed form and the damper model's own
 figures; the reference structure that holds them; ROS, offline and batch alike."""
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -378,3 +379,21 @@ def test_the_built_in_mr_damper_run_over_dds_equals_offline(tmp_path, domain_id)
     j2 = [normalized_std_error(r.desired_position[:, 0], r.true_position[:, 0])
           for r in (offline, bare)]
     assert j2[0] < 5.0 < 20.0 < j2[1], j2
+
+
+def test_rths_compare_takes_the_mr_damper_case_when_asked():
+    """The MR damper is a case of its own rig (identified once, its first-stage test at
+    0.06 mm: at validate's 0.12 mm its first stage clipped the velocity limit); the default
+    cases stay the linear rigs."""
+    from rths_bringup.compare import DEFAULT_CASES, ERROR_MODEL_RMS, ComparisonSettings, \
+        _identification_jobs, case_config, rig_of
+    settings = ComparisonSettings(cases=('mr_damper', 'benchmark_case_1'),
+                                  records=('el_centro',), noise_realizations=1)
+    assert 'mr_damper' not in ComparisonSettings().cases == DEFAULT_CASES
+    assert rig_of('mr_damper') == 'mr_damper' != rig_of('benchmark_case_1')
+    cfg = case_config(settings, 'mr_damper', 'el_centro')
+    assert cfg['plant.specimen'] == 'mr_damper' and cfg['numerical.structure'] == \
+        'benchmark_frame'
+    jobs = {job.rig: job for job in _identification_jobs(settings, Path('/nonexistent'))}
+    assert jobs['mr_damper'].error_model_rms == ERROR_MODEL_RMS['mr_damper'] < \
+        jobs['benchmark'].error_model_rms

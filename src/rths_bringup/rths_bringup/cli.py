@@ -521,12 +521,13 @@ def main(argv: list[str] | None = None) -> None:
     from rths_msgs_py.bag import RecordingError
 
     from rths_bringup.graph import GraphError
+    from rths_bringup.sweep import SweepError
     try:
         sys.exit(args.func(args))
     except (ConfigError, ValueError) as exc:
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(2)
-    except (GraphError, RecordingError) as exc:
+    except (GraphError, RecordingError, SweepError) as exc:  # what a study kept stays
         print(f'rths: error: {exc}', file=sys.stderr)
         sys.exit(1)
     except KeyboardInterrupt:

@@ -36,7 +36,8 @@ from rths_bringup.config import RunConfig, builtin_config_path, config_notes, me
 from rths_bringup.health import frozen_reasons
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
-from rths_bringup.validate import identify_rig
+from rths_bringup.validate import ERROR_MODEL_RMS as validate_error_model_rms, \
+    identify_rig
 
 #: partition case -> (base built-in configuration, structure, record scale relative to the
 #: benchmark's 0.4: the two-story rig's 25 mm stroke takes El Centro at 0.2)
@@ -44,7 +45,18 @@ CASES = {
     'two_story': ('two_story_el_centro', 'two_story_frame', 0.5),
     **{f'benchmark_case_{i}': ('benchmark_el_centro', f'benchmark_case_{i}', 1.0)
        for i in (1, 2, 3, 4)},
+    'mr_damper': ('mr_damper_el_centro', 'benchmark_frame', 1.0),
 }
+#: the cases ``rths compare`` sweeps unless told: the linear rigs (the nonlinear ones, such as
+#: mr_damper, when asked for; issue 24 brings them in with their own numbers)
+DEFAULT_CASES = ('two_story', 'benchmark_case_1', 'benchmark_case_2', 'benchmark_case_3',
+                 'benchmark_case_4')
+#: case -> its rig, where not the benchmark's (a rig is identified once for its cases)
+RIGS = {'two_story': 'two_story', 'mr_damper': 'mr_damper'}
+#: m RMS of a rig's W40 first-stage test where not validate's: the MR damper rig's G_m has
+#: half the benchmark's bandwidth (b0), so its first stage asks faster commands, and at
+#: 0.12 mm 379 steps of 20 s clipped the 0.3 m/s velocity limit (which refuses the fit)
+ERROR_MODEL_RMS = {'mr_damper': 6e-5}
 ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse',
               'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
@@ -62,7 +74,7 @@ class ComparisonSettings:
     """What ``rths compare`` sweeps. ``records``: built-in names, ``generated`` (band-limited
     noise from ``generated``), or paths to AT2 / two-column files (each at ``scale``)."""
 
-    cases: tuple[str, ...] = tuple(CASES)
+    cases: tuple[str, ...] = DEFAULT_CASES
     records: tuple[str, ...] = ('el_centro', 'kobe', 'morgan_hill', 'generated')
     algorithms: tuple[str, ...] = ALGORITHMS
     perturbed_plants: int = 20
@@ -80,7 +92,8 @@ class ComparisonSettings:
     error_model_duration: float = 20.0
     identification: dict = field(default_factory=dict)   # IdentificationSettings fields
     error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
-    #: rig name ('two_story', 'benchmark') -> a parameter file to use instead of identifying
+    #: rig name ('two_story', 'benchmark', 'mr_damper') -> a parameter file to use instead of
+    #: identifying
     parameters: dict = field(default_factory=dict)
     #: run-configuration ``plant`` keys over each case's own (servo_hydraulic.*, noise, ...),
     #: for the identification and every run: another lab's actuator
@@ -146,7 +159,7 @@ class ComparisonSettings:
 
 
 def rig_of(case: str) -> str:
-    return 'two_story' if case == 'two_story' else 'benchmark'
+    return RIGS.get(case, 'benchmark')
 
 
 def _log(message: str) -> None:
@@ -196,6 +209,7 @@ class IdentificationJob:
     error_model_duration: float
     identification: dict
     error_model: dict
+    error_model_rms: float = 1.2e-4
 
 
 def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[IdentificationJob]:
@@ -215,7 +229,8 @@ def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[Identi
                 rig, r, float(values['dt']), noisy, values.get('limits', {}),
                 out / 'identification' / rig / f'realization_{r}',
                 settings.identification_duration, settings.error_model_duration,
-                settings.identification, settings.error_model))
+                settings.identification, settings.error_model,
+                ERROR_MODEL_RMS.get(rig, validate_error_model_rms)))
     return jobs
 
 
@@ -223,7 +238,8 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
     """Run ``job``, or take what it finds in its folder from the same inputs (a resumed
     study); returns the two-stage parameter file and whether it was found."""
     inputs = fingerprint(job.dt, job.plant, job.limits, job.identification_duration,
-                         job.error_model_duration, job.identification, job.error_model)
+                         job.error_model_duration, job.identification, job.error_model,
+                         job.error_model_rms)
     stamp, ts_file = job.folder / 'inputs.sha', job.folder / 'two_stage.yaml'
     found = ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs
     if not found and job.folder.is_dir() and any(job.folder.iterdir()):
@@ -239,7 +255,8 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
             job.dt, job.plant, job.limits, job.folder, job.identification_duration,
             job.error_model_duration, IdentificationSettings(**job.identification),
             ErrorModelSettings(**job.error_model),
-            log=lambda m: _log(f'  {job.rig} realization {job.realization + 1}: {m}'))
+            log=lambda m: _log(f'  {job.rig} realization {job.realization + 1}: {m}'),
+            error_model_rms=job.error_model_rms)
         stamp.write_text(inputs)
     return [{'file': str(ts_file), 'found': found}]
 

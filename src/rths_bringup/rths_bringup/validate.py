@@ -122,12 +122,19 @@ def actuator_test_config(dt: float, plant: dict, limits: dict, name: str, durati
     return validate(values, f'validate/{name}')
 
 
+#: m RMS of the W40 first-stage test (the error model's recording): small enough that the
+#: first stage's commands stay within the benchmark's 0.3 m/s velocity limit
+ERROR_MODEL_RMS = 1.2e-4
+
+
 def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification_duration: float,
                  error_model_duration: float, ident: IdentificationSettings,
-                 err: ErrorModelSettings, log=None) -> tuple[Path, Path, list, list]:
-    """Steps 1-2 on one rig: the W50 identification test and the W40 first-stage test, each
-    recorded in ``out/tests``; returns the feedforward and the two-stage parameter files (the
-    latter holds every algorithm's parameters), the identified plants and error models."""
+                 err: ErrorModelSettings, log=None,
+                 error_model_rms: float = ERROR_MODEL_RMS) -> tuple[Path, Path, list, list]:
+    """Steps 1-2 on one rig: the W50 identification test and the W40 first-stage test (of
+    ``error_model_rms`` m), each recorded in ``out/tests``; returns the feedforward and the
+    two-stage parameter files (the latter holds every algorithm's parameters), the identified
+    plants and error models."""
     tests = out / 'tests'
     (log or _log)('identification test (W50, uncompensated)')
     _, bag = _record(actuator_test_config(dt, plant, limits, 'identification_w50',
@@ -137,7 +144,7 @@ def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification
     plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
     (log or _log)('error-model test (W40 with the first stage)')
     _, bag = _record(actuator_test_config(dt, plant, limits, 'error_model_w40',
-                                          error_model_duration, 'blwn', 40.0, 1.2e-4,
+                                          error_model_duration, 'blwn', 40.0, error_model_rms,
                                           'feedforward', ff_file, 5), tests)
     ts_file = out / 'two_stage.yaml'
     errors = identify_error_bag(bag, ff_file, ts_file, err, progress=False)
