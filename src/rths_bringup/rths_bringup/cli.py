@@ -90,10 +90,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         from rths_bringup.graph import run_graph
         result = run_graph(cfg, run_dir, domain_id=args.domain_id, reference=reference)
         # the NS's own code where it has one (a stall it diagnosed), else the failed node's
+        # (an NS the graph had to kill while stopping after another node failed has none)
+        ns_code = result.exit_codes.get('numerical_substructure')
+        if result.failed and (ns_code is None or ns_code < 0):
+            ns_code = None
         code = EXIT_INTERRUPTED if result.interrupted else \
             EXIT_STALLED if result.overrun else \
-            result.exit_codes.get('numerical_substructure') or \
-            (result.exit_codes[result.failed] if result.failed else 0)
+            ns_code or (result.exit_codes[result.failed] if result.failed else 0)
         status = f'{result.failed} failed' if result.failed else EXIT_CODES.get(code, code)
         extra.update({'exit_codes': result.exit_codes, 'wall_time_s': round(result.wall_time, 2),
                       'recording': str(result.recording), 'ros_domain_id': result.domain_id,
