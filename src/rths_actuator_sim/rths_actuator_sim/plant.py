@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 import scipy.signal
+from rths_msgs_py.hysteresis import LAW_STATES
 
 from rths_actuator_sim.specimens import Specimen
 
@@ -76,11 +77,6 @@ class ServoHydraulicPlant:
     # state layout
     Q, QD, F, X = 0, 1, 2, 3
 
-    #: the states a specimen's law adds after the DOFs', by its type's name
-    LAW_STATES = {'BoucWen': 1, 'MRDamper': 3}
-    #: a law's kind, as the bank's kernels tell them apart (0: a linear specimen)
-    LAW_KINDS = {'BoucWen': 1, 'MRDamper': 2}
-
     @property
     def law_state(self) -> int | None:
         """The state index of a hysteretic specimen's first state of its own (Bouc-Wen: its
@@ -89,13 +85,15 @@ class ServoHydraulicPlant:
 
     @property
     def law_kind(self) -> int:
-        return self.LAW_KINDS.get(type(self.specimen.hysteresis).__name__, 0)
+        """The specimen's law's kind (rths_msgs_py.hysteresis; 0: a linear specimen)."""
+        law = self.specimen.hysteresis
+        return 0 if law is None else law.kind
 
     def _continuous(self) -> tuple[np.ndarray, np.ndarray]:
         p, sp = self.params, self.specimen
         nd = sp.n_dofs  # specimen DOFs, the rod first
         law = sp.hysteresis
-        n = 3 + 2 * nd + (self.LAW_STATES[type(law).__name__] if law is not None else 0)
+        n = 3 + 2 * nd + (LAW_STATES[law.kind] if law is not None else 0)
         A = np.zeros((n, n))
         B = np.zeros(n)
         pos, vel = slice(3, 3 + nd), slice(3 + nd, 3 + 2 * nd)

@@ -26,6 +26,7 @@ from rths_compensator.parameters import ParameterFileError, nest, read_parameter
     resolve_parameter_file
 from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
 from rths_numerical.ground_motion import BUILTIN_RECORDS, GENERATED_SOURCES, load_ground_motion
+from rths_numerical.integrators import EXPLICIT_INTEGRATORS
 from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -401,6 +402,13 @@ def _check_structure(cfg: RunConfig, source: str) -> None:
             not Path(cfg['numerical.structure']).is_file()
         hint = _LOOKUP if missing else ''
         raise ConfigError(f'{source}: numerical.structure: {exc}{hint}') from None
+    if structure.yielding and cfg['numerical.integrator'] not in EXPLICIT_INTEGRATORS:
+        stories = ', '.join(story.name for story in structure.yielding)
+        raise ConfigError(f'{source}: numerical.integrator: {cfg["numerical.integrator"]} '
+                          f'cannot step {structure.name}\'s yielding stories ({stories}): '
+                          'it would need iterations on their restoring force within each '
+                          f'step; use {" or ".join(EXPLICIT_INTEGRATORS)} (explicit in '
+                          'displacement)')
     names = cfg['actuators']
     if len(structure.interface_dofs) != len(names):
         dofs = [structure.dof_names[d] for d in structure.interface_dofs]
@@ -411,7 +419,8 @@ def _check_structure(cfg: RunConfig, source: str) -> None:
 
 BUILTIN_CONFIGS = ('two_story_el_centro', 'benchmark_el_centro', 'benchmark_realtime_1024',
                    'benchmark_w50_identification', 'mr_damper_el_centro',
-                   'mr_damper_w50_identification')
+                   'mr_damper_w50_identification', 'yielding_frame_el_centro',
+                   'yielding_frame_w50_identification')
 
 
 def builtin_config_path(name: str) -> Path:

@@ -1,14 +1,20 @@
 """Hysteretic restoring forces, the laws a plant's specimen and a reference structure (and
-yielding numerical stories) share: the Bouc-Wen model (Wen 1976) and the MR damper of Spencer
-et al. (1997). Plain numbers, SI; each rate law is a compiled kernel the integrators call per
-stage."""
+yielding numerical stories) share: the Bouc-Wen model (Wen 1976), the bilinear spring with
+kinematic hardening, and the MR damper of Spencer et al. (1997). Plain numbers, SI; each
+rate law is a compiled kernel the integrators call per stage."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from rths_msgs_py.compiled import kernel
+
+#: a law's kind where a kernel takes it (its class's ``kind``; 0 where there is none)
+BOUC_WEN, MR_DAMPER, BILINEAR = 1, 2, 3
+#: the states each kind of law adds to an ODE's (zeta; the MR damper's y, z and coil u)
+LAW_STATES = {BOUC_WEN: 1, MR_DAMPER: 3, BILINEAR: 1}
 
 
 @dataclass(frozen=True)
@@ -23,6 +29,8 @@ class BoucWen:
     +-1: the yield force is k x_y for alpha = 0; a larger n yields more sharply, the
     elastic-perfectly-plastic spring in the limit). The specimen's K holds alpha k; this
     the rest, stepped by :func:`bouc_wen_rate`."""
+
+    kind: ClassVar[int] = BOUC_WEN
 
     stiffness: float
     yield_displacement: float
@@ -64,6 +72,74 @@ def bouc_wen_rate(zeta: float, velocity: float, a: float, beta: float, gamma: fl
 
 
 @dataclass(frozen=True)
+class Bilinear:
+    """A bilinear restoring force with kinematic hardening: the elastic-perfectly-plastic
+    spring of stiffness (1 - alpha) k and yield displacement x_y beside the linear alpha k,
+
+        r = alpha k x + (1 - alpha) k x_y zeta,
+        zeta' = x' / x_y, held at +-1 while the motion pushes it beyond,
+
+    the limit of :class:`BoucWen` for a large exponent, as its K and hysteretic force share
+    the same split (K holds alpha k)."""
+
+    kind: ClassVar[int] = BILINEAR
+
+    stiffness: float
+    yield_displacement: float
+    post_yield_ratio: float
+
+    def __post_init__(self) -> None:
+        checks = {'stiffness': self.stiffness > 0,
+                  'yield_displacement': self.yield_displacement > 0,
+                  'post_yield_ratio': 0 <= self.post_yield_ratio < 1}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f'bilinear: {name} = {getattr(self, name)} is out of range '
+                                 '(stiffness, yield_displacement > 0; 0 <= post_yield_ratio '
+                                 '< 1)')
+
+    @property
+    def hysteretic_force(self) -> float:
+        """N per unit of zeta: (1 - alpha) k x_y."""
+        return (1.0 - self.post_yield_ratio) * self.stiffness * self.yield_displacement
+
+    def parameters(self) -> np.ndarray:
+        """[0, 0, 0, 0, x_y]: x_y where :meth:`BoucWen.parameters` has it."""
+        return np.array([0.0, 0.0, 0.0, 0.0, self.yield_displacement])
+
+
+@kernel
+def bilinear_rate(zeta: float, velocity: float, x_y: float) -> float:
+    """zeta' (1/s) of :class:`Bilinear`: x' / x_y, nothing while at the yield surface and
+    pushed beyond it."""
+    if (zeta >= 1.0 and velocity > 0.0) or (zeta <= -1.0 and velocity < 0.0):
+        return 0.0
+    return velocity / x_y
+
+
+#: Runge-Kutta steps per deformation increment of a Bouc-Wen law in :func:`hysteretic_step`
+INCREMENT_SUBSTEPS = 8
+
+
+@kernel
+def hysteretic_step(kind: int, zeta: float, increment: float, p: np.ndarray) -> float:
+    """zeta after a deformation ``increment`` (m) from ``zeta``, the deformation linear in
+    between (both laws are rate independent, so time does not enter): a bilinear's exactly
+    (zeta + increment / x_y, clipped to +-1), a Bouc-Wen's by RK4 in the deformation at
+    :data:`INCREMENT_SUBSTEPS` steps; ``p`` the law's ``parameters()``."""
+    if kind == BILINEAR:
+        return min(1.0, max(-1.0, zeta + increment / p[4]))
+    h = 1.0 / INCREMENT_SUBSTEPS
+    for _ in range(INCREMENT_SUBSTEPS):
+        k1 = bouc_wen_rate(zeta, increment, p[0], p[1], p[2], p[3], p[4])
+        k2 = bouc_wen_rate(zeta + 0.5 * h * k1, increment, p[0], p[1], p[2], p[3], p[4])
+        k3 = bouc_wen_rate(zeta + 0.5 * h * k2, increment, p[0], p[1], p[2], p[3], p[4])
+        k4 = bouc_wen_rate(zeta + h * k3, increment, p[0], p[1], p[2], p[3], p[4])
+        zeta += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return zeta
+
+
+@dataclass(frozen=True)
 class MRDamper:
     """A magnetorheological damper, the phenomenological model of Spencer, Dyke, Sain and
     Carlson (1997), "Phenomenological model for magnetorheological dampers", J. Eng. Mech.
@@ -82,6 +158,8 @@ class MRDamper:
     is the specimen's linear spring (its ``stiffness``); the accumulator's preload k1 x0 is a
     constant force a zeroed load cell does not read, left out. The voltage v is fixed over a
     run (0: passive-off, 2.25 V: passive-on). Stepped by :func:`mr_damper_rates`."""
+
+    kind: ClassVar[int] = MR_DAMPER
 
     c0a: float = 2100.0       # N s/m
     c0b: float = 350.0        # N s/(m V)

@@ -112,6 +112,9 @@ class NewmarkIntegrator(_Integrator):
 
 
 INTEGRATORS = {'cr': CRIntegrator, 'newmark': NewmarkIntegrator}
+#: the integrators explicit in displacement, which step a nonlinear restoring force with no
+#: iteration (Newmark's average acceleration would need them within each step)
+EXPLICIT_INTEGRATORS = ('cr',)
 
 
 @dataclass(frozen=True)

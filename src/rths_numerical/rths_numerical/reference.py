@@ -10,7 +10,8 @@ integrated exactly for a ground acceleration linear between samples (first-order
 the state-space form z = [x, x']), so the reference carries no integration error of its own.
 A physical part with a hysteretic restoring force (``PhysicalPart.hysteresis``: a Bouc-Wen
 spring or an MR damper at its interface DOF, rths_msgs_py.hysteresis) adds its force there
-and its states' laws; such a structure is integrated by RK4 at :data:`HYSTERETIC_SUBSTEPS` steps per sample, the same
+and its states' laws, and so does each yielding story of the NS (on its drift, K reduced to
+the law's alpha k); such a structure is integrated by RK4 at :data:`HYSTERETIC_SUBSTEPS` steps per sample, the same
 ground acceleration linear between samples (halving the step changes its floors by far
 less than 0.1 % of their peak: test_nonlinear_specimens).
 """
@@ -22,7 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
-from rths_msgs_py.hysteresis import BoucWen, MRDamper, bouc_wen_rate, mr_damper_rates
+from rths_msgs_py.hysteresis import (BILINEAR, BOUC_WEN, LAW_STATES, MR_DAMPER, Bilinear,
+                                     BoucWen, MRDamper, bilinear_rate, bouc_wen_rate,
+                                     mr_damper_rates)
 
 from rths_numerical.structure import Substructure
 
@@ -53,8 +56,9 @@ class ReferenceStructure:
     K: np.ndarray
     iota: np.ndarray
     dof_names: tuple[str, ...]
-    #: (DOF, law) of each hysteretic restoring force
-    hysteretic: tuple[tuple[int, BoucWen | MRDamper], ...] = ()
+    #: (d, law) of each hysteretic restoring force: it acts on the deformation d . x (d a
+    #: tuple, one entry per DOF) and pushes the DOFs by d times its force
+    hysteretic: tuple[tuple[tuple[float, ...], BoucWen | Bilinear | MRDamper], ...] = ()
 
 
 def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> ReferenceStructure:
@@ -66,8 +70,17 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
     names = list(ns.dof_names)
     iota = np.concatenate([ns.iota, np.ones(n - ns.n_dofs)])
     start = ns.n_dofs
-    hysteretic = tuple((part.interface_dof, part.hysteresis) for part in parts
-                       if part.hysteresis is not None)
+    hysteretic = []
+    for story in ns.yielding:  # K keeps the law's alpha k, the law the rest
+        d = np.zeros(n)
+        d[:ns.n_dofs] = story.direction(ns.n_dofs)
+        law = story.law
+        K -= (1.0 - law.post_yield_ratio) * law.stiffness * np.outer(d, d)
+        hysteretic.append((tuple(d), law))
+    for part in parts:
+        if part.hysteresis is not None:
+            hysteretic.append((tuple(float(i == part.interface_dof) for i in range(n)),
+                               part.hysteresis))
     for part in parts:
         p = part.M.shape[0]
         if len(part.dof_names) != p - 1:
@@ -79,7 +92,7 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
         names += part.dof_names
         start += p - 1
     return ReferenceStructure(f'{ns.name} (reference)', M, C, K, iota, tuple(names),
-                              hysteretic)
+                              tuple(hysteretic))
 
 
 def simulate_reference(ref: ReferenceStructure, ag: np.ndarray,
@@ -140,9 +153,7 @@ def _simulate(ad: np.ndarray, bd: np.ndarray, cd: np.ndarray, dd: np.ndarray, xi
 _SIMULATE = kernel(_simulate)
 
 
-#: a law's kind in the hysteretic kernel (as the plant's: 1 Bouc-Wen, 2 MR damper), the
-#: states it adds, and the most parameters one takes
-LAW_KINDS = {'BoucWen': (1, 1), 'MRDamper': (2, 3)}
+#: the most parameters a law takes
 LAW_PARAMETERS = 13
 
 
@@ -152,48 +163,50 @@ def simulate_hysteretic(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
     laws in each): RK4 at ``substeps`` steps per sample of ``ag`` (m/s^2, linear between
     samples), from rest (an MR damper's coil at its voltage); arrays (structures,
     n_samples, n_dofs)."""
-    shapes = {tuple((dof, type(law).__name__) for dof, law in ref.hysteretic) for ref in refs}
+    shapes = {tuple((d, law.kind) for d, law in ref.hysteretic) for ref in refs}
     if len(shapes) != 1:
         raise ValueError('the structures simulated together must have the same hysteretic '
                          'parts')
     parts = shapes.pop()
     n, h = refs[0].M.shape[0], len(parts)
-    kinds = np.array([LAW_KINDS[name][0] for _, name in parts], dtype=np.int64)
-    sizes = [LAW_KINDS[name][1] for _, name in parts]
+    kinds = np.array([kind for _, kind in parts], dtype=np.int64)
+    sizes = [LAW_STATES[kind] for kind in kinds]
     offsets = np.array(np.cumsum([0] + sizes[:-1]) + 2 * n, dtype=np.int64)
     minv = [np.linalg.inv(ref.M) for ref in refs]
     stiffness = np.array([mi @ ref.K for mi, ref in zip(minv, refs)])
     damping = np.array([mi @ ref.C for mi, ref in zip(minv, refs)])
-    # M^-1 times each force's direction (a Bouc-Wen's scaled by its (1 - alpha) k x_y: its
-    # force is that times zeta; an MR damper's force comes from its rates)
-    pushes = np.array([[mi[:, dof] * (law.hysteretic_force if kind == 1 else 1.0)
-                        for (dof, law), kind in zip(ref.hysteretic, kinds)]
+    # M^-1 times each force's direction (a Bouc-Wen's or a bilinear's scaled by its
+    # (1 - alpha) k x_y: its force is that times zeta; an MR damper's comes from its rates)
+    pushes = np.array([[mi @ np.array(d) * (1.0 if law.kind == MR_DAMPER else
+                                            law.hysteretic_force)
+                        for d, law in ref.hysteretic]
                        for mi, ref in zip(minv, refs)]).reshape(len(refs), h, n)
-    dofs = np.array([dof for dof, _ in parts], dtype=np.int64)
+    directions = np.array([d for d, _ in parts], dtype=float).reshape(h, n)
     laws = np.zeros((len(refs), h, LAW_PARAMETERS))
     start = np.zeros((len(refs), 2 * n + sum(sizes)))
     for b, ref in enumerate(refs):
         for j, (_, law) in enumerate(ref.hysteretic):
             values = law.parameters()
             laws[b, j, :len(values)] = values
-            if kinds[j] == 2:  # the coil energized before the test
+            if kinds[j] == MR_DAMPER:  # the coil energized before the test
                 start[b, offsets[j] + 2] = law.voltage
     iota = np.array([ref.iota for ref in refs], dtype=float)
     ag = kernel_array(np.asarray(ag, dtype=float))
     x = np.zeros((len(refs), len(ag), n))
     v = np.zeros((len(refs), len(ag), n))
-    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota, ag,
-                         float(dt), int(substeps), x, v, start, np.zeros((5, start.shape[1])))
+    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, directions, kinds, offsets, laws, iota,
+                         ag, float(dt), int(substeps), x, v, start, np.zeros((5, start.shape[1])))
     return x, v
 
 
 def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
-                     dofs: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
+                     directions: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
                      laws: np.ndarray, iota: np.ndarray, b: int, z: np.ndarray, a_g: float,
                      out: np.ndarray) -> None:
     """dz/dt of structure ``b``, z = [x, v, each law's states]: x' = v, v' = -M^-1 (C v +
-    K x + each law's force at its DOF) - iota a_g, each law's states by their rates."""
-    n, h = stiffness.shape[1], dofs.shape[0]
+    K x + d f of each law's force f) - iota a_g, each law's states by their rates on its
+    deformation d . x and its rate d . v."""
+    n, h = stiffness.shape[1], directions.shape[0]
     for i in range(n):
         out[i] = z[n + i]
         total = -iota[b, i] * a_g
@@ -201,13 +214,20 @@ def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndar
             total -= stiffness[b, i, j] * z[j] + damping[b, i, j] * z[n + j]
         out[n + i] = total
     for j in range(h):
-        law, first, dof = laws[b, j], offsets[j], dofs[j]
-        if kinds[j] == 1:
+        law, first = laws[b, j], offsets[j]
+        deformation, rate = 0.0, 0.0
+        for i in range(n):
+            deformation += directions[j, i] * z[i]
+            rate += directions[j, i] * z[n + i]
+        if kinds[j] == BOUC_WEN:
             force = z[first]  # zeta: the push holds (1 - alpha) k x_y
-            out[first] = bouc_wen_rate(z[first], z[n + dof], law[0], law[1], law[2], law[3],
+            out[first] = bouc_wen_rate(z[first], rate, law[0], law[1], law[2], law[3],
                                        law[4])
+        elif kinds[j] == BILINEAR:
+            force = z[first]
+            out[first] = bilinear_rate(z[first], rate, law[4])
         else:
-            dy, dz, du, force = mr_damper_rates(z[dof], z[n + dof], z[first], z[first + 1],
+            dy, dz, du, force = mr_damper_rates(deformation, rate, z[first], z[first + 1],
                                                 z[first + 2], law)
             out[first], out[first + 1], out[first + 2] = dy, dz, du
         for i in range(n):
@@ -218,7 +238,7 @@ _HYSTERETIC_RATE = kernel(_hysteretic_rate)
 
 
 def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
-                         dofs: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
+                         directions: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
                          laws: np.ndarray, iota: np.ndarray, ag: np.ndarray, dt: float,
                          substeps: int, x: np.ndarray, v: np.ndarray, start: np.ndarray,
                          work: np.ndarray) -> None:
@@ -235,22 +255,25 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
             slope = (ag[k + 1] - ag[k]) / substeps
             for s in range(substeps):
                 a0 = ag[k] + slope * s
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
-                                 b, z, a0, k1)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
+                                 iota, b, z, a0, k1)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k1[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
-                                 b, trial, a0 + 0.5 * slope, k2)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
+                                 iota, b, trial, a0 + 0.5 * slope, k2)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k2[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
-                                 b, trial, a0 + 0.5 * slope, k3)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
+                                 iota, b, trial, a0 + 0.5 * slope, k3)
                 for i in range(states):
                     trial[i] = z[i] + step * k3[i]
-                _HYSTERETIC_RATE(stiffness, damping, pushes, dofs, kinds, offsets, laws, iota,
-                                 b, trial, a0 + slope, k4)
+                _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
+                                 iota, b, trial, a0 + slope, k4)
                 for i in range(states):
                     z[i] += step / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                for j in range(kinds.shape[0]):  # a stage may overshoot the yield surface
+                    if kinds[j] == BILINEAR:
+                        z[offsets[j]] = min(1.0, max(-1.0, z[offsets[j]]))
             for i in range(n):
                 x[b, k + 1, i] = z[i]
                 v[b, k + 1, i] = z[n + i]

@@ -24,8 +24,35 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from rths_msgs_py.hysteresis import Bilinear, BoucWen
 
 INTERFACE_MOTIONS = ('relative', 'absolute')
+#: the laws a yielding story may have
+STORY_LAWS = {'bouc_wen': BoucWen, 'bilinear': Bilinear}
+#: the other end of a story on the ground
+GROUND = -1
+
+
+@dataclass(frozen=True)
+class YieldingStory:
+    """A story whose restoring force is hysteretic: ``law`` (its ``stiffness`` the story's
+    initial stiffness k, N/m, which the structure's K holds) on the drift x[upper] - x[lower]
+    (``lower`` :data:`GROUND` for a first story). Its force beyond K's k drift is
+    (1 - alpha) k (x_y zeta - drift): the NS steps it explicitly (CR), the reference as a
+    rate law."""
+
+    name: str
+    upper: int
+    lower: int
+    law: BoucWen | Bilinear
+
+    def direction(self, n_dofs: int) -> np.ndarray:
+        """d: the drift is d . x, the story's force f acts on the DOFs as d f."""
+        d = np.zeros(n_dofs)
+        d[self.upper] = 1.0
+        if self.lower != GROUND:
+            d[self.lower] = -1.0
+        return d
 
 
 @dataclass(frozen=True)
@@ -41,6 +68,8 @@ class Substructure:
     interface_dofs: tuple[int, ...]
     interface_motion: str = 'relative'
     dof_names: tuple[str, ...] = field(default=())
+    #: stories with a hysteretic restoring force (K holds their initial stiffness)
+    yielding: tuple[YieldingStory, ...] = ()
 
     def __post_init__(self) -> None:
         n = self.M.shape[0]
@@ -66,6 +95,21 @@ class Substructure:
         if self.interface_motion not in INTERFACE_MOTIONS:
             raise ValueError(f'structure {self.name!r}: interface_motion must be one of '
                              f'{INTERFACE_MOTIONS}, got {self.interface_motion!r}')
+        initial = self.K.copy()
+        for story in self.yielding:
+            if not 0 <= story.upper < n or not (story.lower == GROUND or 0 <= story.lower < n) \
+                    or story.upper == story.lower:
+                raise ValueError(f'structure {self.name!r}: yielding story {story.name!r} '
+                                 f'joins DOFs {story.upper} and {story.lower}: two DOFs of '
+                                 f'0..{n - 1} (or the ground)')
+            d = story.direction(n)
+            initial -= story.law.stiffness * np.outer(d, d)
+        if self.yielding and np.any(np.linalg.eigvalsh(initial)
+                                    < -1e-9 * np.max(np.abs(self.K))):
+            raise ValueError(f'structure {self.name!r}: K does not hold the initial stiffness '
+                             'of its yielding stories (K minus each story\'s k along its drift '
+                             'is not positive semi-definite): K is the elastic stiffness, '
+                             'yielding stories included')
 
     @property
     def n_dofs(self) -> int:
@@ -143,7 +187,39 @@ def benchmark_frame(case: int = 1) -> Substructure:
                         ref['M'], (0,), 'relative', ('floor_1', 'floor_2', 'floor_3'))
 
 
+def shear_frame_stiffness(stories: np.ndarray) -> np.ndarray:
+    """K of a shear building whose story i (from the ground up) has stiffness stories[i] N/m."""
+    k = np.asarray(stories, dtype=float)
+    above = np.append(k[1:], 0.0)
+    return np.diag(k + above) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
+
+
+# A three-story shear frame at the benchmark's scale (1000 kg floors, its first mode near the
+# benchmark's 3.6 Hz with the specimen in place), every story of the frame yielding (Bouc-Wen,
+# 5 % post-yield stiffness), 2 % modal damping of the elastic frame; the physical part is a
+# yielding brace (the bouc_wen specimen, 1.19e6 N/m) beside the frame's first story.
+YIELDING_FRAME = {'mass': 1000.0, 'stiffness': (2.0e6, 2.6e6, 2.0e6),
+                  'yield_drift': (2.0e-3, 2.0e-3, 2.0e-3), 'post_yield_ratio': 0.05,
+                  'damping_ratio': 0.02}
+
+
+def yielding_frame() -> Substructure:
+    """NS of a yielding three-story frame (:data:`YIELDING_FRAME`): its stories hysteretic
+    (Bouc-Wen, n = 2), a brace under floor 1 the physical part (relative interface motion)."""
+    f = YIELDING_FRAME
+    M = f['mass'] * np.eye(3)
+    K = shear_frame_stiffness(f['stiffness'])
+    C = modal_damping(M, K, np.full(3, f['damping_ratio']))
+    names = ('floor_1', 'floor_2', 'floor_3')
+    stories = tuple(YieldingStory(f'story_{i + 1}', i, i - 1 if i else GROUND,
+                                  BoucWen(k, x_y, f['post_yield_ratio']))
+                    for i, (k, x_y) in enumerate(zip(f['stiffness'], f['yield_drift'])))
+    return Substructure('yielding_frame', M, C, K, np.ones(3), M, (0,), 'relative', names,
+                        stories)
+
+
 BUILTIN_STRUCTURES = {
+    'yielding_frame': yielding_frame,
     'two_story_frame': two_story_frame,
     'benchmark_frame': benchmark_frame,
     'benchmark_case_1': lambda: benchmark_three_story(1),
@@ -169,6 +245,22 @@ STRUCTURE_FILE_KEYS = {
     'ground_mass': 'mass the ground accelerates, kg (default M)',
     'interface_dofs': 'DOF names or 0-based indices, one per actuator, in actuator order',
     'interface_motion': 'relative (specimen between interface and ground) or absolute',
+    'yielding_stories': 'stories with a hysteretic restoring force, each a mapping of '
+                        'YIELDING_STORY_KEYS (default none: a linear structure)',
+}
+
+#: Keys of one yielding story in a structure file (SI units).
+YIELDING_STORY_KEYS = {
+    'name': 'label (default story_<i>)',
+    'between': '[upper DOF, lower DOF or ground]: the drift is x[upper] - x[lower]',
+    'law': f'{" or ".join(STORY_LAWS)}',
+    'stiffness': "initial stiffness k, N/m (K holds it: K is the structure's elastic "
+                 'stiffness)',
+    'yield_drift': 'yield drift x_y, m',
+    'post_yield_ratio': 'post-yield stiffness over k, 0 <= alpha < 1',
+    'exponent': 'bouc_wen only: n >= 1, sharper yielding for larger n (default 2)',
+    'beta': 'bouc_wen only (default 0.5)',
+    'gamma': 'bouc_wen only (default 0.5)',
 }
 
 
@@ -255,12 +347,87 @@ def structure_from_file(path: Path | str) -> Substructure:
         C = modal_damping(M, K, zetas)
     iota = vector('iota', n) if 'iota' in values else np.ones(n)
     ground_mass = matrix('ground_mass', n) if 'ground_mass' in values else M
+    stories = _yielding_stories(path, values.get('yielding_stories') or [], names)
     try:
         return Substructure(str(values.get('name') or path.stem), M, C, K, iota, ground_mass,
                             tuple(dofs), str(values.get('interface_motion', 'relative')),
-                            dof_names)
+                            dof_names, stories)
     except ValueError as exc:
         raise StructureFileError(f'{path}: {exc}') from None
+
+
+def _yielding_stories(path: Path, entries: object,
+                      names: tuple[str, ...]) -> tuple[YieldingStory, ...]:
+    """The ``yielding_stories`` of a structure file (:data:`YIELDING_STORY_KEYS`)."""
+    if not isinstance(entries, list):
+        raise StructureFileError(f'{path}: yielding_stories must be a list of mappings, got '
+                                 f'{entries!r}')
+    stories = []
+    for i, entry in enumerate(entries):
+        where = f'{path}: yielding_stories[{i}]'
+        if not isinstance(entry, dict):
+            raise StructureFileError(f'{where} must be a mapping of '
+                                     f'{sorted(YIELDING_STORY_KEYS)}, got {entry!r}')
+        unknown = sorted(set(entry) - set(YIELDING_STORY_KEYS))
+        if unknown:
+            raise StructureFileError(f'{where}: unknown key(s) {unknown}; known: '
+                                     f'{sorted(YIELDING_STORY_KEYS)}')
+        law_name = entry.get('law')
+        if law_name not in STORY_LAWS:
+            raise StructureFileError(f'{where}: law must be one of {sorted(STORY_LAWS)}, got '
+                                     f'{law_name!r}')
+        required = ('between', 'stiffness', 'yield_drift', 'post_yield_ratio')
+        missing = [key for key in required if key not in entry]
+        if missing:
+            raise StructureFileError(f'{where}: {", ".join(missing)} missing ('
+                                     + '; '.join(f'{k}: {YIELDING_STORY_KEYS[k]}'
+                                                 for k in missing) + ')')
+        own = ('exponent', 'beta', 'gamma')
+        if law_name == 'bilinear' and any(key in entry for key in own):
+            raise StructureFileError(f'{where}: {", ".join(k for k in own if k in entry)} '
+                                     'belong to bouc_wen, not bilinear')
+        between = entry['between']
+        if not isinstance(between, list) or len(between) != 2:
+            raise StructureFileError(f'{where}: between must be [upper DOF, lower DOF or '
+                                     f'ground], got {between!r}')
+        ends = []
+        for end in between:
+            if end == 'ground':
+                ends.append(GROUND)
+            elif isinstance(end, str) and end in names:
+                ends.append(names.index(end))
+            elif isinstance(end, int) and not isinstance(end, bool) and 0 <= end < len(names):
+                ends.append(end)
+            else:
+                raise StructureFileError(f'{where}: between: {end!r} is neither a DOF name '
+                                         f'({", ".join(names)}), an index 0..{len(names) - 1}'
+                                         ' nor ground')
+        if ends[0] == GROUND or ends[0] == ends[1]:
+            raise StructureFileError(f'{where}: between must name the upper DOF first and two '
+                                     f'different ends, got {between!r}')
+        numbers = {}
+        for key in ('stiffness', 'yield_drift', 'post_yield_ratio') + own:
+            if key in entry:
+                value = entry[key]
+                if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                        or not np.isfinite(value):
+                    raise StructureFileError(f'{where}: {key} must be a number '
+                                             f'({YIELDING_STORY_KEYS[key]}), got {value!r}')
+                numbers[key] = float(value)
+        try:
+            if law_name == 'bilinear':
+                law = Bilinear(numbers['stiffness'], numbers['yield_drift'],
+                               numbers['post_yield_ratio'])
+            else:
+                law = BoucWen(numbers['stiffness'], numbers['yield_drift'],
+                              numbers['post_yield_ratio'], 1.0, numbers.get('beta', 0.5),
+                              numbers.get('gamma', 0.5), numbers.get('exponent', 2.0))
+        except ValueError as exc:
+            raise StructureFileError(f'{where}: {exc}'.replace('yield_displacement',
+                                                                'yield_drift')) from None
+        stories.append(YieldingStory(str(entry.get('name') or f'story_{i + 1}'), ends[0],
+                                     ends[1], law))
+    return tuple(stories)
 
 
 def load_structure(name_or_path: str) -> Substructure:

@@ -18,10 +18,11 @@ from typing import NamedTuple
 
 import numpy as np
 from rths_msgs_py.compiled import ENABLED, copy_into, flags, kernel, kernel_array
+from rths_msgs_py.hysteresis import hysteretic_step
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.ground_motion import integrate_ground_motion
-from rths_numerical.integrators import INTEGRATORS, State, step_map
+from rths_numerical.integrators import EXPLICIT_INTEGRATORS, INTEGRATORS, State, step_map
 from rths_numerical.structure import Substructure
 
 
@@ -48,7 +49,10 @@ class RowsState(NamedTuple):
     slot, next step prepared, velocities kept], the step map's matrices, the ground motion
     per step (or zeros), the displacement and the velocity of every step (steps, rows, DOFs;
     the velocity (1, rows, DOFs) if not kept), the delayed forces' ring, and buffers: the
-    force of the step (rows, actuators) and ``work`` (2 states + 2, rows)."""
+    force of the step (rows, actuators) and ``work`` (2 states + 2, rows); then the yielding
+    stories' (none: zero rows): drift directions (stories, DOFs), load term (stories,
+    states), laws' kinds and parameters (stories,), (stories, 5), (1 - alpha) k (stories,),
+    and per row the drift and zeta of the step last prepared (rows, stories, 2)."""
 
     z: np.ndarray
     free: np.ndarray
@@ -67,6 +71,12 @@ class RowsState(NamedTuple):
     ring: np.ndarray
     late: np.ndarray
     work: np.ndarray
+    story_directions: np.ndarray
+    story_term: np.ndarray
+    story_kinds: np.ndarray
+    story_laws: np.ndarray
+    story_scale: np.ndarray
+    story_state: np.ndarray
 
 
 @kernel
@@ -110,10 +120,33 @@ def _settle_rows(s: RowsState) -> None:
     ints[0] = 0
 
 
+def _story_loads(s: RowsState) -> None:
+    """Each yielding story's force beyond K's linear one at the settled step, g = (1 -
+    alpha) k (x_y zeta - drift), its law stepped over the drift since the last step, and
+    its load -g @ story_term added to free_next (CR is explicit in displacement: x of the
+    step is known before its force is; the acceleration published with the next step's
+    motion holds this step's g, as it holds this step's measured force)."""
+    z, state, free_next = s.z, s.story_state, s.free_next
+    rows, states = z.shape
+    for k in range(s.story_kinds.shape[0]):
+        law, scale = s.story_laws[k], s.story_scale[k]
+        for r in range(rows):
+            drift = 0.0
+            for i in range(s.story_directions.shape[1]):
+                drift += s.story_directions[k, i] * z[r, i]
+            zeta = hysteretic_step(s.story_kinds[k], state[r, k, 1], drift - state[r, k, 0],
+                                   law)
+            state[r, k, 0], state[r, k, 1] = drift, zeta
+            g = scale * (law[4] * zeta - drift)
+            for i in range(states):
+                free_next[r, i] -= g * s.story_term[k, i]
+
+
 def _prepare_rows(s: RowsState) -> None:
     """Everything of the next step that does not need its force (idempotent): the last step
-    settled, free_next = z @ phi + ground_term[step] and y_next = free_next @ output (+ the
-    ground's), rows innermost on transposed copies in ``work``, each sum in index order."""
+    settled, free_next = z @ phi + ground_term[step] (and the yielding stories' loads) and
+    y_next = free_next @ output (+ the ground's), rows innermost on transposed copies in
+    ``work``, each sum in index order."""
     ints = s.ints
     if ints[5]:
         return
@@ -126,6 +159,7 @@ def _prepare_rows(s: RowsState) -> None:
         for r in range(rows):
             zt[i, r] = z[r, i]
     _times_plus(zt, phi, s.ground_term[step], total, free_next)
+    story_loads(s)
     for i in range(states):
         for r in range(rows):
             ft[i, r] = free_next[r, i]
@@ -135,6 +169,7 @@ def _prepare_rows(s: RowsState) -> None:
 
 
 settle_rows = kernel(_settle_rows)
+story_loads = kernel(_story_loads)
 prepare_rows = kernel(_prepare_rows)
 
 
@@ -215,6 +250,11 @@ class NumericalSubstructure:
             raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}')
         if force_delay_steps < 0:
             raise ValueError(f'force_delay_steps must be >= 0, got {force_delay_steps}')
+        if structure.yielding and integrator not in EXPLICIT_INTEGRATORS:
+            raise ValueError(f'structure {structure.name!r} has yielding stories: integrator '
+                             f'{integrator!r} would need iterations on their restoring force '
+                             f'within a step; use one explicit in displacement: '
+                             f'{", ".join(EXPLICIT_INTEGRATORS)}')
         self.structure = structure
         self.dt = dt
         self.ground = ground
@@ -245,6 +285,14 @@ class NumericalSubstructure:
         #: every kernel takes them
         self._matrices = tuple(kernel_array(a) for a in (
             phi, ground_term, force_term, output, ground_motion, force_term @ output))
+        # the yielding stories' loads -D^T g enter as the measured force's -T^T r does
+        stories = structure.yielding
+        directions = np.array([y.direction(n) for y in stories]).reshape(len(stories), n)
+        self._stories = tuple(kernel_array(a) for a in (
+            directions, directions @ (steps.now + steps.next).T,
+            np.array([y.law.kind for y in stories], dtype=np.int64),
+            np.array([y.law.parameters() for y in stories]).reshape(len(stories), 5),
+            np.array([(1.0 - y.law.post_yield_ratio) * y.law.stiffness for y in stories])))
         self._shape = (n,) if batch is None else (batch, n)
         self._force_shape = self._shape[:-1] + (m,)
         self._rows = 1 if batch is None else batch
@@ -319,7 +367,8 @@ class NumericalSubstructure:
             flags(0, 0, self._absolute, delay, 0, 0, self._store_velocity),
             *self._matrices, self._displacement,
             self._velocity, np.zeros((max(delay, 1), rows, m)), np.zeros((rows, m)),
-            np.zeros((2 * states + 2, rows)))
+            np.zeros((2 * states + 2, rows)), *self._stories,
+            np.zeros((rows, len(self.structure.yielding), 2)))
         motion = np.empty((3, rows, m))
         start_rows(self.kernel_state, motion)
         return self._motion(0, motion)
