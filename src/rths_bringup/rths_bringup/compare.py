@@ -37,7 +37,7 @@ from rths_bringup.health import frozen_reasons
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
 from rths_bringup.validate import ERROR_MODEL_RMS as validate_error_model_rms, \
-    identify_rig
+    IDENTIFICATION_RMS as validate_identification_rms, identify_rig
 
 #: partition case -> (base built-in configuration, structure, record scale relative to the
 #: benchmark's 0.4: the two-story rig's 25 mm stroke takes El Centro at 0.2)
@@ -46,17 +46,23 @@ CASES = {
     **{f'benchmark_case_{i}': ('benchmark_el_centro', f'benchmark_case_{i}', 1.0)
        for i in (1, 2, 3, 4)},
     'mr_damper': ('mr_damper_el_centro', 'benchmark_frame', 1.0),
+    'yielding_frame': ('yielding_frame_el_centro', 'yielding_frame', 1.0),
 }
-#: the cases ``rths compare`` sweeps unless told: the linear rigs (the nonlinear ones, such as
-#: mr_damper, when asked for; issue 24 brings them in with their own numbers)
+#: the cases ``rths compare`` sweeps unless told: the linear rigs (the nonlinear ones,
+#: mr_damper and yielding_frame, when asked for; issue 24 brings them in with their own
+#: numbers)
 DEFAULT_CASES = ('two_story', 'benchmark_case_1', 'benchmark_case_2', 'benchmark_case_3',
                  'benchmark_case_4')
 #: case -> its rig, where not the benchmark's (a rig is identified once for its cases)
-RIGS = {'two_story': 'two_story', 'mr_damper': 'mr_damper'}
+RIGS = {'two_story': 'two_story', 'mr_damper': 'mr_damper', 'yielding_frame': 'yielding_brace'}
 #: m RMS of a rig's W40 first-stage test where not validate's: the MR damper rig's G_m has
 #: half the benchmark's bandwidth (b0), so its first stage asks faster commands, and at
 #: 0.12 mm 379 steps of 20 s clipped the 0.3 m/s velocity limit (which refuses the fit)
 ERROR_MODEL_RMS = {'mr_damper': 6e-5}
+#: m RMS of a rig's W50 identification test where not validate's: the yielding brace
+#: (x_y 1 mm) yields at 0.3 mm; at 0.2 mm it is nearly elastic
+#: (yielding_frame_w50_identification)
+IDENTIFICATION_RMS = {'yielding_brace': 2e-4}
 ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse',
               'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
@@ -92,8 +98,8 @@ class ComparisonSettings:
     error_model_duration: float = 20.0
     identification: dict = field(default_factory=dict)   # IdentificationSettings fields
     error_model: dict = field(default_factory=dict)      # ErrorModelSettings fields
-    #: rig name ('two_story', 'benchmark', 'mr_damper') -> a parameter file to use instead of
-    #: identifying
+    #: rig name ('two_story', 'benchmark', 'mr_damper', 'yielding_brace') -> a parameter
+    #: file to use instead of identifying
     parameters: dict = field(default_factory=dict)
     #: run-configuration ``plant`` keys over each case's own (servo_hydraulic.*, noise, ...),
     #: for the identification and every run: another lab's actuator
@@ -209,7 +215,8 @@ class IdentificationJob:
     error_model_duration: float
     identification: dict
     error_model: dict
-    error_model_rms: float = 1.2e-4
+    error_model_rms: float = validate_error_model_rms
+    identification_rms: float = validate_identification_rms
 
 
 def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[IdentificationJob]:
@@ -230,7 +237,8 @@ def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[Identi
                 out / 'identification' / rig / f'realization_{r}',
                 settings.identification_duration, settings.error_model_duration,
                 settings.identification, settings.error_model,
-                ERROR_MODEL_RMS.get(rig, validate_error_model_rms)))
+                ERROR_MODEL_RMS.get(rig, validate_error_model_rms),
+                IDENTIFICATION_RMS.get(rig, validate_identification_rms)))
     return jobs
 
 
@@ -239,7 +247,7 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
     study); returns the two-stage parameter file and whether it was found."""
     inputs = fingerprint(job.dt, job.plant, job.limits, job.identification_duration,
                          job.error_model_duration, job.identification, job.error_model,
-                         job.error_model_rms)
+                         job.error_model_rms, job.identification_rms)
     stamp, ts_file = job.folder / 'inputs.sha', job.folder / 'two_stage.yaml'
     found = ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs
     if not found and job.folder.is_dir() and any(job.folder.iterdir()):
@@ -256,7 +264,7 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
             job.error_model_duration, IdentificationSettings(**job.identification),
             ErrorModelSettings(**job.error_model),
             log=lambda m: _log(f'  {job.rig} realization {job.realization + 1}: {m}'),
-            error_model_rms=job.error_model_rms)
+            error_model_rms=job.error_model_rms, identification_rms=job.identification_rms)
         stamp.write_text(inputs)
     return [{'file': str(ts_file), 'found': found}]
 

@@ -125,20 +125,24 @@ def actuator_test_config(dt: float, plant: dict, limits: dict, name: str, durati
 #: m RMS of the W40 first-stage test (the error model's recording): small enough that the
 #: first stage's commands stay within the benchmark's 0.3 m/s velocity limit
 ERROR_MODEL_RMS = 1.2e-4
+#: m RMS of the W50 identification test
+IDENTIFICATION_RMS = 3.0e-4
 
 
 def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification_duration: float,
                  error_model_duration: float, ident: IdentificationSettings,
                  err: ErrorModelSettings, log=None,
-                 error_model_rms: float = ERROR_MODEL_RMS) -> tuple[Path, Path, list, list]:
-    """Steps 1-2 on one rig: the W50 identification test and the W40 first-stage test (of
-    ``error_model_rms`` m), each recorded in ``out/tests``; returns the feedforward and the
+                 error_model_rms: float = ERROR_MODEL_RMS,
+                 identification_rms: float = IDENTIFICATION_RMS) -> tuple[Path, Path, list, list]:
+    """Steps 1-2 on one rig: the W50 identification test (of ``identification_rms`` m) and
+    the W40 first-stage test (of ``error_model_rms`` m), each recorded in ``out/tests``; returns the feedforward and the
     two-stage parameter files (the latter holds every algorithm's parameters), the identified
     plants and error models."""
     tests = out / 'tests'
     (log or _log)('identification test (W50, uncompensated)')
     _, bag = _record(actuator_test_config(dt, plant, limits, 'identification_w50',
-                                          identification_duration, 'blwn', 50.0, 3.0e-4, 'none',
+                                          identification_duration, 'blwn', 50.0,
+                                          identification_rms, 'none',
                                           None, 3), tests)
     ff_file = out / 'feedforward.yaml'
     plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
