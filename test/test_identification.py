@@ -1,5 +1,7 @@
 """Plant identification from recordings: the FRF estimate, the all-pole fit, the refusals,
 and bags written by the project's recorder and by others."""
+import re
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -194,3 +196,65 @@ def test_a_fit_error_up_to_30_hz_is_warned_of():
                                                 BandError(30.0, 40.0, 40.0, 3.0)])
     warned, = fit_warnings(plant, IdentificationSettings())
     assert warned.startswith('a1 20-30 Hz: G_m misses the measured response by 29.5 %')
+
+
+def amplitude_pair(specimen: str, tmp_path, properties: dict | None = None):
+    """Two identification tests of one rig, 12 s each: W50 at 0.2 mm RMS and W15 at 0.7 mm
+    (the amplitude of a test), written as recordings."""
+    paths = []
+    for rms, f_max in ((2e-4, 50.0), (7e-4, 15.0)):
+        cfg = actuator_test(duration=12.0, rms=rms, f_max=f_max, dt=1 / 1024,
+                            plant__specimen=specimen,
+                            plant__specimen_properties=properties or {})
+        rec = run_offline(cfg, progress=False)
+        assert not any(int(v) for k, v in rec.limit_counts().items() if k.endswith('steps'))
+        paths.append(write_recording(rec, tmp_path / f'{specimen}_{rms * 1e3:g}mm'))
+    return paths
+
+
+def test_identify_says_a_yielding_rig_is_amplitude_dependent_and_a_linear_one_is_not(
+        tmp_path, capsys):
+    """rths identify --compare: the brace's response at 0.7 mm RMS is 3 % above the one G_m
+    was fitted to at 0.2 mm (it yielded: softer against the actuator), far beyond the
+    estimates' random error, and is warned of, on the console and in the parameter file;
+    the linear rig's agree within their error and are not."""
+    from rths_bringup.cli import main
+    from rths_compensator.identification import amplitude_warnings
+    settings = IdentificationSettings(segment=2.0)
+    results = {}
+    for specimen in ('spring_mass_damper', 'bouc_wen'):
+        fitted, other = amplitude_pair(specimen, tmp_path)
+        out = tmp_path / f'{specimen}.yaml'
+        plant, = identify_bag(fitted, out, settings, progress=False, amplitude_bags=[other])
+        comparison, = plant.amplitudes
+        assert comparison.rms > 2.5 * comparison.fitted_rms
+        results[specimen] = (plant, comparison.bands[0], out.read_text())
+    linear, low, text = results['spring_mass_damper']
+    assert abs(low.magnitude_percent) < max(0.5, 3 * low.noise_percent)
+    assert amplitude_warnings(linear) == [] and 'amplitude dependent' not in text
+    brace, low, text = results['bouc_wen']
+    assert (low.f_min, low.f_max) == (0.0, 10.0) and low.significant
+    assert low.magnitude_percent > 2.0 > 5 * low.noise_percent
+    warned = amplitude_warnings(brace)[0]
+    assert warned.startswith('actuator_1 0-10 Hz: the response at 0.5') and \
+        'the rig is amplitude dependent' in warned
+    assert f'# WARNING: {warned}' in text and 'beyond tolerance' in text
+    with pytest.raises(SystemExit) as end:
+        main(['identify', str(fitted), '--compare', str(other), '--segment', '2',
+              '--output', str(tmp_path / 'cli.yaml')])
+    assert end.value.code == 0
+    assert f'[rths] WARNING: {warned}' in capsys.readouterr().err
+
+
+def test_a_comparison_recording_of_another_rig_or_clipped_is_refused(tmp_path):
+    from rths_compensator.identification import compare_amplitudes, identify_recording
+    settings = IdentificationSettings(segment=2.0)
+    fitted = run_offline(actuator_test(duration=12.0, rms=2e-4, dt=1 / 1024), progress=False)
+    plants = identify_recording(fitted, settings)
+    faster = run_offline(actuator_test(duration=12.0, rms=2e-4), progress=False)
+    with pytest.raises(FitError, match=re.escape("other.bag: dt 0.000244141 s differs from the "
+                                                 "identified recording's 0.000976562 s")):
+        compare_amplitudes(plants, fitted, faster, 'other.bag', settings)
+    clipped = run_offline(actuator_test(duration=12.0, rms=3e-3, dt=1 / 1024), progress=False)
+    with pytest.raises(FitError, match='clipped.bag: the safety limits clipped commands'):
+        compare_amplitudes(plants, fitted, clipped, 'clipped.bag', settings)

@@ -223,19 +223,21 @@ def _refuse_overwrite(output: str, force: bool) -> None:
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
-    from rths_compensator.identification import IdentificationSettings, fit_warnings, \
-        identify_bag
+    from rths_compensator.identification import IdentificationSettings, amplitude_lines, \
+        fit_warnings, identify_bag
 
     _refuse_overwrite(args.output, args.force)
     settings = IdentificationSettings(order=args.order, **_spectral(args))
     plants = identify_bag(args.recording, args.output, settings, _topics(args), args.dt,
-                          log=_say_read)
+                          log=_say_read, amplitude_bags=args.compare or ())
     for p in plants:
         print(f'{p.name}: G_m = {p.model.b0:.6g} / (s^{p.model.order} + ...), '
               f'a = {[float(f"{a:.6g}") for a in p.model.a]}', file=sys.stderr)
         for e in p.errors:
             print(f'  {e.f_min:4g}-{e.f_max:<4g} Hz: magnitude error {e.magnitude_percent:6.2f} %,'
                   f' phase error {e.phase_deg:6.2f} deg', file=sys.stderr)
+        for line in amplitude_lines(p):
+            print(f'  {line}', file=sys.stderr)
         for warning in fit_warnings(p, settings):
             print(f'[rths] WARNING: {warning}', file=sys.stderr)
     print(args.output)
@@ -450,6 +452,11 @@ def main(argv: list[str] | None = None) -> None:
     ident.add_argument('--force', action='store_true', help='overwrite an existing output')
     ident.add_argument('--order', type=int, default=IdentificationSettings.order,
                        help='order of the all-pole G_m')
+    ident.add_argument('--compare', action='append', metavar='RECORDING',
+                       help='a recording of the same rig at another amplitude (or band), '
+                       'repeatable: its response is compared with the fitted one per band, '
+                       'and a rig whose response changes with the amplitude beyond 1 %% or 1 '
+                       'deg (and the estimates\' random error) is warned of')
     _add_spectral_options(ident, IdentificationSettings)
     _add_bag_options(ident, ('command', 'measurement'))
     ident.set_defaults(func=cmd_identify)

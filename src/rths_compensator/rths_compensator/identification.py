@@ -11,7 +11,7 @@ which uses the same step indexing, must invert.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,8 +26,8 @@ from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelB
     fit_weights
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
-from rths_compensator.model_fit import BandError, FitError, all_pole_response, band_errors, \
-    fit_all_pole, static_gain
+from rths_compensator.model_fit import DEFAULT_BANDS, BandError, FitError, all_pole_response, \
+    band_errors, fit_all_pole, static_gain
 from rths_compensator.parameters import nest
 from rths_compensator.registry import MAX_LEAD, CompensatorConfigError, feedforward_models
 
@@ -61,12 +61,51 @@ class IdentificationSettings(SpectralSettings):
     static_gain_band: float = 10.0
 
 
+@dataclass(frozen=True)
+class AmplitudeBand:
+    """How the response at another amplitude differs from the fitted one over a band: the
+    band's mean of H_other / H_fitted as magnitude (%) and phase (deg), over the frequencies
+    both estimates hold with coherence, and that mean's random error (%, 1 sigma)."""
+
+    f_min: float
+    f_max: float
+    magnitude_percent: float
+    phase_deg: float
+    noise_percent: float
+
+    @property
+    def significant(self) -> bool:
+        """Beyond :data:`AMPLITUDE_TOLERANCE` and beyond 3 sigma of the random error."""
+        beyond = abs(self.magnitude_percent) > AMPLITUDE_TOLERANCE[0] or \
+            abs(self.phase_deg) > AMPLITUDE_TOLERANCE[1]
+        noise_deg = np.degrees(self.noise_percent / 100)  # a relative error is as many rad
+        return beyond and (abs(self.magnitude_percent) > 3 * self.noise_percent
+                           or abs(self.phase_deg) > 3 * noise_deg)
+
+
+@dataclass(frozen=True)
+class AmplitudeComparison:
+    """One actuator's response in another recording (``source``) against the recording
+    G_m was fitted to, per band; ``rms`` and ``fitted_rms`` the measured displacement's RMS
+    in each (m)."""
+
+    source: str
+    rms: float
+    fitted_rms: float
+    bands: list[AmplitudeBand]
+    frf: FrequencyResponse
+
+
 @dataclass
 class IdentifiedPlant:
     name: str
     model: AllPoleModel
     frf: FrequencyResponse
     errors: list[BandError] = field(default_factory=list)
+    #: the response at other amplitudes (:func:`compare_amplitudes`), if recorded
+    amplitudes: list[AmplitudeComparison] = field(default_factory=list)
+    #: the measured displacement's RMS in the fitted recording (m)
+    rms: float = 0.0
 
 
 def limited_steps(rec: Recording) -> dict[str, int]:
@@ -77,7 +116,7 @@ def limited_steps(rec: Recording) -> dict[str, int]:
 
 def identify_recording(rec: Recording, settings: IdentificationSettings) -> list[IdentifiedPlant]:
     """One identified model per actuator of ``rec``."""
-    rows = ~(np.isnan(rec.command).any(axis=1) | np.isnan(rec.measured_position).any(axis=1))
+    rows = _complete_rows(rec)
     if rows.sum() < 4 * int(round(settings.segment / rec.dt)):
         raise FitError(f'the recording has {rows.sum()} complete steps ({rows.sum() * rec.dt:.1f} '
                        f's); identification with {settings.segment:g} s segments needs at least '
@@ -103,7 +142,90 @@ def identify_recording(rec: Recording, settings: IdentificationSettings) -> list
         gain = static_gain(frf, settings.static_gain_band) \
             if settings.static_gain_band > 0 else None
         model = fit_all_pole(band, settings.order, static_gain=gain)
-        out.append(IdentifiedPlant(name, model, frf, band_errors(model, band)))
+        out.append(IdentifiedPlant(name, model, frf, band_errors(model, band),
+                                   rms=float(np.std(rec.measured_position[rows, i]))))
+    return out
+
+
+#: what a response may change with the amplitude before a linear G_m is said not to describe
+#: the rig (magnitude %, phase deg): the second stage's own scale, which it fits to about
+#: half a percent and a degree (rths identify-error's band report)
+AMPLITUDE_TOLERANCE = (1.0, 1.0)
+
+
+def _complete_rows(rec: Recording) -> np.ndarray:
+    return ~(np.isnan(rec.command).any(axis=1) | np.isnan(rec.measured_position).any(axis=1))
+
+
+def _welch_averages(samples: int, settings: SpectralSettings, dt: float) -> float:
+    """Segments a Welch estimate of ``samples`` averages."""
+    nperseg = int(round(settings.segment / dt))
+    step = max(1, nperseg - int(settings.overlap * nperseg))
+    return max(1.0, (samples - nperseg) / step + 1)
+
+
+def compare_amplitudes(plants: list[IdentifiedPlant], fitted: Recording, other: Recording,
+                       source: str, settings: IdentificationSettings) -> None:
+    """Add to each plant how its actuator responds in ``other`` (a recording of the same
+    rig at another amplitude or band) against ``fitted``, the recording its G_m was fitted
+    to: per band of the fit report, the mean of H_other / H_fitted where both have
+    coherence, and its random error from the coherence (Bendat and Piersol: a H1 estimate's
+    relative error is sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d)) per frequency, n_d the
+    segments averaged). A linear rig's responses agree within that error whatever the
+    amplitude; a yielding or frictional specimen's do not."""
+    if list(other.names) != [p.name for p in plants]:
+        raise FitError(f'{source}: its actuators {list(other.names)} are not those of the '
+                       f'identified recording {[p.name for p in plants]}')
+    if abs(other.dt - fitted.dt) > 1e-9 * fitted.dt:
+        raise FitError(f'{source}: dt {other.dt:g} s differs from the identified '
+                       f'recording\'s {fitted.dt:g} s; compare recordings at one loop rate')
+    clipped = limited_steps(other)
+    if clipped:
+        raise FitError(f'{source}: the safety limits clipped commands during this recording '
+                       f'({clipped}); record it again with a smaller amplitude or a narrower '
+                       'band')
+    rows = _complete_rows(other)
+    averages = [_welch_averages(int(r.sum()), settings, fitted.dt)
+                for r in (_complete_rows(fitted), rows)]
+    for i, plant in enumerate(plants):
+        frf = estimate_frf(other.command[rows, i], other.measured_position[rows, i], other.dt,
+                           settings.segment, settings.window, settings.overlap)
+        f = frf.frequency
+        both = (plant.frf.coherence >= settings.min_coherence) & \
+            (frf.coherence >= settings.min_coherence) & (f > 0) & (f >= settings.f_min) & \
+            (f <= settings.f_max)
+        bands = []
+        for lo, hi in DEFAULT_BANDS:
+            keep = both & (f >= lo) & (f <= hi)
+            if keep.sum() < 3:
+                continue
+            ratio = np.mean(frf.response[keep] / plant.frf.response[keep])
+            variance = sum((1 - c[keep]) / c[keep] / (2 * n)
+                           for c, n in ((plant.frf.coherence, averages[0]),
+                                        (frf.coherence, averages[1])))
+            noise = float(np.sqrt(np.mean(variance) / keep.sum()))
+            bands.append(AmplitudeBand(lo, hi, float(100 * (abs(ratio) - 1)),
+                                       float(np.degrees(np.angle(ratio))), 100 * noise))
+        plant.amplitudes.append(AmplitudeComparison(
+            source, float(np.std(other.measured_position[rows, i])), plant.rms, bands, frf))
+
+
+def amplitude_warnings(plant: IdentifiedPlant) -> list[str]:
+    """Per band where the response at another amplitude differs beyond
+    :data:`AMPLITUDE_TOLERANCE` and its random error, a sentence saying the rig is amplitude
+    dependent and what to do."""
+    out = []
+    for c in plant.amplitudes:
+        for b in c.bands:
+            if b.significant:
+                out.append(f'{plant.name} {b.f_min:g}-{b.f_max:g} Hz: the response at '
+                           f'{1e3 * c.rms:.2g} mm RMS ({c.source}) differs from the one G_m '
+                           f'was fitted to, at {1e3 * c.fitted_rms:.2g} mm, by '
+                           f'{b.magnitude_percent:+.1f} % and {b.phase_deg:+.1f} deg (random '
+                           f'error {b.noise_percent:.1f} %): the rig is amplitude dependent '
+                           '(a nonlinear specimen), so no linear G_m describes it at both; '
+                           'identify at the amplitude of the test, or rely on an adaptive '
+                           'compensator')
     return out
 
 
@@ -131,7 +253,8 @@ FIT_WARNING_BAND = 30.0
 
 def fit_warnings(plant: IdentifiedPlant, settings: IdentificationSettings) -> list[str]:
     """Per band below 30 Hz, a sentence when G_m misses the data by more than 5 % or 10 deg
-    (a lightly damped mode of the specimen or the rig that the order cannot follow)."""
+    (a lightly damped mode of the specimen or the rig that the order cannot follow), then
+    the amplitude warnings (:func:`amplitude_warnings`)."""
     out = []
     for e in plant.errors:
         if e.f_max <= FIT_WARNING_BAND and (e.magnitude_percent > FIT_WARNING[0]
@@ -141,6 +264,18 @@ def fit_warnings(plant: IdentifiedPlant, settings: IdentificationSettings) -> li
                        f'(RMS); try a higher order (--order {settings.order + 2}: a mode of '
                        'the specimen or the rig), a narrower band (--f-max), or rely on the '
                        'second stage (rths identify-error) to absorb it')
+    return out + amplitude_warnings(plant)
+
+
+def amplitude_lines(plant: IdentifiedPlant) -> list[str]:
+    """The amplitude comparison as report lines, one per recording and band."""
+    out = []
+    for c in plant.amplitudes:
+        out.append(f'{plant.name} at {1e3 * c.rms:.3g} mm RMS ({c.source}) against '
+                   f'{1e3 * c.fitted_rms:.3g} mm, H_other / H_fitted per band:')
+        out += [f'    {b.f_min:4g}-{b.f_max:<4g} Hz: {b.magnitude_percent:+6.2f} % '
+                f'{b.phase_deg:+6.2f} deg (random error {b.noise_percent:.2f} %)'
+                + (': beyond tolerance' if b.significant else '') for b in c.bands]
     return out
 
 
@@ -174,6 +309,7 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
         for e in p.errors:
             lines.append(f'# {p.name} {e.f_min:g}-{e.f_max:g} Hz: magnitude error '
                          f'{e.magnitude_percent:.2f} %, phase error {e.phase_deg:.2f} deg')
+        lines += [f'# {line}' for line in amplitude_lines(p)]
     params = {'algorithm': 'feedforward', **nest(rig_parameters(rig, (p.name for p in plants))),
               **peer_parameters((p.name, p.model) for p in plants)}
     for p in plants:
@@ -204,13 +340,20 @@ def bode_plot(plants: list[IdentifiedPlant], path: Path, settings: Identificatio
             ax.plot(data.frequency[~good], values[~good], 'x', ms=3, color='0.6',
                     label=f'coherence < {settings.min_coherence:g} (not fitted)')
             ax.plot(data.frequency, fitted, '-', color='C1', label=f'fit, order {p.model.order}')
+        for k, c in enumerate(p.amplitudes):  # the same rig at other amplitudes
+            other = c.frf.band(max(settings.f_min, 1e-3) / 2, settings.f_max * 1.2)
+            coherent = other.coherence >= settings.min_coherence
+            for ax, values in ((mag_ax, other.magnitude), (phase_ax, other.phase_deg)):
+                ax.plot(other.frequency[coherent], values[coherent], '.', ms=3,
+                        color=f'C{3 + k}', label=f'data at {1e3 * c.rms:.2g} mm RMS')
         if good.any():  # the unfitted points beyond the excited band do not set the scale
             mag_ax.set_ylim(0.7 * data.magnitude[good].min(), 1.4 * data.magnitude[good].max())
             phase_ax.set_ylim(data.phase_deg[good].min() - 20, data.phase_deg[good].max() + 20)
         plain_log_yscale(mag_ax)
         mag_ax.set_ylabel('|X_m / U|')
         mag_ax.set_title(f'{p.name}: plant identification, G_m(0) = '
-                         f'{p.model.b0 / p.model.a[0]:.4f}')
+                         f'{p.model.b0 / p.model.a[0]:.4f}'
+                         + (f', fitted at {1e3 * p.rms:.2g} mm RMS' if p.amplitudes else ''))
         mag_ax.legend(fontsize=8)
         phase_ax.set_ylabel('phase (deg)')
         coh_ax.plot(data.frequency, data.coherence, color='C2')
@@ -234,18 +377,28 @@ def recording_note(rec: Recording, bag: Path | str) -> str:
 def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSettings,
                  topic_names: dict[str, str] | None = None, dt: float | None = None,
                  plot: Path | str | None = None, progress: bool = True,
-                 log: Callable[[str], None] | None = None) -> list[IdentifiedPlant]:
+                 log: Callable[[str], None] | None = None,
+                 amplitude_bags: Sequence[Path | str] = ()) -> list[IdentifiedPlant]:
     """Read ``bag``, identify every actuator, write the parameter file ``output``, the Bode
     plot (default: next to ``output``, ``<stem>_bode.png``) and the measured response as data
-    (``<stem>_frf.csv``). ``log`` is told what was read (:func:`recording_note`)."""
+    (``<stem>_frf.csv``). ``amplitude_bags``: recordings of the same rig at other amplitudes,
+    whose responses are compared with the fitted one (:func:`compare_amplitudes`), in the
+    file's report, its warnings and the plot. ``log`` is told what was read
+    (:func:`recording_note`)."""
     from rths_msgs_py.bag import read_recording
 
-    rec = read_recording(bag, topic_names=topic_names, dt=dt,
-                         progress=progress_bar(f'reading {bag}') if progress else None,
-                         required=('command', 'measurement'))
-    if log is not None:
-        log(recording_note(rec, bag))
+    def read(path: Path | str) -> Recording:
+        rec = read_recording(path, topic_names=topic_names, dt=dt,
+                             progress=progress_bar(f'reading {path}') if progress else None,
+                             required=('command', 'measurement'))
+        if log is not None:
+            log(recording_note(rec, path))
+        return rec
+
+    rec = read(bag)
     plants = identify_recording(rec, settings)
+    for other in amplitude_bags:
+        compare_amplitudes(plants, rec, read(other), str(other), settings)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(parameter_file_text(plants, str(bag), settings,

@@ -67,8 +67,11 @@ def bouc_wen_rate(zeta: float, velocity: float, a: float, beta: float, gamma: fl
                   n: float, x_y: float) -> float:
     """zeta' (1/s) of :class:`BoucWen` at ``zeta`` and the DOF's velocity (m/s)."""
     size = abs(zeta)
-    return (a * velocity - beta * abs(velocity) * size ** (n - 1.0) * zeta
-            - gamma * velocity * size ** n) / x_y
+    # |zeta|^(n-1) once, by a product for the usual n = 2 (a power is a libm call, and the
+    # batch steps this law some 100 times per step and run)
+    lower = size if n == 2.0 else size ** (n - 1.0)
+    return (a * velocity - beta * abs(velocity) * lower * zeta
+            - gamma * velocity * lower * size) / x_y
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,7 @@ def bilinear_rate(zeta: float, velocity: float, x_y: float) -> float:
 
 
 #: Runge-Kutta steps per deformation increment of a Bouc-Wen law in :func:`hysteretic_step`
-INCREMENT_SUBSTEPS = 8
+INCREMENT_SUBSTEPS = 4
 
 
 @kernel
@@ -213,5 +216,6 @@ def mr_damper_rates(x: float, v: float, y: float, z: float, u: float,
     dy = (alpha * z + c0 * v + p[2] * (x - y)) / (c0 + c1)
     rel = v - dy
     size = abs(z)
-    dz = -p[7] * abs(rel) * z * size ** (p[10] - 1.0) - p[8] * rel * size ** p[10] + p[9] * rel
+    lower = size if p[10] == 2.0 else size ** (p[10] - 1.0)  # as in bouc_wen_rate
+    dz = -p[7] * abs(rel) * z * lower - p[8] * rel * lower * size + p[9] * rel
     return dy, dz, -p[11] * (u - p[12]), c1 * dy
