@@ -232,6 +232,7 @@ def test_a_hybrid_run_with_a_bouc_wen_specimen_is_scored_against_its_reference(t
     work = metrics['specimen']['actuator_1']
     assert (tmp_path / 'specimen_loops.png').stat().st_size > 10_000
     assert work['work_measured_J'] == pytest.approx(work['work_true_J'], rel=0.05)
+    assert work['work_reference_J'] == pytest.approx(work['work_true_J'], rel=0.1)
     twin = _linear_twin(cfg)
     linear = write_report(run_offline(twin, progress=False), tmp_path / 'linear', 'linear',
                           None, reference_response(twin))['specimen']['actuator_1']

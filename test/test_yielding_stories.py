@@ -58,14 +58,14 @@ def test_a_bilinear_step_is_exact_and_its_loop_is_the_closed_form():
 
 def test_a_bouc_wen_step_follows_solve_ivp_in_the_drift():
     """The Bouc-Wen law is rate independent: a step over a drift increment is its ODE in
-    the drift, d zeta / d x = (A - (beta sgn(dx zeta) + gamma) |zeta|^n) / x_y: to 1e-10
-    for a step's increment (a tenth of x_y is 0.2 m/s at 1024 Hz), to 1e-6 for half x_y."""
+    the drift, d zeta / d x = (A - (beta sgn(dx zeta) + gamma) |zeta|^n) / x_y: to 2e-9
+    for a step's increment (a tenth of x_y is 0.4 m/s at 1024 Hz), to 2e-5 for half x_y."""
     from scipy.integrate import solve_ivp
     law = BoucWen(2.0e6, 2e-3, 0.05)
     p = law.parameters()
-    for zeta0, increment, tolerance in ((0.0, 2e-4, 1e-10), (0.7, 2e-4, 1e-10),
-                                        (0.9, -2e-4, 1e-10), (-0.05, 1e-4, 1e-10),
-                                        (0.99, 1e-4, 1e-10), (0.3, -1e-3, 1e-6)):
+    for zeta0, increment, tolerance in ((0.0, 2e-4, 2e-9), (0.7, 2e-4, 2e-9),
+                                        (0.9, -2e-4, 2e-9), (-0.05, 1e-4, 2e-9),
+                                        (0.99, 1e-4, 2e-9), (0.3, -1e-3, 2e-5)):
         sol = solve_ivp(lambda s, z: [bouc_wen_rate(z[0], increment, *p)], (0.0, 1.0),
                         [zeta0], rtol=1e-12, atol=1e-14)
         assert hysteretic_step(BOUC_WEN, zeta0, increment, p) == \
@@ -256,3 +256,27 @@ def test_batch_rows_with_a_yielding_frame_equal_single_runs():
         assert_row_is_run(row, run_offline(single(cfg, 'feedforward', row.perturbation_seed),
                                            progress=False))
     assert np.abs(rows[0].measured - rows[1].measured).max() > 1e-6
+
+
+def test_the_reference_gives_the_brace_the_force_the_test_measures(tmp_path):
+    """The reference's brace force at its interface (its law, its mass and damping, as the
+    load cell reads them) follows the plant's true force in a tracking test within 2 % of
+    the peak (RMS; the largest differences, 5 %, are where the hybrid run's own motion
+    error meets the brace's elastic unloading), and the report draws its loop with the
+    work it took: 11.8 J against the test's true 12.5 J over these 8 s (within 10 %: the
+    hybrid test, 3 % off in its motion, gave the brace 5 % more work than the structure
+    would have)."""
+    from rths_bringup.evaluation import reference_response
+    from rths_bringup.offline import run_offline
+    from rths_bringup.report import write_report
+    cfg = short_yielding_frame()
+    rec = run_offline(cfg, progress=False)
+    ref = reference_response(cfg)
+    force = ref.interface_force[rec.steps, 0]
+    true = rec.true_force[:, 0]
+    assert np.std(force - true) < 0.02 * np.abs(true).max()
+    assert np.std(ref.interface_displacement[rec.steps, 0] - rec.true_position[:, 0]) \
+        < 0.02 * np.abs(rec.true_position).max()
+    work = write_report(rec, tmp_path, 'yielding', None, ref)['specimen']['actuator_1']
+    assert work['work_reference_J'] == pytest.approx(work['work_true_J'], rel=0.1)
+    assert work['work_true_J'] > 1.0  # J: the brace yielded

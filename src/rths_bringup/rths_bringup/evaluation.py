@@ -16,7 +16,7 @@ from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.yaml_files import load_yaml
 from rths_numerical.factory import ground_acceleration
 from rths_numerical.ground_motion import GENERATED_SOURCES, load_ground_motion
-from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_references
+from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_history
 from rths_numerical.divergence import divergence_bound
 from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
@@ -30,11 +30,15 @@ from rths_bringup.metrics import benchmark_criteria, normalized_peak_error, \
 class ReferenceResponse:
     """The reference structure's displacement relative to the ground per DOF (m), steps 0..n,
     and the peak of the motion it asks of each actuator (m; absolute if the rig imposes
-    absolute motion)."""
+    absolute motion); the motion (m, as the actuator imposes it) and the force (N, as its
+    load cell reads it) of each physical part at its interface, (steps, actuators), where
+    simulated."""
 
     dof_names: tuple[str, ...]
     displacement: np.ndarray
     interface_peak: np.ndarray
+    interface_displacement: np.ndarray | None = None
+    interface_force: np.ndarray | None = None
 
     def floor(self, name: str) -> np.ndarray:
         return self.displacement[:, self.dof_names.index(name)]
@@ -114,13 +118,17 @@ def reference_responses(cfg: RunConfig,
         refs.append(assemble_reference(ns, parts))
     ground = GroundInput.from_acceleration(
         ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps), cfg['dt'])
-    x, _ = simulate_references(refs, ground.acceleration, cfg['dt'])
+    history = simulate_history(refs, ground.acceleration, cfg['dt'])
     out = []
-    for ref, disp in zip(refs, x):
+    for b, ref in enumerate(refs):
+        disp = history.displacement[b]
         interface = disp[:, list(ns.interface_dofs)]
         if ns.interface_motion == 'absolute':
             interface = interface + ground.displacement[:, None]
-        out.append(ReferenceResponse(ref.dof_names, disp, np.max(np.abs(interface), axis=0)))
+        force = ref.part_forces(disp, history.velocity[b], history.acceleration[b],
+                                history.law_forces[b])
+        out.append(ReferenceResponse(ref.dof_names, disp, np.max(np.abs(interface), axis=0),
+                                     interface, force))
     return out
 
 

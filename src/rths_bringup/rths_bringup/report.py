@@ -84,7 +84,8 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
     metrics['structure'] = structure_errors(rec, reference)
     if reference is not None and rec.structure_position is not None:
         _floors_plot(rec, reference, folder / 'floors.png', title)
-    metrics['specimen'] = _loops_plot(rec, rows, folder / 'specimen_loops.png', title)
+    metrics['specimen'] = _loops_plot(rec, rows, folder / 'specimen_loops.png', title,
+                                      reference)
     metrics.update(extra or {})
     (folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     return metrics
@@ -98,10 +99,12 @@ def specimen_work(force: np.ndarray, displacement: np.ndarray) -> float:
     return float(np.trapezoid(force[ok], displacement[ok])) if ok.sum() > 1 else 0.0
 
 
-def _loops_plot(rec: Recording, rows: np.ndarray, path: Path, title: str) -> dict:
-    """Each actuator's force-displacement loops, measured and (in a rehearsal) true, with
-    the work each says the specimen took (J): hysteresis is what a test of a damper or a
-    yielding part is about. Returns the work per actuator."""
+def _loops_plot(rec: Recording, rows: np.ndarray, path: Path, title: str,
+                reference: ReferenceResponse | None = None) -> dict:
+    """Each actuator's force-displacement loops, measured, (in a rehearsal) true and the
+    reference structure's, with the work each says the specimen took (J): hysteresis is
+    what a test of a damper or a yielding part is about, and the reference's loop is what
+    the test should have given it. Returns the work per actuator."""
     fig, axes = plt.subplots(1, len(rec.names), figsize=(5.5 * len(rec.names), 5.0),
                              squeeze=False)
     out = {}
@@ -116,6 +119,13 @@ def _loops_plot(rec: Recording, rows: np.ndarray, path: Path, title: str) -> dic
             out[name]['work_true_J'] = specimen_work(ft, xt)
             ax.plot(1e3 * xt, 1e-3 * ft, color='C1', lw=0.8,
                     label=f'true ({out[name]["work_true_J"]:.3g} J)')
+        if reference is not None and reference.interface_force is not None:
+            steps = rec.steps[rows]
+            xr, fr = (a[steps, i] for a in (reference.interface_displacement,
+                                             reference.interface_force))
+            out[name]['work_reference_J'] = specimen_work(fr, xr)
+            ax.plot(1e3 * xr, 1e-3 * fr, color='k', lw=0.6, ls='--',
+                    label=f'reference structure ({out[name]["work_reference_J"]:.3g} J)')
         ax.set_xlabel('displacement (mm)')
         ax.set_ylabel('force (kN)')
         ax.set_title('\n'.join(textwrap.wrap(f'{title}: {name}, force-displacement', 60)),

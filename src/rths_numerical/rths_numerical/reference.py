@@ -59,6 +59,38 @@ class ReferenceStructure:
     #: (d, law) of each hysteretic restoring force: it acts on the deformation d . x (d a
     #: tuple, one entry per DOF) and pushes the DOFs by d times its force
     hysteretic: tuple[tuple[tuple[float, ...], BoucWen | Bilinear | MRDamper], ...] = ()
+    #: each physical part, its DOFs here (its DOF 0, the interface, first) and the index of
+    #: its law in ``hysteretic`` (-1: none)
+    parts: tuple[tuple[PhysicalPart, tuple[int, ...], int], ...] = ()
+
+    def part_forces(self, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                    law_forces: np.ndarray) -> np.ndarray:
+        """The force each physical part exerts on its interface DOF (N), (samples, parts),
+        from one structure's response (samples, DOFs; relative to the ground, which the rig
+        is: its lab floor does not move) and its laws' forces: the part's row 0 of
+        M a + C v + K x over its DOFs, plus its law's force. What the rig's load cell reads
+        of it."""
+        out = np.zeros((x.shape[0], len(self.parts)))
+        for p, (part, dofs, law) in enumerate(self.parts):
+            index = list(dofs)
+            out[:, p] = a[:, index] @ part.M[0] + v[:, index] @ part.C[0] + \
+                x[:, index] @ part.K[0]
+            if law >= 0:
+                out[:, p] += law_forces[:, law]
+        return out
+
+
+@dataclass(frozen=True)
+class ReferenceHistory:
+    """Structures' responses at every sample, relative to the ground: displacement (m),
+    velocity (m/s), acceleration (m/s^2), (structures, samples, DOFs), and each hysteretic
+    law's force (N, in the order of ``ReferenceStructure.hysteretic``), (structures,
+    samples, laws)."""
+
+    displacement: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    law_forces: np.ndarray
 
 
 def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> ReferenceStructure:
@@ -70,17 +102,13 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
     names = list(ns.dof_names)
     iota = np.concatenate([ns.iota, np.ones(n - ns.n_dofs)])
     start = ns.n_dofs
-    hysteretic = []
+    hysteretic, placed = [], []
     for story in ns.yielding:  # K keeps the law's alpha k, the law the rest
         d = np.zeros(n)
         d[:ns.n_dofs] = story.direction(ns.n_dofs)
         law = story.law
         K -= (1.0 - law.post_yield_ratio) * law.stiffness * np.outer(d, d)
         hysteretic.append((tuple(d), law))
-    for part in parts:
-        if part.hysteresis is not None:
-            hysteretic.append((tuple(float(i == part.interface_dof) for i in range(n)),
-                               part.hysteresis))
     for part in parts:
         p = part.M.shape[0]
         if len(part.dof_names) != p - 1:
@@ -89,10 +117,16 @@ def assemble_reference(ns: Substructure, parts: Sequence[PhysicalPart]) -> Refer
         index = [part.interface_dof] + list(range(start, start + p - 1))
         for total, own in ((M, part.M), (C, part.C), (K, part.K)):
             total[np.ix_(index, index)] += own
+        law = -1
+        if part.hysteresis is not None:
+            law = len(hysteretic)
+            hysteretic.append((tuple(float(i == part.interface_dof) for i in range(n)),
+                               part.hysteresis))
+        placed.append((part, tuple(index), law))
         names += part.dof_names
         start += p - 1
     return ReferenceStructure(f'{ns.name} (reference)', M, C, K, iota, tuple(names),
-                              tuple(hysteretic))
+                              tuple(hysteretic), tuple(placed))
 
 
 def simulate_reference(ref: ReferenceStructure, ag: np.ndarray,
@@ -107,8 +141,27 @@ def simulate_references(refs: Sequence[ReferenceStructure], ag: np.ndarray,
                         dt: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`simulate_reference` of several structures of equal size under one ground
     motion, stepped together; arrays (structures, n_samples, n_dofs)."""
+    history = simulate_history(refs, ag, dt)
+    return history.displacement, history.velocity
+
+
+def simulate_history(refs: Sequence[ReferenceStructure], ag: np.ndarray,
+                     dt: float) -> ReferenceHistory:
+    """:func:`simulate_references` with the accelerations and the laws' forces."""
+    ag = np.asarray(ag, dtype=float)
     if any(ref.hysteretic for ref in refs):
-        return simulate_hysteretic(refs, ag, dt)
+        return _hysteretic_history(refs, ag, dt, HYSTERETIC_SUBSTEPS)
+    x, v = _linear_response(refs, ag, dt)
+    a = np.empty_like(x)
+    for b, ref in enumerate(refs):  # from the equation of motion at each sample
+        a[b] = -np.linalg.solve(ref.M, (x[b] @ ref.K.T + v[b] @ ref.C.T).T).T \
+            - np.outer(ag, ref.iota)
+    return ReferenceHistory(x, v, a, np.zeros((len(refs), len(ag), 0)))
+
+
+def _linear_response(refs: Sequence[ReferenceStructure], ag: np.ndarray,
+                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact (first-order-hold) response of linear structures."""
     n = refs[0].M.shape[0]
     systems = []
     for ref in refs:
@@ -163,6 +216,12 @@ def simulate_hysteretic(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
     laws in each): RK4 at ``substeps`` steps per sample of ``ag`` (m/s^2, linear between
     samples), from rest (an MR damper's coil at its voltage); arrays (structures,
     n_samples, n_dofs)."""
+    history = _hysteretic_history(refs, ag, dt, substeps)
+    return history.displacement, history.velocity
+
+
+def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: float,
+                        substeps: int) -> ReferenceHistory:
     shapes = {tuple((d, law.kind) for d, law in ref.hysteretic) for ref in refs}
     if len(shapes) != 1:
         raise ValueError('the structures simulated together must have the same hysteretic '
@@ -190,22 +249,26 @@ def simulate_hysteretic(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
             laws[b, j, :len(values)] = values
             if kinds[j] == MR_DAMPER:  # the coil energized before the test
                 start[b, offsets[j] + 2] = law.voltage
+    # the force in N per unit of each law's own (zeta's (1 - alpha) k x_y; an MR damper's is N)
+    scales = np.array([[1.0 if law.kind == MR_DAMPER else law.hysteretic_force
+                        for _, law in ref.hysteretic] for ref in refs]).reshape(len(refs), h)
     iota = np.array([ref.iota for ref in refs], dtype=float)
     ag = kernel_array(np.asarray(ag, dtype=float))
-    x = np.zeros((len(refs), len(ag), n))
-    v = np.zeros((len(refs), len(ag), n))
-    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, directions, kinds, offsets, laws, iota,
-                         ag, float(dt), int(substeps), x, v, start, np.zeros((5, start.shape[1])))
-    return x, v
+    x, v, a = (np.zeros((len(refs), len(ag), n)) for _ in range(3))
+    forces = np.zeros((len(refs), len(ag), h))
+    _SIMULATE_HYSTERETIC(stiffness, damping, pushes, directions, kinds, offsets, laws, scales,
+                         iota, ag, float(dt), int(substeps), x, v, a, forces, start,
+                         np.zeros((5, start.shape[1])), np.zeros(h))
+    return ReferenceHistory(x, v, a, forces)
 
 
 def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
                      directions: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
-                     laws: np.ndarray, iota: np.ndarray, b: int, z: np.ndarray, a_g: float,
-                     out: np.ndarray) -> None:
+                     laws: np.ndarray, scales: np.ndarray, iota: np.ndarray, b: int,
+                     z: np.ndarray, a_g: float, out: np.ndarray, forces: np.ndarray) -> None:
     """dz/dt of structure ``b``, z = [x, v, each law's states]: x' = v, v' = -M^-1 (C v +
     K x + d f of each law's force f) - iota a_g, each law's states by their rates on its
-    deformation d . x and its rate d . v."""
+    deformation d . x and its rate d . v; each law's force f (N) into ``forces``."""
     n, h = stiffness.shape[1], directions.shape[0]
     for i in range(n):
         out[i] = z[n + i]
@@ -230,6 +293,7 @@ def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndar
             dy, dz, du, force = mr_damper_rates(deformation, rate, z[first], z[first + 1],
                                                 z[first + 2], law)
             out[first], out[first + 1], out[first + 2] = dy, dz, du
+        forces[j] = scales[b, j] * force
         for i in range(n):
             out[n + i] -= pushes[b, j, i] * force
 
@@ -239,44 +303,53 @@ _HYSTERETIC_RATE = kernel(_hysteretic_rate)
 
 def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndarray,
                          directions: np.ndarray, kinds: np.ndarray, offsets: np.ndarray,
-                         laws: np.ndarray, iota: np.ndarray, ag: np.ndarray, dt: float,
-                         substeps: int, x: np.ndarray, v: np.ndarray, start: np.ndarray,
-                         work: np.ndarray) -> None:
+                         laws: np.ndarray, scales: np.ndarray, iota: np.ndarray,
+                         ag: np.ndarray, dt: float, substeps: int, x: np.ndarray,
+                         v: np.ndarray, a: np.ndarray, forces: np.ndarray, start: np.ndarray,
+                         work: np.ndarray, scratch: np.ndarray) -> None:
     """simulate_hysteretic's loop: RK4 per structure and sample from ``start`` (structures,
-    states), the ground acceleration interpolated linearly at each stage; ``work`` (5,
-    states): four stages and a trial state."""
+    states), the ground acceleration interpolated linearly at each stage; at each sample
+    the displacement, velocity, acceleration (relative) and the laws' forces; ``work`` (5,
+    states): four stages and a trial state; ``scratch`` (laws,) the stages' forces."""
     structures, n = stiffness.shape[0], stiffness.shape[1]
     states = work.shape[1]
     k1, k2, k3, k4, trial = work[0], work[1], work[2], work[3], work[4]
     step = dt / substeps
     for b in range(structures):
         z = start[b]
+        _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws, scales,
+                         iota, b, z, ag[0], k1, forces[b, 0])
+        for i in range(n):
+            a[b, 0, i] = k1[n + i]
         for k in range(ag.shape[0] - 1):
             slope = (ag[k + 1] - ag[k]) / substeps
             for s in range(substeps):
                 a0 = ag[k] + slope * s
                 _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
-                                 iota, b, z, a0, k1)
+                                 scales, iota, b, z, a0, k1, scratch)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k1[i]
                 _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
-                                 iota, b, trial, a0 + 0.5 * slope, k2)
+                                 scales, iota, b, trial, a0 + 0.5 * slope, k2, scratch)
                 for i in range(states):
                     trial[i] = z[i] + 0.5 * step * k2[i]
                 _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
-                                 iota, b, trial, a0 + 0.5 * slope, k3)
+                                 scales, iota, b, trial, a0 + 0.5 * slope, k3, scratch)
                 for i in range(states):
                     trial[i] = z[i] + step * k3[i]
                 _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
-                                 iota, b, trial, a0 + slope, k4)
+                                 scales, iota, b, trial, a0 + slope, k4, scratch)
                 for i in range(states):
                     z[i] += step / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                 for j in range(kinds.shape[0]):  # a stage may overshoot the yield surface
                     if kinds[j] == BILINEAR:
                         z[offsets[j]] = min(1.0, max(-1.0, z[offsets[j]]))
+            _HYSTERETIC_RATE(stiffness, damping, pushes, directions, kinds, offsets, laws,
+                             scales, iota, b, z, ag[k + 1], k1, forces[b, k + 1])
             for i in range(n):
                 x[b, k + 1, i] = z[i]
                 v[b, k + 1, i] = z[n + i]
+                a[b, k + 1, i] = k1[n + i]
 
 
 _SIMULATE_HYSTERETIC = kernel(_simulate_hysteretic)
