@@ -385,12 +385,13 @@ def test_the_built_in_mr_damper_run_over_dds_equals_offline(tmp_path, domain_id)
 def test_rths_compare_takes_the_mr_damper_case_when_asked():
     """The MR damper is a case of its own rig (identified once, its first-stage test at
     0.06 mm: at validate's 0.12 mm its first stage clipped the velocity limit); the default
-    cases stay the linear rigs."""
+    cases hold the nonlinear ones beside the linear rigs."""
     from rths_bringup.compare import DEFAULT_CASES, ERROR_MODEL_RMS, ComparisonSettings, \
         _identification_jobs, case_config, rig_of
     settings = ComparisonSettings(cases=('mr_damper', 'benchmark_case_1'),
                                   records=('el_centro',), noise_realizations=1)
-    assert 'mr_damper' not in ComparisonSettings().cases == DEFAULT_CASES
+    assert {'mr_damper', 'yielding_frame', 'two_story'} < set(ComparisonSettings().cases) \
+        == set(DEFAULT_CASES)
     assert rig_of('mr_damper') == 'mr_damper' != rig_of('benchmark_case_1')
     cfg = case_config(settings, 'mr_damper', 'el_centro')
     assert cfg['plant.specimen'] == 'mr_damper' and cfg['numerical.structure'] == \

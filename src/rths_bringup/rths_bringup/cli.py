@@ -513,8 +513,9 @@ def main(argv: list[str] | None = None) -> None:
     val.add_argument('config', nargs='?', help='YAML with ValidationSettings keys (optional)')
     val.add_argument('--output', help='report folder (default runs/validate_<time>)')
     val.set_defaults(func=cmd_validate)
-    cmp_ = sub.add_parser('compare', help='every compensator on the two-story and benchmark '
-                          'partitions, the benchmark records and perturbed plants: J1-J9 table',
+    cmp_ = sub.add_parser('compare', help='every compensator on the two-story frame, the '
+                          'benchmark partitions, the MR damper frame and the yielding frame, '
+                          'the benchmark records and perturbed plants: J1-J9 table',
                           add_help=False, formatter_class=argparse.RawDescriptionHelpFormatter)
     cmp_.add_argument('-h', '--help', action=_HelpWithSettings, command='compare',
                       help='show this help, with every settings key and its default, and exit')

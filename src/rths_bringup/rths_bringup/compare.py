@@ -48,11 +48,8 @@ CASES = {
     'mr_damper': ('mr_damper_el_centro', 'benchmark_frame', 1.0),
     'yielding_frame': ('yielding_frame_el_centro', 'yielding_frame', 1.0),
 }
-#: the cases ``rths compare`` sweeps unless told: the linear rigs (the nonlinear ones,
-#: mr_damper and yielding_frame, when asked for; issue 24 brings them in with their own
-#: numbers)
-DEFAULT_CASES = ('two_story', 'benchmark_case_1', 'benchmark_case_2', 'benchmark_case_3',
-                 'benchmark_case_4')
+#: the cases ``rths compare`` sweeps unless told: every case, linear rigs and nonlinear
+DEFAULT_CASES = tuple(CASES)
 #: case -> its rig, where not the benchmark's (a rig is identified once for its cases)
 RIGS = {'two_story': 'two_story', 'mr_damper': 'mr_damper', 'yielding_frame': 'yielding_brace'}
 #: m RMS of a rig's W40 first-stage test where not validate's: the MR damper rig's G_m has

@@ -68,7 +68,10 @@ class AdaptationSettings:
     min_rms: float = 1.0e-4
     gain_range: float = 0.1
     max_lead: float = 0.005
-    max_curvature: float = 2.5e-5
+    #: s^2: at 2.5e-5 the yielding frame's perturbed plants (and the MR damper's, the
+    #: two-story rig's) asked 3-4e-5 for a whole window, froze and fell back to the fixed
+    #: stages (J2true 3.6-4.4 against 2.0 %); 5e-5 is 5 % of gain at 5 Hz
+    max_curvature: float = 5.0e-5
     max_residual: float = 0.1
     #: the correction acts on motion whose power lies below ``band``: realized through the
     #: first stage's truncated polynomials and the curvature's low-pass, it follows its fit
