@@ -122,10 +122,15 @@ def test_a_plant_with_delay_sub_steps_or_the_valve_law_runs_in_the_loop(monkeypa
     assert np.max(np.abs(rows[0].measured - rows[2].measured)) > 0
 
 
-def test_two_objects_of_every_compensator_class_in_one_loop(monkeypatch, tmp_path):
-    """The loop holds any number of objects of any class: each registered algorithm twice
-    (two groups, one object each, their own parameters), each row its objects' loop's."""
-    from rths_compensator.registry import BUILDERS
+#: the classes the two-objects test doubles, a fixed one and one that adapts (every class
+#: once is the clipping test's loop; every class twice took 73-108 s to compile, three
+#: classes twice 95 s, these two 28 s)
+TWICE = ('two_stage', 'ats')
+
+
+def test_two_objects_of_a_class_in_one_loop(monkeypatch, tmp_path):
+    """The loop holds any number of objects of any class: two algorithms twice (two groups,
+    one object each, their own parameters), each row its objects' loop's."""
     params, path = two_stage_parameters(tmp_path, window=0.25, min_rms=0.0)
     values = dict(config_with(path, duration=1.0).values)
     values['limits'] = {**values['limits'], 'stroke': 0.004}
@@ -133,7 +138,7 @@ def test_two_objects_of_every_compensator_class_in_one_loop(monkeypatch, tmp_pat
     other = {**params, 'adaptation.window': 0.5, 'delay.actuator_1': 0.02,
              'ats.actuator_1.initial': [initial[0], 0.9 * initial[1], initial[2]]}
     runs = [BatchRun(f'{alg} {group}', {**p, 'algorithm': alg}, seed, group)
-            for alg in BUILDERS for group, p in (('a', params), ('b', other))
+            for alg in TWICE for group, p in (('a', params), ('b', other))
             for seed in (None, 5)]
     built = []
     build = batch_loop.BatchLoop.build
@@ -144,12 +149,11 @@ def test_two_objects_of_every_compensator_class_in_one_loop(monkeypatch, tmp_pat
 
     monkeypatch.setattr(batch_loop.BatchLoop, 'build', spy)
     rows = both_loops(monkeypatch, validate(values, 'twice'), runs)
-    assert len(built[0]) == 2 * len(BUILDERS) and len(set(built[0])) == len(BUILDERS)
+    assert len(built[0]) == 2 * len(TWICE) and len(set(built[0])) == len(TWICE)
     by_label = {(r.algorithm, r.perturbation_seed): r for r in rows}
-    differs = [alg for alg in BUILDERS if alg != 'none' and not np.array_equal(
+    differs = [alg for alg in TWICE if not np.array_equal(
         by_label[f'{alg} a', 5].command, by_label[f'{alg} b', 5].command)]
-    assert differs == [alg for alg in BUILDERS if alg not in ('none', 'feedforward',
-                                                              'two_stage')]
+    assert differs == ['ats']  # its own parameters; two_stage's are shared
 
 
 def test_setup_compiles_the_batch_loop():
