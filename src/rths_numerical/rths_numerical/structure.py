@@ -274,13 +274,7 @@ def structure_from_file(path: Path | str) -> Substructure:
         values = load_yaml(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise StructureFileError(f'{path}: cannot read the structure file: {exc}') from None
-    if not isinstance(values, dict):
-        raise StructureFileError(f'{path}: a structure file is a mapping of the keys '
-                                 f'{sorted(STRUCTURE_FILE_KEYS)}')
-    unknown = sorted(set(values) - set(STRUCTURE_FILE_KEYS))
-    if unknown:
-        raise StructureFileError(f'{path}: unknown key(s) {unknown}; known: '
-                                 f'{sorted(STRUCTURE_FILE_KEYS)}')
+    _check_keys(f'{path}: a structure file', values, STRUCTURE_FILE_KEYS)
     for key in ('M', 'K', 'interface_dofs'):
         if key not in values:
             raise StructureFileError(f'{path}: {key} is missing ({STRUCTURE_FILE_KEYS[key]})')
@@ -356,6 +350,16 @@ def structure_from_file(path: Path | str) -> Substructure:
         raise StructureFileError(f'{path}: {exc}') from None
 
 
+def _check_keys(where: str, values: object, known: dict[str, str]) -> None:
+    """``values`` is a mapping of ``known`` keys, or a StructureFileError says where not."""
+    if not isinstance(values, dict):
+        raise StructureFileError(f'{where} must be a mapping of the keys {sorted(known)}, got '
+                                 f'{values!r}')
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise StructureFileError(f'{where}: unknown key(s) {unknown}; known: {sorted(known)}')
+
+
 def _yielding_stories(path: Path, entries: object,
                       names: tuple[str, ...]) -> tuple[YieldingStory, ...]:
     """The ``yielding_stories`` of a structure file (:data:`YIELDING_STORY_KEYS`)."""
@@ -365,13 +369,7 @@ def _yielding_stories(path: Path, entries: object,
     stories = []
     for i, entry in enumerate(entries):
         where = f'{path}: yielding_stories[{i}]'
-        if not isinstance(entry, dict):
-            raise StructureFileError(f'{where} must be a mapping of '
-                                     f'{sorted(YIELDING_STORY_KEYS)}, got {entry!r}')
-        unknown = sorted(set(entry) - set(YIELDING_STORY_KEYS))
-        if unknown:
-            raise StructureFileError(f'{where}: unknown key(s) {unknown}; known: '
-                                     f'{sorted(YIELDING_STORY_KEYS)}')
+        _check_keys(where, entry, YIELDING_STORY_KEYS)
         law_name = entry.get('law')
         if law_name not in STORY_LAWS:
             raise StructureFileError(f'{where}: law must be one of {sorted(STORY_LAWS)}, got '
