@@ -267,12 +267,18 @@ def test_over_dds_a_bouc_wen_run_equals_offline(tmp_path, domain_id):
 def test_batch_rows_with_a_bouc_wen_specimen_equal_single_runs():
     """The compiled batch steps the hysteretic plant as a single run does, nominal and
     perturbed (its stiffness drawn like the linear specimen's)."""
+    assert_feedforward_rows_are_single_runs(yielding_in_a_second(),
+                                            'feedforward_benchmark_nominal.yaml')
+
+
+def assert_feedforward_rows_are_single_runs(cfg, parameter_file: str) -> None:
+    """A batch of ``cfg`` with the feedforward of ``parameter_file`` on the nominal plant and
+    perturbed plant 4: each row stable and its single offline run, the two plants apart."""
     from rths_bringup.batch import batch_grid, run_batch
     from rths_bringup.offline import run_offline
     from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
     from test_compare import assert_row_is_run, single
-    cfg = yielding_in_a_second()
-    params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
+    params = read_parameter_file(resolve_parameter_file(parameter_file))
     rows = run_batch(cfg, batch_grid({'feedforward': {**params, 'algorithm': 'feedforward'}},
                                      [None, 4]), keep_signals=True, progress=False)
     for row in rows:

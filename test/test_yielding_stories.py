@@ -242,20 +242,9 @@ def test_the_built_in_yielding_frame_over_dds_equals_offline(tmp_path, domain_id
 
 def test_batch_rows_with_a_yielding_frame_equal_single_runs():
     """The compiled batch steps the yielding stories row by row as a single run does."""
-    from rths_bringup.batch import batch_grid, run_batch
-    from rths_bringup.offline import run_offline
-    from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
-    from test_compare import assert_row_is_run, single
-    cfg = short_yielding_frame(7.0)
-    params = read_parameter_file(resolve_parameter_file(
-        'feedforward_yielding_brace_identified.yaml'))
-    rows = run_batch(cfg, batch_grid({'feedforward': {**params, 'algorithm': 'feedforward'}},
-                                     [None, 4]), keep_signals=True, progress=False)
-    for row in rows:
-        assert row.stable
-        assert_row_is_run(row, run_offline(single(cfg, 'feedforward', row.perturbation_seed),
-                                           progress=False))
-    assert np.abs(rows[0].measured - rows[1].measured).max() > 1e-6
+    from test_nonlinear_specimens import assert_feedforward_rows_are_single_runs
+    assert_feedforward_rows_are_single_runs(short_yielding_frame(7.0),
+                                            'feedforward_yielding_brace_identified.yaml')
 
 
 def test_the_reference_gives_the_brace_the_force_the_test_measures(tmp_path):

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
-from rths_msgs_py.hysteresis import bouc_wen_rate, mr_damper_rates
+from rths_msgs_py.hysteresis import BOUC_WEN, MR_DAMPER, bouc_wen_rate, mr_damper_rates
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -61,7 +61,7 @@ class BankState(NamedTuple):
     response and what the sensors read of it, clean and with noise, and the RK4 stages (6,
     channels, states). ``ints[3]`` says the plant is integrated (RK4: the valve law or a
     hysteretic specimen), ``ints[5]`` which law the specimen has (ServoHydraulicPlant's
-    LAW_KINDS: 0 none, 1 Bouc-Wen, 2 MR damper)."""
+    law_kind: 0 none, else the law's ``kind``, rths_msgs_py.hysteresis)."""
 
     ad: np.ndarray
     gammas: np.ndarray
@@ -146,7 +146,7 @@ def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.nda
     for c in range(channels):
         h = bank.hysteresis[c]
         first, x, v = int(h[0]), int(h[1]), int(h[2])
-        if law == 1:  # Bouc-Wen: its force is A's, linear in zeta
+        if law == BOUC_WEN:  # its force is A's, linear in zeta
             out[c, first] = bouc_wen_rate(z[c, first], z[c, v], h[4], h[5], h[6], h[7], h[8])
         else:  # MR damper: y, z, u, and its force on the rod
             dy, dz, du, force = mr_damper_rates(z[c, x], z[c, v], z[c, first],
@@ -402,7 +402,7 @@ class ActuatorBank:
             np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
             np.zeros((6, n, states)))
         for c, p in enumerate(self.plants):
-            if p.law_kind == 2:  # an MR damper's coil is energized before the test
+            if p.law_kind == MR_DAMPER:  # its coil is energized before the test
                 self.bank_state.state[c, p.law_state + 2] = p.specimen.hysteresis.voltage
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))

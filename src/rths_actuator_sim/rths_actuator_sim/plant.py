@@ -2,7 +2,7 @@
 
 Blocks of the benchmark (method.md section 4), as time-domain equations. States
 z = [q, q', F, x, x', (specimen internal DOFs: positions, then velocities), (a hysteretic
-specimen's zeta, specimens.BoucWen)]:
+specimen's own states, rths_msgs_py.hysteresis: a Bouc-Wen's zeta, an MR damper's y, z, u)]:
 
     e     = gain u - x                         (inner displacement loop, unit feedback)
     q''   = a1 beta0 e - beta1 q' - beta2 q    (servo-valve, G_s)
@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from rths_msgs_py.hysteresis import LAW_STATES
+from rths_msgs_py.hysteresis import BOUC_WEN, LAW_STATES
 
 from rths_actuator_sim.specimens import Specimen
 
@@ -107,7 +107,7 @@ class ServoHydraulicPlant:
         A[vel, pos] = -Minv @ sp.K
         A[vel, vel] = -Minv @ sp.C
         A[vel, 2] = Minv[:, 0]  # actuator force drives the rod DOF
-        if self.law_kind == 1:  # Bouc-Wen: r's hysteretic part on DOF 0, linear in zeta
+        if self.law_kind == BOUC_WEN:  # r's hysteretic part on DOF 0, linear in zeta
             zeta = self.law_state
             A[vel, zeta] = -Minv[:, 0] * law.hysteretic_force
             # zeta's row linearized at rest (zeta = 0); the bank integrates its own law
@@ -128,7 +128,7 @@ class ServoHydraulicPlant:
             return self.A, self.B
         first, minv = self.law_state, np.linalg.inv(self.specimen.M)[:, 0]
         vel = slice(3 + nd, 3 + 2 * nd)
-        if self.law_kind == 1:
+        if self.law_kind == BOUC_WEN:
             keep = np.arange(len(self.B)) != first
             A = self.A[np.ix_(keep, keep)].copy()
             A[vel, 3] -= minv * law.hysteretic_force * law.a / law.yield_displacement

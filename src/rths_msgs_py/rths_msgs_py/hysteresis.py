@@ -18,7 +18,33 @@ LAW_STATES = {BOUC_WEN: 1, MR_DAMPER: 3, BILINEAR: 1}
 
 
 @dataclass(frozen=True)
-class BoucWen:
+class _YieldingSpring:
+    """What :class:`BoucWen` and :class:`Bilinear` share: the initial stiffness k (N/m), the
+    yield displacement x_y (m) and the post-yield stiffness ratio alpha, split alike (K holds
+    alpha k, the law (1 - alpha) k x_y zeta)."""
+
+    stiffness: float
+    yield_displacement: float
+    post_yield_ratio: float
+
+    def _check(self, label: str, checks: dict[str, bool], ranges: str) -> None:
+        """Each shared range, then ``checks``; the first out of range is named."""
+        checks = {'stiffness': self.stiffness > 0,
+                  'yield_displacement': self.yield_displacement > 0,
+                  'post_yield_ratio': 0 <= self.post_yield_ratio < 1, **checks}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f'{label}: {name} = {getattr(self, name)} is out of range '
+                                 f'({ranges})')
+
+    @property
+    def hysteretic_force(self) -> float:
+        """N per unit of zeta: (1 - alpha) k x_y."""
+        return (1.0 - self.post_yield_ratio) * self.stiffness * self.yield_displacement
+
+
+@dataclass(frozen=True)
+class BoucWen(_YieldingSpring):
     """The hysteretic part of a restoring force on a specimen's DOF 0 (Wen 1976):
 
         r = alpha k x + (1 - alpha) k x_y zeta,
@@ -32,29 +58,16 @@ class BoucWen:
 
     kind: ClassVar[int] = BOUC_WEN
 
-    stiffness: float
-    yield_displacement: float
-    post_yield_ratio: float
     a: float = 1.0
     beta: float = 0.5
     gamma: float = 0.5
     exponent: float = 2.0
 
     def __post_init__(self) -> None:
-        checks = {'stiffness': self.stiffness > 0, 'yield_displacement':
-                  self.yield_displacement > 0, 'post_yield_ratio':
-                  0 <= self.post_yield_ratio < 1, 'exponent': self.exponent >= 1,
-                  'a': self.a > 0, 'beta': self.beta + self.gamma > 0}
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f'bouc_wen: {name} = {getattr(self, name)} is out of range '
-                                 '(stiffness, yield_displacement, a > 0; 0 <= '
-                                 'post_yield_ratio < 1; exponent >= 1; beta + gamma > 0)')
-
-    @property
-    def hysteretic_force(self) -> float:
-        """N per unit of zeta: (1 - alpha) k x_y."""
-        return (1.0 - self.post_yield_ratio) * self.stiffness * self.yield_displacement
+        self._check('bouc_wen', {'exponent': self.exponent >= 1, 'a': self.a > 0,
+                                 'beta': self.beta + self.gamma > 0},
+                    'stiffness, yield_displacement, a > 0; 0 <= post_yield_ratio < 1; '
+                    'exponent >= 1; beta + gamma > 0')
 
     def parameters(self) -> np.ndarray:
         """[A, beta, gamma, n, x_y]: what :func:`bouc_wen_rate` takes after zeta and x'."""
@@ -75,7 +88,7 @@ def bouc_wen_rate(zeta: float, velocity: float, a: float, beta: float, gamma: fl
 
 
 @dataclass(frozen=True)
-class Bilinear:
+class Bilinear(_YieldingSpring):
     """A bilinear restoring force with kinematic hardening: the elastic-perfectly-plastic
     spring of stiffness (1 - alpha) k and yield displacement x_y beside the linear alpha k,
 
@@ -87,24 +100,9 @@ class Bilinear:
 
     kind: ClassVar[int] = BILINEAR
 
-    stiffness: float
-    yield_displacement: float
-    post_yield_ratio: float
-
     def __post_init__(self) -> None:
-        checks = {'stiffness': self.stiffness > 0,
-                  'yield_displacement': self.yield_displacement > 0,
-                  'post_yield_ratio': 0 <= self.post_yield_ratio < 1}
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f'bilinear: {name} = {getattr(self, name)} is out of range '
-                                 '(stiffness, yield_displacement > 0; 0 <= post_yield_ratio '
-                                 '< 1)')
-
-    @property
-    def hysteretic_force(self) -> float:
-        """N per unit of zeta: (1 - alpha) k x_y."""
-        return (1.0 - self.post_yield_ratio) * self.stiffness * self.yield_displacement
+        self._check('bilinear', {}, 'stiffness, yield_displacement > 0; 0 <= '
+                    'post_yield_ratio < 1')
 
     def parameters(self) -> np.ndarray:
         """[0, 0, 0, 0, x_y]: x_y where :meth:`BoucWen.parameters` has it."""

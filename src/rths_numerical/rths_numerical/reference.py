@@ -234,13 +234,13 @@ def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
     minv = [np.linalg.inv(ref.M) for ref in refs]
     stiffness = np.array([mi @ ref.K for mi, ref in zip(minv, refs)])
     damping = np.array([mi @ ref.C for mi, ref in zip(minv, refs)])
-    # M^-1 times each force's direction (a Bouc-Wen's or a bilinear's scaled by its
-    # (1 - alpha) k x_y: its force is that times zeta; an MR damper's comes from its rates)
-    pushes = np.array([[mi @ np.array(d) * (1.0 if law.kind == MR_DAMPER else
-                                            law.hysteretic_force)
-                        for d, law in ref.hysteretic]
-                       for mi, ref in zip(minv, refs)]).reshape(len(refs), h, n)
+    # the force in N per unit of each law's own (zeta's (1 - alpha) k x_y; an MR damper's is N)
+    scales = np.array([[1.0 if law.kind == MR_DAMPER else law.hysteretic_force
+                        for _, law in ref.hysteretic] for ref in refs]).reshape(len(refs), h)
     directions = np.array([d for d, _ in parts], dtype=float).reshape(h, n)
+    # M^-1 times each force's direction, per unit of the law's own
+    pushes = np.array([[mi @ d * scale for d, scale in zip(directions, row)]
+                       for mi, row in zip(minv, scales)]).reshape(len(refs), h, n)
     laws = np.zeros((len(refs), h, LAW_PARAMETERS))
     start = np.zeros((len(refs), 2 * n + sum(sizes)))
     for b, ref in enumerate(refs):
@@ -249,9 +249,6 @@ def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
             laws[b, j, :len(values)] = values
             if kinds[j] == MR_DAMPER:  # the coil energized before the test
                 start[b, offsets[j] + 2] = law.voltage
-    # the force in N per unit of each law's own (zeta's (1 - alpha) k x_y; an MR damper's is N)
-    scales = np.array([[1.0 if law.kind == MR_DAMPER else law.hysteretic_force
-                        for _, law in ref.hysteretic] for ref in refs]).reshape(len(refs), h)
     iota = np.array([ref.iota for ref in refs], dtype=float)
     ag = kernel_array(np.asarray(ag, dtype=float))
     x, v, a = (np.zeros((len(refs), len(ag), n)) for _ in range(3))
