@@ -190,3 +190,28 @@ def test_the_compare_figure_compares_bars_by_length():
         assert [t.get_text() for t in ax.texts] == ['400']
         heights = sorted(b.get_height() for b in ax.patches)
         assert heights[:2] == [1.19, 1.4]
+
+
+def test_the_fitted_cases_fit_their_stroke_under_every_default_record():
+    """A fitted case's structure (its reference, nominal plant) stays within STROKE_FILL of
+    the rig's stroke at the interface under each default record, its record scaled down
+    where it would not, and the comparison says so; the benchmark's partitions keep the
+    benchmark's 0.4. Unfitted, Kobe drove the two-story frame to 30 mm against its 25 mm
+    stroke: every run of every compensator clipped."""
+    from rths_bringup.compare import (DEFAULT_CASES, FITTED_CASES, STROKE_FILL, case_config,
+                                      record_scale_notes)
+    from rths_bringup.evaluation import reference_responses
+    settings = ComparisonSettings()
+    for case in DEFAULT_CASES:
+        for record in settings.records:
+            cfg = case_config(settings, case, record)
+            if case not in FITTED_CASES:
+                assert cfg['ground_motion.scale'] == 0.4, (case, record)
+                continue
+            stroke = cfg.values['limits']['stroke']
+            peak = float(np.max(reference_responses(cfg, [None])[0].interface_peak))
+            assert peak <= STROKE_FILL * stroke * 1.001, (case, record, peak)
+    notes = record_scale_notes(settings)
+    kobe, = [n for n in notes if n.startswith('two_story/kobe: ')]
+    assert 'not 0.2' in kobe and '25 mm stroke' in kobe
+    assert not [n for n in notes if n.startswith('two_story/el_centro')]  # 18 mm: within

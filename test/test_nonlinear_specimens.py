@@ -166,7 +166,7 @@ def benchmark_with_bouc_wen(duration: float = 10.0, **properties):
 
 
 def test_the_reference_of_a_yielding_specimen_converges_and_yields():
-    """The reference structure holds the Bouc-Wen part (RK4 at 16 steps per sample):
+    """The reference structure holds the Bouc-Wen part (RK4 at 8 steps per sample):
     halving the step changes the floor displacements by less than 0.1 % of their peak; it
     yields (its interface goes past x_y) and so differs from the linear specimen's."""
     from rths_bringup.evaluation import reference_response

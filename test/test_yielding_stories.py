@@ -58,14 +58,17 @@ def test_a_bilinear_step_is_exact_and_its_loop_is_the_closed_form():
 
 def test_a_bouc_wen_step_follows_solve_ivp_in_the_drift():
     """The Bouc-Wen law is rate independent: a step over a drift increment is its ODE in
-    the drift, d zeta / d x = (A - (beta sgn(dx zeta) + gamma) |zeta|^n) / x_y: to 2e-9
-    for a step's increment (a tenth of x_y is 0.4 m/s at 1024 Hz), to 2e-5 for half x_y."""
+    the drift, d zeta / d x = (A - (beta sgn(dx zeta) + gamma) |zeta|^n) / x_y, in RK4
+    steps of at most 5 % of x_y: to 1e-8 for one step's increment and for a tenth of x_y
+    (0.4 m/s at 1024 Hz, the largest under El Centro x1.0 on the yielding frame), to 1e-6
+    for half x_y."""
     from scipy.integrate import solve_ivp
     law = BoucWen(2.0e6, 2e-3, 0.05)
     p = law.parameters()
-    for zeta0, increment, tolerance in ((0.0, 2e-4, 2e-9), (0.7, 2e-4, 2e-9),
-                                        (0.9, -2e-4, 2e-9), (-0.05, 1e-4, 2e-9),
-                                        (0.99, 1e-4, 2e-9), (0.3, -1e-3, 2e-5)):
+    for zeta0, increment, tolerance in ((0.0, 2e-4, 1e-8), (0.7, 2e-4, 1e-8),
+                                        (0.9, -2e-4, 1e-8), (-0.05, 1e-4, 1e-8),
+                                        (0.99, 1e-4, 1e-8), (0.0, 9e-5, 1e-8),
+                                        (0.7, 9e-5, 1e-8), (0.3, -1e-3, 1e-6)):
         sol = solve_ivp(lambda s, z: [bouc_wen_rate(z[0], increment, *p)], (0.0, 1.0),
                         [zeta0], rtol=1e-12, atol=1e-14)
         assert hysteretic_step(BOUC_WEN, zeta0, increment, p) == \
@@ -73,7 +76,7 @@ def test_a_bouc_wen_step_follows_solve_ivp_in_the_drift():
 
 
 def test_the_reference_of_a_yielding_frame_follows_solve_ivp():
-    """The yielding frame's reference (RK4, 16 steps a sample) over 10 s of El Centro
+    """The yielding frame's reference (RK4, 8 steps a sample) over 10 s of El Centro
     against solve_ivp (DOP853, rtol 1e-10) of the same ODE: within 1e-6 of the peak."""
     from scipy.integrate import solve_ivp
     ns = load_structure('yielding_frame')

@@ -17,6 +17,7 @@ and one PNG per partition case.
 """
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -33,6 +34,7 @@ from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 from rths_bringup.batch import BatchRun, run_batch
 from rths_bringup.config import RunConfig, builtin_config_path, config_notes, merged_plant, \
     nested_settings, settings_values, validate
+from rths_bringup.evaluation import reference_responses
 from rths_bringup.health import frozen_reasons
 from rths_bringup.metrics import CRITERIA, NOISE_CRITERIA
 from rths_bringup.sweep import BatchStore, fingerprint, run_batches
@@ -48,6 +50,14 @@ CASES = {
     'mr_damper': ('mr_damper_el_centro', 'benchmark_frame', 1.0),
     'yielding_frame': ('yielding_frame_el_centro', 'yielding_frame', 1.0),
 }
+#: the cases whose records are scaled down where the structure would drive the rig past
+#: STROKE_FILL of its stroke (the benchmark's partitions keep the benchmark's 0.4, and clip
+#: where they clip: benchmark case 3 on Kobe). Unfitted, Kobe took the two-story frame's
+#: floor to 30 mm against its 25 mm stroke and the yielding frame's to 7.9 mm against 7 mm:
+#: every run of every compensator clipped, and the tables compared the safety stage.
+FITTED_CASES = ('two_story', 'mr_damper', 'yielding_frame')
+#: the share of the rig's stroke a fitted case's reference interface peak may reach
+STROKE_FILL = 0.8
 #: the cases ``rths compare`` sweeps unless told: every case, linear rigs and nonlinear
 DEFAULT_CASES = tuple(CASES)
 #: case -> its rig, where not the benchmark's (a rig is identified once for its cases)
@@ -172,7 +182,9 @@ def _log(message: str) -> None:
 def case_config(settings: ComparisonSettings, case: str, record: str,
                 parameters: Path | None = None) -> RunConfig:
     """The run configuration of one (partition case, record); its compensator is 'none'
-    (a batch sets each run's own)."""
+    (a batch sets each run's own). A case of :data:`FITTED_CASES` has its record scaled
+    down if its reference (nominal plant) would reach beyond :data:`STROKE_FILL` of the
+    rig's stroke at the interface."""
     base, structure, relative_scale = CASES[case]
     values = load_yaml(builtin_config_path(base).read_text())
     ground = dict(values.get('ground_motion') or {})
@@ -191,7 +203,48 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
                                    'parameters': str(parameters) if parameters else None}})
     values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
     values['plant'] = merged_plant(values.get('plant') or {}, settings.plant)
-    return validate(values, f'compare/{case}/{record}')
+    label = f'compare/{case}/{record}'
+    if case in FITTED_CASES:
+        values['ground_motion']['scale'] = scale * _stroke_fit(
+            json.dumps(values, sort_keys=True, default=str), label)
+    return validate(values, label)
+
+
+@functools.lru_cache(maxsize=512)
+def _stroke_fit(values: str, label: str) -> float:
+    """The factor (<= 1) on the record scale of the run configuration ``values`` (JSON)
+    that brings its reference's interface peak (nominal plant) to :data:`STROKE_FILL` of
+    the stroke, or 1 where it stays within: exact for a linear structure, a few passes for
+    a yielding one (its peak grows faster than its record)."""
+    config = json.loads(values)
+    target = STROKE_FILL * float(config['limits']['stroke'])
+    factor, scale = 1.0, config['ground_motion']['scale']
+    for _ in range(6):
+        config['ground_motion']['scale'] = scale * factor
+        peak = float(np.max(reference_responses(validate(config, label), [None])[0]
+                            .interface_peak))
+        if peak <= target * (1 + 1e-3):
+            break
+        factor *= target / peak
+    return factor
+
+
+def record_scale_notes(settings: ComparisonSettings) -> list[str]:
+    """Each (fitted case, record) whose record was scaled down to fit the stroke, said."""
+    notes = []
+    for case in settings.cases:
+        if case not in FITTED_CASES:
+            continue
+        nominal = settings.scale * CASES[case][2]
+        for record in settings.records:
+            cfg = case_config(settings, case, record)
+            if cfg['ground_motion.scale'] < nominal * (1 - 1e-9):
+                stroke_mm = cfg.values['limits']['stroke'] * 1e3
+                notes.append(f'{case}/{Path(record).stem}: the record at '
+                             f'{cfg["ground_motion.scale"]:.3g}, not {nominal:g}, so that the '
+                             f"structure's interface peak is {STROKE_FILL * 100:g} % of the "
+                             f"rig's {stroke_mm:g} mm stroke")
+    return notes
 
 
 #: noise_seed step between identification realizations
@@ -608,7 +661,7 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
     or with more plants, records or compensators), only the runs not found there run."""
     t0 = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
-    notes = plant_notes(settings)   # said first
+    notes = plant_notes(settings) + record_scale_notes(settings)   # said first
     for note in notes:
         _log(f'note: {note}')
     files = identify_rigs(settings, out)

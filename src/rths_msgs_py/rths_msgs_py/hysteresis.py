@@ -118,25 +118,31 @@ def bilinear_rate(zeta: float, velocity: float, x_y: float) -> float:
     return velocity / x_y
 
 
-#: Runge-Kutta steps per deformation increment of a Bouc-Wen law in :func:`hysteretic_step`
-INCREMENT_SUBSTEPS = 4
+#: the largest deformation of one RK4 step of a Bouc-Wen law in :func:`hysteretic_step`,
+#: as a fraction of its x_y
+INCREMENT_FRACTION = 0.05
 
 
 @kernel
 def hysteretic_step(kind: int, zeta: float, increment: float, p: np.ndarray) -> float:
     """zeta after a deformation ``increment`` (m) from ``zeta``, the deformation linear in
     between (both laws are rate independent, so time does not enter): a bilinear's exactly
-    (zeta + increment / x_y, clipped to +-1), a Bouc-Wen's by RK4 in the deformation at
-    :data:`INCREMENT_SUBSTEPS` steps; ``p`` the law's ``parameters()``."""
+    (zeta + increment / x_y, clipped to +-1), a Bouc-Wen's by RK4 in the deformation, in
+    steps of at most :data:`INCREMENT_FRACTION` of x_y; ``p`` the law's ``parameters()``.
+    A loop step's drift is mostly one such step (El Centro x0.4 on the yielding frame: 0.03
+    x_y at most at 1024 Hz): a whole NS run with eight RK4 steps per increment moved the
+    floors by 1e-7 of their peak, where CR's own error is 1e-3, and the four it took before
+    were half of the yielding frame's batch."""
     if kind == BILINEAR:
         return min(1.0, max(-1.0, zeta + increment / p[4]))
-    h = 1.0 / INCREMENT_SUBSTEPS
-    for _ in range(INCREMENT_SUBSTEPS):
-        k1 = bouc_wen_rate(zeta, increment, p[0], p[1], p[2], p[3], p[4])
-        k2 = bouc_wen_rate(zeta + 0.5 * h * k1, increment, p[0], p[1], p[2], p[3], p[4])
-        k3 = bouc_wen_rate(zeta + 0.5 * h * k2, increment, p[0], p[1], p[2], p[3], p[4])
-        k4 = bouc_wen_rate(zeta + h * k3, increment, p[0], p[1], p[2], p[3], p[4])
-        zeta += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    steps = 1 + int(abs(increment) / (INCREMENT_FRACTION * p[4]))
+    h = increment / steps
+    for _ in range(steps):
+        k1 = bouc_wen_rate(zeta, h, p[0], p[1], p[2], p[3], p[4])
+        k2 = bouc_wen_rate(zeta + 0.5 * k1, h, p[0], p[1], p[2], p[3], p[4])
+        k3 = bouc_wen_rate(zeta + 0.5 * k2, h, p[0], p[1], p[2], p[3], p[4])
+        k4 = bouc_wen_rate(zeta + k3, h, p[0], p[1], p[2], p[3], p[4])
+        zeta += (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
     return zeta
 
 

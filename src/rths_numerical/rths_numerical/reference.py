@@ -44,8 +44,11 @@ class PhysicalPart:
     hysteresis: BoucWen | MRDamper | None = None
 
 
-#: RK4 steps per sample of a reference with a hysteretic part
-HYSTERETIC_SUBSTEPS = 16
+#: RK4 steps per sample of a reference with a hysteretic part: at 1024 Hz the floors of
+#: both nonlinear cases under El Centro within 2e-7 of their peak of the same ODE at 64
+#: steps (4 gave 6e-7, but 1.2e-6 against solve_ivp over the yielding frame's first 10 s;
+#: 16, which it took before, 4e-8 at twice the cost)
+HYSTERETIC_SUBSTEPS = 8
 
 
 @dataclass(frozen=True)
