@@ -12,8 +12,8 @@ import pytest
 from rths_msgs_py.hysteresis import BILINEAR, BOUC_WEN, Bilinear, BoucWen, bouc_wen_rate, \
     hysteretic_step
 from rths_numerical.ground_motion import builtin_record
-from rths_numerical.reference import assemble_reference, simulate_hysteretic, \
-    simulate_reference
+from rths_numerical.reference import assemble_reference, simulate_history, \
+    simulate_hysteretic, simulate_reference
 from rths_numerical.structure import GROUND, StructureFileError, YieldingStory, \
     load_structure, structure_from_file
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
@@ -272,3 +272,38 @@ def test_the_reference_gives_the_brace_the_force_the_test_measures(tmp_path):
     work = write_report(rec, tmp_path, 'yielding', None, ref)['specimen']['actuator_1']
     assert work['work_reference_J'] == pytest.approx(work['work_true_J'], rel=0.1)
     assert work['work_true_J'] > 1.0  # J: the brace yielded
+
+
+def test_the_story_loops_are_the_forces_the_laws_gave_and_the_report_draws_them(tmp_path):
+    """story_response over the reference's own floors gives each story the shear its law
+    gave in the reference's integration (alpha k drift + (1 - alpha) k x_y zeta, zeta
+    stepped over each sample's drift increment against the reference's RK4 within each
+    sample): within 0.1 % of the peak; the report draws each story's loop, hybrid and
+    reference, with the energy each dissipated within 5 % of the other's (first story:
+    it yields in both, past its 2 mm yield drift)."""
+    from rths_bringup.evaluation import reference_response
+    from rths_bringup.offline import run_offline
+    from rths_bringup.report import write_report
+    from rths_numerical.structure import story_response
+    ns = load_structure('yielding_frame')
+    ref = assemble_reference(ns, [])
+    ag = el_centro(12.0)
+    history = simulate_history([ref], ag, DT)
+    drift, shear = story_response(ns, history.displacement[0])
+    for j, story in enumerate(ns.yielding):
+        law = story.law
+        expected = law.post_yield_ratio * law.stiffness * drift[:, j] + \
+            history.law_forces[0][:, j]
+        assert np.abs(shear[:, j] - expected).max() < 1e-3 * np.abs(expected).max(), story
+    assert np.abs(drift[:, 0]).max() > ns.yielding[0].law.yield_displacement
+
+    cfg = short_yielding_frame()
+    rec = run_offline(cfg, progress=False)
+    stories = write_report(rec, tmp_path, 'yielding', None, reference_response(cfg),
+                           structure=ns)['stories']
+    assert (tmp_path / 'story_loops.png').stat().st_size > 20_000
+    assert list(stories) == [s.name for s in ns.yielding]
+    first = stories[ns.yielding[0].name]
+    assert first['peak_drift_hybrid_m'] > first['yield_drift_m']
+    assert first['work_hybrid_J'] == pytest.approx(first['work_reference_J'], rel=0.05)
+    assert first['work_hybrid_J'] > 1.0

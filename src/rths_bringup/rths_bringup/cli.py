@@ -146,6 +146,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     from rths_bringup.evaluation import ground_motion_notes, reference_response
     from rths_bringup.metrics import CRITERIA, show, show_delay
     from rths_bringup.report import write_report
+    from rths_numerical.structure import load_structure
 
     if cfg is not None and not (math.isclose(rec.dt, cfg['dt'], rel_tol=1e-9)
                                 and rec.steps[-1] <= cfg.n_steps):
@@ -156,7 +157,9 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         reference = reference_response(cfg)
     notes = (config_notes(cfg) if cfg is not None else []) + \
         (ground_motion_notes(cfg, reference) if reference is not None else [])
-    metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes)
+    structure = load_structure(cfg['numerical.structure']) \
+        if cfg is not None and cfg['trajectory.kind'] == 'none' else None
+    metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes, structure)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
               f'{show(m["normalized_rms_error_percent"], spec=".3f")} %, peak error '

@@ -1,5 +1,6 @@
 """The report of one run: time history, synchronization, the specimen's force-displacement
-loops and (with a reference structure) floor-response plots (PNG), and metrics.json with the tracking metrics, J1-J9, every NS
+loops, a yielding NS's story loops and (with a reference structure) floor-response plots
+(PNG), and metrics.json with the tracking metrics, J1-J9, every NS
 DOF's error against the reference structure, the real-time loop's timing and the run's
 warnings (:mod:`health`), which the time history also shows."""
 from __future__ import annotations
@@ -14,6 +15,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rths_msgs_py.bag import Recording  # noqa: E402
+from rths_numerical.structure import Substructure, story_response  # noqa: E402
 
 from rths_bringup.evaluation import ReferenceResponse, run_criteria, sensor_noise, \
     structure_errors  # noqa: E402
@@ -23,12 +25,13 @@ from rths_bringup.metrics import show, show_delay, tracking_metrics  # noqa: E40
 
 def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = None,
                  reference: ReferenceResponse | None = None,
-                 noise_sigma: float | None = None, notes: list[str] | None = None) -> dict:
+                 noise_sigma: float | None = None, notes: list[str] | None = None,
+                 structure: Substructure | None = None) -> dict:
     """Write plots and metrics.json into ``folder``; returns the metrics. With the run's
     reference response, also the benchmark criteria J1-J9 and the floors plot; beside them
     J2true/J3true (if the truth is recorded) and the noise-corrected J2 (``noise_sigma`` m,
     or estimated from a quiet stretch). ``notes`` (the run configuration's) lead the
-    warnings."""
+    warnings. With the NS's ``structure``, its yielding stories' loops too."""
     folder.mkdir(parents=True, exist_ok=True)
     rows = rec.complete_rows()
     t = rec.time[rows]
@@ -86,6 +89,9 @@ def write_report(rec: Recording, folder: Path, title: str, extra: dict | None = 
         _floors_plot(rec, reference, folder / 'floors.png', title)
     metrics['specimen'] = _loops_plot(rec, rows, folder / 'specimen_loops.png', title,
                                       reference)
+    if structure is not None and structure.yielding:
+        metrics['stories'] = _stories_plot(rec, structure, reference,
+                                           folder / 'story_loops.png', title)
     metrics.update(extra or {})
     (folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     return metrics
@@ -131,6 +137,50 @@ def _loops_plot(rec: Recording, rows: np.ndarray, path: Path, title: str,
         ax.set_title('\n'.join(textwrap.wrap(f'{title}: {name}, force-displacement', 60)),
                      fontsize=10)
         ax.legend(loc='upper left', title='work on the specimen')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _stories_plot(rec: Recording, structure: Substructure,
+                  reference: ReferenceResponse | None, path: Path, title: str) -> dict:
+    """Each yielding story's shear against its drift, the hybrid test's (from the NS's
+    recorded floors, the law stepped as the NS stepped it) and the reference structure's,
+    with the energy each dissipated (J) and the peak drift: where a yielding structure
+    yields, and whether the test put it there. Returns those per story."""
+    stories = structure.yielding
+    fig, axes = plt.subplots(1, len(stories), figsize=(5.0 * len(stories), 4.8),
+                             squeeze=False)
+    histories = {}
+    if rec.structure_position is not None and \
+            set(structure.dof_names) <= set(rec.structure_names):
+        columns = [rec.structure_names.index(n) for n in structure.dof_names]
+        x = rec.structure_position[:, columns]
+        histories['hybrid'] = story_response(structure, x[np.isfinite(x).all(axis=1)])
+    if reference is not None and set(structure.dof_names) <= set(reference.dof_names):
+        x = np.stack([reference.floor(n) for n in structure.dof_names], axis=1)
+        histories['reference'] = story_response(structure, x)
+    styles = {'hybrid': dict(color='C1', lw=0.8, label='hybrid test'),
+              'reference': dict(color='k', lw=0.6, ls='--', label='reference structure')}
+    out = {}
+    for j, (ax, story) in enumerate(zip(axes[0], stories)):
+        out[story.name] = {'yield_drift_m': story.law.yield_displacement}
+        for which, (drift, shear) in histories.items():
+            work = specimen_work(shear[:, j], drift[:, j])
+            out[story.name][f'work_{which}_J'] = work
+            out[story.name][f'peak_drift_{which}_m'] = float(np.max(np.abs(drift[:, j])))
+            style = dict(styles[which])
+            style['label'] += f' ({work:.3g} J)'
+            ax.plot(1e3 * drift[:, j], 1e-3 * shear[:, j], **style)
+        for side in (-1, 1):
+            ax.axvline(side * 1e3 * story.law.yield_displacement, color='0.7', lw=0.6,
+                       ls=':')
+        ax.set_xlabel('drift (mm)')
+        ax.set_ylabel('story shear (kN)')
+        ax.set_title('\n'.join(textwrap.wrap(f'{title}: story {story.name}', 50)),
+                     fontsize=10)
+        ax.legend(loc='upper left', title='energy dissipated', fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

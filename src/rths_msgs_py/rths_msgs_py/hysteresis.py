@@ -146,6 +146,19 @@ def hysteretic_step(kind: int, zeta: float, increment: float, p: np.ndarray) -> 
     return zeta
 
 
+@kernel
+def hysteretic_history(kind: int, deformation: np.ndarray, p: np.ndarray,
+                       zeta: np.ndarray) -> None:
+    """zeta along a ``deformation`` history (m, from rest: zeta 0 before its first sample)
+    into ``zeta``, the law stepped over each sample's increment by :func:`hysteretic_step`,
+    as the NS steps a yielding story."""
+    state, last = 0.0, 0.0
+    for k in range(deformation.shape[0]):
+        state = hysteretic_step(kind, state, deformation[k] - last, p)
+        last = deformation[k]
+        zeta[k] = state
+
+
 @dataclass(frozen=True)
 class MRDamper:
     """A magnetorheological damper, the phenomenological model of Spencer, Dyke, Sain and

@@ -24,7 +24,8 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from rths_msgs_py.hysteresis import Bilinear, BoucWen
+from rths_msgs_py.compiled import kernel_array
+from rths_msgs_py.hysteresis import Bilinear, BoucWen, hysteretic_history
 
 INTERFACE_MOTIONS = ('relative', 'absolute')
 #: the laws a yielding story may have
@@ -121,6 +122,26 @@ class Substructure:
         T = np.zeros((len(self.interface_dofs), self.n_dofs))
         T[np.arange(len(self.interface_dofs)), list(self.interface_dofs)] = 1.0
         return T
+
+
+def story_response(structure: Substructure, displacement: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Each yielding story's drift (m) and shear (N) over a displacement history (steps,
+    DOFs; m, relative to the ground, from rest): the drift d . x, the shear alpha k drift +
+    (1 - alpha) k x_y zeta, zeta stepped over each step's drift increment as the NS steps
+    it (so that, over the NS's own displacements, these are the forces it applied);
+    (steps, stories) each."""
+    n = structure.M.shape[0]
+    directions = np.array([s.direction(n) for s in structure.yielding]).reshape(-1, n)
+    drift = np.asarray(displacement, dtype=float) @ directions.T
+    shear = np.empty_like(drift)
+    zeta = np.empty(drift.shape[0])
+    for j, story in enumerate(structure.yielding):
+        law = story.law
+        hysteretic_history(law.kind, kernel_array(drift[:, j]), law.parameters(), zeta)
+        shear[:, j] = law.post_yield_ratio * law.stiffness * drift[:, j] + \
+            law.hysteretic_force * zeta
+    return drift, shear
 
 
 def modal_damping(M: np.ndarray, K: np.ndarray, zetas: np.ndarray) -> np.ndarray:
