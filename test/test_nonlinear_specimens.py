@@ -79,7 +79,10 @@ def plant_against_solve_ivp(config: ActuatorConfig, amplitude: float, steps: int
     if plant.law_kind == 2:
         z[first + 2] = law.voltage
     x_ivp = [0.0]
+    schedule = law.schedule() if plant.law_kind == 2 else None
     for k in range(1, steps):
+        if schedule is not None:  # step k holds the command of its start, (k - 1) DT
+            params[12] = schedule[schedule[:, 0] <= (k - 1) * DT + 1e-12][-1, 1]
         z = solve_ivp(rate, (0.0, DT), z, args=(commands[k],), rtol=1e-10, atol=1e-14,
                       method='DOP853').y[:, -1]
         x_ivp.append(z[x])
@@ -106,6 +109,47 @@ def test_the_plant_with_an_mr_damper_follows_solve_ivp(voltage):
                             noise=False)
     x_bank, x_ivp, bank = plant_against_solve_ivp(config, 5e-3, steps=1024)
     assert np.abs(x_bank - x_ivp).max() < 1e-6 * np.abs(x_ivp).max()
+
+
+def test_an_mr_damper_follows_its_voltage_schedule():
+    """Passive-off, then 2.25 V from 0.5 s, 1 V from 0.8 s (a staircase): the rod within
+    2e-6 of its peak of solve_ivp's with the same commands (1.4e-6 here, 10 ms after the
+    step to 2.25 V, as the coil's 5 ms lag stiffens the damper within a step: the fixed
+    voltages' 8e-8 elsewhere), and the actuator's force (the damper's, through the rod)
+    about doubles from the first half-second to the second, as a passive-on damper's does;
+    a reset starts it again at 0 V."""
+    config = ActuatorConfig(specimen='mr_damper', noise=False, specimen_properties={
+        'voltage': 0.0, 'voltage_schedule': (0.5, 2.25, 0.8, 1.0)})
+    x_bank, x_ivp, bank = plant_against_solve_ivp(config, 5e-3, steps=1024)
+    assert np.abs(x_bank - x_ivp).max() < 2e-6 * np.abs(x_ivp).max()
+    half = int(0.5 / DT)
+    commands = 5e-3 * np.sin(2 * np.pi * 2.0 * np.arange(2 * half) * DT)
+    bank.reset()
+    force = np.array([bank.step(k, commands[k:k + 1]).true_force[0] for k in range(2 * half)])
+    off, on = np.abs(force[half // 2:half]).max(), np.abs(force[half + 50:int(0.8 / DT)]).max()
+    assert on > 1.6 * off, (off, on)
+    bank.reset()
+    assert bank.bank_state.hysteresis[0, 16] == 0.0
+
+
+def test_a_voltage_schedule_is_read_from_the_configuration_and_checked():
+    """``voltage_schedule: [[t, V], ...]`` in YAML reaches the simulated damper (and the
+    reference) as flat pairs; a bad one is refused with the key named."""
+    from rths_bringup.config import ConfigError, actuator_parameters, validate
+    from rths_actuator_sim.factory import actuator_configs
+    from conftest import yaml_values
+    values = yaml_values('mr_damper_el_centro')
+    values['plant'] = {**values['plant'], 'specimen_properties': {
+        **values['plant'].get('specimen_properties', {}),
+        'voltage_schedule': [[2.0, 2.25], [6.0, 0.0]]}}
+    cfg = validate(values, 'scheduled')
+    config = actuator_configs(actuator_parameters(cfg), 1)[0]
+    assert config.specimen_properties['voltage_schedule'] == (2.0, 2.25, 6.0, 0.0)
+    for bad, says in (([[2.0, 2.25], [1.0, 0.0]], 'increasing'), ([[2.0]], 'pairs'),
+                      ([[1.0, -1.0]], 'voltages >= 0'), (2.25, 'pairs')):
+        values['plant']['specimen_properties']['voltage_schedule'] = bad
+        with pytest.raises(ConfigError, match=f'voltage_schedule.*{says}'):
+            validate(values, 'scheduled')
 
 
 def test_the_mr_damper_force_grows_with_the_voltage_as_its_model_says():
@@ -323,6 +367,30 @@ def test_a_hybrid_run_with_an_mr_damper_is_scored_against_a_reference_that_holds
     assert peaks[2.25] < 0.9 * peaks[0.0], peaks
 
 
+def test_the_reference_switches_the_damper_when_the_schedule_does(tmp_path):
+    """With 2.25 V from 3 s, the reference equals the passive-off one to 3 s and moves away
+    from it after (the damper stiffens: the interface's peak drops), and the hybrid run's
+    floors follow it (J4 as the fixed voltages' do)."""
+    from rths_bringup.config import validate
+    from rths_bringup.evaluation import reference_response
+    from rths_bringup.offline import run_offline
+    from rths_bringup.report import write_report
+    off = benchmark_with_mr_damper(0.0, duration=8.0)
+    values = dict(off.values)
+    values['plant'] = {**values['plant'], 'specimen_properties': {
+        'voltage': 0.0, 'voltage_schedule': [[3.0, 2.25]]}}
+    cfg = validate(values, 'scheduled')
+    ref, ref_off = reference_response(cfg), reference_response(off)
+    switch = int(round(3.0 / cfg['dt']))
+    assert np.array_equal(ref.displacement[:switch + 1], ref_off.displacement[:switch + 1])
+    late = slice(switch + 200, None)
+    peak = np.abs(ref_off.displacement[late, 0]).max()
+    assert np.abs(ref.displacement[late, 0]).max() < 0.95 * peak
+    rec = run_offline(cfg, progress=False)
+    j = write_report(rec, tmp_path, 'mr', None, ref)['criteria']['actuator_1']
+    assert j['J4'] < 20.0, j
+
+
 def _ground(cfg):
     from rths_bringup.config import node_parameters
     from rths_numerical.factory import ground_acceleration
@@ -365,9 +433,10 @@ def test_a_law_out_of_range_is_refused_when_the_configuration_is_read(specimen, 
 
 
 def test_the_built_in_mr_damper_run_over_dds_equals_offline(tmp_path, domain_id):
-    """mr_damper_el_centro (its first 6 s: El Centro's motion starts after 5 s) over ROS
-    equals its offline run to 1e-9; its feedforward, identified on the damper rig, tracks
-    within a few percent where the uncompensated loop does not."""
+    """mr_damper_el_centro (its first 6 s: El Centro's motion starts after 5 s; its coil
+    switched off at 5.5 s by a voltage schedule, which reaches the actuator node as a ROS
+    double array) over ROS equals its offline run to 1e-9; its feedforward, identified on
+    the damper rig, tracks within a few percent where the uncompensated loop does not."""
     from rths_bringup.config import load_config, validate
     from rths_bringup.graph import run_graph
     from rths_bringup.metrics import normalized_std_error
@@ -375,7 +444,10 @@ def test_the_built_in_mr_damper_run_over_dds_equals_offline(tmp_path, domain_id)
     from rths_msgs_py.bag import read_recording
     from test_graph import assert_same_run
 
-    cfg = validate({**load_config('mr_damper_el_centro').values, 'duration': 6.0}, 'short')
+    values = load_config('mr_damper_el_centro').values
+    plant = {**values['plant'], 'specimen_properties': {
+        **values['plant']['specimen_properties'], 'voltage_schedule': [[5.5, 0.0]]}}
+    cfg = validate({**values, 'duration': 6.0, 'plant': plant}, 'short')
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0, \
         result.logs['numerical_substructure'].read_text()
@@ -405,6 +477,28 @@ def test_rths_compare_takes_the_mr_damper_case_when_asked():
     jobs = {job.rig: job for job in _identification_jobs(settings, Path('/nonexistent'))}
     assert jobs['mr_damper'].error_model_rms == ERROR_MODEL_RMS['mr_damper'] < \
         jobs['benchmark'].error_model_rms
+
+
+def test_rths_compare_says_when_a_nonlinear_rig_is_amplitude_dependent(tmp_path):
+    """The MR damper rig's first identification records a second test at an earthquake
+    test's amplitude (W15 at 0.7 mm RMS) and the study's warnings say its response there
+    is not the one G_m was fitted to; the other realizations and the linear rigs record
+    none."""
+    from rths_bringup.compare import AMPLITUDE_TESTS, ComparisonSettings, \
+        _identification_jobs, _identify_job, identification_warnings
+    settings = ComparisonSettings(cases=('mr_damper', 'benchmark_case_1'),
+                                  records=('el_centro',), noise_realizations=2)
+    jobs = _identification_jobs(settings, tmp_path)
+    tests = {(job.rig, job.realization): job.amplitude_test for job in jobs}
+    assert tests == {('mr_damper', 0): AMPLITUDE_TESTS['mr_damper'], ('mr_damper', 1): None,
+                     ('benchmark', 0): None, ('benchmark', 1): None}
+    first = next(job for job in jobs if job.rig == 'mr_damper' and job.realization == 0)
+    found = _identify_job(first)[0]
+    warnings = identification_warnings({'mr_damper': [Path(found['file'])]})
+    amplitude = [w for w in warnings if 'the rig is amplitude dependent' in w]
+    assert amplitude and all(w.startswith('mr_damper parameters: actuator_1 ')
+                             for w in amplitude), warnings
+    assert 'amplitude_test' in amplitude[0]  # the second test's recording, named
 
 
 def test_rths_compare_takes_the_yielding_frame_case_when_asked():

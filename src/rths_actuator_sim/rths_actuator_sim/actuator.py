@@ -36,7 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
-from rths_msgs_py.hysteresis import BOUC_WEN, MR_DAMPER, bouc_wen_rate, mr_damper_rates
+from rths_msgs_py.hysteresis import BOUC_WEN, MR_DAMPER, bouc_wen_rate, mr_damper_rates, \
+    scheduled_voltage
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -54,14 +55,17 @@ class BankState(NamedTuple):
     limiter's state, the converter's ``[quantum (m), full scale (m)]``, the quantized loop
     commands applied (a ring of q + 3, newest at ``ints[0]``), ``ints`` [newest, q, keeps
     older commands, integrated, RK4 steps per sub-step, hysteretic], the continuous A and B,
-    its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s)], a hysteretic
+    its sub-step weights (N, 3) and ``valve`` [supply force (N), RK4 step (s), loop step
+    (s)], a hysteretic
     specimen's ``hysteresis`` per channel (channels, LAW_WIDTH): [its first state's index,
     the rod displacement's, the rod velocity's, M^-1's (0, 0), then its law's parameters]
     (rths_msgs_py.hysteresis), and buffers: the step's noise (channels, 2), the free
     response and what the sensors read of it, clean and with noise, and the RK4 stages (6,
     channels, states). ``ints[3]`` says the plant is integrated (RK4: the valve law or a
     hysteretic specimen), ``ints[5]`` which law the specimen has (ServoHydraulicPlant's
-    law_kind: 0 none, else the law's ``kind``, rths_msgs_py.hysteresis)."""
+    law_kind: 0 none, else the law's ``kind``, rths_msgs_py.hysteresis). Last, an MR
+    damper's command schedule per channel (channels, rows, 2: MRDamper.schedule, padded
+    with rows at infinity), which sets its law's command before each step."""
 
     ad: np.ndarray
     gammas: np.ndarray
@@ -82,6 +86,7 @@ class BankState(NamedTuple):
     clean: np.ndarray
     reading: np.ndarray
     stages: np.ndarray
+    schedules: np.ndarray
 
 
 # the plant state's layout (ServoHydraulicPlant's): the servo-valve's q, the actuator force
@@ -207,6 +212,10 @@ def _bank_apply(bank: BankState, command: np.ndarray, force: np.ndarray, step: i
         for c in range(channels):
             bank.history[newest, c] = np.rint(applied[c] / quantum) * quantum
     if valve and step > 0:
+        if bank.ints[5] == MR_DAMPER and bank.schedules.shape[1] > 1:
+            t = (step - 1) * bank.valve[2]  # the step's start: its command holds over it
+            for c in range(channels):
+                bank.hysteresis[c, 4 + 12] = scheduled_voltage(bank.schedules[c], t)
         _advance_valve_law(bank)
     for c in range(channels):
         if valve or step == 0:  # the sensors sample the state
@@ -279,10 +288,14 @@ def build_plant(config: ActuatorConfig, dt: float) -> ServoHydraulicPlant:
             props.get('stiffness', _default_stiffness(config.specimen)), rng)
     plant = ServoHydraulicPlant(servo, make_specimen(config.specimen, **props), dt,
                                 valve_supply_force=config.valve_supply_force)
-    poles = np.linalg.eigvals(plant.small_motion()[0])
-    if np.max(poles.real) >= 0:
-        raise ValueError(f'the configured plant (specimen {config.specimen}) is unstable: '
-                         f'pole at {poles[np.argmax(poles.real)]:.3g} rad/s')
+    law = plant.specimen.hysteresis
+    for voltage in (law.voltages if plant.law_kind == MR_DAMPER else (None,)):
+        poles = np.linalg.eigvals(plant.small_motion(voltage)[0])
+        if np.max(poles.real) >= 0:
+            raise ValueError(f'the configured plant (specimen {config.specimen}'
+                             + (f', at {voltage:g} V' if voltage is not None else '')
+                             + f') is unstable: pole at {poles[np.argmax(poles.real)]:.3g} '
+                             'rad/s')
     return plant
 
 
@@ -350,6 +363,7 @@ class ActuatorBank:
                 law = p.specimen.hysteresis.parameters()
                 row[:4 + len(law)] = [p.law_state, p.X, p.X + p.specimen.n_dofs,
                                       np.linalg.inv(p.specimen.M)[0, 0], *law]
+        self._schedules = _command_schedules(self.plants)
         hysteretic = any(p.law_kind for p in self.plants)
         #: integrated by RK4 sub-steps (the valve law, a hysteretic specimen), not by Phi
         self.integrated = self.supply is not None or hysteretic
@@ -398,12 +412,14 @@ class ActuatorBank:
                   self.plants[0].law_kind),
             self.A, self.B, kernel_array(self._weights),
             np.array([self.supply if self.supply is not None else np.inf,
-                      self.sub_dt / max(rk_steps, 1)]), self._hysteresis, np.zeros((n, 2)),
-            np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
-            np.zeros((6, n, states)))
+                      self.sub_dt / max(rk_steps, 1), self.dt]), self._hysteresis,
+            np.zeros((n, 2)), np.zeros((n, states)), np.zeros((n, 2)), np.zeros((n, 2)),
+            np.zeros((6, n, states)), self._schedules)
         for c, p in enumerate(self.plants):
             if p.law_kind == MR_DAMPER:  # its coil is energized before the test
-                self.bank_state.state[c, p.law_state + 2] = p.specimen.hysteresis.voltage
+                voltage = p.specimen.hysteresis.voltage
+                self.bank_state.state[c, p.law_state + 2] = voltage
+                self._hysteresis[c, 4 + 12] = voltage  # a schedule moves it
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0
@@ -479,6 +495,19 @@ class ActuatorBank:
 
 
 INTERPOLATIONS = ('linear', 'hold')
+
+
+def _command_schedules(plants: Sequence[ServoHydraulicPlant]) -> np.ndarray:
+    """Each channel's MR damper command schedule (channels, rows, 2), padded with rows at
+    infinity (a channel without one: a single row)."""
+    rows = [p.specimen.hysteresis.schedule() if p.law_kind == MR_DAMPER else np.zeros((1, 2))
+            for p in plants]
+    longest = max(len(r) for r in rows)
+    out = np.zeros((len(rows), longest, 2))
+    for c, r in enumerate(rows):
+        out[c, :len(r)] = r
+        out[c, len(r):] = [np.inf, r[-1, 1]]
+    return out
 
 
 def controller_substeps(controller_rate: float | None, dt: float) -> int:

@@ -54,8 +54,11 @@ def actuator_configs(params: Mapping[str, object], channels: int) -> list[Actuat
     specimen = str(p['plant.specimen'])
     if specimen not in SPECIMENS:
         raise ValueError(f'plant.specimen must be one of {sorted(SPECIMENS)}, got {specimen!r}')
-    props = {k[len(SPECIMEN_PREFIX):]: float(v) for k, v in p.items()
-             if k.startswith(SPECIMEN_PREFIX)}
+    # a schedule arrives flat, as a ROS double array (rclpy gives an array.array): (time,
+    # value) pairs
+    props = {k[len(SPECIMEN_PREFIX):]: float(v) if isinstance(v, (int, float)) else
+             tuple(float(x) for x in v)
+             for k, v in p.items() if k.startswith(SPECIMEN_PREFIX)}
     limits = ActuatorLimits.from_parameters(p)
     seed = int(p['plant.perturbation_seed'])
     supply = float(p['plant.valve_supply_force'])

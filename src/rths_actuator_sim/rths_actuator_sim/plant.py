@@ -116,13 +116,13 @@ class ServoHydraulicPlant:
         # in them): zero here, linearized in small_motion
         return A, B
 
-    def small_motion(self) -> tuple[np.ndarray, np.ndarray]:
+    def small_motion(self, voltage: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(A, B) of the plant for motion well within a hysteretic specimen's yield, the
         plant itself if linear. Bouc-Wen: zeta = A x / x_y, so the hysteretic spring is a
         linear one of (1 - alpha) k A (no zeta state: linearized, zeta - A x / x_y would be a
         mode of its own, at s = 0, which is the specimen's residual offset, not an
-        instability). MR damper: about rest at its voltage (``MRDamper.small_motion``): y
-        linear, z = A (x - y), the coil's u held."""
+        instability). MR damper: about rest at ``voltage`` (None: its starting one;
+        ``MRDamper.small_motion``): y linear, z = A (x - y), the coil's u held."""
         law, nd = self.specimen.hysteresis, self.specimen.n_dofs
         if law is None:
             return self.A, self.B
@@ -135,7 +135,7 @@ class ServoHydraulicPlant:
             return A, self.B[keep]
         keep = np.arange(len(self.B)) < first + 1  # y kept; z = A (x - y), u = v
         A = self.A[np.ix_(keep, keep)].copy()
-        row, c1 = law.small_motion()
+        row, c1 = law.small_motion(voltage)
         dy = np.zeros(len(A))
         dy[[3, 3 + nd, first]] = row  # y' in x, x', y
         A[first] = dy

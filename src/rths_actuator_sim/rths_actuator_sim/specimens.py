@@ -92,16 +92,18 @@ def mr_damper(mass: float = 29.13, stiffness: float = 500.0, voltage: float = 0.
               c0a: float = 2100.0, c0b: float = 350.0, k0: float = 4690.0,
               c1a: float = 28300.0, c1b: float = 295.0, alpha_a: float = 14000.0,
               alpha_b: float = 69500.0, mr_gamma: float = 3.63e6, mr_beta: float = 3.63e6,
-              mr_a: float = 301.0, mr_exponent: float = 2.0, eta: float = 190.0) -> Specimen:
+              mr_a: float = 301.0, mr_exponent: float = 2.0, eta: float = 190.0,
+              voltage_schedule: tuple[float, ...] = ()) -> Specimen:
     """A magnetorheological damper on the rod (:class:`rths_msgs_py.hysteresis.MRDamper`,
     Spencer et al. 1997, its published parameters by default; ``stiffness`` its accumulator
     spring k1), the rod and piston of ``mass``, at a fixed coil ``voltage`` (0 V passive-off,
-    2.25 V passive-on): at the paper's 1.5 cm, 2.5 Hz sine it needs about 1.5 kN at 2.25 V,
+    2.25 V passive-on) or from it a ``voltage_schedule`` (flat time (s), V pairs: each
+    voltage from its time on): at the paper's 1.5 cm, 2.5 Hz sine it needs about 1.5 kN at 2.25 V,
     within the benchmark actuator's force limit (8.9 kN). The load cell reads the actuator's
     force. As a part of the structure it is the damper alone: no mass (the rod and piston
     are the rig's), its spring k1 and its law."""
     law = MRDamper(c0a, c0b, k0, c1a, c1b, alpha_a, alpha_b, mr_gamma, mr_beta, mr_a,
-                   mr_exponent, eta, voltage)
+                   mr_exponent, eta, voltage, tuple(float(v) for v in voltage_schedule))
     one = np.ones((1, 1))
     return Specimen('mr_damper', mass * one, 0.0 * one, stiffness * one, True, np.zeros(1),
                     np.zeros(1), (0.0 * one, 0.0 * one, stiffness * one), hysteresis=law)
@@ -116,7 +118,10 @@ PROPERTY_UNITS = {'mass': 'kg', 'stiffness': 'N/m', 'damping_ratio': '-', 'base_
                   'gamma': '-', 'exponent': '-', 'voltage': 'V', 'c0a': 'N s/m',
                   'c0b': 'N s/(m V)', 'k0': 'N/m', 'c1a': 'N s/m', 'c1b': 'N s/(m V)',
                   'alpha_a': 'N/m', 'alpha_b': 'N/(m V)', 'mr_gamma': '1/m^2',
-                  'mr_beta': '1/m^2', 'mr_a': '-', 'mr_exponent': '-', 'eta': '1/s'}
+                  'mr_beta': '1/m^2', 'mr_a': '-', 'mr_exponent': '-', 'eta': '1/s',
+                  'voltage_schedule': '[s, V] pairs'}
+#: the properties that are a list of [time (s), value] pairs, not a number
+SCHEDULE_PROPERTIES = frozenset({'voltage_schedule'})
 
 
 #: the properties that may be 0 (the rest must be positive)
@@ -125,9 +130,10 @@ NON_NEGATIVE_PROPERTIES = frozenset({'damping_ratio', 'base_damping_ratio', 'pos
                                      'mr_gamma', 'mr_beta'})
 
 
-def specimen_properties(kind: str) -> dict[str, tuple[str, float]]:
-    """The properties of specimen ``kind``: name -> (unit, default)."""
-    return {name: (PROPERTY_UNITS[name], float(param.default))
+def specimen_properties(kind: str) -> dict[str, tuple[str, float | tuple]]:
+    """The properties of specimen ``kind``: name -> (unit, default; a schedule's a tuple)."""
+    return {name: (PROPERTY_UNITS[name], param.default if name in SCHEDULE_PROPERTIES
+                   else float(param.default))
             for name, param in inspect.signature(SPECIMENS[kind]).parameters.items()}
 
 #: Standard deviation of the specimen stiffness for perturbed plants, relative to its nominal

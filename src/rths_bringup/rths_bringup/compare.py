@@ -70,6 +70,11 @@ ERROR_MODEL_RMS = {'mr_damper': 6e-5}
 #: (x_y 1 mm) yields at 0.3 mm; at 0.2 mm it is nearly elastic
 #: (yielding_frame_w50_identification)
 IDENTIFICATION_RMS = {'yielding_brace': 2e-4}
+#: (f_max Hz, m RMS) of a second uncompensated test of the nonlinear rigs, at an
+#: earthquake test's amplitude within the velocity limit (README, "An amplitude-dependent
+#: rig"), whose response the first identification compares with the fitted one: its
+#: warnings say how far a linear G_m is from the rig the hybrid test meets
+AMPLITUDE_TESTS = {'mr_damper': (15.0, 7e-4), 'yielding_brace': (15.0, 7e-4)}
 ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse',
               'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
@@ -267,6 +272,7 @@ class IdentificationJob:
     error_model: dict
     error_model_rms: float = validate_error_model_rms
     identification_rms: float = validate_identification_rms
+    amplitude_test: tuple[float, float] | None = None
 
 
 def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[IdentificationJob]:
@@ -288,7 +294,8 @@ def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[Identi
                 settings.identification_duration, settings.error_model_duration,
                 settings.identification, settings.error_model,
                 ERROR_MODEL_RMS.get(rig, validate_error_model_rms),
-                IDENTIFICATION_RMS.get(rig, validate_identification_rms)))
+                IDENTIFICATION_RMS.get(rig, validate_identification_rms),
+                AMPLITUDE_TESTS.get(rig) if r == 0 else None))
     return jobs
 
 
@@ -297,7 +304,7 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
     study); returns the two-stage parameter file and whether it was found."""
     inputs = fingerprint(job.dt, job.plant, job.limits, job.identification_duration,
                          job.error_model_duration, job.identification, job.error_model,
-                         job.error_model_rms, job.identification_rms)
+                         job.error_model_rms, job.identification_rms, job.amplitude_test)
     stamp, ts_file = job.folder / 'inputs.sha', job.folder / 'two_stage.yaml'
     found = ts_file.is_file() and stamp.is_file() and stamp.read_text() == inputs
     if not found and job.folder.is_dir() and any(job.folder.iterdir()):
@@ -314,14 +321,17 @@ def _identify_job(job: IdentificationJob) -> list[dict]:
             job.error_model_duration, IdentificationSettings(**job.identification),
             ErrorModelSettings(**job.error_model),
             log=lambda m: _log(f'  {job.rig} realization {job.realization + 1}: {m}'),
-            error_model_rms=job.error_model_rms, identification_rms=job.identification_rms)
+            error_model_rms=job.error_model_rms, identification_rms=job.identification_rms,
+            amplitude_test=job.amplitude_test)
         stamp.write_text(inputs)
     return [{'file': str(ts_file), 'found': found}]
 
 
 def _identification_cost(job: IdentificationJob) -> float:
-    """Steps the job's two tests take: its expected work."""
-    return (job.identification_duration + job.error_model_duration) / job.dt
+    """Steps the job's tests take: its expected work."""
+    tests = job.identification_duration * (2 if job.amplitude_test else 1) + \
+        job.error_model_duration
+    return tests / job.dt
 
 
 def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Path]]:

@@ -19,8 +19,8 @@ from rths_actuator_sim.actuator import INTERPOLATIONS, build_plant, controller_s
 from rths_actuator_sim.factory import actuator_configs
 from rths_actuator_sim.plant import ServoHydraulicParameters
 from rths_actuator_sim.sensors import SensorNoise
-from rths_actuator_sim.specimens import NON_NEGATIVE_PROPERTIES, SPECIMENS, \
-    specimen_properties
+from rths_actuator_sim.specimens import NON_NEGATIVE_PROPERTIES, SCHEDULE_PROPERTIES, \
+    SPECIMENS, specimen_properties
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
@@ -295,6 +295,10 @@ def _check_rig(cfg: RunConfig, params: dict[str, object], where: str) -> None:
                           f'rig.actuators), but this run has actuators {names}')
 
 
+def _shown(default: float | tuple) -> str:
+    return str(list(default)) if isinstance(default, tuple) else f'{default:g}'
+
+
 def _check_plant(cfg: RunConfig, source: str) -> None:
     """Specimen properties the specimen has, numbers in range; a plant that is stable."""
     known = specimen_properties(cfg['plant.specimen'])
@@ -303,8 +307,16 @@ def _check_plant(cfg: RunConfig, source: str) -> None:
             raise ConfigError(
                 f'{source}: plant.specimen_properties.{key}: the {cfg["plant.specimen"]} '
                 f'specimen has no property {key!r}; its properties: '
-                + ', '.join(f'{k} ({unit}, default {default:g})'
+                + ', '.join(f'{k} ({unit}, default {_shown(default)})'
                             for k, (unit, default) in known.items()))
+        if key in SCHEDULE_PROPERTIES:
+            if not isinstance(value, list) or not all(
+                    isinstance(pair, list) and len(pair) == 2 and all(
+                        isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)
+                    for pair in value):
+                raise ConfigError(f'{source}: plant.specimen_properties.{key} must be a list '
+                                  f'of [time (s), value ({known[key][0]})] pairs, got {value!r}')
+            continue
         zero = key in NON_NEGATIVE_PROPERTIES
         if not isinstance(value, (int, float)) or isinstance(value, bool) or \
                 not math.isfinite(value) or not (value >= 0 if zero else value > 0):
@@ -457,8 +469,11 @@ def actuator_parameters(cfg: RunConfig) -> dict[str, object]:
             'plant.controller_rate': plant['controller_rate'] or 0.0,
             'plant.command_interpolation': plant['command_interpolation'],
             'plant.valve_supply_force': plant['valve_supply_force'] or 0.0,
-            **{f'plant.specimen_properties.{k}': float(v)
-               for k, v in plant['specimen_properties'].items()},
+            # a schedule flat (a ROS double array; an empty one, which ROS cannot type, left out)
+            **{f'plant.specimen_properties.{k}': [float(x) for pair in v for x in pair]
+               if k in SCHEDULE_PROPERTIES else float(v)
+               for k, v in plant['specimen_properties'].items()
+               if not (k in SCHEDULE_PROPERTIES and not v)},
             **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
 
 

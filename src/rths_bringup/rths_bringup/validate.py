@@ -133,19 +133,32 @@ def identify_rig(dt: float, plant: dict, limits: dict, out: Path, identification
                  error_model_duration: float, ident: IdentificationSettings,
                  err: ErrorModelSettings, log=None,
                  error_model_rms: float = ERROR_MODEL_RMS,
-                 identification_rms: float = IDENTIFICATION_RMS) -> tuple[Path, Path, list, list]:
+                 identification_rms: float = IDENTIFICATION_RMS,
+                 amplitude_test: tuple[float, float] | None = None
+                 ) -> tuple[Path, Path, list, list]:
     """Steps 1-2 on one rig: the W50 identification test (of ``identification_rms`` m) and
-    the W40 first-stage test (of ``error_model_rms`` m), each recorded in ``out/tests``; returns the feedforward and the
-    two-stage parameter files (the latter holds every algorithm's parameters), the identified
-    plants and error models."""
+    the W40 first-stage test (of ``error_model_rms`` m), each recorded in ``out/tests``;
+    returns the feedforward and the two-stage parameter files (the latter holds every
+    algorithm's parameters), the identified plants and error models. ``amplitude_test``
+    (f_max Hz, RMS m): a second uncompensated test at that amplitude, whose response the
+    identification compares with the fitted one (an amplitude-dependent rig: its warnings
+    go into the feedforward file's)."""
     tests = out / 'tests'
     (log or _log)('identification test (W50, uncompensated)')
     _, bag = _record(actuator_test_config(dt, plant, limits, 'identification_w50',
                                           identification_duration, 'blwn', 50.0,
                                           identification_rms, 'none',
                                           None, 3), tests)
+    others = []
+    if amplitude_test is not None:
+        f_max, rms = amplitude_test
+        (log or _log)(f'amplitude test (W{f_max:g} at {rms * 1e3:g} mm RMS, uncompensated)')
+        others.append(_record(actuator_test_config(
+            dt, plant, limits, 'amplitude_test', identification_duration, 'blwn', f_max, rms,
+            'none', None, 4), tests)[1])
     ff_file = out / 'feedforward.yaml'
-    plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False)
+    plants = identify_bag(bag, ff_file, ident, plot=out / 'plant_bode.png', progress=False,
+                          amplitude_bags=others)
     (log or _log)('error-model test (W40 with the first stage)')
     _, bag = _record(actuator_test_config(dt, plant, limits, 'error_model_w40',
                                           error_model_duration, 'blwn', 40.0, error_model_rms,

@@ -176,8 +176,10 @@ class MRDamper:
     c0b 3.50 N s/(cm V), k0 46.9 N/cm, c1a 283 N s/cm, c1b 2.95 N s/(cm V), alpha_a 140 N/cm,
     alpha_b 695 N/(cm V), gamma = beta = 363 cm^-2, A 301, n 2, eta 190 1/s. k1 (5.00 N/cm)
     is the specimen's linear spring (its ``stiffness``); the accumulator's preload k1 x0 is a
-    constant force a zeroed load cell does not read, left out. The voltage v is fixed over a
-    run (0: passive-off, 2.25 V: passive-on). Stepped by :func:`mr_damper_rates`."""
+    constant force a zeroed load cell does not read, left out. The command v is ``voltage``
+    (0: passive-off, 2.25 V: passive-on), or a staircase from it: ``voltage_schedule``, flat
+    (t1, v1, t2, v2, ...), v_i from t_i (s, increasing) on (:meth:`schedule`,
+    :func:`scheduled_voltage`). Stepped by :func:`mr_damper_rates`."""
 
     kind: ClassVar[int] = MR_DAMPER
 
@@ -194,8 +196,15 @@ class MRDamper:
     exponent: float = 2.0
     eta: float = 190.0        # 1/s
     voltage: float = 0.0      # V
+    voltage_schedule: tuple[float, ...] = ()  # (s, V) pairs, flat
 
     def __post_init__(self) -> None:
+        pairs = self.voltage_schedule
+        times, volts = pairs[0::2], pairs[1::2]
+        if len(pairs) % 2 or not all(np.isfinite(pairs)) or any(t < 0 for t in times) or \
+                any(b <= a for a, b in zip(times, times[1:])) or any(v < 0 for v in volts):
+            raise ValueError(f'mr_damper: voltage_schedule = {list(pairs)} must be [time (s), '
+                             'voltage (V)] pairs, times >= 0 and increasing, voltages >= 0')
         positive = ('c0a', 'c1a', 'eta', 'a')
         non_negative = ('c0b', 'k0', 'c1b', 'alpha_a', 'alpha_b', 'gamma', 'beta', 'voltage')
         for name in positive + non_negative:
@@ -206,22 +215,45 @@ class MRDamper:
         if self.exponent < 1:
             raise ValueError(f'mr_damper: exponent = {self.exponent} must be >= 1')
 
+    def schedule(self) -> np.ndarray:
+        """The command as rows [from time (s), V]: (0, ``voltage``), then the schedule's."""
+        return np.array([[0.0, self.voltage]] + [list(self.voltage_schedule[i:i + 2])
+                                                for i in range(0, len(self.voltage_schedule), 2)])
+
+    @property
+    def voltages(self) -> tuple[float, ...]:
+        """Every command voltage the damper sees (V)."""
+        return (self.voltage, *self.voltage_schedule[1::2])
+
     def parameters(self) -> np.ndarray:
-        """The 13 numbers :func:`mr_damper_rates` takes, in its order."""
+        """The 13 numbers :func:`mr_damper_rates` takes, in its order (the command: the
+        starting ``voltage``; a stepper with a schedule sets it each step)."""
         return np.array([self.c0a, self.c0b, self.k0, self.c1a, self.c1b, self.alpha_a,
                          self.alpha_b, self.gamma, self.beta, self.a, self.exponent, self.eta,
                          self.voltage])
 
-    def small_motion(self) -> tuple[np.ndarray, float]:
-        """About rest at its voltage (u = v, |z| small: z' = A (x' - y'), so z = A (x - y)
-        from rest; z - A (x - y) would be a mode of its own at s = 0, the damper's offset,
-        not an instability): y' = row . [x, x', y] and the force c1 y', returned as (row
-        (3,), c1): the linear damper a stability check sees."""
-        u = self.voltage
+    def small_motion(self, voltage: float | None = None) -> tuple[np.ndarray, float]:
+        """About rest at ``voltage`` (V; None: its starting one) (u = v, |z| small: z' = A
+        (x' - y'), so z = A (x - y) from rest; z - A (x - y) would be a mode of its own at
+        s = 0, the damper's offset, not an instability): y' = row . [x, x', y] and the
+        force c1 y', returned as (row (3,), c1): the linear damper a stability check sees."""
+        u = self.voltage if voltage is None else voltage
         alpha, c0, c1 = self.alpha_a + self.alpha_b * u, self.c0a + self.c0b * u, \
             self.c1a + self.c1b * u
         spring = alpha * self.a + self.k0
         return np.array([spring, c0, -spring]) / (c0 + c1), c1
+
+
+@kernel
+def scheduled_voltage(schedule: np.ndarray, t: float) -> float:
+    """The command (V) at ``t`` (s) of a staircase ``schedule`` (rows [from time (s), V],
+    times increasing, the first 0: :meth:`MRDamper.schedule`)."""
+    v = schedule[0, 1]
+    for i in range(1, schedule.shape[0]):
+        if t < schedule[i, 0] - 1e-12:
+            break
+        v = schedule[i, 1]
+    return v
 
 
 @kernel

@@ -25,7 +25,7 @@ import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
 from rths_msgs_py.hysteresis import (BILINEAR, BOUC_WEN, LAW_STATES, MR_DAMPER, Bilinear,
                                      BoucWen, MRDamper, bilinear_rate, bouc_wen_rate,
-                                     mr_damper_rates)
+                                     mr_damper_rates, scheduled_voltage)
 
 from rths_numerical.structure import Substructure
 
@@ -246,10 +246,18 @@ def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
                        for mi, row in zip(minv, scales)]).reshape(len(refs), h, n)
     laws = np.zeros((len(refs), h, LAW_PARAMETERS))
     start = np.zeros((len(refs), 2 * n + sum(sizes)))
+    # an MR damper's command schedule (MRDamper.schedule), padded with rows at infinity
+    commands = [[law.schedule() if kinds[j] == MR_DAMPER else np.zeros((1, 2))
+                 for j, (_, law) in enumerate(ref.hysteretic)] for ref in refs]
+    rows = max([len(c) for per in commands for c in per], default=1)
+    schedules = np.zeros((len(refs), h, rows, 2))
     for b, ref in enumerate(refs):
         for j, (_, law) in enumerate(ref.hysteretic):
             values = law.parameters()
             laws[b, j, :len(values)] = values
+            schedule = commands[b][j]
+            schedules[b, j, :len(schedule)] = schedule
+            schedules[b, j, len(schedule):] = [np.inf, schedule[-1, 1]]
             if kinds[j] == MR_DAMPER:  # the coil energized before the test
                 start[b, offsets[j] + 2] = law.voltage
     iota = np.array([ref.iota for ref in refs], dtype=float)
@@ -258,7 +266,7 @@ def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
     forces = np.zeros((len(refs), len(ag), h))
     _SIMULATE_HYSTERETIC(stiffness, damping, pushes, directions, kinds, offsets, laws, scales,
                          iota, ag, float(dt), int(substeps), x, v, a, forces, start,
-                         np.zeros((5, start.shape[1])), np.zeros(h))
+                         np.zeros((5, start.shape[1])), np.zeros(h), schedules)
     return ReferenceHistory(x, v, a, forces)
 
 
@@ -306,11 +314,13 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
                          laws: np.ndarray, scales: np.ndarray, iota: np.ndarray,
                          ag: np.ndarray, dt: float, substeps: int, x: np.ndarray,
                          v: np.ndarray, a: np.ndarray, forces: np.ndarray, start: np.ndarray,
-                         work: np.ndarray, scratch: np.ndarray) -> None:
+                         work: np.ndarray, scratch: np.ndarray, schedules: np.ndarray) -> None:
     """simulate_hysteretic's loop: RK4 per structure and sample from ``start`` (structures,
     states), the ground acceleration interpolated linearly at each stage; at each sample
     the displacement, velocity, acceleration (relative) and the laws' forces; ``work`` (5,
-    states): four stages and a trial state; ``scratch`` (laws,) the stages' forces."""
+    states): four stages and a trial state; ``scratch`` (laws,) the stages' forces;
+    ``schedules`` (structures, laws, rows, 2) an MR damper's commands, each held from the
+    sample at or after its time over the sample's interval, as the plant holds it."""
     structures, n = stiffness.shape[0], stiffness.shape[1]
     states = work.shape[1]
     k1, k2, k3, k4, trial = work[0], work[1], work[2], work[3], work[4]
@@ -322,6 +332,10 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
         for i in range(n):
             a[b, 0, i] = k1[n + i]
         for k in range(ag.shape[0] - 1):
+            if schedules.shape[2] > 1:
+                for j in range(kinds.shape[0]):
+                    if kinds[j] == MR_DAMPER:
+                        laws[b, j, 12] = scheduled_voltage(schedules[b, j], k * dt)
             slope = (ag[k + 1] - ag[k]) / substeps
             for s in range(substeps):
                 a0 = ag[k] + slope * s
