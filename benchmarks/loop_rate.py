@@ -20,7 +20,9 @@ measured against the wall clock: the share of its periods the NS ticked, and how
 older than in lock step its measurements were. Then, for the loop nodes in separate
 processes and composed in one, the highest of 256, 512, 1024 and 2048 Hz at which the NS
 misses fewer than 0.1 % of its periods over 20 s with the recorder, and the measurement
-lag there (``--rates 0`` skips it).
+lag there (``--rates 0`` skips it). Before that, each layout's CPU per step and thread at
+1024 Hz in real time with the recorder (``benchmarks/cpu_budget.py``; ``--budget 0`` skips
+it).
 """
 from __future__ import annotations
 
@@ -200,6 +202,9 @@ def main() -> None:
                         help='(ring node) serialized messages, on the LoopExecutor')
     parser.add_argument('--real-time', type=float, default=5.0,
                         help='seconds of the real-time run (0: none)')
+    parser.add_argument('--budget', type=float, default=10.0,
+                        help='seconds of each real-time run whose CPU per thread is measured '
+                        '(0: none)')
     parser.add_argument('--rates', type=float, default=20.0,
                         help='seconds of each real-time run of the rate sweep (0: none)')
     args = parser.parse_args()
@@ -226,7 +231,8 @@ def main() -> None:
           f'ratio {ratio:.2f} (median of {len(ratios)} pairs, range {min(ratios):.2f}-'
           f'{max(ratios):.2f}; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
-          f'ratio {graph_rec / ring:.2f}')
+          f'ratio {graph_rec / ring:.2f}; against the graph without it {graph_rec / graph:.2f} '
+          '(one run against the median; issue 27 asks >= 0.80)')
     print(f'ring of serialized messages on the LoopExecutor (info): {ring_raw:8.1f} '
           f'rounds/s  graph / this {graph / ring_raw:.2f}')
     if args.real_time > 0:
@@ -237,6 +243,13 @@ def main() -> None:
               f'of {ticks + misses}); its measurements were {ns["mean_measurement_lag_steps"]}'
               f' steps older than in lock step on average, {ns["max_measurement_lag_steps"]} '
               'at most')
+    if args.budget > 0:
+        import cpu_budget  # beside this script
+        for processes in ('separate', 'composed'):
+            b = cpu_budget.measure(1024.0, args.budget, processes, domain)
+            print(f'CPU per step (benchmarks/cpu_budget.py), {processes}, real time at 1024 '
+                  f'Hz with the recorder ({b.steps} steps in {b.wall:.1f} s):', flush=True)
+            print('\n'.join(b.lines()), flush=True)
     if args.rates > 0:
         print(f'real-time rates held (fewer than {100 * HELD:g} % of periods missed over '
               f'{args.rates:g} s, recorder on):', flush=True)

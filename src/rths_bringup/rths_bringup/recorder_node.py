@@ -32,6 +32,9 @@ NODE_DEFAULTS: dict[str, object] = {
     'segment_messages': 30000,  # messages per segment
     'end_grace': 0.5,           # s of silence after the run's end before closing
     'end_timeout': 15.0,        # s after the run's end to wait for missing loop messages
+    # s between the recorder's spins: each takes what arrived meanwhile (its reader queues
+    # RECORDER_BACKLOG s); woken per message, its spinning thread took 200-240 us a step
+    'spin_batch': 0.01,
     'run_config': '',           # the run configuration (YAML), stored in every segment
     'rig': '',                  # the rig's name (config.rig_name), stored in every segment
 }
@@ -47,6 +50,9 @@ class RecorderNode(Node):
         self.segment_messages = int(params['segment_messages'])
         self.end_grace = float(params['end_grace'])
         self.end_timeout = float(params['end_timeout'])
+        self.spin_batch = float(params['spin_batch'])
+        if not 0.0 <= self.spin_batch <= 0.1:
+            raise ValueError(f'spin_batch must be in [0, 0.1] s, got {self.spin_batch}')
         self.last_step: int | None = None
         self.custom = {key: str(params[name]) for key, name in
                        ((CUSTOM_RUN_CONFIG, 'run_config'), (CUSTOM_RIG, 'rig')) if params[name]}

@@ -177,7 +177,9 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
             timed[0].get_logger().info(f'real-time scheduling: {scheduling}')
         last = nodes[-1]
         done = getattr(last, 'done', None) or Future()  # a plain node: until stopped
-        spin_until_done(executor, done, getattr(last, 'pacer', None))
+        # nodes that take their messages in batches (a recorder), if they are all there is
+        batch = min(getattr(n, 'spin_batch', 0.0) for n in nodes)
+        spin_until_done(executor, done, getattr(last, 'pacer', None), batch)
         code = done.result() if done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
@@ -228,9 +230,12 @@ def exit_code_of(returncode: int | None, log: str) -> int | None:
 
 
 def spin_until_done(executor: Executor, future: Future,
-                    pacer: DeadlinePacer | None = None) -> None:
+                    pacer: DeadlinePacer | None = None, batch: float = 0.0) -> None:
     """Spin ``executor`` until ``future`` completes, the context shuts down or :data:`STOP`
-    is set; with a ``pacer`` (the real-time NS), call its deadlines meanwhile.
+    is set; with a ``pacer`` (the real-time NS), call its deadlines meanwhile; with a
+    ``batch`` (s; a recorder), sleep that long after each spin, so that one spin takes what
+    arrived meanwhile (LoopExecutor takes a subscription until it is empty) instead of
+    waking once per message.
 
     What ``Executor.spin_until_future_complete`` does, without its cost in the Jazzy wheels:
     there it adds a done callback to the future on every spin (ros2/rclpy#1374, #1702), so a
@@ -242,6 +247,8 @@ def spin_until_done(executor: Executor, future: Future,
             executor.spin_once()
         else:
             pacer.spin_once(executor)
+        if batch > 0:
+            time.sleep(batch)
 
 
 def flush_publishers(node: Node, publishers: Sequence[Publisher | None],
