@@ -129,7 +129,8 @@ def test_an_mr_damper_follows_its_voltage_schedule():
     off, on = np.abs(force[half // 2:half]).max(), np.abs(force[half + 50:int(0.8 / DT)]).max()
     assert on > 1.6 * off, (off, on)
     bank.reset()
-    assert bank.bank_state.hysteresis[0, 16] == 0.0
+    from rths_actuator_sim.actuator import COMMAND_COLUMN
+    assert bank.bank_state.hysteresis[0, COMMAND_COLUMN] == 0.0
 
 
 def test_a_voltage_schedule_is_read_from_the_configuration_and_checked():

@@ -46,6 +46,8 @@ from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stif
 NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
 #: numbers per channel of BankState.hysteresis: 4 indices and M^-1, then the longest law's
 LAW_WIDTH = 4 + 13
+#: the column of BankState.hysteresis an MR damper's command is in (its parameters()[12])
+COMMAND_COLUMN = 4 + 12
 
 
 class BankState(NamedTuple):
@@ -215,7 +217,7 @@ def _bank_apply(bank: BankState, command: np.ndarray, force: np.ndarray, step: i
         if bank.ints[5] == MR_DAMPER and bank.schedules.shape[1] > 1:
             t = (step - 1) * bank.valve[2]  # the step's start: its command holds over it
             for c in range(channels):
-                bank.hysteresis[c, 4 + 12] = scheduled_voltage(bank.schedules[c], t)
+                bank.hysteresis[c, COMMAND_COLUMN] = scheduled_voltage(bank.schedules[c], t)
         _advance_valve_law(bank)
     for c in range(channels):
         if valve or step == 0:  # the sensors sample the state
@@ -419,7 +421,7 @@ class ActuatorBank:
             if p.law_kind == MR_DAMPER:  # its coil is energized before the test
                 voltage = p.specimen.hysteresis.voltage
                 self.bank_state.state[c, p.law_state + 2] = voltage
-                self._hysteresis[c, 4 + 12] = voltage  # a schedule moves it
+                self._hysteresis[c, COMMAND_COLUMN] = voltage  # a schedule moves it
         self._last_force = np.zeros(n)
         self._noise = np.zeros((0, n, 2))
         self._noise_index = 0
