@@ -48,7 +48,7 @@ from rths_msgs_py import conversions as cv
 from rths_msgs_py.loop_schedule import StepGate
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
-                                       read_parameters, run_end, run_node)
+                                       read_parameters, report_at_run_end, run_node)
 from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import Measurement
 from rths_msgs_py.topics import COMMAND, DIAGNOSTICS, MEASUREMENT
@@ -87,8 +87,8 @@ class ActuatorDriverNode(Node):
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
         self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
                                             self._on_command, qos, raw=True)
-        self.create_subscription(cv.DiagnosticArray, DIAGNOSTICS.relative_name,
-                                 self._on_diagnostics, diagnostics_qos())
+        # its last counts reach the recorder, which closes shortly after
+        report_at_run_end(self, self.report, self._ended)
         self.create_timer(REPORT_PERIOD, self.report)
 
     # -- what a driver writes -----------------------------------------------------------
@@ -122,12 +122,10 @@ class ActuatorDriverNode(Node):
                         np.asarray(force, dtype=float))))
         self.after_answer(step)
 
-    def _on_diagnostics(self, msg: cv.DiagnosticArray) -> None:
-        values = run_end(msg)
-        if values is None or self.done.done():
+    def _ended(self, values: dict[str, str]) -> None:
+        if self.done.done():
             return
         self.run_end = values
-        self.report()  # the last counts reach the recorder, which closes shortly after
         self.on_run_end(values)
         self.done.set_result(0)
 

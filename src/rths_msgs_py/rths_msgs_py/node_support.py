@@ -286,11 +286,12 @@ def run_end(msg: object) -> dict[str, str] | None:
     return None
 
 
-def report_at_run_end(node: Node, report) -> None:
+def report_at_run_end(node: Node, report, then=None) -> None:
     """Call ``report()`` once when the NS ends the run, so a node's last counts (limits,
     timing) reach the recorder, which closes shortly after, instead of its last periodic
-    report's. (The NS's end is volatile: a run shorter than DDS takes to match this reader
-    with the NS's writer, well under a second here, ends with the periodic report only.)"""
+    report's, and then ``then(values)`` with the end's values (``run_end``), if given. (The
+    NS's end is volatile: a run shorter than DDS takes to match this reader with the NS's
+    writer, well under a second here, ends with the periodic report only.)"""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from rths_msgs_py.qos import diagnostics_qos
@@ -299,9 +300,12 @@ def report_at_run_end(node: Node, report) -> None:
     reported = []
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
-        if not reported and run_end(msg) is not None:
+        values = None if reported else run_end(msg)
+        if values is not None:
             reported.append(True)
             report()
+            if then is not None:
+                then(values)
 
     node.create_subscription(DiagnosticArray, DIAGNOSTICS.relative_name, on_diagnostics,
                              diagnostics_qos())
