@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
-from rths_msgs_py.hysteresis import BOUC_WEN, MR_DAMPER, bouc_wen_rate, mr_damper_rates, \
-    scheduled_voltage
+from rths_msgs_py.hysteresis import BOUC_WEN, MR_COMMAND, MR_DAMPER, bouc_wen_rate, \
+    mr_damper_rates, padded_schedules, scheduled_voltage
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -46,8 +46,8 @@ from rths_actuator_sim.specimens import SPECIMENS, make_specimen, perturbed_stif
 NOISE_BLOCK = 4096  # noise samples drawn at a time per channel (the same stream as one by one)
 #: numbers per channel of BankState.hysteresis: 4 indices and M^-1, then the longest law's
 LAW_WIDTH = 4 + 13
-#: the column of BankState.hysteresis an MR damper's command is in (its parameters()[12])
-COMMAND_COLUMN = 4 + 12
+#: the column of BankState.hysteresis an MR damper's command is in
+COMMAND_COLUMN = 4 + MR_COMMAND
 
 
 class BankState(NamedTuple):
@@ -365,7 +365,10 @@ class ActuatorBank:
                 law = p.specimen.hysteresis.parameters()
                 row[:4 + len(law)] = [p.law_state, p.X, p.X + p.specimen.n_dofs,
                                       np.linalg.inv(p.specimen.M)[0, 0], *law]
-        self._schedules = _command_schedules(self.plants)
+        # each channel's MR damper command schedule (a channel without one: a single row)
+        self._schedules = padded_schedules(
+            [p.specimen.hysteresis.schedule() if p.law_kind == MR_DAMPER else np.zeros((1, 2))
+             for p in self.plants])
         hysteretic = any(p.law_kind for p in self.plants)
         #: integrated by RK4 sub-steps (the valve law, a hysteretic specimen), not by Phi
         self.integrated = self.supply is not None or hysteretic
@@ -497,19 +500,6 @@ class ActuatorBank:
 
 
 INTERPOLATIONS = ('linear', 'hold')
-
-
-def _command_schedules(plants: Sequence[ServoHydraulicPlant]) -> np.ndarray:
-    """Each channel's MR damper command schedule (channels, rows, 2), padded with rows at
-    infinity (a channel without one: a single row)."""
-    rows = [p.specimen.hysteresis.schedule() if p.law_kind == MR_DAMPER else np.zeros((1, 2))
-            for p in plants]
-    longest = max(len(r) for r in rows)
-    out = np.zeros((len(rows), longest, 2))
-    for c, r in enumerate(rows):
-        out[c, :len(r)] = r
-        out[c, len(r):] = [np.inf, r[-1, 1]]
-    return out
 
 
 def controller_substeps(controller_rate: float | None, dt: float) -> int:

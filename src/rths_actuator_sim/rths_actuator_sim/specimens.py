@@ -99,8 +99,8 @@ def mr_damper(mass: float = 29.13, stiffness: float = 500.0, voltage: float = 0.
     spring k1), the rod and piston of ``mass``, at a fixed coil ``voltage`` (0 V passive-off,
     2.25 V passive-on) or from it a ``voltage_schedule`` (flat time (s), V pairs: each
     voltage from its time on): at the paper's 1.5 cm, 2.5 Hz sine it needs about 1.5 kN at
-    2.25 V, within the benchmark actuator's force limit (8.9 kN). The load cell reads the actuator's
-    force. As a part of the structure it is the damper alone: no mass (the rod and piston
+    2.25 V, within the benchmark actuator's force limit (8.9 kN). The load cell reads the
+    actuator's force. As a part of the structure it is the damper alone: no mass (the rod and piston
     are the rig's), its spring k1 and its law."""
     law = MRDamper(c0a, c0b, k0, c1a, c1b, alpha_a, alpha_b, mr_gamma, mr_beta, mr_a,
                    mr_exponent, eta, voltage, tuple(float(v) for v in voltage_schedule))

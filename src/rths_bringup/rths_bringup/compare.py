@@ -384,9 +384,10 @@ def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> li
 
 def _run_job(job: tuple) -> list[dict]:
     """One batch: the runs of one (case, record) that a study still lacks (any compensator,
-    plant and identification realization), on the realizations' parameters."""
-    settings, case, record, params, wanted = job
-    cfg = case_config(settings, case, record)
+    plant and identification realization), on the realizations' parameters; ``cfg`` the
+    case's configuration (:func:`case_config`, made once where the study is planned: a
+    fitted case's scale costs reference runs)."""
+    cfg, case, record, params, wanted = job
     runs = [BatchRun(w['algorithm'], {**params[w['realization']], 'algorithm': w['algorithm']},
                      w['perturbation_seed']) for w in wanted]
     t0 = time.monotonic()
@@ -687,8 +688,9 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
         for record in settings.records:
             wanted = [p for p in missing if p['case'] == case and p['record'] == record]
             if wanted:
-                cost = case_config(settings, case, record).n_steps * len(wanted)
-                batches.append((cost, (settings, case, record, parameters[rig_of(case)], wanted),
+                cfg = case_config(settings, case, record)
+                batches.append((cfg.n_steps * len(wanted),
+                                (cfg, case, record, parameters[rig_of(case)], wanted),
                                 f'{case}_{Path(record).stem}_'
                                 f'{fingerprint([w["fingerprint"] for w in wanted])[:10]}'))
     # the longest first: the workers then finish together, not one waiting out a long

@@ -15,6 +15,8 @@ from rths_msgs_py.compiled import kernel
 BOUC_WEN, MR_DAMPER, BILINEAR = 1, 2, 3
 #: the states each kind of law adds to an ODE's (zeta; the MR damper's y, z and coil u)
 LAW_STATES = {BOUC_WEN: 1, MR_DAMPER: 3, BILINEAR: 1}
+#: where an MR damper's command (V) is in its parameters(): a stepper with a schedule sets it
+MR_COMMAND = 12
 
 
 @dataclass(frozen=True)
@@ -217,8 +219,7 @@ class MRDamper:
 
     def schedule(self) -> np.ndarray:
         """The command as rows [from time (s), V]: (0, ``voltage``), then the schedule's."""
-        return np.array([[0.0, self.voltage]] + [list(self.voltage_schedule[i:i + 2])
-                                                for i in range(0, len(self.voltage_schedule), 2)])
+        return np.array([0.0, self.voltage, *self.voltage_schedule]).reshape(-1, 2)
 
     @property
     def voltages(self) -> tuple[float, ...]:
@@ -244,6 +245,18 @@ class MRDamper:
         return np.array([spring, c0, -spring]) / (c0 + c1), c1
 
 
+def padded_schedules(schedules: list[np.ndarray]) -> np.ndarray:
+    """Staircase schedules (each (rows, 2), :meth:`MRDamper.schedule`) as one array
+    (schedules, rows, 2), the shorter ones padded with rows at infinity holding their last
+    voltage, for :func:`scheduled_voltage`."""
+    rows = max([len(s) for s in schedules], default=1)
+    out = np.zeros((len(schedules), rows, 2))
+    for i, schedule in enumerate(schedules):
+        out[i, :len(schedule)] = schedule
+        out[i, len(schedule):] = [np.inf, schedule[-1, 1]]
+    return out
+
+
 @kernel
 def scheduled_voltage(schedule: np.ndarray, t: float) -> float:
     """The command (V) at ``t`` (s) of a staircase ``schedule`` (rows [from time (s), V],
@@ -267,4 +280,4 @@ def mr_damper_rates(x: float, v: float, y: float, z: float, u: float,
     size = abs(z)
     lower = size if p[10] == 2.0 else size ** (p[10] - 1.0)  # as in bouc_wen_rate
     dz = -p[7] * abs(rel) * z * lower - p[8] * rel * lower * size + p[9] * rel
-    return dy, dz, -p[11] * (u - p[12]), c1 * dy
+    return dy, dz, -p[11] * (u - p[MR_COMMAND]), c1 * dy

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
-from rths_msgs_py.hysteresis import (BILINEAR, BOUC_WEN, LAW_STATES, MR_DAMPER, Bilinear,
-                                     BoucWen, MRDamper, bilinear_rate, bouc_wen_rate,
-                                     mr_damper_rates, scheduled_voltage)
+from rths_msgs_py.hysteresis import (BILINEAR, BOUC_WEN, LAW_STATES, MR_COMMAND, MR_DAMPER,
+                                     Bilinear, BoucWen, MRDamper, bilinear_rate, bouc_wen_rate,
+                                     mr_damper_rates, padded_schedules, scheduled_voltage)
 
 from rths_numerical.structure import Substructure
 
@@ -246,18 +246,15 @@ def _hysteretic_history(refs: Sequence[ReferenceStructure], ag: np.ndarray, dt: 
                        for mi, row in zip(minv, scales)]).reshape(len(refs), h, n)
     laws = np.zeros((len(refs), h, LAW_PARAMETERS))
     start = np.zeros((len(refs), 2 * n + sum(sizes)))
-    # an MR damper's command schedule (MRDamper.schedule), padded with rows at infinity
-    commands = [[law.schedule() if kinds[j] == MR_DAMPER else np.zeros((1, 2))
-                 for j, (_, law) in enumerate(ref.hysteretic)] for ref in refs]
-    rows = max([len(c) for per in commands for c in per], default=1)
-    schedules = np.zeros((len(refs), h, rows, 2))
+    # an MR damper's command schedule (MRDamper.schedule), per structure and law
+    schedules = padded_schedules(
+        [law.schedule() if kinds[j] == MR_DAMPER else np.zeros((1, 2))
+         for ref in refs for j, (_, law) in enumerate(ref.hysteretic)])
+    schedules = schedules.reshape(len(refs), h, *schedules.shape[1:])
     for b, ref in enumerate(refs):
         for j, (_, law) in enumerate(ref.hysteretic):
             values = law.parameters()
             laws[b, j, :len(values)] = values
-            schedule = commands[b][j]
-            schedules[b, j, :len(schedule)] = schedule
-            schedules[b, j, len(schedule):] = [np.inf, schedule[-1, 1]]
             if kinds[j] == MR_DAMPER:  # the coil energized before the test
                 start[b, offsets[j] + 2] = law.voltage
     iota = np.array([ref.iota for ref in refs], dtype=float)
@@ -335,7 +332,7 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
             if schedules.shape[2] > 1:
                 for j in range(kinds.shape[0]):
                     if kinds[j] == MR_DAMPER:
-                        laws[b, j, 12] = scheduled_voltage(schedules[b, j], k * dt)
+                        laws[b, j, MR_COMMAND] = scheduled_voltage(schedules[b, j], k * dt)
             slope = (ag[k + 1] - ag[k]) / substeps
             for s in range(substeps):
                 a0 = ag[k] + slope * s
