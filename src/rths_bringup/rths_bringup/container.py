@@ -4,10 +4,10 @@ The ROS 2 component-container pattern for rclpy: the actuator, the compensator a
 numerical substructure, the same node classes with the same parameter files, topics and
 names as their own executables, built in that order in one process and spun by one
 :class:`~rths_msgs_py.loop_executor.LoopExecutor` until the NS ends the run (paced by its
-deadlines in real time). A message between them still goes through the RMW (intra-process
-delivery is rclcpp's), but no process switch, no second Python interpreter and no second
-executor wait per hop. The recorder stays a process of its own: its disk writes are not to
-hold up the loop.
+deadlines in real time). The loop's messages go from node to node in the process
+(:mod:`rths_msgs_py.in_process`: no process switch, no middleware hop, no executor wait per
+hop) and through the middleware to the recorder, which stays a process of its own: its disk
+writes are not to hold up the loop.
 
     ros2 run rths_bringup loop_container PARAMS_DIR
 
@@ -45,12 +45,14 @@ def main(args: list[str] | None = None) -> None:
     from rclpy.utilities import remove_ros_args
 
     from rths_msgs_py.node_support import run_nodes
+    from rths_msgs_py.topics import LOOP_TOPICS
 
     argv = sys.argv if args is None else args
     plain = remove_ros_args(argv)[1:]
     if len(plain) != 1:
         raise SystemExit('usage: loop_container PARAMS_DIR [--ros-args ...]')
-    sys.exit(run_nodes(factories(Path(plain[0])), argv))
+    sys.exit(run_nodes(factories(Path(plain[0])), argv,
+                       in_process_topics=[t.relative_name for t in LOOP_TOPICS]))
 
 
 if __name__ == '__main__':

@@ -31,6 +31,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
+from rths_msgs_py.in_process import LoopPublisher, subscribe_loop
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, limit_values
 from rths_msgs_py.loop_schedule import StepGate
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
@@ -71,18 +72,17 @@ class CompensatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.done = Future()  # completes at the end of the run (or on shutdown)
         qos = control_loop_qos()
-        self.pub = self.create_publisher(cv.JointState, COMMAND.relative_name, qos)
+        self.pub = LoopPublisher(self, cv.JointState, COMMAND.relative_name, qos)
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
-        self.sub = self.create_subscription(cv.JointTrajectory, DESIRED.relative_name,
-                                            self._on_desired, qos, raw=True)
+        self.sub = subscribe_loop(self, cv.JointTrajectory, DESIRED.relative_name,
+                                  self._on_desired, qos)
         self.gate = StepGate(self.loop.mode)
         self._waiting: InterfaceMotion | None = None  # desired motion awaiting a measurement
         self._observed = -1  # last measurement step the compensator has seen
         # the safety stage's force interlock reads the measured force: always subscribed
-        self._measurement_sub = self.create_subscription(
-            cv.JointState, MEASUREMENT.relative_name, self._on_measurement,
-            control_loop_qos(), raw=True)
+        self._measurement_sub = subscribe_loop(self, cv.JointState, MEASUREMENT.relative_name,
+                                               self._on_measurement, qos)
         self._last_command = np.zeros(len(self.loop.names))
         self._last_step = 0
         self.create_timer(1.0, self._report)

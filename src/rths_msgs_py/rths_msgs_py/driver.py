@@ -45,6 +45,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from rths_msgs_py import conversions as cv
+from rths_msgs_py.in_process import LoopPublisher, subscribe_loop
 from rths_msgs_py.loop_schedule import StepGate
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
@@ -82,11 +83,11 @@ class ActuatorDriverNode(Node):
         self.done = Future()  # run_node spins until it completes: the run's end
         self.run_end: dict[str, str] | None = None
         qos = control_loop_qos()
-        self.pub = self.create_publisher(cv.JointState, MEASUREMENT.relative_name, qos)
+        self.pub = LoopPublisher(self, cv.JointState, MEASUREMENT.relative_name, qos)
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
-        self.sub = self.create_subscription(cv.JointState, COMMAND.relative_name,
-                                            self._on_command, qos, raw=True)
+        self.sub = subscribe_loop(self, cv.JointState, COMMAND.relative_name,
+                                  self._on_command, qos)
         # its last counts reach the recorder, which closes shortly after
         report_at_run_end(self, self.report, self._ended)
         self.create_timer(REPORT_PERIOD, self.report)

@@ -8,6 +8,8 @@ from rclpy.executors import Executor
 from rclpy.subscription import Subscription
 from rclpy.task import Future
 
+from rths_msgs_py.in_process import InProcessDelivery
+
 MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
 
 
@@ -34,6 +36,12 @@ class LoopExecutor(Executor):
     subscriptions and timer alone 12 us). A wait without them is bounded by the next one
     with them, so a parameter request or an incompatible-QoS event is served within
     :attr:`HOUSEKEEPING` s, at any rate of the loop.
+
+    With an ``in_process`` delivery (:mod:`rths_msgs_py.in_process`: the loop nodes of one
+    process), a spin that finds messages queued serves them, without a wait, until the
+    next housekeeping is due: a lock-step chain in one process never leaves that queue
+    empty, and the middleware's entities (timers, the end of the run, a signal's wake-up)
+    are then waited on, without blocking, once per :attr:`HOUSEKEEPING`.
     """
 
     #: Messages taken from one subscription per spin at most (a bound, not a queue depth).
@@ -41,8 +49,10 @@ class LoopExecutor(Executor):
     #: s: how often services and QoS events are waited on too.
     HOUSEKEEPING = 0.01
 
-    def __init__(self, *, context: Context | None = None) -> None:
+    def __init__(self, *, context: Context | None = None,
+                 in_process: InProcessDelivery | None = None) -> None:
         super().__init__(context=context)
+        self._in_process = in_process
         self._entities: tuple | None = None
         self._housekeeping_due = 0.0  # monotonic s
 
@@ -83,6 +93,15 @@ class LoopExecutor(Executor):
                        else timeout_sec)
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
+        local = self._in_process
+        if local is None or not local.pending:
+            self._spin_middleware(timeout_sec)
+            return
+        if time.monotonic() >= self._housekeeping_due:
+            self._spin_middleware(0.0)  # the middleware's turn first, without waiting
+        local.serve(until=self._housekeeping_due)
+
+    def _spin_middleware(self, timeout_sec: float | None) -> None:
         from rclpy.executors import ExternalShutdownException
 
         if self._entities is None:

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.task import Future
 
+from rths_msgs_py.in_process import LoopPublisher, deliver_in_process
 from rths_msgs_py.loop_executor import LoopExecutor
 from rths_msgs_py.loop_schedule import MODES, DeadlinePacer, realtime_priority
 from rths_msgs_py.topics import DEFAULT_NAMESPACE, END_STATES
@@ -134,10 +135,14 @@ def run_node(node_factory, args: list[str] | None = None) -> int:
     return run_nodes([node_factory], args)
 
 
-def run_nodes(node_factories, args: list[str] | None = None) -> int:
+def run_nodes(node_factories, args: list[str] | None = None,
+              in_process_topics: Sequence[str] = ()) -> int:
     """:func:`run_node` for several nodes in one process under one executor (the component
     container pattern): built in order, spun together until the last one's ``done``
     completes (with its pacer, if it has one: the real-time NS), closed in reverse order.
+    Messages of ``in_process_topics`` (relative names; the nodes must hold both their
+    publisher and their subscribers) go from node to node in the process
+    (:mod:`rths_msgs_py.in_process`), and through the middleware to other processes.
 
     SIGINT (what ``ros2 launch`` and ``rths run`` send) and SIGTERM shut the context down
     (:func:`_stop_on_signals`; rclpy's own handlers are not installed, see :func:`stop`): the
@@ -154,8 +159,10 @@ def run_nodes(node_factories, args: list[str] | None = None) -> int:
     nodes: list = []
     code = 0
     try:
-        executor = LoopExecutor()  # first: a signal in its constructor leaves
-        for factory in node_factories:  # rclpy's Executor.__del__ complaining
+        # first: a signal in its constructor leaves rclpy's Executor.__del__ complaining
+        executor = LoopExecutor(in_process=deliver_in_process(in_process_topics)
+                                if in_process_topics else None)
+        for factory in node_factories:
             nodes.append(factory())
             executor.add_node(nodes[-1])
         loops = [n for n in nodes if getattr(n, 'LOOP_NODE', False)]
@@ -251,7 +258,7 @@ def spin_until_done(executor: Executor, future: Future,
             time.sleep(batch)
 
 
-def flush_publishers(node: Node, publishers: Sequence[Publisher | None],
+def flush_publishers(node: Node, publishers: Sequence[LoopPublisher | Publisher | None],
                      timeout_s: float = 2.0) -> None:
     """Wait until every reliable subscriber has acknowledged what was published, so the
     recorder gets the last messages; nothing to wait for once a signal shut the context."""
@@ -267,11 +274,12 @@ def flush_publishers(node: Node, publishers: Sequence[Publisher | None],
             return
 
 
-def create_side_publisher(node: Node, msg_type: type, topic: str, qos: object) -> Publisher:
+def create_side_publisher(node: Node, msg_type: type, topic: str,
+                          qos: object) -> LoopPublisher:
     """A publisher off the control loop (diagnostics, the NS state) without rclpy's default
     QoS-event handlers: each is one more entity the executor waits on, rebuilt on every spin
     of the loop; a subscriber with incompatible QoS is still warned on its own side."""
-    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
+    return LoopPublisher(node, msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
         use_default_callbacks=False))
 
 

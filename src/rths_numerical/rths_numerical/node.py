@@ -20,6 +20,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
+from rths_msgs_py.in_process import LoopPublisher, subscribe_loop, subscriber_count
 from rths_msgs_py.loop_schedule import DeadlinePacer, RealtimeStats
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
@@ -76,7 +77,7 @@ class NumericalSubstructureNode(Node):
         self._desired_kept = np.zeros((DESIRED_KEPT, len(self.loop.names)))
         self.done = Future()
         qos = control_loop_qos()
-        self.pub = self.create_publisher(cv.JointTrajectory, DESIRED.relative_name, qos)
+        self.pub = LoopPublisher(self, cv.JointTrajectory, DESIRED.relative_name, qos)
         self.diag = create_side_publisher(self, cv.DiagnosticArray,
                                           DIAGNOSTICS.relative_name, diagnostics_qos())
         # the NS state (J4-J9); an actuator test has no structure to publish
@@ -85,8 +86,8 @@ class NumericalSubstructureNode(Node):
             if isinstance(self.ns, NumericalSubstructure) else None
         self._structure_codec = cv.StructureCodec(self.ns.structure.dof_names, self.loop.dt) \
             if self.structure_pub is not None else None
-        self.sub = self.create_subscription(cv.JointState, MEASUREMENT.relative_name,
-                                            self._on_measurement, qos, raw=True)
+        self.sub = subscribe_loop(self, cv.JointState, MEASUREMENT.relative_name,
+                                  self._on_measurement, qos)
         self._ready_recorders: set[str] = set()
         self._structure_wanted = False
         # the recorders' readiness before the start; the stages' clipping during the run
@@ -149,10 +150,10 @@ class NumericalSubstructureNode(Node):
                 self.structure_pub.get_subscription_count() < self.recorders:
             missing.append(f'{self.recorders} subscriber(s) of {self.structure_pub.topic_name}')
         if self.count_publishers(self._command_topic) < 1 or \
-                self.count_subscribers(self._command_topic) < wanted:
+                subscriber_count(self, self._command_topic) < wanted:
             missing.append(f'a publisher and {wanted} subscriber(s) of {self._command_topic}')
         if self.count_publishers(self._measurement_topic) < 1 or \
-                self.count_subscribers(self._measurement_topic) < wanted:
+                subscriber_count(self, self._measurement_topic) < wanted:
             missing.append(f'a publisher and {wanted} subscriber(s) of '
                            f'{self._measurement_topic}')
         if len(self._ready_recorders) < self.recorders:
