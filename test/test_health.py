@@ -64,6 +64,38 @@ def test_a_real_time_loop_that_fell_behind_is_named_once_with_each_late_node():
     assert run_warnings(rec) == []
 
 
+def test_the_machine_s_load_attributes_misses_to_steal_and_saturation(monkeypatch):
+    """MachineLoad, second by second: misses in a second with the hypervisor's steal count
+    as its, misses in a second with the CPUs saturated (steal left out) as the machine's,
+    others as neither; the warning names both."""
+    import rths_msgs_py.loop_schedule as schedule
+    cpus = 2
+    monkeypatch.setattr(schedule.os, 'cpu_count', lambda: cpus)
+    # (monotonic s, machine busy s, steal s, process CPU s), cumulative
+    samples = iter([(0.0, 0.0, 0.0, 0.0),
+                    (1.0, 0.8, 0.0, 0.4),    # 40 % busy, no steal: 3 misses of neither
+                    (2.0, 1.4, 0.9, 0.8),    # 45 % of the machine stolen: 50 misses
+                    (3.0, 3.3, 0.9, 1.3),    # 95 % busy, no steal: 7 misses
+                    (3.01, 3.35, 0.9, 1.32)])  # the end's few ms: no share counts
+    monkeypatch.setattr(schedule.MachineLoad, '_read', staticmethod(lambda: next(samples)))
+    load = schedule.MachineLoad()
+    for misses in (3, 53, 60, 60):
+        load.sample(misses)
+    values = load.as_dict()
+    assert values['misses_with_steal'] == '50' and values['misses_when_saturated'] == '7'
+    assert values['steal_s'] == '0.90' and values['max_steal_share'] == '0.450'
+    assert values['max_busy_share'] == '0.950' and values['max_process_cores'] == '0.50'
+    rec = run_offline(short_config(ground_motion=GROUND), progress=False)
+    status = late_status('numerical_substructure', 940, 60)
+    status['values'].update(values)
+    rec.diagnostics.append(status)
+    warning, = run_warnings(rec)
+    assert ('(50 in seconds when the hypervisor gave this machine\'s CPUs to other guests '
+            '(steal: 0.90 s in all, up to 45 % of the machine in one second') in warning
+    assert '7 in seconds when the machine\'s CPUs were 90 % busy or more (up to 95 %' in warning
+    assert warning.count('of the 60 missed') == 1
+
+
 def test_real_time_statistics_count_the_periods_without_a_tick(monkeypatch):
     """The pacer skips the periods an overrun missed: each is a missed deadline and puts the
     loop's clock one more dt behind the wall clock; the NS's measurement lag is summarized

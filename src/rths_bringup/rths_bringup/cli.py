@@ -144,6 +144,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     here unless given), the truth-based and noise-corrected tracking errors, and the figures
     printed."""
     from rths_bringup.evaluation import ground_motion_notes, reference_response
+    from rths_bringup.health import miss_causes
     from rths_bringup.metrics import CRITERIA, show, show_delay
     from rths_bringup.report import write_report
     from rths_numerical.structure import load_structure
@@ -188,8 +189,9 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         lag = f'; measurements {t["mean_measurement_lag_steps"]} steps older than in lock ' \
               f'step on average, {t["max_measurement_lag_steps"]} at most' \
             if 'mean_measurement_lag_steps' in t else ''
+        causes = miss_causes(t)
         print(f'[rths] real time, {node}: {t["deadline_misses"]} periods missed in '
-              f'{t["ticks"]} ticks{lag}', file=sys.stderr)
+              f'{t["ticks"]} ticks{lag}' + (f'; {causes}' if causes else ''), file=sys.stderr)
     for warning in metrics['warnings']:  # last: what to read before trusting the figures
         print(f'[rths] WARNING: {warning}', file=sys.stderr)
     return metrics

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from rths_msgs_py.limits import LIMIT_KINDS
+from rths_msgs_py.loop_schedule import MachineLoad
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording, step_ranges
 from rths_msgs_py.yaml_files import load_yaml
 
@@ -61,6 +62,29 @@ def lag_warning(rec: Recording, values: dict[str, str]) -> str | None:
             f'{limit}){late}; a loop that answers late adds delay a lab test would not have')
 
 
+def miss_causes(values: dict[str, str]) -> str:
+    """What a real-time NS's diagnostics (``MachineLoad``) say of the causes of its missed
+    periods, as a clause ('' if they name none): seconds in which the hypervisor took the
+    machine's CPUs (steal), seconds in which its CPUs were saturated."""
+    misses = int(values.get('deadline_misses', 0))
+    stolen = int(values.get('misses_with_steal', 0))
+    saturated = int(values.get('misses_when_saturated', 0))
+    if not misses or not (stolen or saturated):
+        return ''
+    parts = []
+    if stolen:
+        parts.append(f'{stolen} in seconds when the hypervisor gave this machine\'s CPUs to '
+                     f'other guests (steal: {float(values["steal_s"]):.2f} s in all, up to '
+                     f'{100 * float(values["max_steal_share"]):.0f} % of the machine in one '
+                     'second; a cause outside the test, which no scheduling in it helps)')
+    if saturated:
+        parts.append(f'{saturated} in seconds when the machine\'s CPUs were '
+                     f'{100 * MachineLoad.SATURATED:.0f} % busy or more (up to '
+                     f'{100 * float(values["max_busy_share"]):.0f} %; the kernel throttles '
+                     f'real-time threads beyond {values.get("rt_budget", "?")} of a CPU)')
+    return f'{" and ".join(parts)}, of the {misses} missed'
+
+
 def real_time(rec: Recording) -> dict[str, dict[str, str]]:
     """Each real-time node's last timing statistics (``RealtimeStats``), by node name, the
     NS first; empty for a lock-step or offline run."""
@@ -89,9 +113,11 @@ def run_warnings(rec: Recording) -> list[str]:
         misses = int(values['deadline_misses'])
         periods = int(values['ticks']) + misses
         if misses > MAX_MISSED_FRACTION * periods:
+            causes = miss_causes(values)
             late.append(f'{node} missed {misses} of {periods} periods '
                         f'({100 * misses / periods:.1f} %) and ended '
-                        f'{1e3 * float(values["max_lateness_s"]):.0f} ms behind the wall clock')
+                        f'{1e3 * float(values["max_lateness_s"]):.0f} ms behind the wall clock'
+                        + (f' ({causes})' if causes else ''))
     warnings = [f'the run was stopped: {end["message"]}' for end in rec.diagnostics
                 if end['name'].endswith('numerical_substructure')
                 and end['values'].get('state') == 'failed'][-1:]

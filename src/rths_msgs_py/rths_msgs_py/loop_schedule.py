@@ -252,3 +252,105 @@ class RealtimeStats:
                 'max_measurement_lag_steps': int(bins[self.lag_counts > 0][-1]),
                 'steps_with_lag': int(n - self.lag_counts[0])})
         return values
+
+
+class MachineLoad:
+    """What the machine gave a real-time loop, second by second (:meth:`sample`, from the
+    NS's once-a-second report): the CPU time the hypervisor gave other guests on this
+    machine's CPUs (steal, ``/proc/stat``), how busy the machine's CPUs were otherwise, and
+    the process's own CPU; and how many of the loop's missed periods fell in seconds with
+    steal or with the CPUs saturated.
+
+    A virtual machine's CPU is taken from it for milliseconds at a time when the host is
+    busy: measured here, seconds of 30-50 % steal with 40-90 missed periods at 1024 Hz
+    each, in runs whose other seconds missed none. No scheduling inside the guest helps;
+    what the report can do is say so, instead of leaving the misses to the loop. A machine
+    whose CPUs are all busy is the other cause: real-time threads that take more than the
+    kernel's real-time budget of a CPU (``sched_rt_runtime_us`` of ``sched_rt_period_us``,
+    95 % by default) are throttled for the rest of the period, and others wait behind them.
+    """
+
+    #: s of steal in a one-second interval from which its misses count as the hypervisor's
+    #: (``/proc/stat`` counts in 10 ms ticks: one tick)
+    STEAL_FLOOR = 0.01
+    #: share of the machine's CPUs busy (steal left out) from which an interval is saturated
+    SATURATED = 0.9
+    #: s: the shortest interval whose shares count (the last one, at the run's end, may be
+    #: a few ms)
+    MIN_INTERVAL = 0.5
+
+    def __init__(self) -> None:
+        self.cpus = os.cpu_count() or 1
+        self.rt_budget = _rt_budget()
+        self.steal_s = 0.0
+        self.max_steal_share = 0.0
+        self.max_busy_share = 0.0
+        self.max_process_cores = 0.0
+        self.misses_with_steal = 0
+        self.misses_when_saturated = 0
+        self._last = self._read()
+        self._misses = 0
+
+    @staticmethod
+    def _read() -> tuple[float, float, float, float] | None:
+        """(monotonic s, machine busy s, steal s, this process's CPU s), or None where
+        ``/proc/stat`` cannot be read."""
+        try:
+            with open('/proc/stat') as f:
+                fields = f.readline().split()
+        except OSError:
+            return None
+        ticks = [int(v) / _CLOCK_TICKS for v in fields[1:9]]
+        user, nice, system, _idle, _iowait, irq, softirq, steal = ticks
+        times = os.times()
+        return (time.monotonic(), user + nice + system + irq + softirq, steal,
+                times.user + times.system)
+
+    def sample(self, misses: int) -> None:
+        """Account the interval since the last sample; ``misses``: the loop's missed periods
+        so far."""
+        now = self._read()
+        if now is None or self._last is None:
+            return
+        interval = now[0] - self._last[0]
+        if interval <= 0:
+            return
+        busy, steal, own = (now[i] - self._last[i] for i in (1, 2, 3))
+        new_misses, self._misses = misses - self._misses, misses
+        self._last = now
+        capacity = interval * self.cpus
+        self.steal_s += steal
+        if interval >= self.MIN_INTERVAL:  # the counters' 10 ms ticks make shorter ones noise
+            self.max_steal_share = max(self.max_steal_share, steal / capacity)
+            self.max_busy_share = max(self.max_busy_share, busy / capacity)
+            self.max_process_cores = max(self.max_process_cores, own / interval)
+        if steal >= self.STEAL_FLOOR:
+            self.misses_with_steal += new_misses
+        elif busy >= self.SATURATED * capacity:
+            self.misses_when_saturated += new_misses
+
+    def as_dict(self) -> dict[str, str]:
+        if self._last is None:
+            return {'machine_load': 'unknown (no /proc/stat)'}
+        return {'steal_s': f'{self.steal_s:.2f}',
+                'max_steal_share': f'{self.max_steal_share:.3f}',
+                'misses_with_steal': str(self.misses_with_steal),
+                'max_busy_share': f'{self.max_busy_share:.3f}',
+                'misses_when_saturated': str(self.misses_when_saturated),
+                'max_process_cores': f'{self.max_process_cores:.2f}',
+                'rt_budget': self.rt_budget}
+
+
+_CLOCK_TICKS = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+
+
+def _rt_budget() -> str:
+    """The kernel's real-time budget per CPU, as a share of its period ('none': no limit)."""
+    try:
+        with open('/proc/sys/kernel/sched_rt_runtime_us') as f:
+            runtime = int(f.read())
+        with open('/proc/sys/kernel/sched_rt_period_us') as f:
+            period = int(f.read())
+    except (OSError, ValueError):
+        return 'unknown'
+    return 'none' if runtime < 0 else f'{runtime / period:.2f}'

@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rths_msgs_py import conversions as cv
 from rths_msgs_py.in_process import LoopPublisher, subscribe_loop, subscriber_count
-from rths_msgs_py.loop_schedule import DeadlinePacer, RealtimeStats
+from rths_msgs_py.loop_schedule import DeadlinePacer, MachineLoad, RealtimeStats
 from rths_msgs_py.node_support import (LOOP_DEFAULTS, NODE_OPTIONS, LoopSettings,
                                        create_side_publisher, flush_publishers,
                                        Watchdog, read_parameters, run_node)
@@ -111,6 +111,7 @@ class NumericalSubstructureNode(Node):
         self._ending = False  # real time: the last step taken, its measurement awaited
         self._end_wait = 0
         self.stats = RealtimeStats(self.loop.dt)
+        self.load: MachineLoad | None = None  # real time: from the loop's start
         grace = float(params['measurement_grace'])
         if not 0.0 <= grace < 0.5:
             raise ValueError(f'measurement_grace must be in [0, 0.5) periods, got {grace}')
@@ -250,6 +251,7 @@ class NumericalSubstructureNode(Node):
             self.create_timer(0.05, self._check_stall)
             return
         self.create_timer(1.0, self._report_stats)
+        self.load = MachineLoad()
         self._publish(self.ns.start())
         self.pacer.start()
 
@@ -398,8 +400,14 @@ class NumericalSubstructureNode(Node):
     def _report_stats(self) -> None:
         if self._other_graph_found():
             return
-        self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self.stats.as_dict(),
-                                          **self.scheduling})
+        self._diagnose(cv.OK, 'running', {'step': self.ns.step, **self._timing()})
+
+    def _timing(self) -> dict[str, object]:
+        """The loop's timing and what the machine gave it, so far (real time)."""
+        if self.load is None:
+            return {**self.stats.as_dict(), **self.scheduling}
+        self.load.sample(self.stats.misses)
+        return {**self.stats.as_dict(), **self.load.as_dict(), **self.scheduling}
 
     # -- end -------------------------------------------------------------------------------
     def _diagnose(self, level: bytes, message: str, values: dict) -> None:
@@ -413,7 +421,7 @@ class NumericalSubstructureNode(Node):
         values = {'state': 'finished' if code == 0 else 'failed', 'last_step': self.ns.step,
                   'exit_code': code}
         if self.pacer is not None:
-            values.update({**self.stats.as_dict(), **self.scheduling})
+            values.update(self._timing())
         self._diagnose(level, message, values)
         log = self.get_logger().info if code == 0 else self.get_logger().error
         log(message)

@@ -1,0 +1,153 @@
+"""Consecutive real-time runs of the default two-story frame at 1024 Hz with the recorder,
+each checked against the real-time figures of issue 27 against one lock-step run of the
+same configuration; with ``--seconds 600 --runs 1``, the soak (memory too).
+
+    source env.sh && python benchmarks/realtime_runs.py [--runs 10] [--seconds 20]
+                                                        [--processes composed|separate]
+
+Per run: missed periods (< 0.1 %), steps missing from the recording (none), measurement lag
+mean (<= 0.1 step) and p99 (<= 1), J2 and J4 within 10 % of lock step's, and what the
+machine took meanwhile (``MachineLoad``: the hypervisor's steal, and the missed periods in
+seconds with steal). The loop processes' resident memory is sampled every second; from the
+NS's 10 % progress line to its last it must stay within 5 % (a soak's memory is flat).
+Run it with nothing else running.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+#: the figures a run must meet (issue 27)
+MAX_MISSED = 0.001
+MAX_LAG_MEAN = 0.1
+MAX_LAG_P99 = 1
+CRITERIA_TOLERANCE = 0.10
+MEMORY_TOLERANCE = 0.05
+
+
+def loop_memory() -> int:
+    """Bytes resident in the RTHS processes but the recorder (its bag is on disk)."""
+    total = 0
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            command = open(f'/proc/{pid}/cmdline', 'rb').read()
+            if b'lib/rths_' not in command or b'/recorder\0' in command:
+                continue
+            for line in open(f'/proc/{pid}/status'):
+                if line.startswith('VmRSS:'):
+                    total += int(line.split()[1]) * 1024
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return total
+
+
+class MemorySampler:
+    def __init__(self) -> None:
+        self.samples: list[tuple[float, int]] = []  # (wall s, bytes)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> MemorySampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0):
+            value = loop_memory()
+            if value:
+                self.samples.append((time.time(), value))
+
+
+def criteria(cfg, recording: Path) -> tuple[float, float]:
+    """(J2, J4) in % of the first actuator."""
+    from rths_bringup.evaluation import reference_response, run_criteria
+    from rths_msgs_py.bag import read_recording
+
+    rec = read_recording(recording, partial=True)
+    j = run_criteria(rec, reference_response(cfg))[rec.names[0]]
+    return float(j['J2']), float(j['J4'])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument('--runs', type=int, default=10)
+    parser.add_argument('--seconds', type=float, default=20.0,
+                        help='s of each run (past the record, the ground is at rest and the '
+                             'frame vibrates freely)')
+    parser.add_argument('--processes', default='composed', choices=('composed', 'separate'))
+    parser.add_argument('--rate', type=float, default=1024.0)
+    args = parser.parse_args()
+
+    from rths_bringup import graph
+    from rths_bringup.config import load_config, validate
+    from rths_bringup.health import real_time
+    from rths_msgs_py.bag import read_recording
+
+    from cpu_budget import progress_stamps  # beside this script
+
+    base = load_config('two_story_el_centro')
+    values = dict(base.values, duration=args.seconds, dt=1.0 / args.rate,
+                  processes=args.processes)
+    domain = 80 + os.getpid() % 9
+    with tempfile.TemporaryDirectory() as tmp:
+        lock = validate(dict(values, mode='lockstep'), 'lock step')
+        result = graph.run_graph(lock, Path(tmp) / 'lockstep', domain_id=domain, quiet=True)
+        j2_lock, j4_lock = criteria(lock, result.recording)
+        print(f'lock step: J2 {j2_lock:.3f} %, J4 {j4_lock:.3f} %', flush=True)
+        cfg = validate(dict(values, mode='realtime'), 'real time')
+        passed = 0
+        for i in range(args.runs):
+            with MemorySampler() as memory:
+                result = graph.run_graph(cfg, Path(tmp) / f'run_{i}', domain_id=domain,
+                                         quiet=True)
+            rec = read_recording(result.recording, partial=True)
+            ns = real_time(rec).get('numerical_substructure', {})
+            missing = int((~rec.complete_rows()).sum())
+            if 'ticks' not in ns:
+                print(f'run {i + 1}: no timing (exit codes {result.exit_codes})', flush=True)
+                continue
+            ticks, misses = int(ns['ticks']), int(ns['deadline_misses'])
+            share = misses / (ticks + misses)
+            j2, j4 = criteria(cfg, result.recording)
+            checks = {
+                'misses': share < MAX_MISSED, 'missing': missing == 0,
+                'lag mean': float(ns['mean_measurement_lag_steps']) <= MAX_LAG_MEAN,
+                'lag p99': int(ns['p99_measurement_lag_steps']) <= MAX_LAG_P99,
+                'J2': abs(j2 - j2_lock) <= CRITERIA_TOLERANCE * j2_lock,
+                'J4': abs(j4 - j4_lock) <= CRITERIA_TOLERANCE * j4_lock}
+            # from the NS's 10 % progress line to its last: start-up (imports, compiled
+            # kernels loaded) is not the run's growth
+            (t0, _), (t1, _) = progress_stamps(result.logs['numerical_substructure'])
+            during = [v for t, v in memory.samples if t0 <= t <= t1 + 1.0]
+            mem = ''
+            if len(during) >= 2:
+                checks['memory'] = abs(during[-1] - during[0]) <= MEMORY_TOLERANCE * during[0]
+                mem = f', loop memory {during[0] / 2**20:.0f} -> {during[-1] / 2**20:.0f} MiB'
+            ok = all(checks.values())
+            passed += ok
+            print(f'run {i + 1}/{args.runs}: missed {misses} of {ticks + misses} '
+                  f'({100 * share:.3f} %), {missing} steps missing, lag mean '
+                  f'{ns["mean_measurement_lag_steps"]} p99 {ns["p99_measurement_lag_steps"]} '
+                  f'max {ns["max_measurement_lag_steps"]}, J2 {j2:.3f} % J4 {j4:.3f} %{mem}; '
+                  f'steal {ns.get("steal_s", "?")} s (up to '
+                  f'{100 * float(ns.get("max_steal_share", 0)):.0f} % in a second), '
+                  f'{ns.get("misses_with_steal", "?")} misses in seconds with steal, NS '
+                  f'process up to {ns.get("max_process_cores", "?")} cores: '
+                  + ('PASS' if ok else 'FAIL ' + ', '.join(k for k, v in checks.items()
+                                                          if not v)), flush=True)
+        print(f'{passed} of {args.runs} runs met every figure ({args.processes}, '
+              f'{args.rate:.0f} Hz, {args.seconds:g} s each, recorder on)')
+
+
+if __name__ == '__main__':
+    main()
