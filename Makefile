@@ -3,10 +3,12 @@
 # make test  : set up if needed, run the whole test suite
 # make bench : lock-step loop rate against a bare rclpy ring
 # make bench-sweep : wall time of the rths compare defaults, the engine against the one before
+# make bench-realtime : ten real-time runs of the default frame at 1024 Hz, each checked
+# make bench-soak : a 10-minute real-time run at 1024 Hz (misses, missing steps, memory)
 SHELL := /bin/bash
 SOURCES := $(shell find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.txt' -o -name '*.json' \)) requirements.txt colcon.meta
 
-.PHONY: setup demo test bench bench-driver bench-sweep clean
+.PHONY: setup demo test bench bench-driver bench-sweep bench-realtime bench-soak clean
 setup: install/.built
 
 install/.built: $(SOURCES) scripts/setup.sh
@@ -27,6 +29,12 @@ bench-driver: setup
 
 bench-sweep: setup
 	source env.sh && python benchmarks/compare_sweep.py
+
+bench-realtime: setup
+	source env.sh && python benchmarks/realtime_runs.py --runs 10 --seconds 20
+
+bench-soak: setup
+	source env.sh && python benchmarks/realtime_runs.py --runs 1 --seconds 600
 
 clean:
 	rm -rf build install log runs

@@ -181,7 +181,9 @@ def held_rates(seconds: float, domain: int) -> None:
                   f'{ns.get("mean_measurement_lag_steps", "n/a")} / p99 '
                   f'{ns.get("p99_measurement_lag_steps", "n/a")} / max '
                   f'{ns.get("max_measurement_lag_steps", "n/a")} steps, '
-                  f'{ns["missing_steps"]} steps missing{"  held" if held else ""}', flush=True)
+                  f'{ns["missing_steps"]} steps missing; steal {ns.get("steal_s", "?")} s, '
+                  f'{ns.get("misses_with_steal", "?")} misses in seconds with steal'
+                  f'{"  held" if held else ""}', flush=True)
         if best is None:
             print(f'{processes}: no rate of {RATES} held below {100 * HELD:g} % missed periods')
         else:
