@@ -4,6 +4,7 @@ default two-story frame at 1024 Hz with the recorder, started as the README's ha
 says, against the same bridge in lock step in the same run (the baseline of J2 and J4).
 
     source env.sh && python benchmarks/driver_rate.py [--seconds 10] [--repeat 3] [--plain]
+                                                      [--processes separate|composed]
 
 The J4 of these runs compares the frame with a spring the bridge is not (the reference
 holds the configured specimen): only its ratio to lock step means anything. Per run: the
@@ -30,8 +31,8 @@ EXAMPLES = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'hardware
 HELD = {'missed': 0.001, 'lag_mean': 0.1, 'lag_p99': 1, 'criteria': 0.10}
 
 
-def run_once(seconds: float, mode: str, domain: int, bridge: str | None = 'bridge.py'
-             ) -> dict:
+def run_once(seconds: float, mode: str, domain: int, bridge: str | None = 'bridge.py',
+             processes: str = 'separate') -> dict:
     """One run of the frame with ``bridge`` as its actuator (None: the simulated actuator,
     the same kit with the plant behind it): the NS's timing, the steps the recording lacks,
     J2 and J4 (%)."""
@@ -47,7 +48,8 @@ def run_once(seconds: float, mode: str, domain: int, bridge: str | None = 'bridg
     # simulated actuator keeps it (uncompensated, the frame's stiff story diverges)
     external = {'actuator_node': 'external', 'compensator': {
         **base.values.get('compensator', {}), 'algorithm': 'none'}} if bridge else {}
-    cfg = validate(dict(base.values, duration=seconds, mode=mode, **external),
+    cfg = validate(dict(base.values, duration=seconds, mode=mode, processes=processes,
+                        **external),
                    'driver benchmark')
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp)
@@ -88,7 +90,9 @@ def verdict(run: dict, lock: dict) -> tuple[bool, str]:
                   f'mean {mean:.2f} / p99 {p99} / max {run.get("max_measurement_lag_steps")} '
                   f'steps, {run["missing_steps"]} steps missing, J2 {run["J2"]:.3f} % '
                   f'(x{r2:.3f} lock step), J4 {run["J4"]:.3f} % (x{r4:.3f}), exit code '
-                  f'{run["exit_code"]}; {run.get("scheduling", "")}')
+                  f'{run["exit_code"]}; steal {run.get("steal_s", "?")} s, '
+                  f'{run.get("misses_with_steal", "?")} misses in seconds with steal; '
+                  f'{run.get("scheduling", "")}')
 
 
 def main() -> None:
@@ -97,8 +101,11 @@ def main() -> None:
     parser.add_argument('--repeat', type=int, default=3)
     parser.add_argument('--domain', type=int, default=61)
     parser.add_argument('--plain', action='store_true')
+    parser.add_argument('--processes', default='separate', choices=('separate', 'composed'),
+                        help='the compensator and the NS in processes of their own, or '
+                             'composed in one (the driver is always its own)')
     args = parser.parse_args()
-    locks = {name: run_once(args.seconds, 'lockstep', args.domain, bridge)
+    locks = {name: run_once(args.seconds, 'lockstep', args.domain, bridge, args.processes)
              for name, bridge in (('kit driver', 'bridge.py'), ('simulated actuator', None))}
     for name, lock in locks.items():
         print(f'{name}, lock step (baseline): J2 {lock["J2"]:.3f} %, J4 {lock["J4"]:.3f} %, '
@@ -107,14 +114,14 @@ def main() -> None:
     held = {name: 0 for name in locks}
     for k in range(args.repeat):  # alternating: the machine's drift hits both alike
         for name, bridge in (('kit driver', 'bridge.py'), ('simulated actuator', None)):
-            ok, line = verdict(run_once(args.seconds, 'realtime', args.domain, bridge),
-                               locks[name])
+            ok, line = verdict(run_once(args.seconds, 'realtime', args.domain, bridge,
+                                        args.processes), locks[name])
             held[name] += ok
             print(f'{name}, real time, run {k + 1}: {line}{"  held" if ok else ""}',
                   flush=True)
     for name, count in held.items():
         print(f'{name}: real time held in {count} of {args.repeat} runs at 1024 Hz '
-              f'({args.seconds:g} s, recorder on)')
+              f'({args.seconds:g} s, recorder on, {args.processes})')
     lock = locks['kit driver']
     if args.plain:
         ok, line = verdict(run_once(args.seconds, 'realtime', args.domain,

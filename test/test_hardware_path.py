@@ -44,12 +44,22 @@ def run_with_bridge(tmp_path, domain_id, *flags, bridge=PLAIN_BRIDGE, **override
     return cfg, result, out
 
 
-@pytest.mark.parametrize('bridge, mode', [(KIT_BRIDGE, 'lockstep'), (KIT_BRIDGE, 'realtime'),
-                                          (PLAIN_BRIDGE, 'lockstep')],
-                         ids=['kit-lockstep', 'kit-realtime', 'plain-lockstep'])
-def test_the_loop_runs_against_a_lab_driver(tmp_path, domain_id, bridge, mode):
+@pytest.mark.parametrize('bridge, mode, processes', [
+    (KIT_BRIDGE, 'lockstep', 'separate'), (KIT_BRIDGE, 'realtime', 'separate'),
+    (PLAIN_BRIDGE, 'lockstep', 'separate'), (KIT_BRIDGE, 'lockstep', 'composed'),
+    (KIT_BRIDGE, 'realtime', 'composed')],
+    ids=['kit-lockstep', 'kit-realtime', 'plain-lockstep', 'kit-lockstep-composed',
+         'kit-realtime-composed'])
+def test_the_loop_runs_against_a_lab_driver(tmp_path, domain_id, bridge, mode, processes):
+    """The lab's driver in the simulated actuator's place, with the compensator and the NS
+    in processes of their own or composed in one (the desired motion in process, the
+    command and the measurement over DDS)."""
     cfg, result, out = run_with_bridge(tmp_path, domain_id, bridge=bridge, mode=mode,
-                                       duration=0.5)
+                                       duration=0.5, processes=processes)
+    if processes == 'composed':
+        assert set(result.exit_codes) == {'recorder', 'loop_container', 'compensator',
+                                          'numerical_substructure'}
+        assert (tmp_path / 'ros2_run.txt').read_text().count('loop_container') == 1
     log = result.logs['numerical_substructure'].read_text()
     assert result.exit_codes['numerical_substructure'] == 0, log + out
     if bridge == KIT_BRIDGE:  # it ended with the run, by itself, holding the actuator

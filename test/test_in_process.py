@@ -138,3 +138,33 @@ def test_without_delivery_a_loop_publisher_is_the_middleware_s(ctx):
     assert [deserialize_message(r, Int32).data for r in got] == [3]
     node.destroy_node()
     executor.shutdown()
+
+
+def test_a_hop_to_another_process_is_written_at_once_after_the_outbox(ctx):
+    """A loop topic the process does not carry (the command to a lab's driver) is written
+    at once, after what waits in the outbox, so the recorder receives the process's
+    messages in the order they were published; a side topic waits for the chain's end."""
+    delivery = in_process.deliver_in_process(['desired'])
+    node = rclpy.create_node('container', context=ctx)
+    written = []
+
+    class Recording:
+        def __init__(self, name):
+            self.name = name
+
+        def publish(self, msg):
+            written.append((self.name, msg))
+
+    publishers = {}
+    for topic, side in (('desired', False), ('command', False), ('truth', True)):
+        publishers[topic] = LoopPublisher(node, Int32, topic, control_loop_qos(), side=side)
+        publishers[topic].publisher = Recording(topic)
+    publishers['desired'].publish(b'd')
+    publishers['truth'].publish(b't')
+    assert written == []
+    publishers['command'].publish(b'c')
+    assert written == [('desired', b'd'), ('truth', b't'), ('command', b'c')]
+    publishers['truth'].publish(b't2')
+    delivery.serve(until=float('inf'))
+    assert written[-1] == ('truth', b't2') and not delivery.pending
+    node.destroy_node()

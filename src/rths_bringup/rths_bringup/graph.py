@@ -18,6 +18,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix
 
 from rths_bringup.config import RunConfig, node_parameters, write_parameter_file
+from rths_bringup.container import EXTERNAL_ACTUATOR
 from rths_bringup.domains import DomainInUse, asked_domain, lease_domain
 from rths_bringup.evaluation import ReferenceResponse, divergence_parameters
 from rths_msgs_py.node_support import EXITING, LOOP_DEFAULTS, exit_code_of
@@ -83,12 +84,23 @@ def started_nodes(cfg: RunConfig) -> list[str]:
     return [n for n in NODES if not (n == 'actuator' and cfg['actuator_node'] == 'external')]
 
 
+def container_command(cfg: RunConfig, run_dir: Path) -> list[str]:
+    """The loop container's command line (``processes: composed``)."""
+    external = [EXTERNAL_ACTUATOR] if 'actuator' not in started_nodes(cfg) else []
+    return [str(executable(*CONTAINER)), str(run_dir / 'params'), *external]
+
+
 def ros_run_lines(cfg: RunConfig, run_dir: Path, domain_id: int | None = None) -> list[str]:
     """The equivalent ``ros2 run`` commands of a run, for the README and the run folder."""
     env = '' if domain_id is None else f'ROS_DOMAIN_ID={domain_id} '
+    composed = cfg['processes'] == 'composed'
     lines = [f'{env}ros2 run {NODES[node][0]} {NODES[node][1]} --ros-args -r __ns:=/rths '
              f'--params-file {run_dir / "params" / (node + ".yaml")}'
-             for node in started_nodes(cfg)]
+             for node in started_nodes(cfg) if not (composed and node in LOOP)]
+    if composed:
+        external = f' {EXTERNAL_ACTUATOR}' if 'actuator' not in started_nodes(cfg) else ''
+        lines.append(f'{env}ros2 run {CONTAINER[0]} {CONTAINER[1]} {run_dir / "params"}'
+                     f'{external}')
     return lines + ([external_actuator_line(run_dir)] if 'actuator' not in started_nodes(cfg)
                     else [])
 
@@ -167,11 +179,7 @@ def run_graph(cfg: RunConfig, run_dir: Path, domain_id: int | None = None,
     whose bridge was started on a domain of its own choosing: 0). A node that exits with an
     error at start-up ends the graph at once, later the NS's watchdog ends it; the result
     names that node."""
-    composed = cfg['processes'] == 'composed'
     external = cfg['actuator_node'] == 'external'
-    if composed and external:
-        raise GraphError('processes: composed holds the simulated actuator; with '
-                         'actuator_node: external use processes: separate')
     asked = asked_domain(domain_id, dict(os.environ))
     try:
         lease = lease_domain(0 if asked is None and external else asked, str(run_dir))
@@ -201,7 +209,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
 
     def start(node: str) -> None:
         if node == 'loop_container':
-            cmd = [str(executable(*CONTAINER)), str(run_dir / 'params')]
+            cmd = container_command(cfg, run_dir)
         else:
             pkg, exe = NODES[node]
             cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
@@ -284,7 +292,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
     codes = {n: exit_code_of(p.returncode, logs[n].read_text(errors='replace'))
              for n, p in procs.items()}
     if 'loop_container' in procs:
-        for node in LOOP:
+        for node in (n for n in LOOP if n in started_nodes(cfg)):
             codes[node] = codes['loop_container']
             logs[node] = logs['loop_container']
     return GraphResult(codes, recording, logs, time.monotonic() - t0, interrupted, domain_id,

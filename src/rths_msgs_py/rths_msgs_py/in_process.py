@@ -3,9 +3,11 @@
 
 rclpy has no intra-process delivery (rclcpp's): a message from one node to another of the
 same process goes through the middleware like any other, and each hop costs the receiver a
-wake-up, a wait and a take of the executor (measured here: of the composed loop's 685 us of
-CPU per step at 1024 Hz, the waits and takes of its three hops were most of what was not
-the nodes' own step). A process that holds publisher and subscribers of a loop topic (the
+wake-up, a wait and a take of the executor (measured here, real time at 1024 Hz with the
+recorder: the loop container took 773 us of CPU per step over the middleware, 452 us with
+the hops in process, 381-428 us with the writes to the middleware after the chain, too:
+``benchmarks/cpu_budget.py``; in lock step it runs 14 000 steps/s, against 2 000 for
+separate processes). A process that holds publisher and subscribers of a loop topic (the
 loop container holds all three loop nodes) enables :class:`InProcessDelivery` for those
 topics before its nodes are built; then a :class:`LoopPublisher` still publishes every
 message through the middleware, for the other processes (the recorder, a viewer), and
@@ -109,24 +111,34 @@ def stop_delivering() -> None:
 class LoopPublisher:
     """A loop node's publisher: through the middleware, and where the process delivers in
     process (:class:`InProcessDelivery`), to its subscribers there directly (a topic it
-    carries, serialized messages) and to the middleware after the chain has answered.
-    ``event_callbacks``: rclpy's (None: its default QoS-event handlers)."""
+    carries, serialized messages) and to the middleware after the chain has answered. A
+    loop topic the process does not carry (the command to a lab's driver in another
+    process) is the chain's next hop: written at once, after what waits in the outbox (the
+    recorder receives the process's messages in the order published: its receive times
+    tell which hop was late). ``side``: a topic off the loop
+    (diagnostics, the NS state, the truth), written after the chain where the process
+    delivers in process. ``event_callbacks``: rclpy's (None: its default QoS-event
+    handlers)."""
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: object,
-                 event_callbacks: object = None) -> None:
+                 event_callbacks: object = None, side: bool = False) -> None:
         self.publisher: Publisher = node.create_publisher(msg_type, topic, qos,
                                                           event_callbacks=event_callbacks)
         self.topic_name = self.publisher.topic_name
         self._delivery = process_delivery()
         self._local = self._delivery is not None and self._delivery.carries(topic)
+        self._later = self._local or side
 
     def publish(self, msg: object) -> None:
         if self._delivery is None:
             self.publisher.publish(msg)
-            return
-        if self._local:
-            self._delivery.deliver(self.topic_name, msg)
-        self._delivery.send_later(self.publisher, msg)
+        elif self._later:
+            if self._local:
+                self._delivery.deliver(self.topic_name, msg)
+            self._delivery.send_later(self.publisher, msg)
+        else:
+            self._delivery.send()
+            self.publisher.publish(msg)
 
     def get_subscription_count(self) -> int:
         """Subscribers through the middleware and in this process."""

@@ -280,7 +280,7 @@ def create_side_publisher(node: Node, msg_type: type, topic: str,
     QoS-event handlers: each is one more entity the executor waits on, rebuilt on every spin
     of the loop; a subscriber with incompatible QoS is still warned on its own side."""
     return LoopPublisher(node, msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
-        use_default_callbacks=False))
+        use_default_callbacks=False), side=True)
 
 
 def run_end(msg: object) -> dict[str, str] | None:
