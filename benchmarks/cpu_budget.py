@@ -20,6 +20,7 @@ import re
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,15 +51,17 @@ def _graph_threads() -> dict[tuple[str, str, str], float]:
     return out
 
 
-class ThreadSampler:
-    """Samples :func:`_graph_threads` every :data:`PERIOD` s in a thread of its own."""
+class Sampler:
+    """Samples ``read()`` every ``period`` s in a thread of its own, as (wall s, value)."""
 
-    def __init__(self) -> None:
-        self.samples: list[tuple[float, dict]] = []
+    def __init__(self, read: Callable[[], object], period: float) -> None:
+        self.read = read
+        self.period = period
+        self.samples: list[tuple[float, object]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self) -> ThreadSampler:
+    def __enter__(self) -> Sampler:
         self._thread.start()
         return self
 
@@ -68,8 +71,15 @@ class ThreadSampler:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.samples.append((time.time(), _graph_threads()))
-            time.sleep(PERIOD)
+            self.samples.append((time.time(), self.read()))
+            self._stop.wait(self.period)
+
+
+class ThreadSampler(Sampler):
+    """Samples :func:`_graph_threads` every :data:`PERIOD` s."""
+
+    def __init__(self) -> None:
+        super().__init__(_graph_threads, PERIOD)
 
     def at(self, t: float, key: tuple) -> float | None:
         """The key's CPU s at the last sample before ``t`` (wall clock, s)."""

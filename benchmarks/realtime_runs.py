@@ -17,8 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import threading
-import time
 from pathlib import Path
 
 #: the figures a run must meet (issue 27)
@@ -47,27 +45,6 @@ def loop_memory() -> int:
     return total
 
 
-class MemorySampler:
-    def __init__(self) -> None:
-        self.samples: list[tuple[float, int]] = []  # (wall s, bytes)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def __enter__(self) -> MemorySampler:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-
-    def _run(self) -> None:
-        while not self._stop.wait(1.0):
-            value = loop_memory()
-            if value:
-                self.samples.append((time.time(), value))
-
-
 def criteria(cfg, recording: Path) -> tuple[float, float]:
     """(J2, J4) in % of the first actuator."""
     from rths_bringup.evaluation import reference_response, run_criteria
@@ -93,7 +70,7 @@ def main() -> None:
     from rths_bringup.health import real_time
     from rths_msgs_py.bag import read_recording
 
-    from cpu_budget import progress_stamps  # beside this script
+    from cpu_budget import Sampler, progress_stamps  # beside this script
 
     base = load_config('two_story_el_centro')
     values = dict(base.values, duration=args.seconds, dt=1.0 / args.rate,
@@ -107,7 +84,7 @@ def main() -> None:
         cfg = validate(dict(values, mode='realtime'), 'real time')
         passed = 0
         for i in range(args.runs):
-            with MemorySampler() as memory:
+            with Sampler(loop_memory, 1.0) as memory:
                 result = graph.run_graph(cfg, Path(tmp) / f'run_{i}', domain_id=domain,
                                          quiet=True)
             rec = read_recording(result.recording, partial=True)
@@ -128,7 +105,7 @@ def main() -> None:
             # from the NS's 10 % progress line to its last: start-up (imports, compiled
             # kernels loaded) is not the run's growth
             (t0, _), (t1, _) = progress_stamps(result.logs['numerical_substructure'])
-            during = [v for t, v in memory.samples if t0 <= t <= t1 + 1.0]
+            during = [v for t, v in memory.samples if t0 <= t <= t1 + 1.0 and v]
             mem = ''
             if len(during) >= 2:
                 checks['memory'] = abs(during[-1] - during[0]) <= MEMORY_TOLERANCE * during[0]

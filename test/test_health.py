@@ -176,7 +176,6 @@ def lag_status(mean, p99, maximum):
 def test_measurements_that_lag_are_a_warning_naming_the_late_node():
     """A driver 0.9 s behind missed few periods but lagged: a warning of its own, naming the
     node whose answers reached the recorder late (issue 23, part 2)."""
-    import numpy as np
     import yaml
     from rths_bringup.health import lag_warning
     rec = run_offline(short_config(ground_motion=GROUND), progress=False)

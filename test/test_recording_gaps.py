@@ -136,7 +136,7 @@ def test_a_recording_that_lost_its_last_segment_is_refused_naming_the_steps(tmp_
         read_recording(folder)
     text = str(err.value)
     assert f'desired: steps 1000-{last} missing ({last - 999} steps)' in text
-    assert f'ends at step 999 with no end-of-run report' in text and '--partial' in text
+    assert 'ends at step 999 with no end-of-run report' in text and '--partial' in text
     assert ('segment_0002 has no metadata.yaml' in text) == (how != 'folder removed')
     partial = read_recording(folder, partial=True)
     assert partial.steps[-1] == last and np.isnan(partial.measured_position[1000:]).all()

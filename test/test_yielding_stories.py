@@ -5,7 +5,6 @@ files that give them, integrators that cannot step them refused; the built-in yi
 over ROS, offline and in the batch alike."""
 import re
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
