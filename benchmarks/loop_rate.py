@@ -6,7 +6,8 @@ bare three-node rclpy publisher/subscriber ring measured in the same run.
 The ring passes one sensor_msgs/JointState around three processes (same QoS and the same
 spin loop as the RTHS nodes, rclpy's own SingleThreadedExecutor: plain rclpy), as message
 objects; the graph is numerical_substructure -> compensator -> actuator in lock-step,
-without the recorder (and once more with it, for information). Rates exclude start-up: they
+without the recorder (and, for the recorder's cost, ``--recorder-pairs`` alternating pairs
+without and with it, their ratio's median). Rates exclude start-up: they
 are taken between 10 % and 100 % of the rounds. On a shared two-core machine either rate
 drifts by 30 % within a minute, so the two are measured in many short alternating pairs and
 the ratio is the median of the pairs'.
@@ -199,6 +200,9 @@ def main() -> None:
     parser.add_argument('--steps', type=int, default=3000)
     parser.add_argument('--repeat', type=int, default=9,
                         help='ring/graph pairs, run alternately; the ratio is their median')
+    parser.add_argument('--recorder-pairs', type=int, default=3,
+                        help='graph pairs without and with the recorder; its ratio is their '
+                             'median')
     parser.add_argument('--ring-node', type=int)
     parser.add_argument('--raw', action='store_true',
                         help='(ring node) serialized messages, on the LoopExecutor')
@@ -223,7 +227,15 @@ def main() -> None:
         graphs.append(measure_graph(args.steps, domain, with_recorder=False))
         print(f'pair {i + 1}/{args.repeat}: ring {rings[-1]:7.1f} rounds/s, graph '
               f'{graphs[-1]:7.1f} steps/s, ratio {graphs[-1] / rings[-1]:.2f}', flush=True)
-    graph_rec = measure_graph(args.steps, domain, with_recorder=True)
+    # the recorder's cost, as the ratio of alternating pairs with and without it (one run
+    # against the median of others mixed the machine's drift into it: 0.66 against pairs'
+    # 0.74-0.83 the same hour)
+    recorded = []
+    for i in range(args.recorder_pairs):
+        alone = measure_graph(args.steps, domain, with_recorder=False)
+        recorded.append((measure_graph(args.steps, domain, with_recorder=True), alone))
+    graph_rec = statistics.median(r for r, _ in recorded)
+    recorder_ratio = statistics.median(r / a for r, a in recorded)
     ring_raw = measure_ring(args.steps, env, raw=True)
     ring, graph = statistics.median(rings), statistics.median(graphs)
     ratios = [g / r for g, r in zip(graphs, rings)]
@@ -233,8 +245,10 @@ def main() -> None:
           f'ratio {ratio:.2f} (median of {len(ratios)} pairs, range {min(ratios):.2f}-'
           f'{max(ratios):.2f}; target >= 0.80)')
     print(f'RTHS lock-step graph + recorder:       {graph_rec:8.1f} steps/s  '
-          f'ratio {graph_rec / ring:.2f}; against the graph without it {graph_rec / graph:.2f} '
-          '(one run against the median; issue 27 asks >= 0.80)')
+          f'ratio {graph_rec / ring:.2f}; against the graph without it {recorder_ratio:.2f} '
+          f'(median of {len(recorded)} pairs, range '
+          f'{min(r / a for r, a in recorded):.2f}-{max(r / a for r, a in recorded):.2f}; '
+          'issue 27 asks >= 0.80)')
     print(f'ring of serialized messages on the LoopExecutor (info): {ring_raw:8.1f} '
           f'rounds/s  graph / this {graph / ring_raw:.2f}')
     if args.real_time > 0:
