@@ -19,11 +19,7 @@ import os
 import tempfile
 from pathlib import Path
 
-#: the figures a run must meet (issue 27)
-MAX_MISSED = 0.001
-MAX_LAG_MEAN = 0.1
-MAX_LAG_P99 = 1
-CRITERIA_TOLERANCE = 0.10
+#: a soak's memory is flat within this share
 MEMORY_TOLERANCE = 0.05
 
 
@@ -45,13 +41,11 @@ def loop_memory() -> int:
     return total
 
 
-def criteria(cfg, recording: Path) -> tuple[float, float]:
-    """(J2, J4) in % of the first actuator."""
-    from rths_bringup.evaluation import reference_response, run_criteria
-    from rths_msgs_py.bag import read_recording
+def criteria(rec, reference) -> tuple[float, float]:
+    """(J2, J4) in % of the first actuator of a recording."""
+    from rths_bringup.evaluation import run_criteria
 
-    rec = read_recording(recording, partial=True)
-    j = run_criteria(rec, reference_response(cfg))[rec.names[0]]
+    j = run_criteria(rec, reference)[rec.names[0]]
     return float(j['J2']), float(j['J4'])
 
 
@@ -67,10 +61,12 @@ def main() -> None:
 
     from rths_bringup import graph
     from rths_bringup.config import load_config, validate
+    from rths_bringup.evaluation import reference_response
     from rths_bringup.health import real_time
     from rths_msgs_py.bag import read_recording
 
     from cpu_budget import Sampler, progress_stamps  # beside this script
+    from driver_rate import HELD  # the same real-time figures (issues 23 and 27)
 
     base = load_config('two_story_el_centro')
     values = dict(base.values, duration=args.seconds, dt=1.0 / args.rate,
@@ -79,7 +75,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         lock = validate(dict(values, mode='lockstep'), 'lock step')
         result = graph.run_graph(lock, Path(tmp) / 'lockstep', domain_id=domain, quiet=True)
-        j2_lock, j4_lock = criteria(lock, result.recording)
+        reference = reference_response(lock)  # the same structure in every run
+        j2_lock, j4_lock = criteria(read_recording(result.recording), reference)
         print(f'lock step: J2 {j2_lock:.3f} %, J4 {j4_lock:.3f} %', flush=True)
         cfg = validate(dict(values, mode='realtime'), 'real time')
         passed = 0
@@ -95,13 +92,13 @@ def main() -> None:
                 continue
             ticks, misses = int(ns['ticks']), int(ns['deadline_misses'])
             share = misses / (ticks + misses)
-            j2, j4 = criteria(cfg, result.recording)
+            j2, j4 = criteria(rec, reference)
             checks = {
-                'misses': share < MAX_MISSED, 'missing': missing == 0,
-                'lag mean': float(ns['mean_measurement_lag_steps']) <= MAX_LAG_MEAN,
-                'lag p99': int(ns['p99_measurement_lag_steps']) <= MAX_LAG_P99,
-                'J2': abs(j2 - j2_lock) <= CRITERIA_TOLERANCE * j2_lock,
-                'J4': abs(j4 - j4_lock) <= CRITERIA_TOLERANCE * j4_lock}
+                'misses': share < HELD['missed'], 'missing': missing == 0,
+                'lag mean': float(ns['mean_measurement_lag_steps']) <= HELD['lag_mean'],
+                'lag p99': int(ns['p99_measurement_lag_steps']) <= HELD['lag_p99'],
+                'J2': abs(j2 - j2_lock) <= HELD['criteria'] * j2_lock,
+                'J4': abs(j4 - j4_lock) <= HELD['criteria'] * j4_lock}
             # from the NS's 10 % progress line to its last: start-up (imports, compiled
             # kernels loaded) is not the run's growth
             (t0, _), (t1, _) = progress_stamps(result.logs['numerical_substructure'])

@@ -84,10 +84,10 @@ def started_nodes(cfg: RunConfig) -> list[str]:
     return [n for n in NODES if not (n == 'actuator' and cfg['actuator_node'] == 'external')]
 
 
-def container_command(cfg: RunConfig, run_dir: Path) -> list[str]:
-    """The loop container's command line (``processes: composed``)."""
+def container_arguments(cfg: RunConfig, run_dir: Path) -> list[str]:
+    """The loop container's arguments (``processes: composed``)."""
     external = [EXTERNAL_ACTUATOR] if 'actuator' not in started_nodes(cfg) else []
-    return [str(executable(*CONTAINER)), str(run_dir / 'params'), *external]
+    return [str(run_dir / 'params'), *external]
 
 
 def ros_run_lines(cfg: RunConfig, run_dir: Path, domain_id: int | None = None) -> list[str]:
@@ -98,9 +98,8 @@ def ros_run_lines(cfg: RunConfig, run_dir: Path, domain_id: int | None = None) -
              f'--params-file {run_dir / "params" / (node + ".yaml")}'
              for node in started_nodes(cfg) if not (composed and node in LOOP)]
     if composed:
-        external = f' {EXTERNAL_ACTUATOR}' if 'actuator' not in started_nodes(cfg) else ''
-        lines.append(f'{env}ros2 run {CONTAINER[0]} {CONTAINER[1]} {run_dir / "params"}'
-                     f'{external}')
+        lines.append(f'{env}ros2 run {CONTAINER[0]} {CONTAINER[1]} '
+                     + ' '.join(container_arguments(cfg, run_dir)))
     return lines + ([external_actuator_line(run_dir)] if 'actuator' not in started_nodes(cfg)
                     else [])
 
@@ -209,7 +208,7 @@ def _run_graph(cfg: RunConfig, run_dir: Path, domain_id: int, lease_fd: int, qui
 
     def start(node: str) -> None:
         if node == 'loop_container':
-            cmd = container_command(cfg, run_dir)
+            cmd = [str(executable(*CONTAINER)), *container_arguments(cfg, run_dir)]
         else:
             pkg, exe = NODES[node]
             cmd = [str(executable(pkg, exe)), '--ros-args', '-r', '__ns:=/rths',
