@@ -17,14 +17,16 @@ SIGNALS = ('desired', 'measured', 'true_position', 'command', 'structure')
 
 
 def all_compensators(channels: int, dt: float) -> list:
-    """One object of every registered compensator class, on ``channels`` channels."""
+    """One object of every registered compensator class (the feedback loop's on two_stage),
+    on ``channels`` channels."""
     from rths_bringup.batch import replicate_parameters
     from rths_compensator.registry import BUILDERS, make_compensator
     params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
     params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     names = [f'channel_{i}' for i in range(channels)]
     params = replicate_parameters(params, ['actuator_1'], names)
-    return [make_compensator(alg, {**params, 'algorithm': alg}, names, dt) for alg in BUILDERS]
+    return [make_compensator(alg, {**params, 'algorithm': alg}, names, dt)
+            for alg in (*BUILDERS, 'two_stage_lqi')]
 
 
 def state_of(value, depth=0):

@@ -352,7 +352,7 @@ def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
     fit = WindowedInverseFit(3, dt, 16, 20.0)
     comps = all_compensators(3, dt)
     assert {type(c.state) for c in comps} == set(base.compensate.kernels)
-    assert len(comps) == len(BUILDERS)
+    assert len(comps) == len(BUILDERS) + 1   # and a feedback loop
     wide = np.arange(18.0).reshape(3, 6) * 1e-4
     read_only = np.array([1e-4, 2e-4, 3e-4])
     read_only.flags.writeable = False
@@ -378,8 +378,9 @@ def test_no_kernel_compiles_again_for_a_view_a_read_only_buffer_or_a_list():
                ns_module.start_rows, ns_module.settle_rows]
     for stage in (base.compensate, base.on_limited, base.on_measurement):
         kernels += stage.kernels.values()
-    for kernel in kernels:
-        assert len(kernel.signatures) == 1, (kernel, kernel.signatures)
+    for kernel in kernels:   # one per state type (a feedback loop's, per feedforward inside)
+        assert len(kernel.signatures) == len({sig[0] for sig in kernel.signatures}), \
+            (kernel, kernel.signatures)
 
 
 def solve_normal_equations(xtx, xty):

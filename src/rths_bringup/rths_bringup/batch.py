@@ -319,7 +319,7 @@ def compile_batch_loop() -> bool:
     from rths_bringup import batch_loop
     from rths_bringup.config import builtin_config_path, validate
     from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
-    from rths_compensator.registry import BUILDERS
+    from rths_bringup.compare import ALGORITHMS   # a comparison's composition
     from rths_msgs_py.compiled import remove_other_caches
     from rths_msgs_py.yaml_files import load_yaml
 
@@ -329,5 +329,5 @@ def compile_batch_loop() -> bool:
     params = read_parameter_file(resolve_parameter_file('feedforward_benchmark_nominal.yaml'))
     params['second_stage.actuator_1.sos'] = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     run_batch(validate(values, 'compile'), batch_grid(
-        {a: {**params, 'algorithm': a} for a in BUILDERS}, [None, 1]), progress=False)
+        {a: {**params, 'algorithm': a} for a in ALGORITHMS}, [None, 1]), progress=False)
     return batch_loop.BatchLoop.enabled and bool(batch_loop.batch_steps.signatures)

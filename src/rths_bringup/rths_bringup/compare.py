@@ -75,8 +75,10 @@ IDENTIFICATION_RMS = {'yielding_brace': 2e-4}
 #: rig"), whose response the first identification compares with the fitted one: its
 #: warnings say how far a linear G_m is from the rig the hybrid test meets
 AMPLITUDE_TESTS = {'mr_damper': (15.0, 7e-4), 'yielding_brace': (15.0, 7e-4)}
-ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'polynomial', 'inverse',
-              'ats')
+#: the compensators, with the paper's FF-FB loops (the feedforward with LQG feedback, the
+#: two-stage with the LQI of its section 5)
+ALGORITHMS = ('none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'feedforward_lqg',
+              'two_stage_lqi', 'polynomial', 'inverse', 'ats')
 #: what the tables show per run: J1-J9, then J2true / J3true against the plant's true
 #: displacement, the noise-corrected J2 and the noise floor (metrics.NOISE_CRITERIA)
 SCORES = CRITERIA + NOISE_CRITERIA

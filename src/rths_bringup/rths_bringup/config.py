@@ -24,6 +24,7 @@ from rths_actuator_sim.specimens import NON_NEGATIVE_PROPERTIES, SCHEDULE_PROPER
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.parameters import ParameterFileError, nest, read_parameter_file, \
     resolve_parameter_file
+from rths_compensator.feedback import KINDS as FEEDBACK_KINDS
 from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
 from rths_numerical.ground_motion import BUILTIN_RECORDS, GENERATED_SOURCES, load_ground_motion
 from rths_numerical.integrators import EXPLICIT_INTEGRATORS
@@ -102,6 +103,9 @@ SCHEMA: dict[str, object] = {
     'compensator': {
         'algorithm': (str, 'none'),
         'parameters': (str, None),
+        # an LQG or LQI loop on the measured displacement added to the feedforward
+        # (rths_compensator.feedback; its weights: feedback.* in the parameter file)
+        'feedback': (str, 'none'),
         # whether a running compensator takes new parameters (ros2 param set, a file)
         'accept_parameter_changes': (bool, False),
     },
@@ -130,6 +134,7 @@ CHOICES = {
     'plant.specimen': tuple(SPECIMENS),
     'plant.command_interpolation': INTERPOLATIONS,
     'compensator.algorithm': ALGORITHMS,
+    'compensator.feedback': FEEDBACK_KINDS,
     'recording.storage': ('sqlite3', 'mcap'),
 }
 #: s: the finest loop period accepted (100 kHz); the most steps a run may hold
@@ -239,6 +244,10 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
         raise ConfigError(f'{source}: actuators must be a non-empty list of unique identifiers, '
                           f'got {names!r}')
     _check_plant(cfg, source)   # the rig first: the compensator's file must be of it
+    if cfg['compensator.algorithm'] == 'none' and cfg['compensator.feedback'] != 'none':
+        raise ConfigError(f'{source}: compensator.feedback {cfg["compensator.feedback"]} adds '
+                          'a loop to a feedforward (its model): set compensator.algorithm to '
+                          'feedforward, two_stage or adaptive_two_stage')
     if cfg['compensator.algorithm'] != 'none':
         if not cfg['compensator.parameters']:
             raise ConfigError(f'{source}: compensator.parameters must name a parameter file for '
@@ -254,6 +263,7 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
             raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
         _check_rig(cfg, params, f'{source}: compensator.parameters {path}')
         params.pop('algorithm', None)
+        params['feedback.kind'] = cfg['compensator.feedback']
         try:
             make_compensator(cfg['compensator.algorithm'], params, names, cfg['dt'])
         except CompensatorConfigError as exc:
@@ -498,6 +508,7 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
         file_params = read_parameter_file(resolve_parameter_file(cfg['compensator.parameters']))
         file_params.pop('algorithm', None)  # the run configuration chooses the algorithm
         compensator.update(file_params)
+    compensator['feedback.kind'] = cfg['compensator.feedback']   # and the feedback
     recorder = {**common, 'storage': cfg['recording.storage'],
                 'segment_messages': cfg['recording.segment_messages'],
                 'run_config': cfg.to_yaml(), 'rig': rig_name(cfg)}

@@ -29,6 +29,16 @@ Parameters, per algorithm (``<actuator>`` is each actuator's name):
     ``.upper`` (default half and twice the initial values), ``.window`` (s), ``.cutoff``
     (Hz), ``.min_rms`` (m).
 
+Feedback (:mod:`rths_compensator.feedback`, Phillips & Spencer 2013; the paper's section 5)
+    ``feedback.kind`` (``none``, ``lqg``, ``lqi``) adds an LQG or LQI loop on the measured
+    displacement to ``feedforward``, ``two_stage`` or ``adaptive_two_stage``, designed on
+    each actuator's ``model``; optional ``feedback.error_weight`` (-),
+    ``.integral_weight`` (s^-2), ``.process_noise`` (m), ``.sensor_noise`` (m),
+    ``.min_gain_margin`` (dB), ``.min_phase_margin`` (deg) (defaults:
+    :class:`~rths_compensator.feedback.FeedbackSettings`). The algorithm names
+    ``<feedforward>_lqg`` and ``<feedforward>_lqi`` (``feedforward_lqg``, ``two_stage_lqi``,
+    ...) are the same with ``feedback.kind`` set.
+
 ``rths identify`` writes the parameters of every algorithm but the two-stage ones into one
 file; ``rths identify-error`` adds the second stage.
 """
@@ -44,6 +54,7 @@ import numpy as np
 from rths_compensator.adaptive_time_series import AdaptiveTimeSeriesCompensator, AtsSettings
 from rths_compensator.adaptive_two_stage import AdaptationSettings, AdaptiveTwoStageCompensator
 from rths_compensator.base import Compensator
+from rths_compensator.feedback import KINDS, FeedbackLoop, FeedbackSettings, design_feedback
 from rths_compensator.feedforward import AllPoleModel, ModelFeedforward
 from rths_compensator.inverse_compensation import InverseCompensation
 from rths_compensator.passthrough import Passthrough
@@ -215,21 +226,68 @@ BUILDERS: dict[str, Callable[[Parameters, Sequence[str], float], Compensator]] =
     'inverse': _inverse,
     'ats': _ats,
 }
-ALGORITHMS = tuple(BUILDERS)
+#: the feedforwards a feedback loop may be added to
+WITH_FEEDBACK = ('feedforward', 'two_stage', 'adaptive_two_stage')
+#: ``<feedforward>_<kind>``: a feedforward with that feedback (``feedback.kind``)
+FEEDBACK_ALGORITHMS = {f'{base}_{kind}': (base, kind) for base in WITH_FEEDBACK
+                       for kind in KINDS[1:]}
+ALGORITHMS = tuple(BUILDERS) + tuple(FEEDBACK_ALGORITHMS)
+
+
+def split_algorithm(algorithm: str, parameters: Parameters) -> tuple[str, str]:
+    """(feedforward algorithm, feedback kind) of ``algorithm`` and ``feedback.kind``."""
+    base, kind = FEEDBACK_ALGORITHMS.get(algorithm, (algorithm, None))
+    given = str(parameters.get('feedback.kind', 'none'))
+    if given not in KINDS:
+        raise CompensatorConfigError(f'{algorithm}: feedback.kind must be one of '
+                                     f'{list(KINDS)}, got {given!r}')
+    if kind is not None and given not in ('none', kind):
+        raise CompensatorConfigError(f'{algorithm}: feedback.kind {given!r} contradicts the '
+                                     f'algorithm\'s {kind!r}')
+    kind = kind or given
+    if kind != 'none' and base not in WITH_FEEDBACK:
+        raise CompensatorConfigError(f'{algorithm}: a feedback loop adds to one of '
+                                     f'{list(WITH_FEEDBACK)}, not to {base}')
+    return base, kind
+
+
+def feedback_settings(parameters: Parameters, kind: str,
+                      algorithm: str = 'feedback') -> FeedbackSettings:
+    """The ``feedback.*`` parameters over :class:`FeedbackSettings`' defaults."""
+    options: dict[str, object] = {'kind': kind}
+    for f in fields(FeedbackSettings):
+        key = f'feedback.{f.name}'
+        if f.name != 'kind' and key in parameters:
+            try:
+                options[f.name] = float(parameters[key])
+            except (TypeError, ValueError):
+                raise CompensatorConfigError(f'{algorithm}: {key} must be a number, got '
+                                             f'{parameters[key]!r}') from None
+    try:
+        return FeedbackSettings(**options)
+    except ValueError as exc:
+        raise CompensatorConfigError(f'{algorithm}: {exc}') from None
 
 
 def make_compensator(algorithm: str, parameters: Parameters, names: Sequence[str],
                      dt: float) -> Compensator:
     """``parameters`` are flat ROS-style names (``model.actuator_1.b0``) to values."""
-    if algorithm not in BUILDERS:
+    if algorithm not in ALGORITHMS:
         raise CompensatorConfigError(f'algorithm must be one of {list(ALGORITHMS)}, got '
                                      f'{algorithm!r}')
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise CompensatorConfigError(f'{algorithm}: dt must be a positive finite number of '
                                      f'seconds, got {dt!r}')
     _check_finite(algorithm, parameters)
+    base, kind = split_algorithm(algorithm, parameters)
     try:
-        return BUILDERS[algorithm](parameters, names, dt)
+        compensator = BUILDERS[base](parameters, names, dt)
+        if kind == 'none':
+            return compensator
+        settings = feedback_settings(parameters, kind, algorithm)
+        designs = [design_feedback(model, settings, dt, name) for model, name in
+                   zip(feedforward_models(parameters, names, algorithm), names)]
+        return FeedbackLoop(compensator, designs)
     except CompensatorConfigError:
         raise
     except (TypeError, ValueError) as exc:
