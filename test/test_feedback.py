@@ -132,7 +132,11 @@ def test_a_design_that_destabilizes_its_loop_or_leaves_too_little_margin_is_refu
     settings = FeedbackSettings('lqi')
     design = design_feedback(BENCHMARK, settings, DT)
     assert design.figures['stable'] and design.figures['gain_margin_db'] > 6
-    assert 0 < design.figures['command_noise_rms'] < settings.sensor_noise
+    # the sensor noise in the command (its H2 norm) is what white noise through the loop gives
+    noise = np.random.default_rng(3).standard_normal(200_000) * settings.sensor_noise
+    a_cl, b_n, c_u, d_u = design.closed_loop()
+    _, u, _ = scipy.signal.dlsim((a_cl, b_n[:, None], c_u[None], [[d_u]], DT), noise)
+    np.testing.assert_allclose(np.std(u), design.figures['command_noise_rms'], rtol=0.02)
     # the same controller on a plant ten times as strong: its loop is unstable
     strong = discrete_plant(AllPoleModel(10 * BENCHMARK.b0, BENCHMARK.a), DT)
     wrong = dataclasses.replace(design, A=strong[0], B=strong[1], C=strong[2], figures={})

@@ -85,7 +85,8 @@ def test_nodes_in_one_process_equal_offline(tmp_path, domain_id, executor_class)
 
 
 def test_processes_over_dds_equal_offline(tmp_path, domain_id):
-    cfg = short_config()
+    # with an LQI loop: its command waits for each measurement, over DDS as offline
+    cfg = short_config(compensator__feedback='lqi')
     result = run_graph(cfg, tmp_path, domain_id=domain_id, quiet=True)
     assert result.exit_codes['numerical_substructure'] == 0, \
         result.logs['numerical_substructure'].read_text()

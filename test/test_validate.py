@@ -46,13 +46,13 @@ def test_validation_writes_the_report_and_says_it_on_the_console(validation):
     assert two_stage['second_stage.actuator_1.dt'] == ValidationSettings().dt   # its rate
     assert two_stage['rig.name'] == 'simulated spring_mass_damper'
     assert list(json.loads((out / 'results.json').read_text())['cases']) == CASES
-    # every test left its recording behind: 2 identification tests, 8 x 3 cases, 3 closed
-    assert len(list((out / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 29
+    # every test left its recording behind: 2 identification tests, 8 x 4 cases, 4 closed
+    assert len(list((out / 'tests').glob('*/recording/segment_0000/metadata.yaml'))) == 38
     for case in results['cases'].values():
         for m in case.values():
             assert np.isfinite(m['normalized_rms_error_percent'])
     closed = results['closed_loop']
-    assert set(closed) == {'feedforward', 'two_stage', 'adaptive_two_stage'}
+    assert set(closed) == {'feedforward', 'two_stage', 'adaptive_two_stage', 'two_stage_lqi'}
     assert all(v['normalized_rms_error_percent'] < 20 for v in closed.values())
     for v in closed.values():  # the simulated rig records its truth: scored against it too
         assert v['criteria']['J2true'] < v['criteria']['J2']

@@ -143,7 +143,8 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     """Report with J1-J9 against the reference structure (when the run has one: simulated
     here unless given), the truth-based and noise-corrected tracking errors, and the figures
     printed."""
-    from rths_bringup.evaluation import ground_motion_notes, reference_response
+    from rths_bringup.evaluation import feedback_report, ground_motion_notes, \
+        reference_response
     from rths_bringup.health import miss_causes
     from rths_bringup.metrics import CRITERIA, show, show_delay
     from rths_bringup.report import write_report
@@ -160,6 +161,9 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         (ground_motion_notes(cfg, reference) if reference is not None else [])
     structure = load_structure(cfg['numerical.structure']) \
         if cfg is not None and cfg['trajectory.kind'] == 'none' else None
+    feedback = feedback_report(rec, cfg) if cfg is not None else {}
+    if feedback:
+        extra = {**(extra or {}), 'feedback': feedback}
     metrics = write_report(rec, folder, title, extra, reference, noise_sigma, notes, structure)
     for name, m in metrics['actuators'].items():
         print(f'[rths] {name}: normalized RMS error '
@@ -181,6 +185,17 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
             f'noise floor {show(j["noise_floor"])} %, J2 corrected {show(j["J2corrected"])} %' \
             if noise['sigma_m'] is not None else f'sensor noise unknown: {noise["source"]}'
         print(f'[rths]   {truth}; {floor}', file=sys.stderr)
+    for name, f in feedback.items():
+        if 'unavailable' in f:
+            print(f'[rths] feedback on {name}: {f["unavailable"]}', file=sys.stderr)
+            continue
+        recorded = f' ({show(f["command_noise_rms_recorded_m"], 1e6, ".2f")} um with this ' \
+            'run\'s recorded noise)' if 'command_noise_rms_recorded_m' in f else ''
+        print(f'[rths] feedback {f["kind"]} on {name}: gain margin {f["gain_margin_db"]:.1f} '
+              f'dB, phase margin {f["phase_margin_deg"]:.1f} deg, peak |S| '
+              f'{f["peak_sensitivity"]:.2f}; sensor noise into the command '
+              f'{show(f["command_noise_rms"], 1e6, ".2f")} um RMS by design{recorded}, none '
+              'without feedback', file=sys.stderr)
     if metrics['structure']:
         print('[rths] NS against the reference structure (std / peak error): ' + ', '.join(
             f'{dof} {show(e["std_error_percent"])} / {show(e["peak_error_percent"])} %'

@@ -29,6 +29,7 @@ import numpy as np
 from rths_msgs_py.yaml_files import load_yaml
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings
 from rths_compensator.parameters import read_parameter_file
+from rths_compensator.registry import ALGORITHMS as REGISTRY_ALGORITHMS
 from rths_numerical.ground_motion import BUILTIN_RECORDS, load_ground_motion
 
 from rths_bringup.batch import BatchRun, run_batch
@@ -123,7 +124,7 @@ class ComparisonSettings:
         self.cases, self.records = tuple(self.cases), tuple(self.records)
         self.algorithms = tuple(self.algorithms)
         for label, given, known in (('cases', self.cases, CASES),
-                                    ('algorithms', self.algorithms, ALGORITHMS)):
+                                    ('algorithms', self.algorithms, REGISTRY_ALGORITHMS)):
             bad = [g for g in given if g not in known]
             if bad or not given:
                 raise ValueError(f'compare: {label} must be a non-empty list of {list(known)}, '

@@ -194,3 +194,43 @@ def run_criteria(rec: Recording, reference: ReferenceResponse | None,
                                      truth=None if truth is None else truth[rows, i],
                                      noise_sigma=noise[name]['sigma_m'])
             for i, name in enumerate(rec.names)}
+
+
+def feedback_report(rec: Recording, cfg: RunConfig) -> dict[str, dict]:
+    """Per actuator of a run whose compensator closes a feedback loop (none otherwise): its
+    nominal loop's figures (:func:`rths_compensator.feedback.loop_figures`: margins,
+    crossover, peak sensitivity, ``command_noise_rms`` the design expects from its
+    ``sensor_noise``) and, where the recording holds the plant's truth, the sensor noise it
+    put into this run's command: the recorded noise x_m - x_true through the loop's
+    response from noise to command (``command_noise_rms_recorded_m``); a feedforward alone
+    reads no measurement and puts none in (``command_noise_rms_without_feedback_m``). Where
+    the compensator cannot be built again here (its parameter file is not on this machine),
+    ``unavailable`` says why."""
+    import scipy.signal
+    from rths_compensator.feedback import FeedbackLoop
+    from rths_compensator.registry import make_compensator, split_algorithm
+
+    params = {'feedback.kind': cfg['compensator.feedback']}
+    if split_algorithm(cfg['compensator.algorithm'], params)[1] == 'none':
+        return {}
+    try:
+        compensator = make_compensator(cfg['compensator.algorithm'],
+                                       node_parameters(cfg)['compensator'],
+                                       list(cfg['actuators']), cfg['dt'])
+    except (ValueError, OSError) as exc:
+        return {name: {'unavailable': f'the compensator cannot be built here: {exc}'}
+                for name in rec.names}
+    assert isinstance(compensator, FeedbackLoop)
+    rows = rec.complete_rows()
+    out = {}
+    for i, (name, design) in enumerate(zip(rec.names, compensator.designs)):
+        entry = {'kind': design.kind, **design.figures,
+                 'command_noise_rms_without_feedback_m': 0.0}
+        if rec.true_position is not None:
+            a_cl, b_n, c_u, d_u = design.closed_loop()
+            noise = rec.measured_position[rows, i] - rec.true_position[rows, i]
+            _, u, _ = scipy.signal.dlsim((a_cl, b_n[:, None], c_u[None], [[d_u]], rec.dt),
+                                         noise)
+            entry['command_noise_rms_recorded_m'] = float(np.sqrt(np.mean(u[:, 0] ** 2)))
+        out[name] = entry
+    return out

@@ -3,7 +3,8 @@
 1. identification test: BLWN 0-50 Hz, uncompensated -> G_m (rths identify);
 2. error-model test: BLWN with the first stage -> G_e (rths identify-error);
 3. the paper's eight tracking cases, W10-W40 (BLWN 0-f Hz) and C10-C40 (chirps up to f Hz),
-   each with feedforward and with two-stage;
+   each with feedforward, two-stage, adaptive two-stage and the paper's FF-FB loop (the
+   two-stage feedforward with LQI feedback, its section 5);
 4. the closed-loop check tracking tests cannot give: a short RTHS of the benchmark
    structure (partition case 1, El Centro at 40 %) with each compensator.
 
@@ -44,7 +45,7 @@ CASES = {
     'C10': ('chirp', 10.0, 1.0e-3), 'C20': ('chirp', 20.0, 4.0e-4),
     'C30': ('chirp', 30.0, 2.5e-4), 'C40': ('chirp', 40.0, 1.2e-4),
 }
-METHODS = ('feedforward', 'two_stage', 'adaptive_two_stage')
+METHODS = ('feedforward', 'two_stage', 'adaptive_two_stage', 'two_stage_lqi')
 #: X_m / X_d points below this coherence are left out of the phase criterion: there the
 #: estimate's own phase scatter is several degrees (a 10 s chirp spends little time at 1 Hz)
 PHASE_MIN_COHERENCE = 0.95
@@ -214,7 +215,8 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
     warnings = [f'identification: {w}' for p in plants for w in fit_warnings(p, ident)]
     warnings += [f'error model: {w}' for m in errors for w in m.warnings]
 
-    files = {'feedforward': ff_file, 'two_stage': ts_file, 'adaptive_two_stage': ts_file}
+    files = {'feedforward': ff_file, 'two_stage': ts_file, 'adaptive_two_stage': ts_file,
+             'two_stage_lqi': ts_file}
     cases: dict[str, dict] = {}
     frfs: dict[tuple[str, str], object] = {}
     records: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}

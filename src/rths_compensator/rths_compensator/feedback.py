@@ -33,8 +33,10 @@ with the figures.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -67,9 +69,15 @@ class FeedbackSettings:
     (deg): the nominal loop's floors."""
 
     kind: str = 'lqg'
-    error_weight: float = 10.0
-    integral_weight: float = 1.0e4
-    process_noise: float = 2.0e-5
+    #: tuned with ``rths compare`` on every rig (El Centro, 20 perturbed plants): at q_e
+    #: 30, q_i 1e5 and 5e-5 m the LQI loop crosses over at 12 Hz with 11 dB and 66 deg on the
+    #: benchmark and two-story rigs (7.8 dB on the MR damper's, the least), |S| 0.08 at 1 Hz
+    #: and 0.24 at 3 Hz; q_e 100 helped LQG a little and LQI less (two-story worst J4 3.9
+    #: against 2.9 %); q_i 3e5 leaves the MR damper's rig under 7 dB
+    error_weight: float = 30.0
+    integral_weight: float = 1.0e5
+    process_noise: float = 5.0e-5
+    #: m: the benchmark's displacement sensor (plant.displacement_noise)
     sensor_noise: float = 1.6e-5
     min_gain_margin: float = 6.0
     min_phase_margin: float = 30.0
@@ -416,3 +424,64 @@ class FeedbackLoop(Compensator):
             values[f'{name}.feedback_integral'] = float(self.state.integral[c])
             values[f'{name}.feedback_late'] = int(self.state.late[c])
         return values
+
+
+def figures_line(name: str, design: FeedbackDesign) -> str:
+    """One actuator's nominal loop in a sentence (units in it)."""
+    f = design.figures
+
+    def at(value: float | None) -> str:
+        return '' if value is None else f' at {value:.1f} Hz'
+    return (f'{name} {design.kind} at {1 / design.dt:g} Hz: gain margin '
+            f'{f["gain_margin_db"]:.1f} dB{at(f["phase_crossover_hz"])}, phase margin '
+            f'{f["phase_margin_deg"]:.1f} deg{at(f["crossover_hz"])}, peak |S| '
+            f'{f["peak_sensitivity"]:.2f}, sensor noise into the command '
+            f'{1e6 * f["command_noise_rms"]:.2f} um RMS')
+
+
+def design_figures(models: Sequence[tuple[str, AllPoleModel]], dt: float,
+                   settings: FeedbackSettings | None = None) -> list[tuple[str, FeedbackDesign]]:
+    """(name, design) of each kind (``lqg``, ``lqi``) on each model with ``settings``' weights
+    (default :class:`FeedbackSettings`), the margin floors not enforced (a report shows what
+    a refused design would be)."""
+    settings = settings or FeedbackSettings()
+    out = []
+    for kind in KINDS[1:]:
+        loose = dataclasses.replace(settings, kind=kind, min_gain_margin=0.0,
+                                    min_phase_margin=0.0)
+        out += [(name, design_feedback(model, loose, dt, name)) for name, model in models]
+    return out
+
+
+def loop_plot(designs: Sequence[tuple[str, FeedbackDesign]], path: Path) -> None:
+    """|S| and |T| of each design's nominal loop (the sensitivity, from a disturbance to the
+    tracking error; the complementary, from sensor noise to the displacement) and |L|, up to
+    Nyquist, with the margins in the legend."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for i, (name, design) in enumerate(designs):
+        f = np.geomspace(0.1, 0.5 / design.dt, 600)
+        loop = design.loop_gain(f)
+        s = 1.0 / (1.0 + loop)
+        fig_ = design.figures
+        label = (f'{name} {design.kind}: GM {fig_["gain_margin_db"]:.1f} dB, PM '
+                 f'{fig_["phase_margin_deg"]:.0f} deg')
+        axes[0].loglog(f, np.abs(s), color=f'C{i}', label=f'|S| {label}')
+        axes[0].loglog(f, np.abs(loop * s), color=f'C{i}', ls='--', label=f'|T| {name} '
+                       f'{design.kind}')
+        axes[1].loglog(f, np.abs(loop), color=f'C{i}', label=f'|L| {name} {design.kind}')
+    axes[0].axhline(1.0, color='k', lw=0.6)
+    axes[0].axvspan(0.3, 10.0, color='0.93', zorder=0, label='where structures respond')
+    axes[0].set_ylabel('|S|, |T|')
+    axes[0].set_title('feedback loops on the identified G_m (nominal)')
+    axes[0].legend(fontsize=7)
+    axes[1].axhline(1.0, color='k', lw=0.6)
+    axes[1].set_ylabel('|L| (loop at the plant input)')
+    axes[1].set_xlabel('frequency (Hz)')
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

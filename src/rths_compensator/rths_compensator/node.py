@@ -41,6 +41,7 @@ from rths_msgs_py.qos import control_loop_qos, diagnostics_qos
 from rths_msgs_py.signals import InterfaceMotion
 from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT
 
+from rths_compensator.feedback import figures_line
 from rths_compensator.registry import make_compensator
 
 NODE_DEFAULTS: dict[str, object] = {
@@ -88,6 +89,8 @@ class CompensatorNode(Node):
         self.create_timer(1.0, self._report)
         report_at_run_end(self, self._end_of_run)
         self.get_logger().info(f'algorithm {params["algorithm"]}, {self.loop.mode}')
+        for name, design in zip(self.loop.names, getattr(self.compensator, 'designs', ())):
+            self.get_logger().info(f'feedback {figures_line(name, design)}')
 
     def _on_set_parameters(self, parameters: list) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters}
