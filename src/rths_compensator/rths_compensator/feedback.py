@@ -69,14 +69,16 @@ class FeedbackSettings:
     (deg): the nominal loop's floors."""
 
     kind: str = 'lqg'
-    #: tuned with ``rths compare`` on every rig (El Centro, 20 perturbed plants): at q_e
-    #: 30, q_i 1e5 and 5e-5 m the LQI loop crosses over at 12 Hz with 11 dB and 66 deg on the
-    #: benchmark and two-story rigs (7.8 dB on the MR damper's, the least), |S| 0.08 at 1 Hz
-    #: and 0.24 at 3 Hz; q_e 100 helped LQG a little and LQI less (two-story worst J4 3.9
-    #: against 2.9 %); q_i 3e5 leaves the MR damper's rig under 7 dB
+    #: tuned with ``rths compare`` on the rigs (El Centro and Kobe, 20 perturbed plants): at
+    #: q_e 30, q_i 1e5 and 3e-5 m the LQI loop crosses over at 10 Hz with 12 dB and 68 deg
+    #: on the benchmark and two-story rigs (9.1 dB on the MR damper's, the least), |S| 0.10
+    #: at 1 Hz and 0.30 at 3 Hz; at 5e-5 m (7.8 dB there) the MR damper frame's Kobe runs
+    #: were worse than the two stages alone (J2true 5.1 against 4.0 %: the damper post-yield
+    #: is far from the G_m identified pre-yield), at q_i 3e4 the two-story frame's worst J4
+    #: rose from 3.6 to 5.5 %
     error_weight: float = 30.0
     integral_weight: float = 1.0e5
-    process_noise: float = 5.0e-5
+    process_noise: float = 3.0e-5
     #: m: the benchmark's displacement sensor (plant.displacement_noise)
     sensor_noise: float = 1.6e-5
     min_gain_margin: float = 6.0
