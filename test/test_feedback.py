@@ -195,3 +195,22 @@ def test_the_registry_builds_and_refuses_feedback():
             ('feedforward_lqg', {'feedback.min_gain_margin': 60.0}, 'gain margin')]:
         with pytest.raises(CompensatorConfigError, match=message):
             make_compensator(algorithm, {**params, **extra}, names, DT)
+
+
+def test_a_measurement_after_the_next_command_is_counted_and_not_used():
+    """Real time: measurement k arrives after command k + 1 went out. The estimate has
+    advanced on the model; correcting it with an older sample would be a step off."""
+    design = design_feedback(BENCHMARK, FeedbackSettings('lqi'), DT)
+    loop = FeedbackLoop(ModelFeedforward([BENCHMARK], DT), [design])
+    steps = motions(sine(0.1))
+    loop.step(steps[0])
+    loop.observe(Measurement(0, np.zeros(1), np.zeros(1)))
+    loop.step(steps[1])
+    loop.step(steps[2])                       # measurement 1 has not come
+    before = loop.state.estimate.copy(), loop.state.prediction.copy()
+    loop.observe(Measurement(1, np.array([1e-3]), np.zeros(1)))   # now it does: late
+    assert loop.diagnostics(['actuator_1'])['actuator_1.feedback_late'] == 1
+    np.testing.assert_array_equal(loop.state.estimate, before[0])
+    np.testing.assert_array_equal(loop.state.prediction, before[1])
+    loop.observe(Measurement(2, np.array([1e-3]), np.zeros(1)))   # the newest: used
+    assert not np.array_equal(loop.state.estimate, before[0])
