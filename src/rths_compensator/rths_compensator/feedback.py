@@ -43,11 +43,11 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 from rths_msgs_py.compiled import flags, kernel_array
+from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import (Compensator, compensate, on_limited, on_measurement,
                                    register_compensator)
 from rths_compensator.feedforward import AllPoleModel
-from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 #: the feedback loops there are, and ``none``
 KINDS = ('none', 'lqg', 'lqi')
@@ -168,10 +168,12 @@ class FeedbackDesign:
         input, negative feedback convention (the sensitivity is 1 / (1 + L))."""
         z = np.exp(2j * np.pi * np.asarray(frequencies, dtype=float) * self.dt)
         ac, bc, cc, dc = self.controller()
-        return np.array([-(cc @ np.linalg.solve(zi * np.eye(len(bc)) - ac, bc) + dc)
-                         * (self.C @ np.linalg.solve(zi * np.eye(len(self.B)) - self.A,
-                                                     self.B))
-                         for zi in z])
+
+        def response(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            """(zI - a)^-1 b at every z, (frequencies, states)."""
+            return np.linalg.solve(z[:, None, None] * np.eye(len(b)) - a,
+                                   np.broadcast_to(b, (len(z), len(b)))[..., None])[..., 0]
+        return -(response(ac, bc) @ cc + dc) * (response(self.A, self.B) @ self.C)
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
