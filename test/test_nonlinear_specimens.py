@@ -505,8 +505,8 @@ def test_rths_compare_says_when_a_nonlinear_rig_is_amplitude_dependent(tmp_path)
 def test_rths_compare_takes_the_yielding_frame_case_when_asked():
     """The yielding frame is a case of the yielding brace's rig, identified at 0.2 mm RMS
     (where the brace is nearly elastic), as its built-in feedforward was."""
-    from rths_bringup.compare import IDENTIFICATION_RMS, ComparisonSettings, \
-        _identification_jobs, case_config, rig_of
+    from rths_bringup.compare import ComparisonSettings, _identification_jobs, case_config, \
+        rig_of
     from rths_bringup.config import load_config
     settings = ComparisonSettings(cases=('yielding_frame', 'two_story'),
                                   records=('el_centro',), noise_realizations=1)
@@ -516,6 +516,6 @@ def test_rths_compare_takes_the_yielding_frame_case_when_asked():
     jobs = {job.rig: job for job in _identification_jobs(settings, Path('/nonexistent'))}
     assert set(jobs) == {rig_of('yielding_frame'), 'two_story'}
     brace = jobs[rig_of('yielding_frame')]
-    assert brace.identification_rms == IDENTIFICATION_RMS['yielding_brace'] == \
-        load_config('yielding_frame_w50_identification')['trajectory.rms'] < \
+    assert brace.identification_rms == \
+        load_config('yielding_frame_w50_identification')['trajectory.rms'] == 2e-4 < \
         jobs['two_story'].identification_rms

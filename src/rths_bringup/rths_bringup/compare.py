@@ -67,10 +67,21 @@ RIGS = {'two_story': 'two_story', 'mr_damper': 'mr_damper', 'yielding_frame': 'y
 #: half the benchmark's bandwidth (b0), so its first stage asks faster commands, and at
 #: 0.12 mm 379 steps of 20 s clipped the 0.3 m/s velocity limit (which refuses the fit)
 ERROR_MODEL_RMS = {'mr_damper': 6e-5}
-#: m RMS of a rig's W50 identification test where not validate's: the yielding brace
-#: (x_y 1 mm) yields at 0.3 mm; at 0.2 mm it is nearly elastic
-#: (yielding_frame_w50_identification)
-IDENTIFICATION_RMS = {'yielding_brace': 2e-4}
+#: rig -> its built-in W50 identification run, whose amplitude its identification here
+#: takes (the yielding brace, x_y 1 mm, yields at 0.3 mm RMS and is nearly elastic at 0.2);
+#: a rig without one is identified at validate's
+IDENTIFICATION_CONFIGS = {'benchmark': 'benchmark_w50_identification',
+                          'mr_damper': 'mr_damper_w50_identification',
+                          'yielding_brace': 'yielding_frame_w50_identification'}
+
+
+def identification_rms(rig: str) -> float:
+    """m RMS of ``rig``'s W50 identification test: its built-in run's
+    (:data:`IDENTIFICATION_CONFIGS`), else validate's."""
+    if rig not in IDENTIFICATION_CONFIGS:
+        return validate_identification_rms
+    values = load_yaml(builtin_config_path(IDENTIFICATION_CONFIGS[rig]).read_text())
+    return float(values['trajectory']['rms'])
 #: (f_max Hz, m RMS) of a second uncompensated test of the nonlinear rigs, at an
 #: earthquake test's amplitude within the velocity limit (README, "An amplitude-dependent
 #: rig"), whose response the first identification compares with the fitted one: its
@@ -297,7 +308,7 @@ def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[Identi
                 settings.identification_duration, settings.error_model_duration,
                 settings.identification, settings.error_model,
                 ERROR_MODEL_RMS.get(rig, validate_error_model_rms),
-                IDENTIFICATION_RMS.get(rig, validate_identification_rms),
+                identification_rms(rig),
                 AMPLITUDE_TESTS.get(rig) if r == 0 else None))
     return jobs
 

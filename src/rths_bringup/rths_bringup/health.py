@@ -14,12 +14,10 @@ from rths_msgs_py.loop_schedule import MachineLoad
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording, step_ranges
 from rths_msgs_py.yaml_files import load_yaml
 
+from rths_bringup.config import SCHEMA
+
 #: A real-time node that misses more than this fraction of its periods did not hold dt.
 MAX_MISSED_FRACTION = 0.01
-#: steps: a real-time NS whose measurements were older than in lock step by more than this
-#: on more than 1 % of its steps (p99) ran late (the run configuration's
-#: ``watchdog.max_lag_steps`` overrides it)
-MAX_LAG_STEPS = 1
 #: the loop's hops, in order: (node, the topic it answers, the topic it publishes)
 HOPS = (('compensator', 'desired', 'command'), ('actuator', 'command', 'measurement'))
 
@@ -41,8 +39,10 @@ def lag_warning(rec: Recording, values: dict[str, str]) -> str | None:
     ``watchdog.max_lag_steps``), naming the node and topic that answered late."""
     if 'p99_measurement_lag_steps' not in values:
         return None
+    # the raw configuration: a recording's files (structure, parameters) need not be here
     config = load_yaml(rec.metadata.get(CUSTOM_RUN_CONFIG, '') or '{}') or {}
-    limit = int((config.get('watchdog') or {}).get('max_lag_steps', MAX_LAG_STEPS))
+    limit = int((config.get('watchdog') or {}).get('max_lag_steps',
+                                                   SCHEMA['watchdog']['max_lag_steps'][1]))
     p99 = int(values['p99_measurement_lag_steps'])
     if p99 <= limit:
         return None
