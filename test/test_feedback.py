@@ -214,3 +214,27 @@ def test_a_measurement_after_the_next_command_is_counted_and_not_used():
     np.testing.assert_array_equal(loop.state.prediction, before[1])
     loop.observe(Measurement(2, np.array([1e-3]), np.zeros(1)))   # the newest: used
     assert not np.array_equal(loop.state.estimate, before[0])
+
+
+def test_the_feedforward_inside_measures_its_own_share_of_the_response():
+    """An adaptive feedforward fits the loop it sees: inside the feedback it is given x_m
+    less the model's response to the feedback commands, which on the model itself is the
+    response to the feedforward's commands alone."""
+    design = design_feedback(BENCHMARK, FeedbackSettings('lqi'), DT)
+    loop = FeedbackLoop(ModelFeedforward([BENCHMARK], DT), [design])
+    xd = sine()
+    x, own = np.zeros(3), np.zeros(3)
+    feedforward = ModelFeedforward([BENCHMARK], DT)
+    shares, alone, measured = [], [], []
+    for motion in motions(xd):
+        u, u_ff = loop.step(motion), feedforward.step(motion)
+        if motion.step > 0:
+            x = design.A @ x + design.B * u[0]
+            own = design.A @ own + design.B * u_ff[0]
+        measured.append(design.C @ x)
+        loop.observe(Measurement(motion.step, np.array([measured[-1]]), np.zeros(1)))
+        shares.append(loop.state.feedforward_share[0])
+        alone.append(design.C @ own)
+    np.testing.assert_allclose(shares, alone, rtol=0, atol=1e-12 * np.max(np.abs(xd)))
+    # and the feedback did move the measurement (by a few um here)
+    assert np.max(np.abs(np.array(measured) - shares)) > 1e-3 * np.max(np.abs(xd))

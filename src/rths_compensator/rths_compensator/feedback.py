@@ -24,7 +24,9 @@ While the safety stage clips a channel's command (:meth:`Compensator.limited`), 
 its measurement shows answers a command the loop did not ask for: the integral does not
 take it (anti-windup by conditional integration). A measurement that arrives after the next
 command (real time, late) is not used: the estimate advances on the model alone
-(``late`` on diagnostics counts them).
+(``late`` on diagnostics counts them). An adaptive feedforward inside the loop learns from
+the measurement less the model's response to the feedback commands (a state driven by
+u_fb alone), so that the loop it fits is the feedforward's, not the feedback's.
 
 Gains come from :func:`scipy.linalg.solve_discrete_are` on the identified model when the
 compensator is built (a parameter file is loaded); :func:`design_feedback` refuses a design
@@ -288,9 +290,11 @@ def check_design(design: FeedbackDesign, settings: FeedbackSettings,
 class FeedbackState(NamedTuple):
     """The feedforward's state, and per channel (padded to the highest order N): the plant
     A (channels, N, N), B, C, the Kalman gain M, the state gain K (channels, N), K_q; the
-    estimate x^ and the prediction x- (channels, N), the integral q (m s), the newest error
-    e (m), the last feedback command (m), the desired displacement of the step last
-    commanded (m); flags per channel: measured since the last command, its command clipped,
+    estimate x^ and the prediction x- (channels, N), the model's state driven by the
+    feedback commands alone and a buffer (channels, N), the integral q (m s), the newest error e (m), the
+    last feedback command (m), the desired displacement of the step last commanded (m), the
+    measurement less the feedback's response (m, a buffer); flags per channel: measured
+    since the last command, its command clipped,
     measurements that came late; ``dt[0]`` (s)."""
 
     feedforward: NamedTuple
@@ -302,10 +306,13 @@ class FeedbackState(NamedTuple):
     Kq: np.ndarray
     estimate: np.ndarray
     prediction: np.ndarray
+    response: np.ndarray
+    scratch: np.ndarray
     integral: np.ndarray
     error: np.ndarray
     command: np.ndarray
     desired: np.ndarray
+    feedforward_share: np.ndarray
     measured: np.ndarray
     clipped: np.ndarray
     late: np.ndarray
@@ -335,6 +342,14 @@ def _feedback_step(state: FeedbackState, x: np.ndarray, v: np.ndarray, a: np.nda
             for j in range(n):
                 s += A[c, i, j] * xhat[c, j]
             xbar[c, i] = s
+        z, work = state.response, state.scratch
+        for i in range(n):   # the feedback's own response, through a buffer row
+            s = B[c, i] * u
+            for j in range(n):
+                s += A[c, i, j] * z[c, j]
+            work[c, i] = s
+        for i in range(n):
+            z[c, i] = work[c, i]
         state.command[c] = u
         state.desired[c] = x[c]
         state.measured[c] = 0
@@ -351,10 +366,18 @@ def _feedback_limited(state: FeedbackState, changed: np.ndarray) -> None:
 
 def _feedback_measurement(state: FeedbackState, position: np.ndarray,
                           force: np.ndarray) -> None:
-    """The current estimator's correction by the deviation x_m - x_d of the step."""
-    on_measurement(state.feedforward, position, force)
+    """The current estimator's correction by the deviation x_m - x_d of the step; the
+    feedforward (an adaptive one learns from it) measures x_m less the model's response to
+    the feedback commands: the loop it fits is its own, not the feedback's."""
     C, M, xhat, xbar = state.C, state.M, state.estimate, state.prediction
     n = C.shape[1]
+    share, z = state.feedforward_share, state.response
+    for c in range(position.shape[0]):
+        own = position[c]
+        for i in range(n):
+            own -= C[c, i] * z[c, i]
+        share[c] = own
+    on_measurement(state.feedforward, share, force)
     for c in range(position.shape[0]):
         deviation = position[c] - state.desired[c]
         innovation = deviation
@@ -400,10 +423,10 @@ class FeedbackLoop(Compensator):
         self.feedforward.reset()
         m, n = self.channels, self._plant[1].shape[1]
         self.state = FeedbackState(self.feedforward.state, *self._plant, self._kq,
-                                   np.zeros((m, n)), np.zeros((m, n)), np.zeros(m),
-                                   np.zeros(m), np.zeros(m), np.zeros(m),
-                                   flags(*[1] * m), flags(*[0] * m), flags(*[0] * m),
-                                   flags(-1), self._dt)
+                                   np.zeros((m, n)), np.zeros((m, n)), np.zeros((m, n)),
+                                   np.zeros((m, n)), np.zeros(m), np.zeros(m), np.zeros(m),
+                                   np.zeros(m), np.zeros(m), flags(*[1] * m),
+                                   flags(*[0] * m), flags(*[0] * m), flags(-1), self._dt)
 
     def step(self, desired: InterfaceMotion) -> np.ndarray:
         self.state.commanded[0] = desired.step - 1   # the kernel counts it to desired.step
@@ -417,7 +440,8 @@ class FeedbackLoop(Compensator):
         (real time: it came after the next command) only reaches the feedforward."""
         if measured.step != self.state.commanded[0]:
             self.state.late[:] += 1
-            self.feedforward.observe(measured)
+            own = measured.position - np.sum(self.state.C * self.state.response, axis=1)
+            self.feedforward.observe(Measurement(measured.step, own, measured.force))
             return
         super().observe(measured)
 
