@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from rths_msgs_py.compiled import flags, kernel_array
+from rths_msgs_py.compiled import flags, kernel, kernel_array
 from rths_msgs_py.signals import InterfaceMotion, Measurement
 
 from rths_compensator.base import (Compensator, compensate, on_limited, on_measurement,
@@ -320,6 +320,18 @@ class FeedbackState(NamedTuple):
     dt: np.ndarray
 
 
+@kernel
+def model_step(A: np.ndarray, B: np.ndarray, x: np.ndarray, c: int, u: float,
+               out: np.ndarray) -> None:
+    """Channel ``c`` of the design model one step on: out[c] = A[c] x[c] + B[c] u."""
+    n = B.shape[1]
+    for i in range(n):
+        s = B[c, i] * u
+        for j in range(n):
+            s += A[c, i, j] * x[c, j]
+        out[c, i] = s
+
+
 def _feedback_step(state: FeedbackState, x: np.ndarray, v: np.ndarray, a: np.ndarray,
                    out: np.ndarray) -> None:
     """u = u_ff + u_fb, u_fb = -K x^ - K_q q; then q takes the newest error and the
@@ -337,19 +349,11 @@ def _feedback_step(state: FeedbackState, x: np.ndarray, v: np.ndarray, a: np.nda
         for i in range(n):
             u -= K[c, i] * xhat[c, i]
         state.integral[c] += state.dt[0] * state.error[c]
+        model_step(A, B, xhat, c, u, xbar)
+        # the feedback's own response, through a buffer row (its new state reads its old)
+        model_step(A, B, state.response, c, u, state.scratch)
         for i in range(n):
-            s = B[c, i] * u
-            for j in range(n):
-                s += A[c, i, j] * xhat[c, j]
-            xbar[c, i] = s
-        z, work = state.response, state.scratch
-        for i in range(n):   # the feedback's own response, through a buffer row
-            s = B[c, i] * u
-            for j in range(n):
-                s += A[c, i, j] * z[c, j]
-            work[c, i] = s
-        for i in range(n):
-            z[c, i] = work[c, i]
+            state.response[c, i] = state.scratch[c, i]
         state.command[c] = u
         state.desired[c] = x[c]
         state.measured[c] = 0

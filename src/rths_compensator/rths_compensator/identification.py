@@ -12,7 +12,7 @@ which uses the same step indexing, must invert.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,8 @@ from rths_msgs_py.progress import progress_bar
 from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelBand, \
     WEIGHTINGS, envelope_target, error_model_bands, error_model_warnings, fit_error_model, \
     fit_weights
-from rths_compensator.feedback import FeedbackSettings, design_figures, figures_line, loop_plot
+from rths_compensator.feedback import FeedbackDesign, FeedbackSettings, design_figures, \
+    figures_line, loop_plot
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
 from rths_compensator.model_fit import DEFAULT_BANDS, BandError, FitError, all_pole_response, \
@@ -300,10 +301,11 @@ def rig_parameters(rig: str | None, names: Iterable[str]) -> dict[str, object]:
 
 def parameter_file_text(plants: list[IdentifiedPlant], source: str,
                         settings: IdentificationSettings, rig: str | None = None,
-                        dt: float | None = None) -> str:
+                        feedback: Sequence[tuple[str, FeedbackDesign]] = ()) -> str:
     """ROS 2 parameter file of the feedforward compensator identified on ``rig``, with the fit
     report as comments, the feedback loops' weights (:class:`FeedbackSettings`' defaults)
-    and, at the recording's rate ``dt`` (s), their nominal loops' figures."""
+    and the nominal figures of ``feedback``, those loops on the fitted models
+    (:func:`~rths_compensator.feedback.design_figures`)."""
     lines = [f'# Identified by rths identify from {source}'
              + (f' (rig {rig!r})' if rig else ''),
              f'# settings: {asdict(settings)}',
@@ -317,14 +319,12 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
               **peer_parameters((p.name, p.model) for p in plants)}
     for p in plants:
         lines.append(f'# {p.name}: delay {1e3 * params["delay"][p.name]:.2f} ms (a1 / a0)')
-    params['feedback'] = {f.name: getattr(FeedbackSettings(), f.name)
-                          for f in fields(FeedbackSettings) if f.name != 'kind'}
-    if dt is not None:
+    params['feedback'] = {k: v for k, v in asdict(FeedbackSettings()).items() if k != 'kind'}
+    if feedback:
         lines.append('# feedback (feedback.kind, or algorithm <feedforward>_lqg / _lqi), the '
                      'nominal loop on G_m (the gains are computed at the loop\'s rate when the '
                      'file is loaded):')
-        lines += [f'#   {figures_line(name, d)}' for name, d in
-                  design_figures([(p.name, p.model) for p in plants], dt)]
+        lines += [f'#   {figures_line(name, d)}' for name, d in feedback]
     lines += [f'# WARNING: {w}' for p in plants for w in fit_warnings(p, settings)]
     return '\n'.join(lines) + '\n' + yaml.safe_dump({'/**': {'ros__parameters': params}},
                                                     sort_keys=False)
@@ -413,10 +413,10 @@ def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSe
         compare_amplitudes(plants, rec, read(other), str(other), settings)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
+    feedback = design_figures([(p.name, p.model) for p in plants], rec.dt)
     output.write_text(parameter_file_text(plants, str(bag), settings,
-                                          rec.metadata.get(CUSTOM_RIG), rec.dt))
-    loop_plot(design_figures([(p.name, p.model) for p in plants], rec.dt),
-              output.with_name(f'{output.stem}_feedback.png'))
+                                          rec.metadata.get(CUSTOM_RIG), feedback))
+    loop_plot(feedback, output.with_name(f'{output.stem}_feedback.png'))
     bode_plot(plants, Path(plot) if plot else output.with_name(f'{output.stem}_bode.png'),
               settings)
     write_frf_csv(plants, output.with_name(f'{output.stem}_frf.csv'))

@@ -151,17 +151,25 @@ def _two_stage(parameters: Parameters, names: Sequence[str], dt: float) -> TwoSt
     return TwoStageCompensator(feedforward, filters)
 
 
-def _adaptive_two_stage(parameters: Parameters, names: Sequence[str],
-                        dt: float) -> Compensator:
+def _numbers(settings_class: type, prefix: str, parameters: Parameters,
+             algorithm: str) -> dict[str, float]:
+    """The numeric fields of ``settings_class`` given as ``<prefix>.<field>`` parameters
+    (a field not given keeps its default)."""
     options = {}
-    for f in fields(AdaptationSettings):
-        key = f'adaptation.{f.name}'
-        if key in parameters:
+    for f in fields(settings_class):
+        key = f'{prefix}.{f.name}'
+        if f.type in (float, 'float') and key in parameters:
             try:
                 options[f.name] = float(parameters[key])
             except (TypeError, ValueError):
-                raise CompensatorConfigError(f'adaptive_two_stage: {key} must be a number, got '
+                raise CompensatorConfigError(f'{algorithm}: {key} must be a number, got '
                                              f'{parameters[key]!r}') from None
+    return options
+
+
+def _adaptive_two_stage(parameters: Parameters, names: Sequence[str],
+                        dt: float) -> Compensator:
+    options = _numbers(AdaptationSettings, 'adaptation', parameters, 'adaptive_two_stage')
     two_stage = _two_stage(parameters, names, dt)
     try:
         return AdaptiveTwoStageCompensator(two_stage, AdaptationSettings(**options), dt)
@@ -254,17 +262,9 @@ def split_algorithm(algorithm: str, parameters: Parameters) -> tuple[str, str]:
 def feedback_settings(parameters: Parameters, kind: str,
                       algorithm: str = 'feedback') -> FeedbackSettings:
     """The ``feedback.*`` parameters over :class:`FeedbackSettings`' defaults."""
-    options: dict[str, object] = {'kind': kind}
-    for f in fields(FeedbackSettings):
-        key = f'feedback.{f.name}'
-        if f.name != 'kind' and key in parameters:
-            try:
-                options[f.name] = float(parameters[key])
-            except (TypeError, ValueError):
-                raise CompensatorConfigError(f'{algorithm}: {key} must be a number, got '
-                                             f'{parameters[key]!r}') from None
+    options = _numbers(FeedbackSettings, 'feedback', parameters, algorithm)
     try:
-        return FeedbackSettings(**options)
+        return FeedbackSettings(kind, **options)
     except ValueError as exc:
         raise CompensatorConfigError(f'{algorithm}: {exc}') from None
 
