@@ -2,11 +2,12 @@
 gain of G_m, and a second stage whose in-band gain follows the measured error response."""
 import numpy as np
 import pytest
+import scipy.signal
 from conftest import short_config
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.specimens import spring_mass_damper
 from rths_bringup.offline import run_offline
-from rths_compensator.error_model import error_model_warnings, fit_weights
+from rths_compensator.error_model import error_model_warnings, fit_weights, lead_response
 from rths_compensator.frequency_response import estimate_frf
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.identification import ErrorModelSettings, IdentificationSettings, \
@@ -146,19 +147,21 @@ def test_error_model_warnings_name_the_band():
     assert 'a1 20-30 Hz' in warnings[1] and '-3.50 %' in warnings[1]
 
 
-def exact_error_response(specimen, dt: float, df: float):
+def exact_error_response(specimen, dt: float, df: float, static_gain_band: float = 0.0):
     """H_e = G / G_m of a rig, exact: G the simulated plant's transfer function with
     ``specimen``, G_m the third-order fit that identification makes of it over 0.25-50 Hz
-    (static gain fixed to the plant's), on 0.5-40 Hz every ``df`` Hz. No noise: what is
-    tested is the model structure of G_e. Returns the target, H_e and G_m."""
+    (static gain fixed to the plant's, or, with ``static_gain_band``, to identification's
+    extrapolation over (0, static_gain_band] Hz), on 0.5-40 Hz every ``df`` Hz. No noise:
+    what is tested is the model structure of G_e. Returns the target, H_e and G_m."""
     from rths_compensator.error_model import envelope_target
     from rths_compensator.frequency_response import FrequencyResponse
     from rths_compensator.model_fit import all_pole_response, fit_all_pole
     num, den = ServoHydraulicPlant(ServoHydraulicParameters(), specimen, dt).transfer_function()
     f = np.arange(0.25, 50.01, df)
     g = np.polyval(num, 2j * np.pi * f) / np.polyval(den, 2j * np.pi * f)
-    model = fit_all_pole(FrequencyResponse(f, g, np.ones_like(f)), 3,
-                         static_gain=float(num[-1] / den[-1]))
+    frf = FrequencyResponse(f, g, np.ones_like(f))
+    gain = static_gain(frf, static_gain_band) if static_gain_band else float(num[-1] / den[-1])
+    model = fit_all_pole(frf, 3, static_gain=gain)
     band = (f >= 0.5) & (f <= 40.0)
     h = FrequencyResponse(f[band], g[band] / all_pole_response(model, f[band]),
                           np.ones(band.sum()))
@@ -199,6 +202,42 @@ def test_a_resonance_is_kept_only_where_it_helps():
     fit = fit_error_model(target, DT, sections=2, weights=fit_weights(h, 'log'),
                           first_stage=tuple(model.a), max_lead=0.005, resonances=1)
     assert len(fit.sections) == 2
+
+
+def test_a_gain_step_lets_the_structures_band_keep_its_own_gain():
+    """Issue 25, part 5. On the two-story rig the first stage's G_m(0), extrapolated over
+    (0, 10] Hz as identification does, is bent 1 % high by the specimen's 4 Hz mode: H_e is
+    0.9915 below 1.5 Hz, where most of the hybrid test's error lies. The smooth fit's
+    static gain is a compromise with the band's top and leaves 0.9 % of it; a gain step
+    between the structure's band and the rest halves that. On the benchmark rig's smooth
+    H_e the step does not lower the cost and is not kept."""
+    from rths_actuator_sim.specimens import base_excited_story
+    from rths_compensator.error_model import fit_error_model
+    dt = 1 / 1024
+    target, h, model = exact_error_response(base_excited_story(), dt, 0.125, 10.0)
+    assert model.b0 / model.a[0] > 1.005 * true_dc_gain()   # the bent extrapolation
+    low = h.frequency <= 1.5
+    assert abs(np.abs(h.response[low]).mean() - 0.9915) < 1e-3
+    fits = {step: fit_error_model(target, dt, sections=2, weights=fit_weights(h, 'log'),
+                                  first_stage=tuple(model.a), max_lead=0.005, resonances=1,
+                                  gain_step=step) for step in (False, True)}
+    assert fits[False].gain_step is None and fits[True].gain_step is not None
+    left = {step: abs(np.abs(m.response(h.frequency[low]) / h.response[low]).mean() - 1)
+            for step, m in fits.items()}
+    assert left[False] > 6e-3 and left[True] < 0.6 * left[False]
+    step = fits[True].gain_step   # its corners inside the band's lower half
+    assert h.frequency.min() < step.w_zero / (2 * np.pi) < 20 and 1 < step.ratio < 1.031
+    # its inverse is in the digital sections: the model and its inverse agree in band
+    sos = fits[True].inverse_sos()
+    _, inv = scipy.signal.sosfreqz(sos, worN=h.frequency[low], fs=1 / dt)
+    assert np.allclose(inv * fits[True].at(2j * np.pi * h.frequency[low]) *
+                       lead_response(tuple(model.a), fits[True].lead,
+                                     2j * np.pi * h.frequency[low]), 1.0, atol=2e-3)
+    target, h, model = exact_error_response(spring_mass_damper(), DT, 0.25, 10.0)
+    smooth = fit_error_model(target, DT, sections=2, weights=fit_weights(h, 'log'),
+                             first_stage=tuple(model.a), max_lead=0.005, resonances=1,
+                             gain_step=True)
+    assert smooth.gain_step is None
 
 
 def test_the_inverse_bound_holds_for_the_digital_inverse_up_to_nyquist():

@@ -183,6 +183,16 @@ def test_another_labs_first_stage_test_gives_its_error_model_through_its_topics(
                 '--measurement-topic', '/lab/act0/measurement']) == 0
     a, b = (read_parameter_file(tmp_path / f'{n}.yaml') for n in 'ab')
     assert a['second_stage.actuator_1.sos'] == b['second_stage.actuator_1.sos']
+    # a gain step asked for: said, written, and one more (first-order) inverse section
+    assert run(['identify-error', str(ours), '--output', str(tmp_path / 'c.yaml'), *common,
+                '--gain-step']) == 0
+    said, = [line for line in capsys.readouterr().err.splitlines() if 'gain step x' in line]
+    text = (tmp_path / 'c.yaml').read_text()
+    assert "'gain_step': True" in text and said.split('gain step ')[1][:7] in text
+    sos = np.reshape(read_parameter_file(tmp_path / 'c.yaml')['second_stage.actuator_1.sos'],
+                     (-1, 6))
+    assert len(sos) == len(a['second_stage.actuator_1.sos']) // 6 + 1
+    assert sos[-1][2] == 0.0 and sos[-1][5] == 0.0
 
 
 def test_a_fit_error_up_to_30_hz_is_warned_of():

@@ -277,7 +277,7 @@ def _topics(args: argparse.Namespace) -> dict[str, str] | None:
 
 def cmd_identify_error(args: argparse.Namespace) -> int:
     from rths_compensator.identification import ErrorModelSettings, band_report_lines, \
-        identify_error_bag
+        gain_step_text, identify_error_bag
 
     _refuse_overwrite(args.output, args.force)
     settings = ErrorModelSettings(
@@ -286,13 +286,14 @@ def cmd_identify_error(args: argparse.Namespace) -> int:
         max_inverse_gain=args.max_inverse_gain, weighting=args.weighting,
         static_gain_range=args.static_gain_range, out_of_band_weight=args.out_of_band_weight,
         max_lead=args.max_lead, resonances=args.resonances,
-        resonance_min_damping=args.resonance_min_damping, **_spectral(args))
+        resonance_min_damping=args.resonance_min_damping, gain_step=args.gain_step,
+        **_spectral(args))
     models = identify_error_bag(args.recording, args.first_stage, args.output, settings,
                                 topic_names=_topics(args), dt=args.dt, log=_say_read)
     for m in models:
         peak, where = m.model.inverse_peak_gain()
         print(f'{m.name}: G_e static gain {m.model.static_gain:.4f} with '
-              f'{len(m.model.sections)} section(s); inverse peak gain {peak:.3f} at '
+              f'{len(m.model.sections)} section(s){gain_step_text(m.model.gain_step)}; inverse peak gain {peak:.3f} at '
               f'{where:.1f} Hz', file=sys.stderr)
         for line in band_report_lines(m):
             print(f'  {line}', file=sys.stderr)
@@ -523,6 +524,11 @@ def main(argv: list[str] | None = None) -> None:
     err.add_argument('--resonance-min-damping', type=float,
                      default=ErrorModelSettings.resonance_min_damping,
                      help='damping floor of those sections')
+    err.add_argument('--gain-step', action='store_true',
+                     help='a lag-lead that lets the gain of the band\'s lower half differ from '
+                     'the gain above it, kept where it lowers the fit cost by a hundredth (a '
+                     'linear rig whose first stage has a static gain error; README, "The '
+                     'two-stage on the two-story frame")')
     err.set_defaults(func=cmd_identify_error)
     val = sub.add_parser('validate', help="the paper's workflow on the simulated plant: "
                          'identify, build both stages, run the eight cases and a closed-loop '

@@ -255,6 +255,8 @@ def run_validation(settings: ValidationSettings, out: Path) -> dict:
         'plant_fit_errors': {p.name: [asdict(e) for e in p.errors] for p in plants},
         'error_model': {m.name: {'static_gain': m.model.static_gain, 'lead_s': m.model.lead,
                                  'sections': [asdict(s) for s in m.model.sections],
+                                 'gain_step': asdict(m.model.gain_step)
+                                 if m.model.gain_step else None,
                                  'bands': [asdict(b) for b in m.bands], 'warnings': m.warnings,
                                  'report': band_report_lines(m)}
                         for m in errors},

@@ -124,6 +124,28 @@ class SecondOrderSection:
         return (self.w_pole / self.w_zero) ** 2 * num / den
 
 
+@dataclass(frozen=True)
+class GainStep:
+    """(1 + s / w_zero) / (1 + s / w_pole), rad/s: unit gain below the corners, w_pole /
+    w_zero above them, and at most (ratio - 1) / 2 rad of phase between (a lag-lead)."""
+
+    w_zero: float
+    w_pole: float
+
+    def __post_init__(self) -> None:
+        if not (self.w_zero > 0 and self.w_pole > 0):
+            raise FitError(f'error-model gain step with corners w_zero = {self.w_zero:g}, '
+                           f'w_pole = {self.w_pole:g} rad/s is not stable and minimum phase')
+
+    @property
+    def ratio(self) -> float:
+        """The gain above the corners over the gain below them."""
+        return self.w_pole / self.w_zero
+
+    def response(self, s: np.ndarray) -> np.ndarray:
+        return (1 + s / self.w_zero) / (1 + s / self.w_pole)
+
+
 def lead_response(first_stage: tuple[float, ...], lead: float, s: np.ndarray) -> np.ndarray:
     """R(s) = trunc(D(s) e^{s lead}) / D(s): the lead the first stage with denominator
     coefficients ``first_stage`` (a0 first) realizes (1 without a first stage or lead)."""
@@ -144,6 +166,8 @@ class ErrorModel:
     static_gain: float = 1.0
     lead: float = 0.0
     first_stage: tuple[float, ...] = ()
+    #: a lag-lead between the gain of the structure's band and the gain above it
+    gain_step: GainStep | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.static_gain) and self.static_gain > 0):
@@ -161,6 +185,8 @@ class ErrorModel:
         out = np.full_like(s, self.static_gain) / lead_response(self.first_stage, self.lead, s)
         for sec in self.sections:
             out = out * sec.response(s)
+        if self.gain_step is not None:
+            out = out * self.gain_step.response(s)
         return out
 
     def inverse_sos(self) -> np.ndarray:
@@ -173,6 +199,11 @@ class ErrorModel:
             den = np.array([1.0, 2 * sec.z_zero * sec.w_zero, sec.w_zero ** 2])
             bz, az = scipy.signal.bilinear(num, den, fs=1.0 / self.dt)
             rows.append(np.concatenate([bz / az[0], az / az[0]]))
+        if self.gain_step is not None:
+            step = self.gain_step
+            bz, az = scipy.signal.bilinear([1.0 / step.w_pole, 1.0], [1.0 / step.w_zero, 1.0],
+                                           fs=1.0 / self.dt)
+            rows.append(np.concatenate([bz / az[0], [0.0], az / az[0], [0.0]]))
         if not rows:
             rows.append(np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
         rows[0][:3] /= self.static_gain
@@ -210,7 +241,8 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
                     weights: np.ndarray | None = None, static_gain_range: float = 0.03,
                     out_of_band_weight: float = 0.05,
                     first_stage: tuple[float, ...] = (), max_lead: float = 0.0,
-                    resonances: int = 0, resonance_min_damping: float = 0.005) -> ErrorModel:
+                    resonances: int = 0, resonance_min_damping: float = 0.005,
+                    gain_step: bool = False) -> ErrorModel:
     """Step 4 and 5: fit G_e = k e^{-s tau} prod(sections) to ``target`` and check its
     inverse. 0 <= tau <= ``max_lead`` s (0: no delay), realized by the first stage whose
     denominator coefficients are ``first_stage`` (module docstring).
@@ -233,6 +265,14 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     actuator (the two-story rig's story at 4 Hz: a 12 % bump of |H_e| 0.4 Hz wide), which
     no section damped at ``min_damping`` can follow: a smooth fit smears it over the band
     where the structure responds.
+
+    ``gain_step`` adds, last, a lag-lead (:class:`GainStep`) with its corners in the band's
+    lower half and its ratio within 1 +- ``static_gain_range``: the gain of the band where
+    structures respond is then k and the gain above it k times the ratio, each fitted on
+    its own. Without it k is the compromise that the sections' fit of the band's top (the
+    plant's delay and its modes above 30 Hz) leaves, and a wrong k is most of the hybrid
+    test's error where the structure's response is below 2 Hz (issue 25, part 5). Kept if
+    the refit lowers the cost by a hundredth.
     """
     if sections < 0 or resonances < 0:
         raise FitError(f'sections and resonances must be >= 0, got {sections}, {resonances}')
@@ -284,13 +324,20 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
     # a resonance: inside the band, its zero and pole close (the bump, not a gain step)
     res_lo = [np.log(2 * np.pi * f.min()), -0.3, np.log(1e-4), np.log(1e-4)]
     res_hi = [np.log(top), 0.3, np.log(1.0), np.log(1.0)]
+    # a gain step: log of its corners' geometric mean, log of its ratio
+    step_lo = [np.log(2 * np.pi * max(f.min(), 0.1)), -k_bound]
+    step_hi = [np.log(0.5 * top), k_bound]
 
-    def layout(n_res: int) -> tuple[np.ndarray, np.ndarray]:
-        lo = smooth_lo * sections + res_lo * n_res
-        hi = smooth_hi * sections + res_hi * n_res
+    def layout(n_res: int, n_step: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        lo = smooth_lo * sections + res_lo * n_res + step_lo * n_step
+        hi = smooth_hi * sections + res_hi * n_res + step_hi * n_step
         return np.array(lo + [-k_bound, 0.0]), np.array(hi + [k_bound, lead_ms])
 
-    def unpack(theta: np.ndarray, n_res: int) -> ErrorModel:
+    def step_corners(theta: np.ndarray, n_res: int) -> tuple[float, float]:
+        lw, lr = theta[4 * (sections + n_res): 4 * (sections + n_res) + 2]
+        return float(np.exp(lw - 0.5 * lr)), float(np.exp(lw + 0.5 * lr))
+
+    def unpack(theta: np.ndarray, n_res: int, n_step: int = 0) -> ErrorModel:
         secs = []
         for i in range(sections + n_res):
             floor = min_damping if i < sections else resonance_min_damping
@@ -299,11 +346,13 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
             secs.append(SecondOrderSection(wp * float(np.exp(lr)), float(floor + np.exp(lzz)),
                                            wp, float(floor + np.exp(lzp))))
         lead = 1e-3 * float(theta[-1])
+        step = GainStep(*step_corners(theta, n_res)) if n_step else None
         return ErrorModel(tuple(secs), dt, float(np.exp(theta[-2])), lead,
-                          tuple(first_stage) if lead else ())
+                          tuple(first_stage) if lead else (), step)
 
-    def solve(n_res: int, starts: list[np.ndarray]) -> tuple[np.ndarray, float]:
-        lo, hi = layout(n_res)
+    def solve(n_res: int, starts: list[np.ndarray], n_step: int = 0
+              ) -> tuple[np.ndarray, float]:
+        lo, hi = layout(n_res, n_step)
         free = hi > lo
 
         def full(x: np.ndarray) -> np.ndarray:
@@ -318,7 +367,7 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
             # operations in the same order (so the same numbers), without building the
             # model: its construction was most of a residual's time
             theta = full(x)
-            per = theta[:-2].reshape(-1, 4)
+            per = theta[:4 * (sections + n_res)].reshape(-1, 4)
             wp = np.exp(per[:, 0])
             wz, zz, zp = wp * np.exp(per[:, 1]), floors + np.exp(per[:, 2]), \
                 floors + np.exp(per[:, 3])
@@ -334,6 +383,9 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
                 num = s_all2 + 2 * zz[i] * wz[i] * s_all + wz[i] ** 2
                 den = s_all2 + 2 * zp[i] * wp[i] * s_all + wp[i] ** 2
                 out = out * ((wp[i] / wz[i]) ** 2 * num / den)
+            if n_step:
+                w_zero, w_pole = step_corners(theta, n_res)
+                out = out * ((1 + s_all / w_zero) / (1 + s_all / w_pole))
             r = (out[:len(s)] - h) / np.abs(h) * sqrt_w
             # the sections only: the lead's own gain is the first stage's, bounded below
             g_out = np.abs(out[len(s):len(s) + len(s_out)])
@@ -382,7 +434,15 @@ def fit_error_model(target: EnvelopeTarget, dt: float, sections: int = 2,
         if not cost_r < 0.9 * cost:
             break
         theta, cost, n_res = theta_r, cost_r, n_res + 1
-    model = unpack(theta, n_res)
+    n_step = 0
+    if gain_step and k_bound:
+        at = 4 * (sections + n_res)
+        starts = [np.concatenate([theta[:at], [np.log(2 * np.pi * fc), 0.0], theta[at:]])
+                  for fc in (0.05 * f.max(), 0.15 * f.max(), 0.3 * f.max())]
+        theta_s, cost_s = solve(n_res, starts, 1)
+        if cost_s < 0.99 * cost:
+            theta, cost, n_step = theta_s, cost_s, 1
+    model = unpack(theta, n_res, n_step)
     peak, where = model.inverse_peak_gain()
     if not peak <= max_inverse_gain:
         raise FitError(f'the inverse error model has gain {peak:.3g} at {where:.1f} Hz, above '

@@ -22,7 +22,7 @@ from rths_msgs_py.plots import plain_log_yscale
 from rths_msgs_py.progress import progress_bar
 
 from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelBand, \
-    WEIGHTINGS, envelope_target, error_model_bands, error_model_warnings, fit_error_model, \
+    GainStep, WEIGHTINGS, envelope_target, error_model_bands, error_model_warnings, fit_error_model, \
     fit_weights
 from rths_compensator.feedback import FeedbackDesign, FeedbackSettings, design_figures, \
     figures_line, loop_plot
@@ -451,6 +451,9 @@ class ErrorModelSettings(SpectralSettings):
     #: they lower the fit's cost by a tenth), and their damping floor
     resonances: int = 1
     resonance_min_damping: float = 0.005
+    #: a lag-lead that lets the gain of the band's lower half differ from the gain above it
+    #: (error_model.GainStep)
+    gain_step: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -512,7 +515,8 @@ def identify_error_recording(rec: Recording, settings: ErrorModelSettings,
                                 first_stage=tuple(first_stage[name].a) if first_stage else (),
                                 max_lead=settings.max_lead if first_stage else 0.0,
                                 resonances=settings.resonances,
-                                resonance_min_damping=settings.resonance_min_damping)
+                                resonance_min_damping=settings.resonance_min_damping,
+                                gain_step=settings.gain_step)
         bands = error_model_bands(model, target, band)
         out.append(IdentifiedErrorModel(name, model, target, frf, bands,
                                         error_model_warnings(name, bands)))
@@ -544,6 +548,14 @@ def first_stage_models(params: dict[str, object], names: list[str],
         raise FitError(f'{source}: {exc}') from None
 
 
+def gain_step_text(step: GainStep | None) -> str:
+    """The error model's gain step for a report line ('' without one)."""
+    if step is None:
+        return ''
+    return (f', gain step x{step.ratio:.4f} between {step.w_zero / (2 * np.pi):.2f} and '
+            f'{step.w_pole / (2 * np.pi):.2f} Hz')
+
+
 def two_stage_parameter_text(first_stage: dict[str, object], models: list[IdentifiedErrorModel],
                              source: str, settings: ErrorModelSettings,
                              rig: str | None = None) -> str:
@@ -563,7 +575,8 @@ def two_stage_parameter_text(first_stage: dict[str, object], models: list[Identi
                      f'{1e3 * m.model.lead:.3f} ms (the first stage leads by it), sections '
                      f'(w_z, z_z, w_p, z_p) = '
                      f'{[tuple(round(x, 4) for x in asdict(s).values()) for s in m.model.sections]}'
-                     f'; inverse peak gain {peak:.3f} at {where:.1f} Hz')
+                     f'{gain_step_text(m.model.gain_step)}; inverse peak gain {peak:.3f} at '
+                     f'{where:.1f} Hz')
         lines += [f'# {line}' for line in band_report_lines(m)]
     return '\n'.join(lines) + '\n' + yaml.safe_dump(
         {'/**': {'ros__parameters': nest(params)}}, sort_keys=False)

@@ -53,7 +53,11 @@ def static_gain(frf: FrequencyResponse, f_max: float = 10.0) -> float:
     Averaging |H| over a low band reads a falling magnitude as the gain (the benchmark plant:
     |X/U| is 1.0075 at 0 Hz and 0.976 at 2 Hz, so a 0-2 Hz mean is 1.5 % low), and a
     polynomial in f^2 through noisy bins extrapolates their scatter; the local model is both
-    unbiased and averages over every bin of the band (method.md section 3)."""
+    unbiased and averages over every bin of the band (method.md section 3). A specimen mode
+    inside the band bends it: the two-story rig's 4 Hz story puts it 1.0 % high over (0, 10]
+    Hz (1.0179 against 1.0075 on the exact response); below the mode it is unbiased but
+    noisier, and moves the third-order fit where that frame responds (README, "Comparing
+    compensators")."""
     keep = (frf.frequency > 0) & (frf.frequency <= f_max) & np.isfinite(frf.response)
     if keep.sum() < STATIC_GAIN_ORDER + 3:
         raise FitError(f'{keep.sum()} frequency point(s) in (0, {f_max:g}] Hz cannot fix the '
