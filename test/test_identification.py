@@ -1,5 +1,6 @@
 """Plant identification from recordings: the FRF estimate, the all-pole fit, the refusals,
 and bags written by the project's recorder and by others."""
+import dataclasses
 import re
 
 import numpy as np
@@ -12,8 +13,8 @@ from rths_bringup.graph import run_graph
 from rths_bringup.offline import run_offline
 from rths_compensator.feedforward import AllPoleModel
 from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
-from rths_compensator.identification import IdentificationSettings, identify_bag, \
-    identify_recording
+from rths_compensator.identification import IdentificationSettings, feedback_settings_of, \
+    identify_bag, identify_recording
 from rths_compensator.model_fit import FitError, all_pole_response, fit_all_pole
 from rths_compensator.parameters import read_parameter_file, resolve_parameter_file
 from rths_compensator.registry import make_compensator
@@ -99,6 +100,29 @@ def test_identify_a_bag_written_with_other_topic_names(tmp_path):
                                        'measurement': '/lab/act0/measurement'}, progress=False)
     assert plants[0].errors[0].magnitude_percent < 5.0  # 0-10 Hz
     assert (tmp_path / 'params_bode.png').stat().st_size > 10_000
+
+
+@pytest.mark.parametrize('sigma', [1.6e-5, 5e-5, 0.0])
+def test_the_sensor_noise_the_feedback_is_designed_on_is_read_off_the_recording(tmp_path,
+                                                                                sigma):
+    """Issue 25: the Kalman filter's sensor noise is the rig's, read off the identification
+    test above its band (within 3 % of the recorded x_m - x_true; without sensor noise, the
+    A/D converter's quantization), not the simulated plant's setting; the parameter file's
+    feedback section uses it. A recording with no noise at all keeps the default (a filter
+    cannot be designed on none)."""
+    from rths_compensator.feedback import FeedbackSettings
+    rec = run_offline(actuator_test(duration=12.0, plant__displacement_noise=sigma,
+                                    plant__noise=sigma > 0), progress=False)
+    recorded = float(np.std(rec.measured_position[:, 0] - rec.true_position[:, 0]))
+    out = tmp_path / 'params.yaml'
+    plant, = identify_bag(write_recording(rec, tmp_path / 'bag'), out,
+                          IdentificationSettings(segment=2.0), progress=False)
+    assert plant.sensor_noise == pytest.approx(recorded, rel=0.03)
+    assert read_parameter_file(out)['feedback.sensor_noise'] == \
+        pytest.approx(plant.sensor_noise)
+    assert f'actuator_1 {plant.sensor_noise:.3g} m' in out.read_text()
+    quiet = dataclasses.replace(plant, sensor_noise=0.0)
+    assert feedback_settings_of([quiet]).sensor_noise == FeedbackSettings().sensor_noise
 
 
 def test_identify_the_recorders_bag_and_load_the_parameter_file(tmp_path, domain_id):

@@ -81,7 +81,8 @@ class FeedbackSettings:
     error_weight: float = 30.0
     integral_weight: float = 1.0e5
     process_noise: float = 3.0e-5
-    #: m: the benchmark's displacement sensor (plant.displacement_noise)
+    #: m: where a parameter file gives none (rths identify writes the one it reads off its
+    #: recording, identification.feedback_settings_of); the benchmark's sensor's
     sensor_noise: float = 1.6e-5
     min_gain_margin: float = 6.0
     min_phase_margin: float = 30.0

@@ -27,7 +27,8 @@ from rths_compensator.error_model import EnvelopeTarget, ErrorModel, ErrorModelB
 from rths_compensator.feedback import FeedbackDesign, FeedbackSettings, design_figures, \
     figures_line, loop_plot
 from rths_compensator.feedforward import AllPoleModel
-from rths_compensator.frequency_response import FrequencyResponse, estimate_frf
+from rths_compensator.frequency_response import FrequencyResponse, estimate_frf, \
+    output_noise
 from rths_compensator.model_fit import DEFAULT_BANDS, BandError, FitError, all_pole_response, \
     band_errors, fit_all_pole, static_gain
 from rths_compensator.parameters import nest
@@ -108,6 +109,9 @@ class IdentifiedPlant:
     amplitudes: list[AmplitudeComparison] = field(default_factory=list)
     #: the measured displacement's RMS in the fitted recording (m)
     rms: float = 0.0
+    #: the displacement sensor's noise sigma read off that recording (m,
+    #: :func:`~rths_compensator.frequency_response.output_noise` above the fitted band)
+    sensor_noise: float = 0.0
 
 
 def limited_steps(rec: Recording) -> dict[str, int]:
@@ -144,8 +148,12 @@ def identify_recording(rec: Recording, settings: IdentificationSettings) -> list
         gain = static_gain(frf, settings.static_gain_band) \
             if settings.static_gain_band > 0 else None
         model = fit_all_pole(band, settings.order, static_gain=gain)
+        noise = output_noise(rec.command[rows, i], rec.measured_position[rows, i], rec.dt,
+                             1.2 * settings.f_max, settings.segment, settings.window,
+                             settings.overlap)
         out.append(IdentifiedPlant(name, model, frf, band_errors(model, band),
-                                   rms=float(np.std(rec.measured_position[rows, i]))))
+                                   rms=float(np.std(rec.measured_position[rows, i])),
+                                   sensor_noise=noise))
     return out
 
 
@@ -299,12 +307,26 @@ def rig_parameters(rig: str | None, names: Iterable[str]) -> dict[str, object]:
     return {**({'rig.name': rig} if rig else {}), 'rig.actuators': list(names)}
 
 
+#: m: a sensor noise estimate below this is a noise-free simulation's, which a Kalman filter
+#: cannot be designed on (it would trust the measurement without bound)
+NOISE_FREE = 1e-9
+
+
+def feedback_settings_of(plants: Sequence[IdentifiedPlant]) -> FeedbackSettings:
+    """The feedback loops' settings for ``plants``: :class:`FeedbackSettings`' weights with
+    the largest sensor noise the identification read (the default's where every estimate
+    is below :data:`NOISE_FREE`)."""
+    noise = max((p.sensor_noise for p in plants), default=0.0)
+    return FeedbackSettings(sensor_noise=noise) if noise > NOISE_FREE else FeedbackSettings()
+
+
 def parameter_file_text(plants: list[IdentifiedPlant], source: str,
                         settings: IdentificationSettings, rig: str | None = None,
                         feedback: Sequence[tuple[str, FeedbackDesign]] = ()) -> str:
     """ROS 2 parameter file of the feedforward compensator identified on ``rig``, with the fit
     report as comments, the feedback loops' weights (:class:`FeedbackSettings`' defaults)
-    and the nominal figures of ``feedback``, those loops on the fitted models
+    (their sensor noise the recording's, :func:`feedback_settings_of`) and the nominal
+    figures of ``feedback``, those loops on the fitted models
     (:func:`~rths_compensator.feedback.design_figures`)."""
     lines = [f'# Identified by rths identify from {source}'
              + (f' (rig {rig!r})' if rig else ''),
@@ -319,7 +341,11 @@ def parameter_file_text(plants: list[IdentifiedPlant], source: str,
               **peer_parameters((p.name, p.model) for p in plants)}
     for p in plants:
         lines.append(f'# {p.name}: delay {1e3 * params["delay"][p.name]:.2f} ms (a1 / a0)')
-    params['feedback'] = {k: v for k, v in asdict(FeedbackSettings()).items() if k != 'kind'}
+    params['feedback'] = {k: v for k, v in asdict(feedback_settings_of(plants)).items()
+                          if k != 'kind'}
+    lines.append('# sensor noise read off the recording above the fitted band (the '
+                 'feedback\'s sensor_noise, their largest): ' + ', '.join(
+                     f'{p.name} {p.sensor_noise:.3g} m' for p in plants))
     if feedback:
         lines.append('# feedback (feedback.kind, or algorithm <feedforward>_lqg / _lqi), the '
                      'nominal loop on G_m (the gains are computed at the loop\'s rate when the '
@@ -413,7 +439,8 @@ def identify_bag(bag: Path | str, output: Path | str, settings: IdentificationSe
         compare_amplitudes(plants, rec, read(other), str(other), settings)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    feedback = design_figures([(p.name, p.model) for p in plants], rec.dt)
+    feedback = design_figures([(p.name, p.model) for p in plants], rec.dt,
+                              feedback_settings_of(plants))
     output.write_text(parameter_file_text(plants, str(bag), settings,
                                           rec.metadata.get(CUSTOM_RIG), feedback))
     loop_plot(feedback, output.with_name(f'{output.stem}_feedback.png'))
