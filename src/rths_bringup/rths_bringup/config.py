@@ -258,12 +258,10 @@ def validate(values: dict, source: str = '<config>', base: Path | None = None) -
             raise ConfigError(f'{source}: compensator.parameters: {exc}{_LOOKUP}') from None
         # built once here, so that a bad coefficient stops the run before any node starts
         try:
-            params = read_parameter_file(path)
+            params = compensator_file_parameters(cfg, path)
         except ParameterFileError as exc:
             raise ConfigError(f'{source}: compensator.parameters {path}: {exc}') from None
         _check_rig(cfg, params, f'{source}: compensator.parameters {path}')
-        params.pop('algorithm', None)
-        params['feedback.kind'] = cfg['compensator.feedback']
         try:
             make_compensator(cfg['compensator.algorithm'], params, names, cfg['dt'])
         except CompensatorConfigError as exc:
@@ -487,6 +485,15 @@ def actuator_parameters(cfg: RunConfig) -> dict[str, object]:
             **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
 
 
+def compensator_file_parameters(cfg: RunConfig, path: Path) -> dict[str, object]:
+    """The compensator's flat parameters from its file ``path`` as the run gives them to the
+    node: the run configuration, not the file, chooses the algorithm and the feedback."""
+    params = read_parameter_file(path)
+    params.pop('algorithm', None)
+    params['feedback.kind'] = cfg['compensator.feedback']
+    return params
+
+
 def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
     """Flat parameters of each node (numerical, compensator, actuator, recorder)."""
     common = {'dt': cfg['dt'], 'actuator_names': list(cfg['actuators']), 'mode': cfg['mode'],
@@ -505,10 +512,9 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
                    'accept_parameter_changes': cfg['compensator.accept_parameter_changes'],
                    **{f'limits.{k}': v for k, v in cfg['limits'].items()}}
     if cfg['compensator.parameters']:
-        file_params = read_parameter_file(resolve_parameter_file(cfg['compensator.parameters']))
-        file_params.pop('algorithm', None)  # the run configuration chooses the algorithm
-        compensator.update(file_params)
-    compensator['feedback.kind'] = cfg['compensator.feedback']   # and the feedback
+        compensator.update(compensator_file_parameters(
+            cfg, resolve_parameter_file(cfg['compensator.parameters'])))
+    compensator['feedback.kind'] = cfg['compensator.feedback']
     recorder = {**common, 'storage': cfg['recording.storage'],
                 'segment_messages': cfg['recording.segment_messages'],
                 'run_config': cfg.to_yaml(), 'rig': rig_name(cfg)}
