@@ -7,8 +7,8 @@ import pytest
 import yaml
 from conftest import short_config
 from rths_bringup import cli
-from rths_bringup.batch import (CHECK_EVERY, BatchRun, batch_grid, replicate_parameters,
-                                run_batch)
+from rths_bringup.batch import (CHECK_EVERY, BatchRun, batch_grid, merged_parameters,
+                                replicate_parameters, run_batch)
 from rths_bringup.compare import ComparisonSettings
 from rths_bringup.config import validate, write_parameter_file
 from rths_bringup.graph import run_graph
@@ -78,14 +78,22 @@ def test_runs_of_one_algorithm_with_their_own_parameters_equal_single_runs(tmp_p
         assert_row_is_run(row, run_offline(validate(values, 'single'), progress=False))
 
 
-def test_runs_of_one_algorithm_must_share_what_is_not_per_actuator():
+def test_runs_of_one_algorithm_that_differ_in_a_shared_setting_get_their_own_objects():
+    """Settings no actuator holds (a polynomial's order; each identification's own sensor
+    noise in feedback.*) cannot be merged into one compensator object: the batch gives each
+    value its own, and each row is the run alone; merging them is refused, naming the key."""
     cfg = short_config('benchmark_el_centro', duration=0.1)
     params = {**nominal(), 'algorithm': 'polynomial'}
     runs = [BatchRun('a', {**params, 'extrapolation.order': 2}),
             BatchRun('b', {**params, 'extrapolation.order': 3})]
+    both = run_batch(cfg, runs, keep_signals=True, progress=False)
+    alone = [run_batch(cfg, [run], keep_signals=True, progress=False)[0] for run in runs]
+    assert np.max(np.abs(both[0].command - both[1].command)) > 0   # they differ
+    for row, single_row in zip(both, alone):
+        np.testing.assert_array_equal(row.command, single_row.command)
     with pytest.raises(ValueError, match="runs 'a' and 'b' of polynomial differ in "
                                          "extrapolation.order"):
-        run_batch(cfg, runs, progress=False)
+        merged_parameters(runs, list(cfg['actuators']), [['r0'], ['r1']])
 
 
 def test_batch_row_equals_a_ros_lockstep_run(tmp_path, domain_id):

@@ -38,8 +38,9 @@ from rths_bringup.metrics import benchmark_criteria
 class BatchRun:
     """One run of a batch: a compensator (``label``, and flat parameters holding 'algorithm'
     and that algorithm's parameters) on a plant (perturbation seed; None: nominal). The runs
-    of one algorithm and ``group`` share one compensator object (so their parameters that
-    are not per actuator must agree); another group of the same algorithm has its own."""
+    of one algorithm, ``group`` and settings no actuator holds (:func:`shared_settings`)
+    share one compensator object; other groups or settings of the same algorithm have their
+    own."""
 
     label: str
     parameters: Mapping[str, object]
@@ -98,6 +99,13 @@ def replicate_parameters(params: Mapping[str, object], names: Sequence[str],
             if parts[hits[0]] == names[c % len(names)]:
                 out['.'.join(parts[:hits[0]] + [channel] + parts[hits[0] + 1:])] = value
     return out
+
+
+def shared_settings(run: BatchRun, names: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """The parameters of ``run`` that no actuator holds (an adaptive window, the feedback's
+    weights), as a key: runs whose keys differ cannot share one compensator object."""
+    return tuple(sorted((key, repr(value)) for key, value in run.parameters.items()
+                        if not any(part in names for part in key.split('.'))))
 
 
 def merged_parameters(runs: Sequence[BatchRun], names: Sequence[str],
@@ -192,10 +200,13 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     params = node_parameters(cfg)
     dt, names = cfg['dt'], list(cfg['actuators'])
     m = len(names)
-    # rows: the runs grouped by algorithm (and group), one compensator object per group
-    groups: dict[tuple[str, str], list[int]] = {}
+    # rows: the runs grouped by algorithm (and group) and by the settings they do not hold
+    # per actuator (each identification's own sensor noise in feedback.*, say), one
+    # compensator object per group
+    groups: dict[tuple[str, str, tuple], list[int]] = {}
     for i, run in enumerate(runs):
-        groups.setdefault((run.algorithm, run.group), []).append(i)
+        groups.setdefault((run.algorithm, run.group, shared_settings(run, names)),
+                          []).append(i)
     order = [i for members in groups.values() for i in members]   # row -> run
     rows = len(order)
     ns = substructure_from_parameters(params['numerical_substructure'], dt, batch=rows,
@@ -208,7 +219,7 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
     # the compensator node's safety stage, per row (offline.run_offline's, in batch)
     safety = CommandLimiter(ActuatorLimits.from_parameters(params['compensator']), dt, rows * m)
     comps, slices, start = [], [], 0
-    for (algorithm, _), members in groups.items():
+    for (algorithm, _, _), members in groups.items():
         channels = [[f'run{start + r}_{j}' for j in range(m)] for r in range(len(members))]
         comps.append(make_compensator(
             algorithm, merged_parameters([runs[i] for i in members], names, channels),
