@@ -23,7 +23,7 @@ from pathlib import Path
 from rths_numerical.divergence import EXIT_DIVERGED
 
 from rths_bringup.config import (BUILTIN_CONFIGS, ConfigError, RunConfig, builtin_config_path,
-                                 config_notes, load_config)
+                                 config_notes, load_config, node_parameters)
 
 DEFAULT_CONFIG = 'two_story_el_centro'
 EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
@@ -148,7 +148,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
     from rths_bringup.health import miss_causes
     from rths_bringup.metrics import CRITERIA, show, show_delay
     from rths_bringup.report import write_report
-    from rths_numerical.structure import load_structure
+    from rths_numerical.factory import structure_from_parameters
 
     if cfg is not None and not (math.isclose(rec.dt, cfg['dt'], rel_tol=1e-9)
                                 and rec.steps[-1] <= cfg.n_steps):
@@ -159,7 +159,7 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         reference = reference_response(cfg)
     notes = (config_notes(cfg) if cfg is not None else []) + \
         (ground_motion_notes(cfg, reference) if reference is not None else [])
-    structure = load_structure(cfg['numerical.structure']) \
+    structure = structure_from_parameters(node_parameters(cfg)['numerical_substructure']) \
         if cfg is not None and cfg['trajectory.kind'] == 'none' else None
     feedback = feedback_report(rec, cfg) if cfg is not None else {}
     if feedback:

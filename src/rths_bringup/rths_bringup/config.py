@@ -28,6 +28,7 @@ from rths_compensator.feedback import KINDS as FEEDBACK_KINDS
 from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
 from rths_numerical.ground_motion import BUILTIN_RECORDS, GENERATED_SOURCES, load_ground_motion
 from rths_numerical.integrators import EXPLICIT_INTEGRATORS
+from rths_numerical.factory import ENGINES, structure_from_parameters
 from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -47,6 +48,10 @@ SCHEMA: dict[str, object] = {
     'rig': (str, None),
     'actuators': (list, ['actuator_1']),
     'numerical': {
+        # builtin: structure and integrator; opensees: an OpenSees model file (Python, README:
+        # "A structure modelled in OpenSees") stepped by the integrator it names
+        'engine': (str, 'builtin'),
+        'model': (str, None),
         'structure': (str, 'two_story_frame'),
         'integrator': (str, 'cr'),
         'force_delay_steps': (int, 0),
@@ -130,6 +135,7 @@ CHOICES = {
     'processes': ('separate', 'composed'),
     'actuator_node': ('simulated', 'external'),
     'numerical.integrator': ('cr', 'newmark'),
+    'numerical.engine': ENGINES,
     'trajectory.kind': ('none', 'blwn', 'chirp', 'file'),
     'plant.specimen': tuple(SPECIMENS),
     'plant.command_interpolation': INTERPOLATIONS,
@@ -378,6 +384,7 @@ def config_notes(cfg: RunConfig) -> list[str]:
 #: Keys that name a file, with the built-in names each also accepts.
 FILE_KEYS: dict[str, tuple[str, ...]] = {
     'numerical.structure': tuple(BUILTIN_STRUCTURES),
+    'numerical.model': (),
     'compensator.parameters': (),  # the built-in parameter files: resolve_parameter_file
     'trajectory.path': (),
     'ground_motion.source': tuple(BUILTIN_RECORDS) + GENERATED_SOURCES,
@@ -414,7 +421,22 @@ def _check_ground_motion(cfg: RunConfig, source: str) -> None:
 
 
 def _check_structure(cfg: RunConfig, source: str) -> None:
-    """The structure loads and has one interface DOF per actuator."""
+    """The structure loads and has one interface DOF per actuator; an OpenSees model
+    builds, names an existing interface DOF per actuator and is one the reference can be
+    made of."""
+    if cfg['numerical.engine'] == 'opensees':
+        if not cfg['numerical.model']:
+            raise ConfigError(f'{source}: numerical.engine opensees needs numerical.model, the '
+                              'OpenSees model file (Python)')
+        from rths_numerical.opensees import OpenSeesModelError
+        try:
+            structure_from_parameters({'engine': 'opensees', 'model': cfg['numerical.model'],
+                                       'actuator_names': list(cfg['actuators'])})
+        except OpenSeesModelError as exc:
+            missing = not Path(cfg['numerical.model']).is_file()
+            raise ConfigError(f'{source}: numerical.model: {exc}'
+                              f'{_LOOKUP if missing else ""}') from None
+        return
     try:
         structure = load_structure(cfg['numerical.structure'])
     except ValueError as exc:
@@ -500,7 +522,8 @@ def node_parameters(cfg: RunConfig) -> dict[str, dict[str, object]]:
               'stall_timeout': cfg['watchdog.stall_timeout'],
               'max_missed_steps': cfg['watchdog.max_missed_steps'],
               'realtime_priority': cfg['realtime_priority']}
-    numerical = {**common, 'structure': cfg['numerical.structure'],
+    numerical = {**common, 'engine': cfg['numerical.engine'],
+                 'model': cfg['numerical.model'] or '', 'structure': cfg['numerical.structure'],
                  'integrator': cfg['numerical.integrator'], 'duration': cfg['duration'],
                  'force_delay_steps': cfg['numerical.force_delay_steps'],
                  'startup_timeout': cfg['watchdog.startup_timeout'],

@@ -14,11 +14,10 @@ from rths_actuator_sim.factory import DEFAULTS as ACTUATOR_DEFAULTS
 from rths_actuator_sim.factory import actuator_configs, with_perturbation_seed
 from rths_msgs_py.bag import CUSTOM_RUN_CONFIG, Recording
 from rths_msgs_py.yaml_files import load_yaml
-from rths_numerical.factory import ground_acceleration
+from rths_numerical.factory import ground_acceleration, structure_from_parameters
 from rths_numerical.ground_motion import GENERATED_SOURCES, load_ground_motion
 from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_history
 from rths_numerical.divergence import divergence_bound
-from rths_numerical.structure import load_structure
 from rths_numerical.substructure import GroundInput
 
 from rths_bringup.config import ConfigError, RunConfig, node_parameters, validate
@@ -102,7 +101,7 @@ def reference_responses(cfg: RunConfig,
         raise ConfigError(f'{cfg.source}: an actuator test (trajectory.kind '
                           f'{cfg["trajectory.kind"]}) has no structure to compare with')
     params = node_parameters(cfg)
-    ns = load_structure(cfg['numerical.structure'])
+    ns = structure_from_parameters(params['numerical_substructure'])
     names = list(cfg['actuators'])
     refs = []
     for seed in perturbation_seeds:

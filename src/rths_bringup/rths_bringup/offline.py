@@ -14,7 +14,7 @@ from rths_msgs_py.signals import Measurement
 from rths_numerical.divergence import CLIPPING_WINDOW, EXIT_DIVERGED, ClippingWatch, \
     divergence_code, divergence_message
 from rths_numerical.factory import substructure_from_parameters
-from rths_numerical.substructure import NumericalSubstructure
+from rths_numerical.trajectory import TrajectorySource
 
 from rths_bringup.config import RunConfig, node_parameters, rig_name
 from rths_bringup.evaluation import ReferenceResponse, divergence_parameters
@@ -80,7 +80,7 @@ def run_offline(cfg: RunConfig, progress: bool = True,
     compensator_diagnostics = [{'name': 'offline/compensator', 'level': 0,
                                 'message': 'running', 'values': state}]
     structure = {}
-    if isinstance(ns, NumericalSubstructure):
+    if not isinstance(ns, TrajectorySource):
         structure = {'structure_names': list(ns.structure.dof_names),
                      'structure_position': ns.displacement[:n].copy(),
                      'structure_velocity': ns.velocity[:n].copy()}

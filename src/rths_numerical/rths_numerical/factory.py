@@ -12,13 +12,17 @@ import scipy.signal
 
 from rths_numerical.ground_motion import load_ground_motion
 from rths_numerical.integrators import INTEGRATORS
-from rths_numerical.structure import load_structure
+from rths_numerical.structure import Substructure, load_structure
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
 from rths_numerical.trajectory import (TRAJECTORY_KINDS, TrajectorySource, band_limited_motion,
                                       chirp_motion, file_motion)
 
 #: Every parameter of the numerical substructure with its default (the default fixes the type).
 DEFAULTS: dict[str, object] = {
+    # builtin: ``structure``'s matrices stepped by ``integrator``; opensees: the OpenSees model
+    # file ``model`` (rths_numerical.opensees), stepped by its own integrator
+    'engine': 'builtin',
+    'model': '',
     'structure': 'two_story_frame',
     'integrator': 'cr',
     'duration': 10.0,                     # s of simulated time
@@ -95,10 +99,43 @@ def substructure_from_parameters(params: Mapping[str, object], dt: float,
         if batch is not None:
             raise ValueError('batch runs need a structure, not an actuator test trajectory')
         return trajectory_from_parameters(p, dt, int(round(duration / dt)))
+    n_steps = int(round(duration / dt))
+    ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
+    engine = _engine(p)
+    if engine == 'opensees':
+        if batch is not None:
+            raise ValueError('numerical.engine opensees: a batch of OpenSees runs is not '
+                             'built yet (openseespy holds one model per process)')
+        from rths_numerical.opensees import OpenSeesSubstructure
+        return OpenSeesSubstructure(str(p['model']),
+                                    list(p.get('actuator_names') or ['actuator_1']), dt,
+                                    ground, int(p['force_delay_steps']))
     if p['integrator'] not in INTEGRATORS:
         raise ValueError(f'integrator must be one of {sorted(INTEGRATORS)}, got {p["integrator"]!r}')
-    n_steps = int(round(duration / dt))
     structure = load_structure(str(p['structure']))
-    ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
     return NumericalSubstructure(structure, str(p['integrator']), dt, ground,
                                  int(p['force_delay_steps']), batch, store_velocity)
+
+
+ENGINES = ('builtin', 'opensees')
+
+
+def _engine(p: Mapping[str, object]) -> str:
+    engine = str(p['engine'])
+    if engine not in ENGINES:
+        raise ValueError(f'engine must be one of {list(ENGINES)}, got {engine!r}')
+    if engine == 'opensees' and not p['model']:
+        raise ValueError('engine opensees needs model: the OpenSees model file (Python)')
+    return engine
+
+
+def structure_from_parameters(params: Mapping[str, object]) -> Substructure:
+    """The numerical substructure as matrices: ``structure``'s, or a linear OpenSees
+    model's (:func:`rths_numerical.opensees.linear_structure`, which refuses a nonlinear
+    one). The reference structure is built on it."""
+    p = {**DEFAULTS, **params}
+    if _engine(p) == 'opensees':
+        from rths_numerical.opensees import build_model, linear_structure
+        return linear_structure(build_model(str(p['model']),
+                                            list(p.get('actuator_names') or ['actuator_1'])))
+    return load_structure(str(p['structure']))

@@ -32,7 +32,7 @@ from rths_msgs_py.topics import COMMAND, DESIRED, DIAGNOSTICS, MEASUREMENT, STRU
 from rths_numerical.divergence import EXIT_DIVERGED, ClippingWatch, divergence_code, \
     divergence_message
 from rths_numerical.factory import DEFAULTS, substructure_from_parameters
-from rths_numerical.substructure import NumericalSubstructure
+from rths_numerical.trajectory import TrajectorySource
 
 NODE_DEFAULTS: dict[str, object] = {
     **LOOP_DEFAULTS, **DEFAULTS,
@@ -83,7 +83,7 @@ class NumericalSubstructureNode(Node):
         # the NS state (J4-J9); an actuator test has no structure to publish
         self.structure_pub = create_side_publisher(self, cv.JointState, STRUCTURE.relative_name,
                                                    qos) \
-            if isinstance(self.ns, NumericalSubstructure) else None
+            if not isinstance(self.ns, TrajectorySource) else None
         self._structure_codec = cv.StructureCodec(self.ns.structure.dof_names, self.loop.dt) \
             if self.structure_pub is not None else None
         self.sub = subscribe_loop(self, cv.JointState, MEASUREMENT.relative_name,

@@ -1,0 +1,428 @@
+"""Numerical substructures modelled in OpenSees (openseespy), stepped once per RTHS step.
+
+A model file is the lab's own Python, written as its OpenSees scripts are (``import
+openseespy.opensees as ops``: ``ops.model``, nodes, elements, materials, masses, damping,
+constraints), which also names the interface of each actuator:
+
+    interface = {'actuator_1': (2, 1)}   # node tag, DOF (OpenSees's, from 1)
+    outputs = {'floor_1': (2, 1)}        # optional: the DOFs recorded as the structure's
+                                         # (default: the interface DOFs, by actuator)
+    ground_direction = 1                 # optional: the DOF the ground acceleration drives
+    interface_motion = 'relative'        # optional: 'absolute' for a PS standing on the
+                                         # interface (the actuator adds the ground's motion)
+    integrator = 'KRAlphaExplicit'       # optional: one of INTEGRATORS
+
+rths adds the rest, the same for every model: the ground motion (a ``UniformExcitation``
+pattern of the record, a ``Path`` series at the loop's dt: relative coordinates, M iota a_g
+on every mass), the measured forces as nodal loads -r at the interface DOFs (one
+``loadAtNode`` parameter per actuator, updated each step), and the analysis. A step is one
+``analyze(1, dt)`` with the force measured at step n: the interface motion of n + 1 and its
+acceleration predicted with that force, as the built-in substructure
+(:mod:`rths_numerical.substructure`) has it.
+
+openseespy holds one model per process: a substructure builds it fresh in :meth:`start`,
+and an object whose model another has since replaced refuses to step. The wheel's loader
+does not find the BLAS it ships (``import openseespy.opensees`` fails with "Failed to import
+openseespy on Linux"): :func:`openseespy` loads the bundled libraries first.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import json
+import runpy
+import tempfile
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+from rths_msgs_py.signals import InterfaceMotion
+
+from rths_numerical.integrators import State
+from rths_numerical.structure import Substructure
+
+#: the integrators a hybrid test may step with (OpenSees's arguments after the name): each
+#: is explicit in displacement, x_{n+1} from the state of step n, so a step costs one
+#: linear solve (or none) and no Newton iterations of unbounded count, and a nonlinear
+#: element's force is evaluated once per step at a known displacement. KRAlphaExplicit
+#: (Kolay and Ricles 2014) is the default: model-based and unconditionally stable on the
+#: linear part, of the built-in CR's family; at rho_inf 0.9, because at 1 (no dissipation)
+#: its acceleration alternates from step to step under a changing force, and the
+#: compensator, which reads the interface acceleration, took the two-story frame's J4 to
+#: 485 % (0.9 and 0.5: 5.7 and 5.8 %). AlphaOS (operator splitting) uses the initial
+#: stiffness likewise; ExplicitDifference and CentralDifference are stable only below
+#: 2 / (omega_max dt) and need a mass on every DOF.
+INTEGRATORS: dict[str, tuple[float, ...]] = {
+    'KRAlphaExplicit': (0.9,),
+    'AlphaOS': (1.0,),    # alpha in [2/3, 1]; 1: no dissipation
+    'ExplicitDifference': (),
+    'CentralDifference': (),
+}
+DEFAULT_INTEGRATOR = 'KRAlphaExplicit'
+INTERFACE_MOTIONS = ('relative', 'absolute')
+#: the libraries the openseespylinux wheel ships in its lib/, in dependency order
+_BUNDLED = ('libquadmath.so.0', 'libgfortran.so.4', 'libblas.so.3', 'liblapack.so.3',
+            'libgomp.so.1')
+#: tags rths gives its own series, patterns and parameters (a model file's are below them)
+_GROUND_TAG, _FORCE_TAG = 900001, 900002
+
+
+class OpenSeesModelError(ValueError):
+    """A model file that cannot be the numerical substructure; the message names it."""
+
+
+_ops: ModuleType | None = None
+
+
+def openseespy() -> ModuleType:
+    """``openseespy.opensees``, imported with the wheel's own BLAS and LAPACK loaded first."""
+    global _ops
+    if _ops is not None:
+        return _ops
+    spec = importlib.util.find_spec('openseespylinux')
+    if spec is None or not spec.submodule_search_locations:
+        raise OpenSeesModelError('numerical.engine opensees needs openseespy: pip install '
+                                 'openseespy (the project pins it in requirements.txt)')
+    lib = Path(spec.submodule_search_locations[0]) / 'lib'
+    for name in _BUNDLED:
+        if (lib / name).is_file():
+            ctypes.CDLL(str(lib / name), mode=ctypes.RTLD_GLOBAL)
+    import openseespy.opensees as ops
+    _ops = ops
+    return ops
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """What a model file declares besides its model: per actuator its interface (node, DOF),
+    the recorded DOFs by name, the ground's direction, the interface motion and the
+    integrator."""
+
+    path: Path
+    interface: dict[str, tuple[int, int]]
+    outputs: dict[str, tuple[int, int]]
+    ground_direction: int = 1
+    interface_motion: str = 'relative'
+    integrator: str = DEFAULT_INTEGRATOR
+
+    @property
+    def name(self) -> str:
+        return f'opensees {self.path.stem}'
+
+
+def _dof(value: object, what: str, path: Path) -> tuple[int, int]:
+    if not (isinstance(value, (tuple, list)) and len(value) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+        raise OpenSeesModelError(f'{path}: {what} must be (node tag, DOF), two whole numbers; '
+                                 f'got {value!r}')
+    return int(value[0]), int(value[1])
+
+
+def build_model(path: Path | str, actuators: list[str] | tuple[str, ...]) -> ModelFile:
+    """Run the model file ``path`` in a wiped OpenSees domain and check what it declares
+    against the model it built: every actuator of the run (and no other) has an interface,
+    each named node exists and has the DOF, outputs have unique names. The model stays built
+    (the caller adds rths's part and steps it, or wipes it)."""
+    path = Path(path)
+    if not path.is_file():
+        raise OpenSeesModelError(f'numerical.model {str(path)!r} is not a file')
+    ops = openseespy()
+    ops.wipe()
+    try:
+        names = runpy.run_path(str(path), run_name='__rths_model__')
+    except OpenSeesModelError:
+        raise
+    except Exception as exc:  # the user's script: whatever it raised, said with its file
+        raise OpenSeesModelError(f'{path}: building the model failed: '
+                                 f'{type(exc).__name__}: {exc}') from exc
+    interface = names.get('interface')
+    if not isinstance(interface, dict) or not interface:
+        raise OpenSeesModelError(f'{path}: the model file must name each actuator\'s interface, '
+                                 f"e.g. interface = {{'{actuators[0]}': (node, dof)}}; it "
+                                 'names none')
+    if list(interface) != list(actuators):
+        raise OpenSeesModelError(f'{path}: interface names actuators {list(interface)}, the run '
+                                 f'has {list(actuators)} (same names, same order)')
+    interface = {k: _dof(v, f'interface[{k!r}]', path) for k, v in interface.items()}
+    outputs = names.get('outputs', {k: v for k, v in interface.items()})
+    if not isinstance(outputs, dict) or not outputs or \
+            not all(isinstance(k, str) and k.isidentifier() for k in outputs):
+        raise OpenSeesModelError(f'{path}: outputs must map names (identifiers) to (node, dof); '
+                                 f'got {outputs!r}')
+    outputs = {k: _dof(v, f'outputs[{k!r}]', path) for k, v in outputs.items()}
+    nodes = set(ops.getNodeTags())
+    for what, dofs in (('interface', interface), ('outputs', outputs)):
+        for key, (node, dof) in dofs.items():
+            if node not in nodes:
+                raise OpenSeesModelError(f'{path}: {what}[{key!r}] names node {node}, which the '
+                                         f'model does not have (its nodes: '
+                                         f'{sorted(nodes)[:20]})')
+            ndf = ops.getNDF(node)[0]
+            if not 1 <= dof <= ndf:
+                raise OpenSeesModelError(f'{path}: {what}[{key!r}] names DOF {dof} of node '
+                                         f'{node}, which has DOFs 1..{ndf}')
+    direction = names.get('ground_direction', 1)
+    if not isinstance(direction, int) or isinstance(direction, bool) or direction < 1:
+        raise OpenSeesModelError(f'{path}: ground_direction must be a DOF number from 1, got '
+                                 f'{direction!r}')
+    motion = names.get('interface_motion', 'relative')
+    if motion not in INTERFACE_MOTIONS:
+        raise OpenSeesModelError(f'{path}: interface_motion must be one of {INTERFACE_MOTIONS}, '
+                                 f'got {motion!r}')
+    integrator = names.get('integrator', DEFAULT_INTEGRATOR)
+    if integrator not in INTEGRATORS:
+        raise OpenSeesModelError(
+            f'{path}: integrator {integrator!r} is not one a real-time step can hold: an '
+            f'implicit one iterates (Newton) an unbounded number of times within a step; use '
+            f'one explicit in displacement: {", ".join(INTEGRATORS)}')
+    return ModelFile(path, interface, outputs, direction, motion, integrator)
+
+
+#: the element and material types whose force is linear in the displacement and velocity
+#: (OpenSees's class names, as printModel -JSON gives them)
+LINEAR_ELEMENTS = ('ElasticBeam2d', 'ElasticBeam3d', 'ElasticTimoshenkoBeam2d',
+                   'ElasticTimoshenkoBeam3d', 'Truss', 'TrussSection', 'ZeroLength',
+                   'TwoNodeLink')
+LINEAR_MATERIALS = ('ElasticMaterial', 'Viscous')
+LINEAR_TRANSFORMATIONS = ('LinearCrdTransf2d', 'LinearCrdTransf3d')
+
+
+def nonlinear_parts(ops: ModuleType) -> list[str]:
+    """What of the built model is not linear (element, material and geometric
+    transformation types outside the linear ones), from its ``printModel -JSON``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        dump = Path(tmp) / 'model.json'
+        ops.printModel('-JSON', '-file', str(dump))
+        model = json.loads(dump.read_text())['StructuralAnalysisModel']
+    props, geometry = model.get('properties', {}), model.get('geometry', {})
+    out = []
+    for e in geometry.get('elements', []):
+        if e.get('type') not in LINEAR_ELEMENTS:
+            out.append(f'element {e.get("name")} ({e.get("type")})')
+    for m in props.get('uniaxialMaterials', []):
+        if m.get('type') not in LINEAR_MATERIALS:
+            out.append(f'uniaxialMaterial {m.get("name")} ({m.get("type")})')
+    for kind in ('ndMaterials', 'sections'):
+        out += [f'{kind[:-1]} {m.get("name")} ({m.get("type")})' for m in props.get(kind, [])]
+    for t in props.get('crdTransformations', []):
+        if t.get('type') not in LINEAR_TRANSFORMATIONS:
+            out.append(f'geomTransf {t.get("name")} ({t.get("type")})')
+    return out
+
+
+@dataclass(frozen=True)
+class OpenSeesStructure:
+    """What the loop and the recorder know of an OpenSees substructure: its name, the
+    recorded DOFs' names and how the actuators' motion is given."""
+
+    name: str
+    dof_names: tuple[str, ...]
+    interface_motion: str
+    model: ModelFile = field(repr=False)
+
+
+_owner: OpenSeesSubstructure | None = None
+
+
+class OpenSeesSubstructure:
+    """The numerical substructure of an OpenSees model file (module docstring): the same
+    interface as :class:`~rths_numerical.substructure.NumericalSubstructure` (``start``,
+    ``advance``, ``prepare_next``, ``displacement``, ``velocity``, ``state``), one run.
+    ``ground`` (a :class:`~rths_numerical.substructure.GroundInput`) has one sample per step
+    0..n_steps."""
+
+    def __init__(self, model_path: Path | str, actuators: list[str] | tuple[str, ...],
+                 dt: float, ground, force_delay_steps: int = 0) -> None:
+        if force_delay_steps < 0:
+            raise ValueError(f'force_delay_steps must be >= 0, got {force_delay_steps}')
+        self.model = build_model(model_path, list(actuators))
+        openseespy().wipe()
+        self.dt = float(dt)
+        self.ground = ground
+        self.n_steps = len(ground.acceleration) - 1
+        self.force_delay_steps = int(force_delay_steps)
+        self.structure = OpenSeesStructure(self.model.name, tuple(self.model.outputs),
+                                           self.model.interface_motion, self.model)
+        self._absolute = self.model.interface_motion == 'absolute'
+        n = len(self.model.outputs)
+        self._displacement = np.zeros((self.n_steps + 1, n))
+        self._velocity = np.zeros((self.n_steps + 1, n))
+        self._step: int | None = None
+        self._ring: deque[np.ndarray] = deque()
+        self._motion = np.zeros((3, len(self.model.interface)))
+
+    @property
+    def name(self) -> str:
+        return self.structure.name
+
+    @property
+    def step(self) -> int:
+        return self._step or 0
+
+    @property
+    def finished(self) -> bool:
+        return self.step >= self.n_steps
+
+    @property
+    def displacement(self) -> np.ndarray:
+        """Displacement of the outputs relative to the ground at every step, (steps, outputs), m."""
+        return self._displacement
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self._velocity
+
+    @property
+    def state(self) -> State | None:
+        """The outputs' displacement, velocity and acceleration at the current step."""
+        if self._step is None:
+            return None
+        ops = self._ops()
+        a = np.array([ops.nodeAccel(node, dof) for node, dof in self.model.outputs.values()])
+        return State(self._displacement[self._step].copy(), self._velocity[self._step].copy(),
+                     a)
+
+    def _ops(self) -> ModuleType:
+        if _owner is not self:
+            raise RuntimeError(f'{self.name}: another OpenSees model was built in this process '
+                               'since this one started; openseespy holds one model per '
+                               'process (run OpenSees cases in their own processes)')
+        return openseespy()
+
+    def start(self) -> InterfaceMotion:
+        """The model built fresh, at rest at step 0; returns the motion of step 0."""
+        global _owner
+        ops = openseespy()
+        build_model(self.model.path, list(self.model.interface))
+        _owner = self
+        ag = np.asarray(self.ground.acceleration, float)
+        ops.timeSeries('Path', _GROUND_TAG, '-dt', self.dt, '-values', *ag.tolist())
+        ops.pattern('UniformExcitation', _GROUND_TAG, self.model.ground_direction, '-accel',
+                    _GROUND_TAG)
+        ops.timeSeries('Constant', _FORCE_TAG)
+        ops.pattern('Plain', _FORCE_TAG, _FORCE_TAG)
+        self._parameters = []
+        for i, (node, dof) in enumerate(self.model.interface.values()):
+            load = [0.0] * ops.getNDF(node)[0]
+            ops.load(node, *load)
+            tag = _FORCE_TAG + 1 + i
+            ops.parameter(tag, 'loadPattern', _FORCE_TAG, 'loadAtNode', node, dof)
+            self._parameters.append(tag)
+        ops.constraints('Transformation')
+        ops.numberer('RCM')
+        ops.system('FullGeneral')
+        ops.algorithm('Linear')
+        ops.integrator(self.model.integrator, *INTEGRATORS[self.model.integrator])
+        ops.analysis('Transient')
+        self._step = 0
+        self._ring = deque(np.zeros(len(self._parameters))
+                           for _ in range(self.force_delay_steps))
+        self._record(0)
+        return self._interface_motion(0)
+
+    def _record(self, step: int) -> None:
+        ops = openseespy()
+        for j, (node, dof) in enumerate(self.model.outputs.values()):
+            self._displacement[step, j] = ops.nodeDisp(node, dof)
+            self._velocity[step, j] = ops.nodeVel(node, dof)
+        for j, (node, dof) in enumerate(self.model.interface.values()):
+            self._motion[:, j] = (ops.nodeDisp(node, dof), ops.nodeVel(node, dof),
+                                  ops.nodeAccel(node, dof))
+
+    def _interface_motion(self, step: int) -> InterfaceMotion:
+        x, v, a = (self._motion[i].copy() for i in range(3))
+        if self._absolute:
+            x += self.ground.displacement[step]
+            v += self.ground.velocity[step]
+            a += self.ground.acceleration[step]
+        return InterfaceMotion(step, x, v, a)
+
+    def prepare_next(self) -> None:
+        """Nothing: an OpenSees step needs its force from the start."""
+
+    def advance(self, force: np.ndarray) -> InterfaceMotion:
+        """Take the measured force of the current step (N, per actuator); return the
+        interface motion of the next step."""
+        if self._step is None:
+            raise RuntimeError('the numerical substructure has not started: start() first')
+        if self.finished:
+            raise RuntimeError(f'the numerical substructure has finished its {self.n_steps} '
+                               'steps')
+        ops = self._ops()
+        now = np.asarray(force, float).reshape(len(self._parameters))
+        if self.force_delay_steps:
+            self._ring.append(now.copy())
+            now = self._ring.popleft()
+        for tag, value in zip(self._parameters, now):
+            ops.updateParameter(tag, -float(value))   # the PS's restoring force on the NS
+        code = ops.analyze(1, self.dt)
+        if code != 0:
+            raise RuntimeError(f'{self.name}: OpenSees could not take step {self._step + 1} '
+                               f'(analyze returned {code})')
+        self._step += 1
+        self._record(self._step)
+        return self._interface_motion(self._step)
+
+
+def linear_matrices(model: ModelFile) -> dict[str, object]:
+    """M, C, K of the linear model ``model`` over its equations (OpenSees's GimmeMCK), the
+    ground's influence vector (1 on the equations of DOF ``ground_direction``), the equation
+    of each output and interface DOF. Refuses a model with nonlinear parts, naming them."""
+    ops = openseespy()
+    build_model(model.path, list(model.interface))
+    try:
+        nonlinear = nonlinear_parts(ops)
+        if nonlinear:
+            raise OpenSeesModelError(
+                f'{model.path}: {", ".join(nonlinear[:5])} '
+                f'{"is" if len(nonlinear) == 1 else "are"} not linear: the reference '
+                'structure of a nonlinear OpenSees model (one OpenSees analysis with the '
+                'specimen inside it, issue 26 part 4) is not built yet')
+        ops.constraints('Transformation')
+        ops.numberer('Plain')
+        ops.system('FullGeneral')
+        ops.algorithm('Linear')
+        ops.integrator('GimmeMCK', 1.0, 0.0, 0.0)
+        ops.analysis('Transient')
+        matrices = {}
+        for key, factors in (('M', (1.0, 0.0, 0.0)), ('C', (0.0, 1.0, 0.0)),
+                             ('K', (0.0, 0.0, 1.0))):
+            ops.integrator('GimmeMCK', *factors)
+            ops.analyze(1, 0.0)
+            flat = np.array(ops.printA('-ret'))
+            n = int(round(np.sqrt(flat.size)))
+            matrices[key] = flat.reshape(n, n)
+        n = matrices['M'].shape[0]
+        iota = np.zeros(n)
+        for node in ops.getNodeTags():
+            equations = ops.nodeDOFs(node)
+            if len(equations) >= model.ground_direction and \
+                    equations[model.ground_direction - 1] >= 0:
+                iota[equations[model.ground_direction - 1]] = 1.0
+
+        def equation(node: int, dof: int, what: str) -> int:
+            eq = ops.nodeDOFs(node)[dof - 1]
+            if eq < 0:
+                raise OpenSeesModelError(f'{model.path}: {what} node {node} DOF {dof} is fixed '
+                                         'or constrained: it has no equation of its own')
+            return int(eq)
+
+        outputs = {k: equation(*v, f'outputs[{k!r}]') for k, v in model.outputs.items()}
+        interface = [equation(*v, f'interface[{k!r}]') for k, v in model.interface.items()]
+    finally:
+        ops.wipe()
+    return {**matrices, 'iota': iota, 'outputs': outputs, 'interface': interface}
+
+
+def linear_structure(model: ModelFile) -> Substructure:
+    """The linear model ``model`` as a built-in :class:`Substructure` (its equations as
+    DOFs, the outputs by their names, the others ``eq<i>``): the reference structure's
+    numerical part, and the built-in integrators' twin of the OpenSees run."""
+    m = linear_matrices(model)
+    names = [f'eq{i}' for i in range(len(m['iota']))]
+    for name, eq in m['outputs'].items():
+        names[eq] = name
+    return Substructure(model.name, m['M'], m['C'], m['K'], m['iota'], m['M'],
+                        tuple(m['interface']), model.interface_motion, tuple(names))
