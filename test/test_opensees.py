@@ -11,7 +11,7 @@ from rths_bringup.offline import run_offline
 from rths_msgs_py.bag import read_recording
 from rths_numerical.factory import DEFAULTS as NS_DEFAULTS, ground_acceleration
 from rths_numerical.opensees import INTEGRATORS, OpenSeesModelError, OpenSeesSubstructure, \
-    build_model, linear_structure
+    build_model, linear_structure, openseespy
 from rths_numerical.structure import two_story_frame
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
 
@@ -58,7 +58,7 @@ def test_the_example_is_the_built_in_two_story_frame():
     ("interface = {'actuator_2': (2, 1)}", "interface names actuators ['actuator_2'], the run "
                                            "has ['actuator_1']"),
     ("interface = {'actuator_1': (2, 1)}\nintegrator = 'Newmark'",
-     "integrator 'Newmark' is not one a real-time step can hold"),
+     "integrator 'Newmark' is not one rths steps"),
     ("interface = {'actuator_1': (2, 1)}\ninterface_motion = 'total'",
      'interface_motion must be one of'),
     ("ops.element('zeroLength', 1, 1, 2, '-mat', 7, '-dir', 1)\n"
@@ -83,39 +83,57 @@ def test_a_nonlinear_model_is_refused_until_its_reference_exists(tmp_path):
         opensees_config(path)
 
 
-def test_the_engine_steps_like_the_built_in_one_with_the_force_a_step_later():
-    """OpenSees's explicit step predicts x_{n+1} from the committed acceleration of step n,
-    which holds the force of step n - 1 (the force of step n enters the step's equilibrium
-    at its alpha point): a force first felt at step 0 moves the interface at step 2, as the
-    built-in CR's with force_delay_steps 1, not at step 1 as the built-in's without. Under
-    El Centro and a 2.5 Hz force the two are within 1 % of the peak displacement (0.78 %
-    measured: KRAlphaExplicit at rho_inf 0.9 is of CR's family, not CR; the issue's 0.5 %
-    is not met)."""
+def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
+    """The model runs a step behind the loop, so the force measured at x_n enters the
+    equilibrium of the step that computed x_n, as in the built-in CR: a force first felt at
+    step 1 moves the interface at step 2, as the built-in's does, not at step 3 as with
+    force_delay_steps 1, by KRAlphaExplicit's first step to 1e-12. The displacement OpenSees commits is the one rths predicted and
+    commanded, and under El Centro and a 2.5 Hz force the floor is within 1 % of its peak of
+    the built-in CR's (0.78 % measured: KRAlphaExplicit at rho_inf 0.9 is of CR's family,
+    not CR; the built-in Newmark is 1.45 % from CR on the same test)."""
+    quiet = GroundInput.from_acceleration(np.zeros(5), DT)
+    step = {'opensees': OpenSeesSubstructure(MODEL, ['actuator_1'], DT, quiet),
+            **{d: NumericalSubstructure(two_story_frame(), 'cr', DT, quiet, force_delay_steps=d)
+               for d in (0, 1)}}
+    moved = {}
+    for key, ns in step.items():
+        ns.start()
+        moved[key] = [ns.advance(np.array([0.0 if k == 0 else 400.0])).position[0]
+                      for k in range(3)]
+    assert moved['opensees'][0] == moved[0][0] == moved[1][0] == 0.0
+    assert moved['opensees'][1] < 0 and moved[0][1] < 0 and moved[1][1] == 0.0
+    # KRAlphaExplicit's first step from rest under the force (OpenSees's alpha_M, alpha_F):
+    # M_hat a_1 = -r with M_hat = M (1 - alpha_3), x_2 = (1/2 + gamma) dt^2 alpha_1 a_1;
+    # 1.8 times CR's x_2, whose acceleration is not weighted (alpha_3 = 0)
+    mass, stiffness = 600.0, 2.13e5
+    damping = 2 * 0.02 * np.sqrt(stiffness * mass)
+    rho = INTEGRATORS['KRAlphaExplicit'][0]
+    alpha_m, alpha_f = (2 - rho) / (1 + rho), 1 / (1 + rho)
+    gamma, beta = 0.5 * (3 - rho) / (1 + rho), 1 / (1 + rho) ** 2
+    a = mass + gamma * DT * damping + beta * DT ** 2 * stiffness
+    alpha_3 = ((1 - alpha_m) * mass + (1 - alpha_f) * (gamma * DT * damping
+                                                       + beta * DT ** 2 * stiffness)) / a
+    a_1 = -400.0 / (mass * (1 - alpha_3))
+    assert moved['opensees'][1] == pytest.approx((0.5 + gamma) * DT ** 2 * mass / a * a_1,
+                                                 rel=1e-12)
     n = 6144
     ag = ground_acceleration({**NS_DEFAULTS, 'ground_motion.source': 'el_centro',
                               'ground_motion.scale': 0.2, 'ground_motion.highpass': 0.3}, DT, n)
     ground = GroundInput.from_acceleration(ag, DT)
-    runs = {'opensees': OpenSeesSubstructure(MODEL, ['actuator_1'], DT, ground),
-            **{delay: NumericalSubstructure(two_story_frame(), 'cr', DT, ground,
-                                            force_delay_steps=delay) for delay in (0, 1)}}
-    quiet = GroundInput.from_acceleration(np.zeros(4), DT)
-    step = {'opensees': OpenSeesSubstructure(MODEL, ['actuator_1'], DT, quiet),
-            **{d: NumericalSubstructure(two_story_frame(), 'cr', DT, quiet, force_delay_steps=d)
-               for d in (0, 1)}}
-    first = {}
-    for key, ns in step.items():
-        ns.start()
-        first[key] = [ns.advance(np.array([400.0])).position[0] for _ in range(2)]
-    assert first['opensees'][0] == 0.0 == first[1][0] and first[0][0] < 0
-    assert first['opensees'][1] < 0 and first[1][1] < 0
-    for ns in runs.values():
-        ns.start()
+    ours = OpenSeesSubstructure(MODEL, ['actuator_1'], DT, ground)
+    theirs = NumericalSubstructure(two_story_frame(), 'cr', DT, ground)
+    ours.start()
+    theirs.start()
+    ops = openseespy()
     for k in range(n):
         force = np.array([300.0 * np.sin(2 * np.pi * 2.5 * k * DT)])
-        for ns in runs.values():
-            ns.advance(force)
-    ours, twin = runs['opensees'].displacement[:, 0], runs[1].displacement[:, 0]
-    assert np.max(np.abs(ours - twin)) < 1e-2 * np.max(np.abs(twin))
+        commanded = ours.advance(force).position[0] - ground.displacement[k + 1]
+        theirs.advance(force)
+        if k:   # OpenSees has taken step k: its committed x_k is the one commanded before
+            assert ops.nodeDisp(2, 1) == pytest.approx(ours.displacement[k, 0], abs=1e-15)
+        assert commanded == pytest.approx(ours.displacement[k + 1, 0], abs=1e-15)
+    floor, twin = ours.displacement[:, 0], theirs.displacement[:, 0]
+    assert np.max(np.abs(floor - twin)) < 1e-2 * np.max(np.abs(twin))
 
 
 def test_one_model_per_process():
@@ -133,18 +151,19 @@ def test_one_model_per_process():
 
 
 def test_the_example_runs_as_the_built_in_frame_offline():
-    """The README's example against the built-in frame with its force a step later (same
-    compensator, plant, noise and record), 8 s of El Centro: the floor within 1 % of its
-    peak (0.72 % measured; the issue asks 0.5 %), recorded under the model's output name."""
+    """The README's example against ``rths run two_story_el_centro`` (same compensator,
+    plant, noise and record), 8 s of El Centro: the floor within 1.5 % of the built-in's
+    peak, recorded under the model's output name. (The two engines' integrators differ as
+    CR and KRAlphaExplicit do; this frame's floor error against the reference, J4, is far
+    more sensitive to that than its tracking: README, "A structure modelled in OpenSees".)"""
     values = load_config(EXAMPLE / 'run.yaml').values
     values.update({'duration': 8.0, 'name': 'opensees_short'})
     ours = run_offline(validate(dict(values), 'opensees example'), progress=False)
-    values['numerical'] = {'structure': 'two_story_frame', 'integrator': 'cr',
-                           'force_delay_steps': 1}
+    values['numerical'] = {'structure': 'two_story_frame', 'integrator': 'cr'}
     theirs = run_offline(validate(values, 'built-in twin'), progress=False)
     floor_ours, floor_theirs = ours.structure_position[:, 0], theirs.structure_position[:, 0]
     assert np.max(np.abs(floor_theirs)) > 5e-3   # the frame does respond
-    assert np.max(np.abs(floor_ours - floor_theirs)) < 1e-2 * np.max(np.abs(floor_theirs))
+    assert np.max(np.abs(floor_ours - floor_theirs)) < 1.5e-2 * np.max(np.abs(floor_theirs))
     assert ours.structure_names == ['floor_1']
 
 

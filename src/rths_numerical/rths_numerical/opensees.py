@@ -15,10 +15,9 @@ constraints), which also names the interface of each actuator:
 rths adds the rest, the same for every model: the ground motion (a ``UniformExcitation``
 pattern of the record, a ``Path`` series at the loop's dt: relative coordinates, M iota a_g
 on every mass), the measured forces as nodal loads -r at the interface DOFs (one
-``loadAtNode`` parameter per actuator, updated each step), and the analysis. A step is one
-``analyze(1, dt)`` with the force measured at step n: the interface motion of n + 1 and its
-acceleration predicted with that force, as the built-in substructure
-(:mod:`rths_numerical.substructure`) has it.
+``loadAtNode`` parameter per actuator, updated each step), and the analysis. The model runs
+one step behind the loop, so that the force measured at x_n enters the step that computed
+x_n (:class:`OpenSeesSubstructure`).
 
 openseespy holds one model per process: a substructure builds it fresh in :meth:`start`,
 and an object whose model another has since replaced refuses to step. The wheel's loader
@@ -43,23 +42,17 @@ from rths_msgs_py.signals import InterfaceMotion
 from rths_numerical.integrators import State
 from rths_numerical.structure import Substructure
 
-#: the integrators a hybrid test may step with (OpenSees's arguments after the name): each
-#: is explicit in displacement, x_{n+1} from the state of step n, so a step costs one
-#: linear solve (or none) and no Newton iterations of unbounded count, and a nonlinear
-#: element's force is evaluated once per step at a known displacement. KRAlphaExplicit
-#: (Kolay and Ricles 2014) is the default: model-based and unconditionally stable on the
-#: linear part, of the built-in CR's family; at rho_inf 0.9, because at 1 (no dissipation)
-#: its acceleration alternates from step to step under a changing force, and the
-#: compensator, which reads the interface acceleration, took the two-story frame's J4 to
-#: 485 % (0.9 and 0.5: 5.7 and 5.8 %). AlphaOS (operator splitting) uses the initial
-#: stiffness likewise; ExplicitDifference and CentralDifference are stable only below
-#: 2 / (omega_max dt) and need a mass on every DOF.
-INTEGRATORS: dict[str, tuple[float, ...]] = {
-    'KRAlphaExplicit': (0.9,),
-    'AlphaOS': (1.0,),    # alpha in [2/3, 1]; 1: no dissipation
-    'ExplicitDifference': (),
-    'CentralDifference': (),
-}
+#: the integrators a hybrid test may step with (OpenSees's arguments after the name), explicit
+#: in displacement: x_{n+1} from the state of step n, so a step costs one linear solve and no
+#: Newton iterations of unbounded count, and a nonlinear element's force is evaluated once per
+#: step at a known displacement. KRAlphaExplicit (Kolay and Ricles 2014) is model-based and
+#: unconditionally stable on the linear part, of the built-in CR's family; at rho_inf 0.9:
+#: at 1 (no dissipation) its acceleration alternates from step to step under a changing
+#: force, which the compensator reads (the two-story frame's J4 went to 485 %). The others
+#: OpenSees has for hybrid tests (AlphaOS, ExplicitDifference, CentralDifference) step here
+#: once their predictor is written (:class:`OpenSeesSubstructure` computes it, one step
+#: ahead of the model).
+INTEGRATORS: dict[str, tuple[float, ...]] = {'KRAlphaExplicit': (0.9,)}
 DEFAULT_INTEGRATOR = 'KRAlphaExplicit'
 INTERFACE_MOTIONS = ('relative', 'absolute')
 #: the libraries the openseespylinux wheel ships in its lib/, in dependency order
@@ -174,9 +167,10 @@ def build_model(path: Path | str, actuators: list[str] | tuple[str, ...]) -> Mod
     integrator = names.get('integrator', DEFAULT_INTEGRATOR)
     if integrator not in INTEGRATORS:
         raise OpenSeesModelError(
-            f'{path}: integrator {integrator!r} is not one a real-time step can hold: an '
-            f'implicit one iterates (Newton) an unbounded number of times within a step; use '
-            f'one explicit in displacement: {", ".join(INTEGRATORS)}')
+            f'{path}: integrator {integrator!r} is not one rths steps: an implicit one '
+            f'iterates (Newton) an unbounded number of times within a real-time step; of the '
+            f'explicit ones, {", ".join(INTEGRATORS)} (the predictor rths computes one step '
+            'ahead of the model is written for it alone)')
     return ModelFile(path, interface, outputs, direction, motion, integrator)
 
 
@@ -226,12 +220,59 @@ class OpenSeesStructure:
 _owner: OpenSeesSubstructure | None = None
 
 
+def _equations(ops: ModuleType) -> list[tuple[int, int, int]]:
+    """(node, DOF, equation) of every free DOF of the analysis set up."""
+    return [(node, d + 1, eq) for node in ops.getNodeTags()
+            for d, eq in enumerate(ops.nodeDOFs(node)) if eq >= 0]
+
+
+def model_matrices(ops: ModuleType, ground_direction: int) -> dict[str, object]:
+    """M, C and K (its initial tangent) of the model built, over its equations (OpenSees's
+    GimmeMCK, with the constraints and numbering of the substructure's analysis, which it
+    leaves set up: wipeAnalysis before another), ``equations``: (node, DOF, equation) of
+    every free DOF, and ``iota``: the ground's influence vector (1 on the equations of DOF
+    ``ground_direction``)."""
+    ops.constraints('Transformation')
+    ops.numberer('Plain')
+    ops.system('FullGeneral')
+    ops.algorithm('Linear')
+    ops.integrator('GimmeMCK', 1.0, 0.0, 0.0)
+    ops.analysis('Transient')
+    out = {}
+    for key, factors in (('M', (1.0, 0.0, 0.0)), ('C', (0.0, 1.0, 0.0)),
+                         ('K', (0.0, 0.0, 1.0))):
+        ops.integrator('GimmeMCK', *factors)
+        ops.analyze(1, 0.0)
+        flat = np.array(ops.printA('-ret'))
+        n = int(round(np.sqrt(flat.size)))
+        out[key] = flat.reshape(n, n)
+    out['equations'] = _equations(ops)   # numbered once an analysis has run
+    out['iota'] = np.zeros(out['M'].shape[0])
+    for _, dof, eq in out['equations']:
+        if dof == ground_direction:
+            out['iota'][eq] = 1.0
+    return out
+
+
 class OpenSeesSubstructure:
     """The numerical substructure of an OpenSees model file (module docstring): the same
     interface as :class:`~rths_numerical.substructure.NumericalSubstructure` (``start``,
     ``advance``, ``prepare_next``, ``displacement``, ``velocity``, ``state``), one run.
     ``ground`` (a :class:`~rths_numerical.substructure.GroundInput`) has one sample per step
-    0..n_steps."""
+    0..n_steps.
+
+    The model runs one step behind the loop, so that the force measured at x_n enters the
+    equilibrium of the step that computed x_n, as in the built-in CR (and in OpenFresco's
+    experimental elements): :meth:`advance` with r_n takes OpenSees's step n-1 -> n (its
+    own prediction of x_n, the one commanded, then the equilibrium with r_n) and returns
+    x_{n+1} as OpenSees will predict it from the committed state n: KRAlphaExplicit's
+    x_{n+1} = x_n + dt v_n + (1/2 + gamma) dt^2 alpha_1 a_n, v_{n+1} = v_n + dt alpha_1 a_n,
+    alpha_1 = (M + gamma dt C + beta dt^2 K_0)^-1 M (its rows for the interface and the
+    recorded DOFs, computed once). The acceleration sent with x_{n+1}, whose own force is
+    not measured yet, is the equilibrium's with r_n held, as the built-in's: a_n plus
+    M^-1 of the increment of the ground's load, C v and K_0 x (exact for a linear model; the
+    initial stiffness for a nonlinear one). The force of step 0 (the structure at rest) is
+    not used."""
 
     def __init__(self, model_path: Path | str, actuators: list[str] | tuple[str, ...],
                  dt: float, ground, force_delay_steps: int = 0) -> None:
@@ -251,7 +292,6 @@ class OpenSeesSubstructure:
         self._velocity = np.zeros((self.n_steps + 1, n))
         self._step: int | None = None
         self._ring: deque[np.ndarray] = deque()
-        self._motion = np.zeros((3, len(self.model.interface)))
 
     @property
     def name(self) -> str:
@@ -276,13 +316,13 @@ class OpenSeesSubstructure:
 
     @property
     def state(self) -> State | None:
-        """The outputs' displacement, velocity and acceleration at the current step."""
+        """The outputs' displacement, velocity and acceleration at the current step (as
+        sent: predicted, the acceleration with the last force held)."""
         if self._step is None:
             return None
-        ops = self._ops()
-        a = np.array([ops.nodeAccel(node, dof) for node, dof in self.model.outputs.values()])
-        return State(self._displacement[self._step].copy(), self._velocity[self._step].copy(),
-                     a)
+        m = len(self.model.interface)
+        x, v, a = self._here
+        return State(x[m:].copy(), v[m:].copy(), a[m:].copy())
 
     def _ops(self) -> ModuleType:
         if _owner is not self:
@@ -297,6 +337,8 @@ class OpenSeesSubstructure:
         ops = openseespy()
         build_model(self.model.path, list(self.model.interface))
         _owner = self
+        matrices = model_matrices(ops, self.model.ground_direction)
+        ops.wipeAnalysis()
         ag = np.asarray(self.ground.acceleration, float)
         ops.timeSeries('Path', _GROUND_TAG, '-dt', self.dt, '-values', *ag.tolist())
         ops.pattern('UniformExcitation', _GROUND_TAG, self.model.ground_direction, '-accel',
@@ -305,34 +347,82 @@ class OpenSeesSubstructure:
         ops.pattern('Plain', _FORCE_TAG, _FORCE_TAG)
         self._parameters = []
         for i, (node, dof) in enumerate(self.model.interface.values()):
-            load = [0.0] * ops.getNDF(node)[0]
-            ops.load(node, *load)
+            ops.load(node, *([0.0] * ops.getNDF(node)[0]))
             tag = _FORCE_TAG + 1 + i
             ops.parameter(tag, 'loadPattern', _FORCE_TAG, 'loadAtNode', node, dof)
             self._parameters.append(tag)
         ops.constraints('Transformation')
-        ops.numberer('RCM')
+        ops.numberer('Plain')
         ops.system('FullGeneral')
         ops.algorithm('Linear')
-        ops.integrator(self.model.integrator, *INTEGRATORS[self.model.integrator])
+        rho, = INTEGRATORS[self.model.integrator]
+        ops.integrator(self.model.integrator, rho)
         ops.analysis('Transient')
+        # KRAlphaExplicit's predictor over every equation, and the incremental equilibrium
+        # that gives the acceleration of the step predicted (on the equations with mass)
+        gamma, beta = 0.5 * (3.0 - rho) / (1.0 + rho), 1.0 / (1.0 + rho) ** 2
+        m, c, k = matrices['M'], matrices['C'], matrices['K']
+        self._alpha1 = np.linalg.solve(m + gamma * self.dt * c + beta * self.dt ** 2 * k, m)
+        self._c_x, self._c_v = (0.5 + gamma) * self.dt ** 2, self.dt
+        massive = np.flatnonzero(np.diag(m) > 0.0)
+        self._massive = massive
+        self._c, self._k = c[massive], k[massive]
+        self._m_inverse = np.linalg.inv(m[np.ix_(massive, massive)])
+        self._ground_load = (m @ matrices['iota'])[massive]
+        self._nodes = sorted({node for node, _, _ in matrices['equations']})
+        self._gather = self._gather_index(matrices['equations'])
+        where = {(node, dof): eq for node, dof, eq in matrices['equations']}
+        self._rows = [where[key] for key in
+                      list(self.model.interface.values()) + list(self.model.outputs.values())]
         self._step = 0
         self._ring = deque(np.zeros(len(self._parameters))
                            for _ in range(self.force_delay_steps))
-        self._record(0)
+        zero = np.zeros(len(self._rows))
+        self._here = (zero, zero, zero)
+        self._predict(0)
         return self._interface_motion(0)
 
-    def _record(self, step: int) -> None:
+    def _gather_index(self, equations: list[tuple[int, int, int]]) -> np.ndarray:
+        """Where each equation's value sits in the nodes' DOF values laid end to end."""
         ops = openseespy()
-        for j, (node, dof) in enumerate(self.model.outputs.values()):
-            self._displacement[step, j] = ops.nodeDisp(node, dof)
-            self._velocity[step, j] = ops.nodeVel(node, dof)
-        for j, (node, dof) in enumerate(self.model.interface.values()):
-            self._motion[:, j] = (ops.nodeDisp(node, dof), ops.nodeVel(node, dof),
-                                  ops.nodeAccel(node, dof))
+        offset, start = 0, {}
+        for node in self._nodes:
+            start[node] = offset
+            offset += ops.getNDF(node)[0]
+        index = np.empty(len(equations), int)
+        for node, dof, eq in equations:
+            index[eq] = start[node] + dof - 1
+        return index
+
+    def _committed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, v, a of every equation as OpenSees committed them."""
+        ops = openseespy()
+        return tuple(np.array([value for node in self._nodes for value in read(node)])
+                     [self._gather] for read in (ops.nodeDisp, ops.nodeVel, ops.nodeAccel))
+
+    def _predict(self, step: int) -> None:
+        """The motion of step + 1 from the committed state of ``step``, into ``_next`` (the
+        rows) and the recorded arrays: displacement and velocity as KRAlphaExplicit will
+        predict them, the acceleration from the equilibrium's increment with the force held
+        and the initial stiffness (exact for a linear model)."""
+        x, v, a = self._committed()
+        moved = self._alpha1 @ a
+        dx, dv = self._c_v * v + self._c_x * moved, self._c_v * moved
+        ag = self.ground.acceleration
+        dag = (ag[step + 1] - ag[step]) if step + 1 < len(ag) else 0.0
+        a_next = a.copy()
+        a_next[self._massive] += self._m_inverse @ (
+            -self._ground_load * dag - self._c @ dv - self._k @ dx)
+        rows = self._rows
+        self._next = (x[rows] + dx[rows], v[rows] + dv[rows], a_next[rows])
+        if step + 1 <= self.n_steps:
+            m = len(self.model.interface)
+            self._displacement[step + 1] = self._next[0][m:]
+            self._velocity[step + 1] = self._next[1][m:]
 
     def _interface_motion(self, step: int) -> InterfaceMotion:
-        x, v, a = (self._motion[i].copy() for i in range(3))
+        m = len(self.model.interface)
+        x, v, a = (q[:m].copy() for q in self._here)
         if self._absolute:
             x += self.ground.displacement[step]
             v += self.ground.velocity[step]
@@ -355,14 +445,16 @@ class OpenSeesSubstructure:
         if self.force_delay_steps:
             self._ring.append(now.copy())
             now = self._ring.popleft()
-        for tag, value in zip(self._parameters, now):
-            ops.updateParameter(tag, -float(value))   # the PS's restoring force on the NS
-        code = ops.analyze(1, self.dt)
-        if code != 0:
-            raise RuntimeError(f'{self.name}: OpenSees could not take step {self._step + 1} '
-                               f'(analyze returned {code})')
+        if self._step > 0:   # OpenSees's step n-1 -> n with the force measured at x_n
+            for tag, value in zip(self._parameters, now):
+                ops.updateParameter(tag, -float(value))   # the PS's restoring force on the NS
+            code = ops.analyze(1, self.dt)
+            if code != 0:
+                raise RuntimeError(f'{self.name}: OpenSees could not take step {self._step} '
+                                   f'(analyze returned {code})')
+            self._predict(self._step)
+        self._here = self._next
         self._step += 1
-        self._record(self._step)
         return self._interface_motion(self._step)
 
 
@@ -380,27 +472,7 @@ def linear_matrices(model: ModelFile) -> dict[str, object]:
                 f'{"is" if len(nonlinear) == 1 else "are"} not linear: the reference '
                 'structure of a nonlinear OpenSees model (one OpenSees analysis with the '
                 'specimen inside it, issue 26 part 4) is not built yet')
-        ops.constraints('Transformation')
-        ops.numberer('Plain')
-        ops.system('FullGeneral')
-        ops.algorithm('Linear')
-        ops.integrator('GimmeMCK', 1.0, 0.0, 0.0)
-        ops.analysis('Transient')
-        matrices = {}
-        for key, factors in (('M', (1.0, 0.0, 0.0)), ('C', (0.0, 1.0, 0.0)),
-                             ('K', (0.0, 0.0, 1.0))):
-            ops.integrator('GimmeMCK', *factors)
-            ops.analyze(1, 0.0)
-            flat = np.array(ops.printA('-ret'))
-            n = int(round(np.sqrt(flat.size)))
-            matrices[key] = flat.reshape(n, n)
-        n = matrices['M'].shape[0]
-        iota = np.zeros(n)
-        for node in ops.getNodeTags():
-            equations = ops.nodeDOFs(node)
-            if len(equations) >= model.ground_direction and \
-                    equations[model.ground_direction - 1] >= 0:
-                iota[equations[model.ground_direction - 1]] = 1.0
+        matrices = model_matrices(ops, model.ground_direction)
 
         def equation(node: int, dof: int, what: str) -> int:
             eq = ops.nodeDOFs(node)[dof - 1]
@@ -413,7 +485,7 @@ def linear_matrices(model: ModelFile) -> dict[str, object]:
         interface = [equation(*v, f'interface[{k!r}]') for k, v in model.interface.items()]
     finally:
         ops.wipe()
-    return {**matrices, 'iota': iota, 'outputs': outputs, 'interface': interface}
+    return {**matrices, 'outputs': outputs, 'interface': interface}
 
 
 def linear_structure(model: ModelFile) -> Substructure:
