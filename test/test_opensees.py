@@ -17,6 +17,7 @@ from rths_numerical.substructure import GroundInput, NumericalSubstructure
 
 EXAMPLE = Path(__file__).resolve().parents[1] / 'docs' / 'examples' / 'opensees_two_story'
 MODEL = EXAMPLE / 'model.py'
+FRAME = EXAMPLE.parent / 'opensees_frame'
 DT = 1 / 1024
 
 HEADER = """import openseespy.opensees as ops
@@ -72,25 +73,99 @@ def test_a_model_file_that_cannot_be_the_substructure_is_refused_before_any_node
     assert message in str(refused.value) and str(path) in str(refused.value)
 
 
-def test_a_nonlinear_model_is_refused_until_its_reference_exists(tmp_path):
-    """Scoring and the divergence stop need the reference structure; that of a nonlinear
-    model (one OpenSees analysis with the specimen inside, part 4) is not built yet: such a
-    model is refused naming what is not linear, not run against a wrong reference."""
-    path = model_file(tmp_path, "ops.uniaxialMaterial('Steel01', 1, 5e3, 2.13e5, 0.05)\n"
-                                "ops.element('zeroLength', 1, 1, 2, '-mat', 1, '-dir', 1)\n"
-                                "interface = {'actuator_1': (2, 1)}")
-    with pytest.raises(ConfigError, match=r'uniaxialMaterial 1 \(Steel01\) is not linear'):
-        opensees_config(path)
+YIELDING_STORY = """import openseespy.opensees as ops
+ops.model('basic', '-ndm', 1, '-ndf', 1)
+ops.node(1, 0.0)
+ops.node(2, 0.0)
+ops.fix(1, 1)
+ops.mass(2, 1000.0)
+ops.uniaxialMaterial('Steel01', 1, 2.0e6 * 2.0e-3, 2.0e6, 0.05)  # fy = k x_y, E0 = k, b
+ops.uniaxialMaterial('Elastic', 2, 0.0, 2 * 0.02 * (2.0e6 * 1000.0) ** 0.5)   # the dashpot
+ops.uniaxialMaterial('Parallel', 3, 1, 2)
+ops.element('zeroLength', 1, 1, 2, '-mat', 3, '-dir', 1)
+interface = {'actuator_1': (2, 1)}
+outputs = {'floor_1': (2, 1)}
+"""
+
+YIELDING_STORY_FILE = """M: [1000.0]
+K: [[2.0e6]]
+damping_ratios: [0.02]
+dof_names: [floor_1]
+interface_dofs: [floor_1]
+yielding_stories:
+  - {between: [floor_1, ground], law: bilinear, stiffness: 2.0e6, yield_drift: 2.0e-3,
+     post_yield_ratio: 0.05}
+"""
+
+
+def reference_against_built_in(tmp_path: Path, specimen) -> tuple[np.ndarray, np.ndarray]:
+    """The OpenSees story's coupled reference and the built-in reference of the same story
+    (a bilinear yielding story: Steel01 is that law) with ``specimen`` under floor 1, El
+    Centro for 10 s: floor_1's displacement (m) from each."""
+    from rths_numerical.opensees import coupled_reference
+    from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_history
+    from rths_numerical.structure import structure_from_file
+    (tmp_path / 'story.py').write_text(YIELDING_STORY)
+    (tmp_path / 'story.yaml').write_text(YIELDING_STORY_FILE)
+    model = build_model(tmp_path / 'story.py', ['actuator_1'])
+    dt = DT   # (at 512 Hz the built-in reference of the MR damper is the one off)
+    ag = ground_acceleration({**NS_DEFAULTS, 'ground_motion.source': 'el_centro',
+                              'ground_motion.scale': 1.0}, dt, 10240)   # 5 s quiet first
+    part = PhysicalPart(*specimen.structural, 0, specimen.structural_dof_names,
+                        specimen.hysteresis)
+    ours = coupled_reference(model, [part], ag, dt)
+    theirs = simulate_history([assemble_reference(structure_from_file(tmp_path / 'story.yaml'),
+                                                  [part])], ag, dt)
+    return ours.displacement[:, 0], theirs.displacement[0][:, 0]
+
+
+@pytest.mark.parametrize('specimen', ['bouc_wen', 'mr_damper'])
+def test_a_nonlinear_model_has_the_reference_of_its_whole_structure(tmp_path, specimen):
+    """Part 4: a model with nonlinear parts is scored against itself with the specimen
+    inside (two OpenSees analyses at a fine step, extrapolated). A Steel01 story is the built-in
+    bilinear story, so the two references of the same yielding story with the same yielding
+    brace (its interface mass added to the model's) or MR damper (2.25 V: its three states
+    carried by the coupling) agree; the story yields."""
+    from rths_actuator_sim.specimens import make_specimen
+    properties = {'voltage': 2.25} if specimen == 'mr_damper' else {}
+    ours, theirs = reference_against_built_in(tmp_path, make_specimen(specimen, **properties))
+    peak = np.max(np.abs(theirs))
+    assert peak > 2.0e-3   # beyond the story's yield drift
+    assert np.max(np.abs(ours - theirs)) < 1e-3 * peak   # 4.3e-4 and 6.5e-5 measured
+
+
+def test_the_coupled_reference_of_a_linear_model_is_its_exact_one():
+    """The example's coupled reference (the two-story frame's upper story coupled) against
+    its exact one from the matrices: within 1e-4 of the peak."""
+    from rths_actuator_sim.specimens import base_excited_story
+    from rths_numerical.opensees import coupled_reference
+    from rths_numerical.reference import PhysicalPart, assemble_reference, simulate_history
+    model = build_model(MODEL, ['actuator_1'])
+    ag = ground_acceleration({**NS_DEFAULTS, 'ground_motion.source': 'el_centro',
+                              'ground_motion.scale': 0.2, 'ground_motion.highpass': 0.3},
+                             DT, 4096)
+    story = base_excited_story()
+    part = PhysicalPart(*story.structural, 0, story.structural_dof_names, None)
+    ours = coupled_reference(model, [part], ag, DT)
+    ref = assemble_reference(linear_structure(model), [part])
+    exact = simulate_history([ref], ag, DT)
+    assert ours.dof_names == ('floor_1', 'floor_2') == ref.dof_names
+    peak = np.max(np.abs(exact.displacement[0]), axis=0)
+    assert np.all(np.max(np.abs(ours.displacement - exact.displacement[0]), axis=0)
+                  < 1e-4 * peak)
+    force = ref.part_forces(exact.displacement[0], exact.velocity[0], exact.acceleration[0],
+                            exact.law_forces[0])
+    assert np.max(np.abs(ours.force - force)) < 1e-4 * np.max(np.abs(force))
 
 
 def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     """The model runs a step behind the loop, so the force measured at x_n enters the
     equilibrium of the step that computed x_n, as in the built-in CR: a force first felt at
     step 1 moves the interface at step 2, as the built-in's does, not at step 3 as with
-    force_delay_steps 1, by KRAlphaExplicit's first step to 1e-12. The displacement OpenSees commits is the one rths predicted and
-    commanded, and under El Centro and a 2.5 Hz force the floor is within 1 % of its peak of
-    the built-in CR's (0.78 % measured: KRAlphaExplicit at rho_inf 0.9 is of CR's family,
-    not CR; the built-in Newmark is 1.45 % from CR on the same test)."""
+    force_delay_steps 1, by KRAlphaExplicit's first step to 1e-12. The displacement
+    OpenSees commits is the one rths predicted and commanded, and under El Centro and a 2.5
+    Hz force the floor is within 1e-4 of its peak of the built-in CR's (9e-6 measured; with
+    the force held over the step instead of taken at its alpha point, 0.78 %)."""
     quiet = GroundInput.from_acceleration(np.zeros(5), DT)
     step = {'opensees': OpenSeesSubstructure(MODEL, ['actuator_1'], DT, quiet),
             **{d: NumericalSubstructure(two_story_frame(), 'cr', DT, quiet, force_delay_steps=d)
@@ -103,8 +178,9 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     assert moved['opensees'][0] == moved[0][0] == moved[1][0] == 0.0
     assert moved['opensees'][1] < 0 and moved[0][1] < 0 and moved[1][1] == 0.0
     # KRAlphaExplicit's first step from rest under the force (OpenSees's alpha_M, alpha_F):
-    # M_hat a_1 = -r with M_hat = M (1 - alpha_3), x_2 = (1/2 + gamma) dt^2 alpha_1 a_1;
-    # 1.8 times CR's x_2, whose acceleration is not weighted (alpha_3 = 0)
+    # equilibrium at t_0 + alpha_F dt, where the force is alpha_F r_1 + (1 - alpha_F) r_0,
+    # M_hat a_1 = -alpha_F r_1 with M_hat = M (1 - alpha_3), x_2 = (1/2 + gamma) dt^2
+    # alpha_1 a_1 (0.96 times CR's x_2)
     mass, stiffness = 600.0, 2.13e5
     damping = 2 * 0.02 * np.sqrt(stiffness * mass)
     rho = INTEGRATORS['KRAlphaExplicit'][0]
@@ -113,7 +189,7 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     a = mass + gamma * DT * damping + beta * DT ** 2 * stiffness
     alpha_3 = ((1 - alpha_m) * mass + (1 - alpha_f) * (gamma * DT * damping
                                                        + beta * DT ** 2 * stiffness)) / a
-    a_1 = -400.0 / (mass * (1 - alpha_3))
+    a_1 = -alpha_f * 400.0 / (mass * (1 - alpha_3))
     assert moved['opensees'][1] == pytest.approx((0.5 + gamma) * DT ** 2 * mass / a * a_1,
                                                  rel=1e-12)
     n = 6144
@@ -133,7 +209,7 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
             assert ops.nodeDisp(2, 1) == pytest.approx(ours.displacement[k, 0], abs=1e-15)
         assert commanded == pytest.approx(ours.displacement[k + 1, 0], abs=1e-15)
     floor, twin = ours.displacement[:, 0], theirs.displacement[:, 0]
-    assert np.max(np.abs(floor - twin)) < 1e-2 * np.max(np.abs(twin))
+    assert np.max(np.abs(floor - twin)) < 1e-4 * np.max(np.abs(twin))
 
 
 def test_one_model_per_process():
@@ -152,10 +228,8 @@ def test_one_model_per_process():
 
 def test_the_example_runs_as_the_built_in_frame_offline():
     """The README's example against ``rths run two_story_el_centro`` (same compensator,
-    plant, noise and record), 8 s of El Centro: the floor within 1.5 % of the built-in's
-    peak, recorded under the model's output name. (The two engines' integrators differ as
-    CR and KRAlphaExplicit do; this frame's floor error against the reference, J4, is far
-    more sensitive to that than its tracking: README, "A structure modelled in OpenSees".)"""
+    plant, noise and record), 8 s of El Centro: the floor within 0.5 % of the built-in's
+    peak (0.05 % measured), recorded under the model's output name."""
     values = load_config(EXAMPLE / 'run.yaml').values
     values.update({'duration': 8.0, 'name': 'opensees_short'})
     ours = run_offline(validate(dict(values), 'opensees example'), progress=False)
@@ -163,8 +237,27 @@ def test_the_example_runs_as_the_built_in_frame_offline():
     theirs = run_offline(validate(values, 'built-in twin'), progress=False)
     floor_ours, floor_theirs = ours.structure_position[:, 0], theirs.structure_position[:, 0]
     assert np.max(np.abs(floor_theirs)) > 5e-3   # the frame does respond
-    assert np.max(np.abs(floor_ours - floor_theirs)) < 1.5e-2 * np.max(np.abs(floor_theirs))
+    assert np.max(np.abs(floor_ours - floor_theirs)) < 5e-3 * np.max(np.abs(floor_theirs))
     assert ours.structure_names == ['floor_1']
+
+
+def test_the_nonlinear_frame_runs_against_its_reference():
+    """docs/examples/opensees_frame (Steel01 fiber columns, an MR damper on the rig), the
+    8 s of El Centro that hold its peak: its first story yields (the reference's drift
+    beyond the columns' first yield, 2.6 mm), and every floor of the hybrid test is within
+    a few per cent of the reference's (J4 1.31 % over the whole record)."""
+    from rths_bringup.evaluation import reference_response, structure_errors
+    values = load_config(FRAME / 'run.yaml').values
+    values.update({'duration': 8.0, 'name': 'opensees_frame_short'})
+    cfg = validate(values, 'opensees frame')
+    reference = reference_response(cfg)
+    assert reference.dof_names == ('floor_1', 'floor_2', 'floor_3')
+    assert np.max(np.abs(reference.floor('floor_1'))) > 2.6e-3
+    rec = run_offline(cfg, progress=False, reference=reference)
+    assert rec.steps[-1] == cfg.n_steps   # not stopped as diverging
+    errors = structure_errors(rec, reference)
+    assert sorted(errors) == ['floor_1', 'floor_2', 'floor_3']
+    assert all(0 < e['std_error_percent'] < 5 for e in errors.values()), errors
 
 
 def test_over_dds_an_opensees_run_equals_offline(tmp_path, domain_id):

@@ -159,8 +159,10 @@ def _evaluate(rec, cfg, folder: Path, title: str, extra: dict | None = None,
         reference = reference_response(cfg)
     notes = (config_notes(cfg) if cfg is not None else []) + \
         (ground_motion_notes(cfg, reference) if reference is not None else [])
+    # the NS's matrices, for a yielding built-in structure's story loops
     structure = structure_from_parameters(node_parameters(cfg)['numerical_substructure']) \
-        if cfg is not None and cfg['trajectory.kind'] == 'none' else None
+        if cfg is not None and cfg['trajectory.kind'] == 'none' and \
+        cfg['numerical.engine'] == 'builtin' else None
     feedback = feedback_report(rec, cfg) if cfg is not None else {}
     if feedback:
         extra = {**(extra or {}), 'feedback': feedback}

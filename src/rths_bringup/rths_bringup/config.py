@@ -28,7 +28,7 @@ from rths_compensator.feedback import KINDS as FEEDBACK_KINDS
 from rths_compensator.registry import ALGORITHMS, CompensatorConfigError, make_compensator
 from rths_numerical.ground_motion import BUILTIN_RECORDS, GENERATED_SOURCES, load_ground_motion
 from rths_numerical.integrators import EXPLICIT_INTEGRATORS
-from rths_numerical.factory import ENGINES, structure_from_parameters
+from rths_numerical.factory import ENGINES
 from rths_numerical.structure import BUILTIN_STRUCTURES, load_structure
 
 #: key -> (type, default). Nested mappings are sections. ``None`` defaults mean "unset".
@@ -422,16 +422,15 @@ def _check_ground_motion(cfg: RunConfig, source: str) -> None:
 
 def _check_structure(cfg: RunConfig, source: str) -> None:
     """The structure loads and has one interface DOF per actuator; an OpenSees model
-    builds, names an existing interface DOF per actuator and is one the reference can be
-    made of."""
+    builds and names an existing interface DOF per actuator."""
     if cfg['numerical.engine'] == 'opensees':
         if not cfg['numerical.model']:
             raise ConfigError(f'{source}: numerical.engine opensees needs numerical.model, the '
                               'OpenSees model file (Python)')
-        from rths_numerical.opensees import OpenSeesModelError
+        from rths_numerical.opensees import OpenSeesModelError, build_model, openseespy
         try:
-            structure_from_parameters({'engine': 'opensees', 'model': cfg['numerical.model'],
-                                       'actuator_names': list(cfg['actuators'])})
+            build_model(cfg['numerical.model'], list(cfg['actuators']))
+            openseespy().wipe()
         except OpenSeesModelError as exc:
             missing = not Path(cfg['numerical.model']).is_file()
             raise ConfigError(f'{source}: numerical.model: {exc}'

@@ -4,6 +4,7 @@ the reference is the structure this particular test reproduces) and the ground m
 """
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -101,22 +102,17 @@ def reference_responses(cfg: RunConfig,
         raise ConfigError(f'{cfg.source}: an actuator test (trajectory.kind '
                           f'{cfg["trajectory.kind"]}) has no structure to compare with')
     params = node_parameters(cfg)
-    ns = structure_from_parameters(params['numerical_substructure'])
-    names = list(cfg['actuators'])
-    refs = []
-    for seed in perturbation_seeds:
-        configs = actuator_configs(with_perturbation_seed(params['actuator'], seed), len(names))
-        parts = []
-        for dof, config in zip(ns.interface_dofs, configs):
-            specimen = build_plant(config, cfg['dt']).specimen
-            if not specimen.structural:
-                raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural '
-                                  'model for the reference structure')
-            parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names,
-                                      specimen.hysteresis))
-        refs.append(assemble_reference(ns, parts))
     ground = GroundInput.from_acceleration(
         ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps), cfg['dt'])
+    if cfg['numerical.engine'] == 'opensees':
+        from rths_numerical.opensees import build_model, model_is_linear
+        model = build_model(cfg['numerical.model'], list(cfg['actuators']))
+        if not model_is_linear(model):
+            return [_opensees_reference(cfg, model, _physical_parts(cfg, params, seed),
+                                        ground) for seed in perturbation_seeds]
+    ns = structure_from_parameters(params['numerical_substructure'])
+    refs = [assemble_reference(ns, _physical_parts(cfg, params, seed, ns.interface_dofs))
+            for seed in perturbation_seeds]
     history = simulate_history(refs, ground.acceleration, cfg['dt'])
     out = []
     for b, ref in enumerate(refs):
@@ -129,6 +125,39 @@ def reference_responses(cfg: RunConfig,
         out.append(ReferenceResponse(ref.dof_names, disp, np.max(np.abs(interface), axis=0),
                                      interface, force))
     return out
+
+
+def _physical_parts(cfg: RunConfig, params: dict, seed: int | None,
+                    interface_dofs: Sequence[int] | None = None) -> list[PhysicalPart]:
+    """Each actuator's specimen (perturbed by ``seed``; None: nominal) as a part of the
+    structure, at ``interface_dofs`` (the NS's; 0 each where the NS is not matrices)."""
+    names = list(cfg['actuators'])
+    configs = actuator_configs(with_perturbation_seed(params['actuator'], seed), len(names))
+    parts = []
+    for dof, config in zip(interface_dofs or [0] * len(names), configs):
+        specimen = build_plant(config, cfg['dt']).specimen
+        if not specimen.structural:
+            raise ConfigError(f'{cfg.source}: specimen {specimen.name} has no structural '
+                              'model for the reference structure')
+        parts.append(PhysicalPart(*specimen.structural, dof, specimen.structural_dof_names,
+                                  specimen.hysteresis))
+    return parts
+
+
+def _opensees_reference(cfg: RunConfig, model, parts: list[PhysicalPart],
+                        ground: GroundInput) -> ReferenceResponse:
+    """A nonlinear OpenSees model's reference: the model and its parts as one OpenSees
+    analysis at a fine step (:func:`rths_numerical.opensees.coupled_reference`)."""
+    from rths_numerical.opensees import REFERENCE_SUBSTEPS, coupled_reference
+    print(f'[rths] reference structure: {model.path.name} with its specimens, two OpenSees '
+          f'analyses at dt/{REFERENCE_SUBSTEPS} and dt/{2 * REFERENCE_SUBSTEPS} '
+          f'({cfg.n_steps * 3 * REFERENCE_SUBSTEPS} steps)', file=sys.stderr, flush=True)
+    ref = coupled_reference(model, parts, ground.acceleration, cfg['dt'])
+    interface = ref.interface
+    if model.interface_motion == 'absolute':
+        interface = interface + ground.displacement[:, None]
+    return ReferenceResponse(ref.dof_names, ref.displacement,
+                             np.max(np.abs(interface), axis=0), interface, ref.force)
 
 
 def _structure_pairs(rec: Recording, reference: ReferenceResponse | None

@@ -40,7 +40,9 @@ import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.integrators import State
+from rths_numerical.reference import PhysicalPart, PrescribedPart
 from rths_numerical.structure import Substructure
+from rths_numerical.substructure import GroundInput
 
 #: the integrators a hybrid test may step with (OpenSees's arguments after the name), explicit
 #: in displacement: x_{n+1} from the state of step n, so a step costs one linear solve and no
@@ -264,20 +266,24 @@ class OpenSeesSubstructure:
     The model runs one step behind the loop, so that the force measured at x_n enters the
     equilibrium of the step that computed x_n, as in the built-in CR (and in OpenFresco's
     experimental elements): :meth:`advance` with r_n takes OpenSees's step n-1 -> n (its
-    own prediction of x_n, the one commanded, then the equilibrium with r_n) and returns
+    own prediction of x_n, the one commanded, then the equilibrium at t_{n-1} + alpha_F dt
+    with the force there, (1 - alpha_F) r_{n-1} + alpha_F r_n) and returns
     x_{n+1} as OpenSees will predict it from the committed state n: KRAlphaExplicit's
     x_{n+1} = x_n + dt v_n + (1/2 + gamma) dt^2 alpha_1 a_n, v_{n+1} = v_n + dt alpha_1 a_n,
     alpha_1 = (M + gamma dt C + beta dt^2 K_0)^-1 M (its rows for the interface and the
     recorded DOFs, computed once). The acceleration sent with x_{n+1}, whose own force is
     not measured yet, is the equilibrium's with r_n held, as the built-in's: a_n plus
     M^-1 of the increment of the ground's load, C v and K_0 x (exact for a linear model; the
-    initial stiffness for a nonlinear one). The force of step 0 (the structure at rest) is
-    not used."""
+    initial stiffness for a nonlinear one)."""
 
     def __init__(self, model_path: Path | str, actuators: list[str] | tuple[str, ...],
-                 dt: float, ground, force_delay_steps: int = 0) -> None:
+                 dt: float, ground, force_delay_steps: int = 0,
+                 added_mass: tuple[float, ...] = ()) -> None:
         if force_delay_steps < 0:
             raise ValueError(f'force_delay_steps must be >= 0, got {force_delay_steps}')
+        #: kg added at each interface DOF (a reference's physical parts' own, which the
+        #: ground then accelerates as the model's)
+        self.added_mass = tuple(float(m) for m in added_mass)
         self.model = build_model(model_path, list(actuators))
         openseespy().wipe()
         self.dt = float(dt)
@@ -337,6 +343,11 @@ class OpenSeesSubstructure:
         ops = openseespy()
         build_model(self.model.path, list(self.model.interface))
         _owner = self
+        for (node, dof), extra in zip(self.model.interface.values(), self.added_mass):
+            ndf = ops.getNDF(node)[0]
+            masses = [ops.nodeMass(node, d + 1) for d in range(ndf)]
+            masses[dof - 1] += extra
+            ops.mass(node, *masses)
         matrices = model_matrices(ops, self.model.ground_direction)
         ops.wipeAnalysis()
         ag = np.asarray(self.ground.acceleration, float)
@@ -358,6 +369,7 @@ class OpenSeesSubstructure:
         rho, = INTEGRATORS[self.model.integrator]
         ops.integrator(self.model.integrator, rho)
         ops.analysis('Transient')
+        self._force_weight = 1.0 / (1.0 + rho)   # OpenSees's alpha_F
         # KRAlphaExplicit's predictor over every equation, and the incremental equilibrium
         # that gives the acceleration of the step predicted (on the equations with mass)
         gamma, beta = 0.5 * (3.0 - rho) / (1.0 + rho), 1.0 / (1.0 + rho) ** 2
@@ -446,22 +458,128 @@ class OpenSeesSubstructure:
             self._ring.append(now.copy())
             now = self._ring.popleft()
         if self._step > 0:   # OpenSees's step n-1 -> n with the force measured at x_n
-            for tag, value in zip(self._parameters, now):
+            # its equilibrium is at t_{n-1} + alpha_F dt, where the load is held: the force
+            # there, linear between the measurements (held at r_n: first order in dt)
+            at = self._force_weight * now + (1.0 - self._force_weight) * self._last_force
+            for tag, value in zip(self._parameters, at):
                 ops.updateParameter(tag, -float(value))   # the PS's restoring force on the NS
             code = ops.analyze(1, self.dt)
             if code != 0:
                 raise RuntimeError(f'{self.name}: OpenSees could not take step {self._step} '
                                    f'(analyze returned {code})')
             self._predict(self._step)
+        self._last_force = now
         self._here = self._next
         self._step += 1
         return self._interface_motion(self._step)
 
 
+#: fine steps per loop step of :func:`coupled_reference`'s coarser analysis (the finer one
+#: takes twice as many)
+REFERENCE_SUBSTEPS = 2
+
+
+@dataclass(frozen=True)
+class CoupledReference:
+    """The reference response of an OpenSees model with its physical parts, relative to the
+    ground at every loop step: displacement (m) of each DOF named in ``dof_names`` (the
+    model's outputs, then the parts' own DOFs), each actuator's interface displacement (m)
+    and the force its part exerts there (N, what the load cell reads)."""
+
+    dof_names: tuple[str, ...]
+    displacement: np.ndarray
+    interface: np.ndarray
+    force: np.ndarray
+
+
+def coupled_reference(model: ModelFile, parts: list[PhysicalPart], ground_acceleration,
+                      dt: float, substeps: int = REFERENCE_SUBSTEPS) -> CoupledReference:
+    """The whole structure, model and parts, as OpenSees analyses at a fine step (the
+    ground acceleration, m/s^2 at each loop step, linear in between): each part
+    (:class:`~rths_numerical.reference.PrescribedPart`, one per actuator in the model's
+    order) carries its own DOFs and law by RK4 under the interface motion, its interface
+    mass is added to the model's, and its force enters the model at the interface as the
+    hybrid test's measured force does (:class:`OpenSeesSubstructure`: a perfect actuator
+    and load cell at the fine step). So a nonlinear model (Steel01, fibers) has a
+    reference, scored as the built-in's (J4-J9).
+
+    An explicit step treats the interface force to first order in the step (its velocity
+    update sees the force's rate only through the next acceleration): at ``dt / substeps``
+    and at half that step the errors are e and e / 2 to a few per cent, so the two
+    analyses' Richardson extrapolation 2 R(h / 2) - R(h) is second order. On a 1000 kg
+    bilinear story (Steel01) with the 1.19e6 N/m yielding brace under it, yielding, against
+    the built-in reference of the same: 1.7, 0.82 and 0.41 % of the peak at 2, 4 and 8
+    steps per loop step, 0.043 % extrapolated from 2 and 4; with an MR damper 0.0065 %."""
+    coarse = _coupled_analysis(model, parts, ground_acceleration, dt, substeps)
+    fine = _coupled_analysis(model, parts, ground_acceleration, dt, 2 * substeps)
+    return CoupledReference(fine.dof_names, *(2.0 * getattr(fine, key) - getattr(coarse, key)
+                                              for key in ('displacement', 'interface',
+                                                          'force')))
+
+
+def _coupled_analysis(model: ModelFile, parts: list[PhysicalPart], ground_acceleration,
+                      dt: float, substeps: int) -> CoupledReference:
+    """One analysis of :func:`coupled_reference` at ``dt / substeps``."""
+    if len(parts) != len(model.interface):
+        raise ValueError(f'{model.path}: {len(model.interface)} interfaces, {len(parts)} '
+                         'physical parts')
+    ag = np.asarray(ground_acceleration, float)
+    h = dt / substeps
+    n_fine = (len(ag) - 1) * substeps
+    fine = GroundInput.from_acceleration(
+        np.interp(np.arange(n_fine + 1) * h, np.arange(len(ag)) * dt, ag), h)
+    prescribed = [PrescribedPart(part) for part in parts]
+    ns = OpenSeesSubstructure(model.path, list(model.interface), h, fine,
+                              added_mass=tuple(p.interface_mass for p in prescribed))
+    absolute = model.interface_motion == 'absolute'
+    own = sum(p.displacement.size for p in prescribed)
+    samples = len(ag)
+    inner = np.zeros((samples, own))
+    interface = np.zeros((samples, len(parts)))
+    force = np.zeros((samples, len(parts)))
+
+    def relative(motion: InterfaceMotion, k: int) -> tuple[np.ndarray, np.ndarray]:
+        x, v = np.asarray(motion.position, float), np.asarray(motion.velocity, float)
+        if absolute:
+            x, v = x - fine.displacement[k], v - fine.velocity[k]
+        return x, v
+
+    x, v = relative(ns.start(), 0)
+    for k in range(n_fine + 1):
+        r = np.array([p.force(x[i], v[i], k * h) for i, p in enumerate(prescribed)])
+        if k % substeps == 0:
+            sample = k // substeps
+            interface[sample], force[sample] = x, r
+            if own:
+                inner[sample] = np.concatenate([p.displacement for p in prescribed])
+        if k == n_fine:
+            break
+        x_next, v_next = relative(ns.advance(r), k + 1)
+        for i, p in enumerate(prescribed):
+            p.advance(k * h, h, (x[i], v[i], fine.acceleration[k]),
+                      (x_next[i], v_next[i], fine.acceleration[k + 1]))
+        x, v = x_next, v_next
+    names = tuple(model.outputs) + tuple(n for part in parts for n in part.dof_names)
+    displacement = np.concatenate([ns.displacement[::substeps], inner], axis=1)
+    return CoupledReference(names, displacement, interface, force)
+
+
+def model_is_linear(model: ModelFile) -> bool:
+    """Whether ``model`` has no nonlinear parts (:func:`nonlinear_parts`): its reference is
+    then exact, from its matrices, and otherwise :func:`coupled_reference`."""
+    ops = openseespy()
+    build_model(model.path, list(model.interface))
+    try:
+        return not nonlinear_parts(ops)
+    finally:
+        ops.wipe()
+
+
 def linear_matrices(model: ModelFile) -> dict[str, object]:
     """M, C, K of the linear model ``model`` over its equations (OpenSees's GimmeMCK), the
     ground's influence vector (1 on the equations of DOF ``ground_direction``), the equation
-    of each output and interface DOF. Refuses a model with nonlinear parts, naming them."""
+    of each output and interface DOF. Refuses a model with nonlinear parts, naming them
+    (its reference is :func:`coupled_reference`)."""
     ops = openseespy()
     build_model(model.path, list(model.interface))
     try:
@@ -469,9 +587,8 @@ def linear_matrices(model: ModelFile) -> dict[str, object]:
         if nonlinear:
             raise OpenSeesModelError(
                 f'{model.path}: {", ".join(nonlinear[:5])} '
-                f'{"is" if len(nonlinear) == 1 else "are"} not linear: the reference '
-                'structure of a nonlinear OpenSees model (one OpenSees analysis with the '
-                'specimen inside it, issue 26 part 4) is not built yet')
+                f'{"is" if len(nonlinear) == 1 else "are"} not linear: the model has no '
+                'matrices of its own')
         matrices = model_matrices(ops, model.ground_direction)
 
         def equation(node: int, dof: int, what: str) -> int:

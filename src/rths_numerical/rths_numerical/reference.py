@@ -364,3 +364,88 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
 
 
 _SIMULATE_HYSTERETIC = kernel(_simulate_hysteretic)
+
+
+class PrescribedPart:
+    """A physical part driven at its DOF 0 by a prescribed motion (relative to the ground),
+    for a reference whose NS is not matrices (an OpenSees model, coupled at a fine step:
+    :func:`rths_numerical.opensees.coupled_reference`). Its other DOFs, every mass
+    accelerated by the ground, and its law's states are integrated by RK4 over each step,
+    the interface motion and the ground acceleration linear in between:
+
+        M_ii x_i'' + C_ii x_i' + K_ii x_i = -C_i0 x_0' - K_i0 x_0 - M_ii 1 a_g,
+
+    and :meth:`force` is what it exerts on DOF 0 besides the inertia of DOF 0's own mass
+    (``interface_mass``, kg, which the NS carries): row 0 of C x' + K x plus its law's force
+    (N). A part whose mass matrix couples DOF 0 with the others is refused."""
+
+    def __init__(self, part: PhysicalPart) -> None:
+        M, C, K = (np.atleast_2d(np.asarray(q, float)) for q in (part.M, part.C, part.K))
+        if np.any(M[0, 1:]) or np.any(M[1:, 0]):
+            raise ValueError('a physical part whose mass matrix couples its interface DOF '
+                             'with its others has no prescribed-motion form here')
+        self.interface_mass = float(M[0, 0])
+        self._n = M.shape[0] - 1
+        self._m_inverse = np.linalg.inv(M[1:, 1:]) if self._n else np.zeros((0, 0))
+        self._row_c, self._row_k = C[0], K[0]
+        self._c, self._k = C[1:], K[1:]
+        self._law = part.hysteresis
+        self._kind = 0 if self._law is None else self._law.kind
+        self._parameters = np.zeros(0) if self._law is None else self._law.parameters()
+        self._schedule = self._law.schedule() if self._kind == MR_DAMPER else None
+        states = LAW_STATES.get(self._kind, 0)
+        self.state = np.zeros(2 * self._n + states)   # [x_i, v_i, the law's states]
+        if self._kind == MR_DAMPER:   # the coil energized before the test
+            self.state[2 * self._n + 2] = self._law.voltage
+
+    def _law_force(self, s: np.ndarray, x0: float, v0: float, t: float) -> tuple[float, ...]:
+        """The law's force (N) and its states' rates at state ``s``."""
+        first = 2 * self._n
+        p = self._parameters
+        if self._kind == MR_DAMPER:
+            p[MR_COMMAND] = scheduled_voltage(self._schedule, t)
+            dy, dz, du, force = mr_damper_rates(x0, v0, s[first], s[first + 1], s[first + 2], p)
+            return force, dy, dz, du
+        if self._kind == BOUC_WEN:
+            return (self._law.hysteretic_force * s[first],
+                    bouc_wen_rate(s[first], v0, p[0], p[1], p[2], p[3], p[4]))
+        if self._kind == BILINEAR:
+            return self._law.hysteretic_force * s[first], bilinear_rate(s[first], v0, p[4])
+        return (0.0,)
+
+    def _rate(self, s: np.ndarray, x0: float, v0: float, ag: float, t: float) -> np.ndarray:
+        n = self._n
+        out = np.empty_like(s)
+        x = np.concatenate(([x0], s[:n]))
+        v = np.concatenate(([v0], s[n:2 * n]))
+        out[:n] = s[n:2 * n]
+        out[n:2 * n] = self._m_inverse @ (-self._c @ v - self._k @ x) - ag
+        out[2 * n:] = self._law_force(s, x0, v0, t)[1:]
+        return out
+
+    def force(self, x0: float, v0: float, t: float) -> float:
+        """The part's force on DOF 0 (N) at its current state and the interface's x_0 (m),
+        x_0' (m/s) at time ``t`` (s)."""
+        n, s = self._n, self.state
+        x = np.concatenate(([x0], s[:n]))
+        v = np.concatenate(([v0], s[n:2 * n]))
+        return float(self._row_c @ v + self._row_k @ x + self._law_force(s, x0, v0, t)[0])
+
+    def advance(self, t: float, h: float, start: tuple[float, float, float],
+                end: tuple[float, float, float]) -> None:
+        """One RK4 step of ``h`` (s) from ``t``, the interface (x_0, x_0', a_g) going
+        linearly from ``start`` to ``end``."""
+        if not self.state.size:
+            return
+        mid = tuple(0.5 * (a + b) for a, b in zip(start, end))
+        s = self.state
+        k1 = self._rate(s, *start, t)
+        k2 = self._rate(s + 0.5 * h * k1, *mid, t)
+        k3 = self._rate(s + 0.5 * h * k2, *mid, t)
+        k4 = self._rate(s + h * k3, *end, t)
+        self.state = s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    @property
+    def displacement(self) -> np.ndarray:
+        """The part's own DOFs' displacement (m, relative to the ground)."""
+        return self.state[:self._n].copy()
