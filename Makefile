@@ -1,7 +1,7 @@
 # make setup : create .venv/ and build the workspace into install/ (idempotent)
 # make demo  : set up if needed, run the default virtual RTHS, print where its report is
 # make test  : set up if needed, run the whole test suite
-# make bench : lock-step loop rate against a bare rclpy ring
+# make bench : lock-step loop rate against a bare rclpy ring; the OpenSees NS's cost per step
 # make bench-sweep : wall time of the rths compare defaults, the engine against the one before
 # make bench-realtime : ten real-time runs of the default frame at 1024 Hz, each checked
 # make bench-soak : a 10-minute real-time run at 1024 Hz (misses, missing steps, memory)
@@ -23,6 +23,7 @@ test: setup
 
 bench: setup
 	source env.sh && python benchmarks/loop_rate.py
+	source env.sh && python benchmarks/opensees_rate.py
 
 bench-driver: setup
 	source env.sh && python benchmarks/driver_rate.py --plain

@@ -136,16 +136,17 @@ def measure_graph(steps: int, domain: int, with_recorder: bool) -> float:
 
 
 def measure_real_time(seconds: float, domain: int, rate: float = 1024.0,
-                      processes: str = 'separate') -> dict[str, str]:
-    """The NS's timing statistics of a real-time run of the default graph at ``rate`` Hz,
-    recorder on, its loop nodes in separate processes or ``composed`` in one; also how many
-    steps the recording lacks."""
+                      processes: str = 'separate',
+                      config: str = 'two_story_el_centro') -> dict[str, str]:
+    """The NS's timing statistics of a real-time run of the default graph (or ``config``)
+    at ``rate`` Hz, recorder on, its loop nodes in separate processes or ``composed`` in
+    one; also how many steps the recording lacks."""
     from rths_bringup import graph
     from rths_bringup.config import load_config, validate
     from rths_bringup.health import real_time
     from rths_msgs_py.bag import read_recording
 
-    cfg = load_config('two_story_el_centro')
+    cfg = load_config(config)
     cfg = validate(dict(cfg.values, duration=seconds, mode='realtime', dt=1.0 / rate,
                         processes=processes), 'benchmark')
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,13 +163,14 @@ RATES = (256.0, 512.0, 1024.0, 2048.0)
 HELD = 0.001
 
 
-def held_rates(seconds: float, domain: int) -> None:
+def held_rates(seconds: float, domain: int, config: str = 'two_story_el_centro',
+               layouts: tuple[str, ...] = ('separate', 'composed')) -> None:
     """Per process layout, every rate of :data:`RATES` for ``seconds`` with the recorder,
     and the highest at which the NS missed fewer than 0.1 % of its periods."""
-    for processes in ('separate', 'composed'):
+    for processes in layouts:
         best = None
         for rate in RATES:
-            ns = measure_real_time(seconds, domain, rate, processes)
+            ns = measure_real_time(seconds, domain, rate, processes, config)
             if 'ticks' not in ns:
                 print(f'  {processes:9s} {rate:6.0f} Hz: no timing (exit code '
                       f'{ns["exit_code"]})', flush=True)

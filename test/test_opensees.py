@@ -289,3 +289,27 @@ def test_every_integrator_offered_runs(tmp_path):
     with pytest.raises(OpenSeesModelError, match="numerical.model '/nonexistent/model.py' is "
                                                  'not a file'):
         build_model(Path('/nonexistent/model.py'), ['actuator_1'])
+
+
+def test_a_prescribed_mr_damper_is_stepped_stably_at_any_rate():
+    """The MR damper's internal dynamics (about 1650 1/s at 2.25 V) would make one RK4 step
+    of a 256 Hz loop diverge; the prescribed part sub-steps to PRESCRIBED_RK4_STEP, so its
+    force under a 2.5 Hz, 2 mm sine at 256 Hz matches that at 4096 Hz."""
+    from rths_actuator_sim.specimens import make_specimen
+    from rths_numerical.reference import PhysicalPart, PrescribedPart
+    damper = make_specimen('mr_damper', voltage=2.25)
+    part = PhysicalPart(*damper.structural, 0, (), damper.hysteresis)
+
+    def forces(rate: float) -> np.ndarray:
+        stepper, h = PrescribedPart(part), 1.0 / rate
+        t = np.arange(int(2 * rate) + 1) * h
+        x, v = 2e-3 * np.sin(5 * np.pi * t), 2e-3 * 5 * np.pi * np.cos(5 * np.pi * t)
+        out = []
+        for k in range(len(t) - 1):
+            out.append(stepper.force(x[k], v[k], t[k]))
+            stepper.advance(t[k], h, (x[k], v[k], 0.0), (x[k + 1], v[k + 1], 0.0))
+        return np.array(out)
+
+    slow, fast = forces(256.0), forces(4096.0)[::16]
+    assert np.all(np.isfinite(slow)) and np.max(np.abs(fast)) > 500.0
+    assert np.max(np.abs(slow - fast)) < 0.02 * np.max(np.abs(fast))

@@ -370,21 +370,30 @@ class OpenSeesSubstructure:
         ops.integrator(self.model.integrator, rho)
         ops.analysis('Transient')
         self._force_weight = 1.0 / (1.0 + rho)   # OpenSees's alpha_F
-        # KRAlphaExplicit's predictor over every equation, and the incremental equilibrium
-        # that gives the acceleration of the step predicted (on the equations with mass)
+        # KRAlphaExplicit's predictor, and the incremental equilibrium that gives the
+        # acceleration of the step predicted (on the equations with mass), as matrices from
+        # the committed v and a of every equation to the rows' (interface DOFs, outputs)
         gamma, beta = 0.5 * (3.0 - rho) / (1.0 + rho), 1.0 / (1.0 + rho) ** 2
         m, c, k = matrices['M'], matrices['C'], matrices['K']
-        self._alpha1 = np.linalg.solve(m + gamma * self.dt * c + beta * self.dt ** 2 * k, m)
-        self._c_x, self._c_v = (0.5 + gamma) * self.dt ** 2, self.dt
+        alpha1 = np.linalg.solve(m + gamma * self.dt * c + beta * self.dt ** 2 * k, m)
+        c_x, c_v = (0.5 + gamma) * self.dt ** 2, self.dt
         massive = np.flatnonzero(np.diag(m) > 0.0)
-        self._massive = massive
-        self._c, self._k = c[massive], k[massive]
-        self._m_inverse = np.linalg.inv(m[np.ix_(massive, massive)])
-        self._ground_load = (m @ matrices['iota'])[massive]
+        m_inverse = np.zeros_like(m)   # M^-1 on the equations with mass, 0 elsewhere
+        m_inverse[np.ix_(massive, massive)] = np.linalg.inv(m[np.ix_(massive, massive)])
+        where = {(node, dof): eq for node, dof, eq in matrices['equations']}
+        rows = [where[key] for key in
+                list(self.model.interface.values()) + list(self.model.outputs.values())]
+        # dx = c_v v + c_x alpha_1 a, dv = c_v alpha_1 a, da = M^-1 (-M iota da_g - C dv - K dx)
+        self._x_from_a = c_x * alpha1[rows]
+        self._v_from_a = c_v * alpha1[rows]
+        self._a_from_a = -(m_inverse @ (c_v * c + c_x * k) @ alpha1)[rows]
+        self._a_from_v = -c_v * (m_inverse @ k)[rows]
+        self._a_from_ground = -(m_inverse @ m @ matrices['iota'])[rows]
+        self._c_v = c_v
+        # the nodes read each step: every node's v and a, the rows' x
         self._nodes = sorted({node for node, _, _ in matrices['equations']})
         self._gather = self._gather_index(matrices['equations'])
-        where = {(node, dof): eq for node, dof, eq in matrices['equations']}
-        self._rows = [where[key] for key in
+        self._rows = [node_dof for node_dof in
                       list(self.model.interface.values()) + list(self.model.outputs.values())]
         self._step = 0
         self._ring = deque(np.zeros(len(self._parameters))
@@ -406,27 +415,25 @@ class OpenSeesSubstructure:
             index[eq] = start[node] + dof - 1
         return index
 
-    def _committed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, v, a of every equation as OpenSees committed them."""
-        ops = openseespy()
-        return tuple(np.array([value for node in self._nodes for value in read(node)])
-                     [self._gather] for read in (ops.nodeDisp, ops.nodeVel, ops.nodeAccel))
-
     def _predict(self, step: int) -> None:
         """The motion of step + 1 from the committed state of ``step``, into ``_next`` (the
         rows) and the recorded arrays: displacement and velocity as KRAlphaExplicit will
         predict them, the acceleration from the equilibrium's increment with the force held
         and the initial stiffness (exact for a linear model)."""
-        x, v, a = self._committed()
-        moved = self._alpha1 @ a
-        dx, dv = self._c_v * v + self._c_x * moved, self._c_v * moved
+        ops = openseespy()
+        v = np.array([value for node in self._nodes for value in ops.nodeVel(node)])
+        a = np.array([value for node in self._nodes for value in ops.nodeAccel(node)])
+        v, a = v[self._gather], a[self._gather]
+        rows = self._rows
+        x_r = np.array([ops.nodeDisp(node, dof) for node, dof in rows])
+        v_r = np.array([ops.nodeVel(node, dof) for node, dof in rows])
+        a_r = np.array([ops.nodeAccel(node, dof) for node, dof in rows])
         ag = self.ground.acceleration
         dag = (ag[step + 1] - ag[step]) if step + 1 < len(ag) else 0.0
-        a_next = a.copy()
-        a_next[self._massive] += self._m_inverse @ (
-            -self._ground_load * dag - self._c @ dv - self._k @ dx)
-        rows = self._rows
-        self._next = (x[rows] + dx[rows], v[rows] + dv[rows], a_next[rows])
+        self._next = (x_r + self._c_v * v_r + self._x_from_a @ a,
+                      v_r + self._v_from_a @ a,
+                      a_r + self._a_from_a @ a + self._a_from_v @ v
+                      + self._a_from_ground * dag)
         if step + 1 <= self.n_steps:
             m = len(self.model.interface)
             self._displacement[step + 1] = self._next[0][m:]
@@ -512,6 +519,11 @@ def coupled_reference(model: ModelFile, parts: list[PhysicalPart], ground_accele
     steps per loop step, 0.043 % extrapolated from 2 and 4; with an MR damper 0.0065 %."""
     coarse = _coupled_analysis(model, parts, ground_acceleration, dt, substeps)
     fine = _coupled_analysis(model, parts, ground_acceleration, dt, 2 * substeps)
+    for analysis, n in ((coarse, substeps), (fine, 2 * substeps)):
+        if not np.all(np.isfinite(analysis.displacement)):
+            raise ValueError(f'{model.path}: the reference analysis at dt/{n} diverged (its '
+                             'displacement is not finite): the model or a specimen is '
+                             'unstable at this step')
     return CoupledReference(fine.dof_names, *(2.0 * getattr(fine, key) - getattr(coarse, key)
                                               for key in ('displacement', 'interface',
                                                           'force')))

@@ -366,6 +366,11 @@ def _simulate_hysteretic(stiffness: np.ndarray, damping: np.ndarray, pushes: np.
 _SIMULATE_HYSTERETIC = kernel(_simulate_hysteretic)
 
 
+#: s, the longest RK4 step of :class:`PrescribedPart`: the MR damper's internal dynamics
+#: ((alpha A + k0) / (c0 + c1), about 1650 1/s at 2.25 V) leave RK4 stable below 1.7 ms
+PRESCRIBED_RK4_STEP = 1.0 / 2048
+
+
 class PrescribedPart:
     """A physical part driven at its DOF 0 by a prescribed motion (relative to the ground),
     for a reference whose NS is not matrices (an OpenSees model, coupled at a fine step:
@@ -433,17 +438,22 @@ class PrescribedPart:
 
     def advance(self, t: float, h: float, start: tuple[float, float, float],
                 end: tuple[float, float, float]) -> None:
-        """One RK4 step of ``h`` (s) from ``t``, the interface (x_0, x_0', a_g) going
-        linearly from ``start`` to ``end``."""
+        """Over ``h`` (s) from ``t``, the interface (x_0, x_0', a_g) going linearly from
+        ``start`` to ``end``: RK4 in steps of at most :data:`PRESCRIBED_RK4_STEP`."""
         if not self.state.size:
             return
-        mid = tuple(0.5 * (a + b) for a, b in zip(start, end))
+        steps = max(1, int(np.ceil(h / PRESCRIBED_RK4_STEP - 1e-9)))
+        step = h / steps
+        a, b = np.asarray(start, float), np.asarray(end, float)
         s = self.state
-        k1 = self._rate(s, *start, t)
-        k2 = self._rate(s + 0.5 * h * k1, *mid, t)
-        k3 = self._rate(s + 0.5 * h * k2, *mid, t)
-        k4 = self._rate(s + h * k3, *end, t)
-        self.state = s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        for i in range(steps):
+            here, mid, there = (a + (b - a) * (i + f) / steps for f in (0.0, 0.5, 1.0))
+            k1 = self._rate(s, *here, t)
+            k2 = self._rate(s + 0.5 * step * k1, *mid, t)
+            k3 = self._rate(s + 0.5 * step * k2, *mid, t)
+            k4 = self._rate(s + step * k3, *there, t)
+            s = s + step / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        self.state = s
 
     @property
     def displacement(self) -> np.ndarray:
