@@ -313,3 +313,28 @@ def test_a_prescribed_mr_damper_is_stepped_stably_at_any_rate():
     slow, fast = forces(256.0), forces(4096.0)[::16]
     assert np.all(np.isfinite(slow)) and np.max(np.abs(fast)) > 500.0
     assert np.max(np.abs(slow - fast)) < 0.02 * np.max(np.abs(fast))
+
+
+def test_compare_accepts_an_opensees_case(tmp_path):
+    """``rths compare`` with the example as a case of one's own (``case_files``, on the
+    two-story rig) beside the built-in two-story case, the same compensator file: its runs
+    (one at a time, each its own model) score as the built-in's, nominal and perturbed."""
+    from rths_bringup.compare import ComparisonSettings, run_comparison
+    from rths_compensator.parameters import resolve_parameter_file
+    settings = ComparisonSettings(
+        cases=('two_story', 'opensees_two_story'), records=('el_centro',),
+        algorithms=('feedforward',), perturbed_plants=1, duration=8.0, processes=1,
+        noise_realizations=1,
+        parameters={'two_story': str(resolve_parameter_file(
+            'feedforward_two_story_nominal.yaml'))},
+        case_files={'opensees_two_story': {'config': str(EXAMPLE / 'run.yaml'),
+                                           'rig': 'two_story', 'scale': 0.5}})
+    results = run_comparison(settings, tmp_path / 'study')
+    runs = {(r['case'], r['perturbation_seed']): r['criteria'] for r in results['runs']}
+    assert len(runs) == 4
+    for seed in (None, 1):
+        ours, theirs = runs[('opensees_two_story', seed)], runs[('two_story', seed)]
+        for key in ('J2', 'J4', 'J2true'):
+            assert ours[key] == pytest.approx(theirs[key], rel=0.01), (seed, key)   # 0.3 %
+    assert '| compensator | two_story | opensees_two_story |' in \
+        (tmp_path / 'study' / 'results.md').read_text()

@@ -194,9 +194,21 @@ def _step_objects(n: int, ns, motion: InterfaceMotion, comps: Sequence, channels
 
 
 def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = False,
-              progress: bool = True, label: str = '') -> list[RunResult]:
-    """Run ``cfg`` with each of ``runs`` (its compensator on its plant), all at once.
-    Returns one :class:`RunResult` per run, in the order given."""
+              progress: bool = True, label: str = '',
+              references: Mapping[int | None, object] | None = None) -> list[RunResult]:
+    """Run ``cfg`` with each of ``runs`` (its compensator on its plant), all at once; an
+    OpenSees structure's runs one after the other (openseespy holds one model per process:
+    each run builds its own), each plant's reference simulated once. Returns one
+    :class:`RunResult` per run, in the order given. ``references``: per perturbation seed,
+    the reference responses already simulated."""
+    seeds = list(dict.fromkeys(run.perturbation_seed for run in runs))
+    references = dict(references or {})
+    missing = [seed for seed in seeds if seed not in references]
+    references.update(zip(missing, reference_responses(cfg, missing) if missing else []))
+    if cfg['numerical.engine'] == 'opensees' and len(runs) > 1:
+        return [result for i, run in enumerate(runs)
+                for result in run_batch(cfg, [run], keep_signals, progress,
+                                        f'{label} run {i + 1}/{len(runs)}', references)]
     params = node_parameters(cfg)
     dt, names = cfg['dt'], list(cfg['actuators'])
     m = len(names)
@@ -227,8 +239,6 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
         slices.append(slice(start, start + len(members)))
         start += len(members)
     # the reference of each plant (its actual specimen) gives the divergence bound
-    seeds = list(dict.fromkeys(run.perturbation_seed for run in runs))
-    references = dict(zip(seeds, reference_responses(cfg, seeds)))
     bound = divergence_bound([references[runs[i].perturbation_seed].interface_peak
                               for i in order])  # (rows, actuators)
     n = ns.n_steps + 1
@@ -284,7 +294,10 @@ def run_batch(cfg: RunConfig, runs: Sequence[BatchRun], keep_signals: bool = Fal
                           stopped_channels, check, report if progress else None, every)
     xd, xm, xt = (s.reshape(rows, m, n) for s in (xd, xm, xt))
     cmd = cmd.reshape(rows, m, n) if cmd is not None else None
-    floors = loop.floors if loop is not None else rows_first(ns.displacement)  # (rows, DOFs, n)
+    displacement = ns.displacement   # (steps, rows, DOFs); an OpenSees one's (steps, DOFs)
+    if displacement.ndim == 2:
+        displacement = displacement[:, None, :]
+    floors = loop.floors if loop is not None else rows_first(displacement)  # (rows, DOFs, n)
     dof_names = list(ns.structure.dof_names)
     # per channel (row * m + actuator): what either stage clipped (with equal limits the
     # safety stage clips and the plant's own finds nothing, but on a stopped row)

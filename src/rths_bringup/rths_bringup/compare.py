@@ -130,11 +130,17 @@ class ComparisonSettings:
     #: run-configuration ``plant`` keys over each case's own (servo_hydraulic.*, noise, ...),
     #: for the identification and every run: another lab's actuator
     plant: dict = field(default_factory=dict)
+    #: cases of one's own run configurations, name -> {config: the file, rig: the rig its
+    #: plant is (one of RIG_NAMES: its compensators are identified there, on the file's
+    #: plant where no built-in case of that rig runs), scale: the record scale relative to
+    #: ``scale`` (default 1)}: an OpenSees structure, say. Name them in ``cases`` too.
+    case_files: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.cases, self.records = tuple(self.cases), tuple(self.records)
         self.algorithms = tuple(self.algorithms)
-        for label, given, known in (('cases', self.cases, CASES),
+        self.case_files = _checked_case_files(self.case_files)
+        for label, given, known in (('cases', self.cases, {**CASES, **self.case_files}),
                                     ('algorithms', self.algorithms, REGISTRY_ALGORITHMS)):
             bad = [g for g in given if g not in known]
             if bad or not given:
@@ -190,8 +196,54 @@ class ComparisonSettings:
         return [None] + list(range(self.first_seed, self.first_seed + self.perturbed_plants))
 
 
-def rig_of(case: str) -> str:
+#: the rigs a case can be on
+RIG_NAMES = ('two_story', 'benchmark', 'mr_damper', 'yielding_brace')
+
+
+def _checked_case_files(given: object) -> dict[str, dict]:
+    """``case_files`` checked (:class:`ComparisonSettings`), each file read and validated."""
+    from rths_bringup.config import ConfigError, load_config
+    if not isinstance(given, dict):
+        raise ValueError(f'compare: case_files must map case names to {{config, rig}}, got '
+                         f'{given!r}')
+    out = {}
+    for name, case in given.items():
+        where = f'compare: case_files.{name}'
+        if name in CASES:
+            raise ValueError(f'{where}: {name} is a built-in case; name yours otherwise')
+        if not isinstance(case, dict) or set(case) - {'config', 'rig', 'scale'} or \
+                'config' not in case or case.get('rig') not in RIG_NAMES:
+            raise ValueError(f'{where} must be {{config: a run configuration file, rig: one '
+                             f'of {list(RIG_NAMES)}, scale: optional}}, got {case!r}')
+        try:
+            cfg = load_config(str(case['config']))
+        except ConfigError as exc:
+            raise ValueError(f'{where}: {exc}') from None
+        if cfg['trajectory.kind'] != 'none' or len(cfg['actuators']) != 1:
+            raise ValueError(f'{where}: {case["config"]} must be a hybrid test with one '
+                             'actuator (the tables are per actuator_1)')
+        out[str(name)] = {'config': str(Path(case['config']).resolve()),
+                          'rig': case['rig'], 'scale': float(case.get('scale', 1.0)),
+                          'values': cfg.values}
+    return out
+
+
+def rig_of(case: str, settings: ComparisonSettings | None = None) -> str:
+    if settings is not None and case in settings.case_files:
+        return settings.case_files[case]['rig']
     return RIGS.get(case, 'benchmark')
+
+
+def _case_values(settings: ComparisonSettings, case: str) -> tuple[dict, float]:
+    """A case's run-configuration values (its base built-in configuration's, or its file's)
+    and its record scale relative to ``settings.scale``."""
+    if case in settings.case_files:
+        own = settings.case_files[case]
+        return json.loads(json.dumps(own['values'], default=str)), own['scale']
+    base, structure, relative_scale = CASES[case]
+    values = load_yaml(builtin_config_path(base).read_text())
+    values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
+    return values, relative_scale
 
 
 def _log(message: str) -> None:
@@ -204,8 +256,7 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
     (a batch sets each run's own). A case of :data:`FITTED_CASES` has its record scaled
     down if its reference (nominal plant) would reach beyond :data:`STROKE_FILL` of the
     rig's stroke at the interface."""
-    base, structure, relative_scale = CASES[case]
-    values = load_yaml(builtin_config_path(base).read_text())
+    values, relative_scale = _case_values(settings, case)
     ground = dict(values.get('ground_motion') or {})
     scale = settings.scale * relative_scale
     if record == 'generated':
@@ -220,7 +271,6 @@ def case_config(settings: ComparisonSettings, case: str, record: str,
                    'ground_motion': ground,
                    'compensator': {'algorithm': 'none',
                                    'parameters': str(parameters) if parameters else None}})
-    values['numerical'] = {**values.get('numerical', {}), 'structure': structure}
     values['plant'] = merged_plant(values.get('plant') or {}, settings.plant)
     label = f'compare/{case}/{record}'
     if case in FITTED_CASES:
@@ -254,7 +304,7 @@ def record_scale_notes(settings: ComparisonSettings) -> list[str]:
     for case in settings.cases:
         if case not in FITTED_CASES:
             continue
-        nominal = settings.scale * CASES[case][2]
+        nominal = settings.scale * _case_values(settings, case)[1]
         for record in settings.records:
             cfg = case_config(settings, case, record)
             if cfg['ground_motion.scale'] < nominal * (1 - 1e-9):
@@ -292,11 +342,13 @@ class IdentificationJob:
 def _identification_jobs(settings: ComparisonSettings, out: Path) -> list[IdentificationJob]:
     """Per rig without a given parameter file, one job per noise realization."""
     jobs = []
-    for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
+    for rig in dict.fromkeys(rig_of(c, settings) for c in settings.cases):
         if rig in settings.parameters:
             continue
-        case = next(c for c in settings.cases if rig_of(c) == rig)
-        values = load_yaml(builtin_config_path(CASES[case][0]).read_text())
+        # the rig's plant: its first built-in case's, else the first file case's on it
+        case = sorted((c for c in settings.cases if rig_of(c, settings) == rig),
+                      key=lambda c: c in settings.case_files)[0]
+        values = _case_values(settings, case)[0]
         plant = {k: v for k, v in merged_plant(values['plant'], settings.plant).items()
                  if k != 'perturbation_seed'}
         for r in range(settings.noise_realizations):
@@ -370,7 +422,7 @@ def identify_rigs(settings: ComparisonSettings, out: Path) -> dict[str, list[Pat
                 processes=min(settings.processes, max(len(jobs), 1)), log=_log,
                 kind='identification', costs=[_identification_cost(j) for j in jobs])
     files: dict[str, list[Path]] = {}
-    for rig in dict.fromkeys(rig_of(c) for c in settings.cases):
+    for rig in dict.fromkeys(rig_of(c, settings) for c in settings.cases):
         if rig in settings.parameters:
             files[rig] = [Path(settings.parameters[rig])]
         else:
@@ -383,7 +435,7 @@ def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> li
     algorithm, seed) with its fingerprint; ``parameters``: per rig, each realization's."""
     planned = []
     for case in settings.cases:
-        params = parameters[rig_of(case)]
+        params = parameters[rig_of(case, settings)]
         for record in settings.records:
             cfg = case_config(settings, case, record)
             base = {k: v for k, v in cfg.values.items() if k != 'compensator'}
@@ -704,7 +756,8 @@ def run_comparison(settings: ComparisonSettings, out: Path) -> dict:
             if wanted:
                 cfg = case_config(settings, case, record)
                 batches.append((cfg.n_steps * len(wanted),
-                                (cfg, case, record, parameters[rig_of(case)], wanted),
+                                (cfg, case, record, parameters[rig_of(case, settings)],
+                                 wanted),
                                 f'{case}_{Path(record).stem}_'
                                 f'{fingerprint([w["fingerprint"] for w in wanted])[:10]}'))
     # the longest first: the workers then finish together, not one waiting out a long

@@ -103,9 +103,10 @@ def substructure_from_parameters(params: Mapping[str, object], dt: float,
     ground = GroundInput.from_acceleration(ground_acceleration(p, dt, n_steps), dt)
     engine = _engine(p)
     if engine == 'opensees':
-        if batch is not None:
-            raise ValueError('numerical.engine opensees: a batch of OpenSees runs is not '
-                             'built yet (openseespy holds one model per process)')
+        if batch not in (None, 1):
+            raise ValueError(f'numerical.engine opensees: a batch of {batch} runs stepped '
+                             'together cannot be (openseespy holds one model per process): '
+                             'run them one at a time')
         from rths_numerical.opensees import OpenSeesSubstructure
         return OpenSeesSubstructure(str(p['model']),
                                     list(p.get('actuator_names') or ['actuator_1']), dt,
