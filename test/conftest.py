@@ -8,7 +8,11 @@ import signal
 import pytest
 from rths_bringup.config import validate
 
-_domains = itertools.count(40 + (os.getpid() % 40))
+#: ROS domains 1-100, split between pytest-xdist's workers (``make test`` runs two), each
+#: worker's from an offset of its own process, so that two sessions at once seldom meet
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+_SPAN = 100 // int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+_domains = itertools.count(os.getpid() % _SPAN)
 
 
 def pytest_configure(config) -> None:
@@ -22,7 +26,7 @@ def pytest_configure(config) -> None:
 @pytest.fixture
 def domain_id() -> int:
     """A ROS_DOMAIN_ID no other graph of this test session uses."""
-    return next(_domains) % 100 + 1
+    return 1 + _WORKER * _SPAN + next(_domains) % _SPAN
 
 
 def short_config(base: str = 'two_story_el_centro', **overrides) -> object:

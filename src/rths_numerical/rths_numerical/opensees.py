@@ -17,7 +17,9 @@ pattern of the record, a ``Path`` series at the loop's dt: relative coordinates,
 on every mass), the measured forces as nodal loads -r at the interface DOFs (one
 ``loadAtNode`` parameter per actuator, updated each step), and the analysis. The model runs
 one step behind the loop, so that the force measured at x_n enters the step that computed
-x_n (:class:`OpenSeesSubstructure`).
+x_n (:class:`OpenSeesSubstructure`). The reference of a linear model is exact, from its
+matrices (:func:`linear_structure`); that of a nonlinear one is the model with the
+specimens coupled in (:func:`coupled_reference`).
 
 openseespy holds one model per process: a substructure builds it fresh in :meth:`start`,
 and an object whose model another has since replaced refuses to step. The wheel's loader
@@ -32,6 +34,7 @@ import json
 import runpy
 import tempfile
 from collections import deque
+from itertools import chain
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -383,18 +386,29 @@ class OpenSeesSubstructure:
         where = {(node, dof): eq for node, dof, eq in matrices['equations']}
         rows = [where[key] for key in
                 list(self.model.interface.values()) + list(self.model.outputs.values())]
-        # dx = c_v v + c_x alpha_1 a, dv = c_v alpha_1 a, da = M^-1 (-M iota da_g - C dv - K dx)
-        self._x_from_a = c_x * alpha1[rows]
-        self._v_from_a = c_v * alpha1[rows]
-        self._a_from_a = -(m_inverse @ (c_v * c + c_x * k) @ alpha1)[rows]
-        self._a_from_v = -c_v * (m_inverse @ k)[rows]
-        self._a_from_ground = -(m_inverse @ m @ matrices['iota'])[rows]
-        self._c_v = c_v
-        # the nodes read each step: every node's v and a, the rows' x
+        # dx = c_v v + c_x alpha_1 a, dv = c_v alpha_1 a, da = M^-1 (-M iota da_g - C dv - K dx):
+        # the rows' [dx, dv, da] = one matrix times [v, a, da_g] of the nodes' DOFs
+        # read each step (every node's v and a, in the nodes' order; the rows' x)
         self._nodes = sorted({node for node, _, _ in matrices['equations']})
-        self._gather = self._gather_index(matrices['equations'])
-        self._rows = [node_dof for node_dof in
-                      list(self.model.interface.values()) + list(self.model.outputs.values())]
+        gather = self._gather_index(matrices['equations'])   # equation -> nodes' order
+        self._gather_size = sum(openseespy().getNDF(node)[0] for node in self._nodes)
+        n, size = len(m), self._gather_size
+        blocks = np.zeros((3 * len(rows), 2 * n + 1))
+        r = len(rows)
+        blocks[:r, :n] = c_v * np.eye(n)[rows]
+        blocks[:r, n:2 * n] = c_x * alpha1[rows]
+        blocks[r:2 * r, n:2 * n] = c_v * alpha1[rows]
+        blocks[2 * r:, :n] = -c_v * (m_inverse @ k)[rows]
+        blocks[2 * r:, n:2 * n] = -(m_inverse @ (c_v * c + c_x * k) @ alpha1)[rows]
+        blocks[2 * r:, -1] = -(m_inverse @ m @ matrices['iota'])[rows]
+        # over the nodes' DOFs (a fixed DOF's column zero)
+        self._step_matrix = np.zeros((3 * r, 2 * size + 1))
+        self._step_matrix[:, gather] = blocks[:, :n]
+        self._step_matrix[:, size + gather] = blocks[:, n:2 * n]
+        self._step_matrix[:, -1] = blocks[:, -1]
+        self._state = np.zeros(2 * size + 1)
+        self._row_index = gather[rows]
+        self._rows = list(self.model.interface.values()) + list(self.model.outputs.values())
         self._step = 0
         self._ring = deque(np.zeros(len(self._parameters))
                            for _ in range(self.force_delay_steps))
@@ -421,19 +435,19 @@ class OpenSeesSubstructure:
         predict them, the acceleration from the equilibrium's increment with the force held
         and the initial stiffness (exact for a linear model)."""
         ops = openseespy()
-        v = np.array([value for node in self._nodes for value in ops.nodeVel(node)])
-        a = np.array([value for node in self._nodes for value in ops.nodeAccel(node)])
-        v, a = v[self._gather], a[self._gather]
-        rows = self._rows
-        x_r = np.array([ops.nodeDisp(node, dof) for node, dof in rows])
-        v_r = np.array([ops.nodeVel(node, dof) for node, dof in rows])
-        a_r = np.array([ops.nodeAccel(node, dof) for node, dof in rows])
+        size = self._gather_size
+        v = np.fromiter(chain.from_iterable(map(ops.nodeVel, self._nodes)), float, size)
+        a = np.fromiter(chain.from_iterable(map(ops.nodeAccel, self._nodes)), float, size)
         ag = self.ground.acceleration
-        dag = (ag[step + 1] - ag[step]) if step + 1 < len(ag) else 0.0
-        self._next = (x_r + self._c_v * v_r + self._x_from_a @ a,
-                      v_r + self._v_from_a @ a,
-                      a_r + self._a_from_a @ a + self._a_from_v @ v
-                      + self._a_from_ground * dag)
+        state = self._state
+        state[:size], state[size:2 * size] = v, a
+        state[-1] = (ag[step + 1] - ag[step]) if step + 1 < len(ag) else 0.0
+        r = len(self._rows)
+        x_r = np.fromiter((ops.nodeDisp(node, dof) for node, dof in self._rows), float, r)
+        here = np.concatenate((x_r, v[self._row_index], a[self._row_index]))
+        change = self._step_matrix @ state
+        self._next = (here[:r] + change[:r], here[r:2 * r] + change[r:2 * r],
+                      here[2 * r:] + change[2 * r:])
         if step + 1 <= self.n_steps:
             m = len(self.model.interface)
             self._displacement[step + 1] = self._next[0][m:]
