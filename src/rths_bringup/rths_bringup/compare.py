@@ -18,6 +18,7 @@ and one PNG per partition case.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import sys
 import time
@@ -439,6 +440,9 @@ def _plan(settings: ComparisonSettings, parameters: dict[str, list[dict]]) -> li
         for record in settings.records:
             cfg = case_config(settings, case, record)
             base = {k: v for k, v in cfg.values.items() if k != 'compensator'}
+            if cfg['numerical.engine'] == 'opensees':   # an edited model runs again
+                base['numerical_model_sha256'] = hashlib.sha256(
+                    Path(cfg['numerical.model']).read_bytes()).hexdigest()
             for r, realization in enumerate(params):
                 for alg in settings.algorithms:
                     for seed in settings.seeds if r == 0 else [None]:
