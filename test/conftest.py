@@ -8,8 +8,9 @@ import signal
 import pytest
 from rths_bringup.config import validate
 
-#: ROS domains 1-100, split between pytest-xdist's workers (``make test`` runs two), each
-#: worker's from an offset of its own process, so that two sessions at once seldom meet
+#: ROS domains 1-100, split between pytest-xdist's workers where the suite runs under it
+#: (``-n 2``), each worker's from an offset of its own process, so that two sessions at once
+#: seldom meet
 _WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
 _SPAN = 100 // int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
 _domains = itertools.count(os.getpid() % _SPAN)
