@@ -59,7 +59,9 @@ def test_the_example_is_the_built_in_two_story_frame():
     ("interface = {'actuator_2': (2, 1)}", "interface names actuators ['actuator_2'], the run "
                                            "has ['actuator_1']"),
     ("interface = {'actuator_1': (2, 1)}\nintegrator = 'Newmark'",
-     "integrator 'Newmark' is not one rths steps"),
+     "integrator 'Newmark' is not one rths steps (an implicit integrator iterates"),
+    ("interface = {'actuator_1': (2, 1)}\nintegrator = 'AlphaOS'",
+     "operator splitting corrects the restoring force with the physical part's initial"),
     ("interface = {'actuator_1': (2, 1)}\ninterface_motion = 'total'",
      'interface_motion must be one of'),
     ("ops.element('zeroLength', 1, 1, 2, '-mat', 7, '-dir', 1)\n"

@@ -53,11 +53,21 @@ from rths_numerical.substructure import GroundInput
 #: step at a known displacement. KRAlphaExplicit (Kolay and Ricles 2014) is model-based and
 #: unconditionally stable on the linear part, of the built-in CR's family; at rho_inf 0.9:
 #: at 1 (no dissipation) its acceleration alternates from step to step under a changing
-#: force, which the compensator reads (the two-story frame's J4 went to 485 %). The others
-#: OpenSees has for hybrid tests (AlphaOS, ExplicitDifference, CentralDifference) step here
-#: once their predictor is written (:class:`OpenSeesSubstructure` computes it, one step
-#: ahead of the model).
+#: force, which the compensator reads (the loop diverged).
 INTEGRATORS: dict[str, tuple[float, ...]] = {'KRAlphaExplicit': (0.9,)}
+#: why OpenSees's other integrators are not stepped (a model file naming one is refused so)
+REFUSED_INTEGRATORS = {
+    **{name: 'an implicit integrator iterates (Newton) an unbounded number of times within '
+       'a real-time step' for name in ('Newmark', 'HHT', 'GeneralizedAlpha', 'TRBDF2',
+                                       'Collocation', 'BackwardEuler')},
+    **{name: 'operator splitting corrects the restoring force with the physical part\'s '
+       'initial stiffness, which rths does not ask of a specimen' for name in
+       ('AlphaOS', 'AlphaOSGeneralized', 'HHTHSIncrReduct')},
+    **{name: 'explicit, but stable only below dt = 2 / omega_max (a frame\'s rotations at '
+       'kHz) and not yet given its predictor here (rths computes the next displacement one '
+       'step ahead of the model)' for name in ('ExplicitDifference', 'CentralDifference',
+                                               'NewmarkExplicit')},
+}
 DEFAULT_INTEGRATOR = 'KRAlphaExplicit'
 INTERFACE_MOTIONS = ('relative', 'absolute')
 #: the libraries the openseespylinux wheel ships in its lib/, in dependency order
@@ -171,11 +181,10 @@ def build_model(path: Path | str, actuators: list[str] | tuple[str, ...]) -> Mod
                                  f'got {motion!r}')
     integrator = names.get('integrator', DEFAULT_INTEGRATOR)
     if integrator not in INTEGRATORS:
+        why = REFUSED_INTEGRATORS.get(integrator, 'not an integrator rths knows')
         raise OpenSeesModelError(
-            f'{path}: integrator {integrator!r} is not one rths steps: an implicit one '
-            f'iterates (Newton) an unbounded number of times within a real-time step; of the '
-            f'explicit ones, {", ".join(INTEGRATORS)} (the predictor rths computes one step '
-            'ahead of the model is written for it alone)')
+            f'{path}: integrator {integrator!r} is not one rths steps ({why}); use '
+            f'{" or ".join(INTEGRATORS)}')
     return ModelFile(path, interface, outputs, direction, motion, integrator)
 
 
