@@ -20,18 +20,19 @@ MODEL = EXAMPLE / 'model.py'
 FRAME = EXAMPLE.parent / 'opensees_frame'
 DT = 1 / 1024
 
-HEADER = """import openseespy.opensees as ops
-ops.model('basic', '-ndm', 1, '-ndf', 1)
-ops.node(1, 0.0)
-ops.node(2, 0.0)
-ops.fix(1, 1)
-ops.mass(2, 600.0)
-"""
+def one_dof_header(mass: float = 600.0) -> str:
+    """A model file's first lines: node 2 of ``mass`` (kg) above the fixed node 1."""
+    return ("import openseespy.opensees as ops\n"
+            "ops.model('basic', '-ndm', 1, '-ndf', 1)\n"
+            "ops.node(1, 0.0)\n"
+            "ops.node(2, 0.0)\n"
+            "ops.fix(1, 1)\n"
+            f"ops.mass(2, {mass!r})\n")
 
 
 def model_file(tmp_path: Path, text: str, name: str = 'model.py') -> Path:
     path = tmp_path / name
-    path.write_text(HEADER + text)
+    path.write_text(one_dof_header() + text)
     return path
 
 
@@ -75,13 +76,7 @@ def test_a_model_file_that_cannot_be_the_substructure_is_refused_before_any_node
     assert message in str(refused.value) and str(path) in str(refused.value)
 
 
-YIELDING_STORY = """import openseespy.opensees as ops
-ops.model('basic', '-ndm', 1, '-ndf', 1)
-ops.node(1, 0.0)
-ops.node(2, 0.0)
-ops.fix(1, 1)
-ops.mass(2, 1000.0)
-ops.uniaxialMaterial('Steel01', 1, 2.0e6 * 2.0e-3, 2.0e6, 0.05)  # fy = k x_y, E0 = k, b
+YIELDING_STORY = one_dof_header(1000.0) + """ops.uniaxialMaterial('Steel01', 1, 2.0e6 * 2.0e-3, 2.0e6, 0.05)  # fy = k x_y, E0 = k, b
 ops.uniaxialMaterial('Elastic', 2, 0.0, 2 * 0.02 * (2.0e6 * 1000.0) ** 0.5)   # the dashpot
 ops.uniaxialMaterial('Parallel', 3, 1, 2)
 ops.element('zeroLength', 1, 1, 2, '-mat', 3, '-dir', 1)

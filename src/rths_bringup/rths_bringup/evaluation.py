@@ -105,9 +105,11 @@ def reference_responses(cfg: RunConfig,
     ground = GroundInput.from_acceleration(
         ground_acceleration(params['numerical_substructure'], cfg['dt'], cfg.n_steps), cfg['dt'])
     if cfg['numerical.engine'] == 'opensees':
-        from rths_numerical.opensees import build_model, model_is_linear
-        model = build_model(cfg['numerical.model'], list(cfg['actuators']))
-        if not model_is_linear(model):
+        from rths_numerical.opensees import build_model, nonlinear_parts, openseespy
+        model = build_model(cfg['numerical.model'], list(cfg['actuators']))   # left built
+        nonlinear = nonlinear_parts(openseespy())
+        openseespy().wipe()
+        if nonlinear:
             return [_opensees_reference(cfg, model, _physical_parts(cfg, params, seed),
                                         ground) for seed in perturbation_seeds]
     ns = structure_from_parameters(params['numerical_substructure'])

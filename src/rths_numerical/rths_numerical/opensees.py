@@ -18,8 +18,8 @@ on every mass), the measured forces as nodal loads -r at the interface DOFs (one
 ``loadAtNode`` parameter per actuator, updated each step), and the analysis. The model runs
 one step behind the loop, so that the force measured at x_n enters the step that computed
 x_n (:class:`OpenSeesSubstructure`). The reference of a linear model is exact, from its
-matrices (:func:`linear_structure`); that of a nonlinear one is the model with the
-specimens coupled in (:func:`coupled_reference`).
+matrices (:func:`linear_structure`); that of a nonlinear one (:func:`nonlinear_parts`) is the model
+with the specimens coupled in (:func:`coupled_reference`).
 
 openseespy holds one model per process: a substructure builds it fresh in :meth:`start`,
 and an object whose model another has since replaced refuses to step. The wheel's loader
@@ -240,18 +240,24 @@ def _equations(ops: ModuleType) -> list[tuple[int, int, int]]:
             for d, eq in enumerate(ops.nodeDOFs(node)) if eq >= 0]
 
 
+def _analysis(ops: ModuleType, *integrator: object) -> None:
+    """The analysis rths sets up, for GimmeMCK's matrices and for the steps alike, so that
+    both number the equations the same way (``Plain``)."""
+    ops.constraints('Transformation')
+    ops.numberer('Plain')
+    ops.system('FullGeneral')
+    ops.algorithm('Linear')
+    ops.integrator(*integrator)
+    ops.analysis('Transient')
+
+
 def model_matrices(ops: ModuleType, ground_direction: int) -> dict[str, object]:
     """M, C and K (its initial tangent) of the model built, over its equations (OpenSees's
     GimmeMCK, with the constraints and numbering of the substructure's analysis, which it
     leaves set up: wipeAnalysis before another), ``equations``: (node, DOF, equation) of
     every free DOF, and ``iota``: the ground's influence vector (1 on the equations of DOF
     ``ground_direction``)."""
-    ops.constraints('Transformation')
-    ops.numberer('Plain')
-    ops.system('FullGeneral')
-    ops.algorithm('Linear')
-    ops.integrator('GimmeMCK', 1.0, 0.0, 0.0)
-    ops.analysis('Transient')
+    _analysis(ops, 'GimmeMCK', 1.0, 0.0, 0.0)
     out = {}
     for key, factors in (('M', (1.0, 0.0, 0.0)), ('C', (0.0, 1.0, 0.0)),
                          ('K', (0.0, 0.0, 1.0))):
@@ -374,13 +380,8 @@ class OpenSeesSubstructure:
             tag = _FORCE_TAG + 1 + i
             ops.parameter(tag, 'loadPattern', _FORCE_TAG, 'loadAtNode', node, dof)
             self._parameters.append(tag)
-        ops.constraints('Transformation')
-        ops.numberer('Plain')
-        ops.system('FullGeneral')
-        ops.algorithm('Linear')
         rho, = INTEGRATORS[self.model.integrator]
-        ops.integrator(self.model.integrator, rho)
-        ops.analysis('Transient')
+        _analysis(ops, self.model.integrator, rho)
         self._force_weight = 1.0 / (1.0 + rho)   # OpenSees's alpha_F
         # KRAlphaExplicit's predictor, and the incremental equilibrium that gives the
         # acceleration of the step predicted (on the equations with mass), as matrices from
@@ -399,9 +400,8 @@ class OpenSeesSubstructure:
         # the rows' [dx, dv, da] = one matrix times [v, a, da_g] of the nodes' DOFs
         # read each step (every node's v and a, in the nodes' order; the rows' x)
         self._nodes = sorted({node for node, _, _ in matrices['equations']})
-        gather = self._gather_index(matrices['equations'])   # equation -> nodes' order
-        self._gather_size = sum(openseespy().getNDF(node)[0] for node in self._nodes)
-        n, size = len(m), self._gather_size
+        gather, size = self._gather_index(matrices['equations'])   # equation -> nodes' order
+        self._gather_size, n = size, len(m)
         blocks = np.zeros((3 * len(rows), 2 * n + 1))
         r = len(rows)
         blocks[:r, :n] = c_v * np.eye(n)[rows]
@@ -426,8 +426,9 @@ class OpenSeesSubstructure:
         self._predict(0)
         return self._interface_motion(0)
 
-    def _gather_index(self, equations: list[tuple[int, int, int]]) -> np.ndarray:
-        """Where each equation's value sits in the nodes' DOF values laid end to end."""
+    def _gather_index(self, equations: list[tuple[int, int, int]]) -> tuple[np.ndarray, int]:
+        """Where each equation's value sits in the nodes' DOF values laid end to end, and
+        how many values those are."""
         ops = openseespy()
         offset, start = 0, {}
         for node in self._nodes:
@@ -436,7 +437,7 @@ class OpenSeesSubstructure:
         index = np.empty(len(equations), int)
         for node, dof, eq in equations:
             index[eq] = start[node] + dof - 1
-        return index
+        return index, offset
 
     def _predict(self, step: int) -> None:
         """The motion of step + 1 from the committed state of ``step``, into ``_next`` (the
@@ -597,17 +598,6 @@ def _coupled_analysis(model: ModelFile, parts: list[PhysicalPart], ground_accele
     names = tuple(model.outputs) + tuple(n for part in parts for n in part.dof_names)
     displacement = np.concatenate([ns.displacement[::substeps], inner], axis=1)
     return CoupledReference(names, displacement, interface, force)
-
-
-def model_is_linear(model: ModelFile) -> bool:
-    """Whether ``model`` has no nonlinear parts (:func:`nonlinear_parts`): its reference is
-    then exact, from its matrices, and otherwise :func:`coupled_reference`."""
-    ops = openseespy()
-    build_model(model.path, list(model.interface))
-    try:
-        return not nonlinear_parts(ops)
-    finally:
-        ops.wipe()
 
 
 def linear_matrices(model: ModelFile) -> dict[str, object]:
