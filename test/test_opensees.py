@@ -10,8 +10,9 @@ from rths_bringup.graph import run_graph
 from rths_bringup.offline import run_offline
 from rths_msgs_py.bag import read_recording
 from rths_numerical.factory import DEFAULTS as NS_DEFAULTS, ground_acceleration
-from rths_numerical.opensees import INTEGRATORS, OpenSeesModelError, OpenSeesSubstructure, \
-    build_model, linear_structure, openseespy
+from rths_numerical.opensees import OpenSeesModelError, OpenSeesSubstructure, build_model, \
+    linear_structure, openseespy
+from rths_numerical.opensees_integrators import ExplicitIntegrator, integrator_from
 from rths_numerical.structure import two_story_frame
 from rths_numerical.substructure import GroundInput, NumericalSubstructure
 
@@ -46,7 +47,8 @@ def test_the_example_is_the_built_in_two_story_frame():
     declarations are read."""
     model = build_model(MODEL, ['actuator_1'])
     assert model.interface == {'actuator_1': (2, 1)} and model.outputs == {'floor_1': (2, 1)}
-    assert model.interface_motion == 'absolute' and model.integrator == 'KRAlphaExplicit'
+    assert model.interface_motion == 'absolute'
+    assert model.integrator == ExplicitIntegrator('KRAlphaExplicit', (0.9,))
     ours, theirs = linear_structure(model), two_story_frame()
     for key in ('M', 'C', 'K'):
         np.testing.assert_allclose(getattr(ours, key), getattr(theirs, key), rtol=1e-12)
@@ -63,6 +65,17 @@ def test_the_example_is_the_built_in_two_story_frame():
      "integrator 'Newmark' is not one rths steps (an implicit integrator iterates"),
     ("interface = {'actuator_1': (2, 1)}\nintegrator = 'AlphaOS'",
      "operator splitting corrects the restoring force with the physical part's initial"),
+    ("interface = {'actuator_1': (2, 1)}\nintegrator = ('KRAlphaExplicit', 1.0)",
+     "rho_inf must be a number in [0, 0.99]; got 1.0 (at 1 (no dissipation"),
+    ("interface = {'actuator_1': (2, 1)}\nintegrator = ('HHTExplicit', 0.9)",
+     "with alpha 0.9 needs gamma above 3/2 - alpha = 0.6 (got 0.5)"),
+    ("interface = {'actuator_1': (2, 1)}\nintegrator = 'ExplicitDifference'",
+     'half-step velocity it keeps to itself'),
+    # a 600 kg node on 6e9 N/m: 503 Hz, omega dt 3.09 at 1024 Hz
+    ("ops.uniaxialMaterial('Elastic', 1, 6.0e9)\n"
+     "ops.element('zeroLength', 1, 1, 2, '-mat', 1, '-dir', 1)\n"
+     "interface = {'actuator_1': (2, 1)}\nintegrator = 'CentralDifference'",
+     "CentralDifference is stable only for omega dt <= 2; the model's highest mode, 503.3 Hz"),
     ("interface = {'actuator_1': (2, 1)}\ninterface_motion = 'total'",
      'interface_motion must be one of'),
     ("ops.element('zeroLength', 1, 1, 2, '-mat', 7, '-dir', 1)\n"
@@ -159,10 +172,9 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     """The model runs a step behind the loop, so the force measured at x_n enters the
     equilibrium of the step that computed x_n, as in the built-in CR: a force first felt at
     step 1 moves the interface at step 2, as the built-in's does, not at step 3 as with
-    force_delay_steps 1, by KRAlphaExplicit's first step to 1e-12. The displacement
-    OpenSees commits is the one rths predicted and commanded, and under El Centro and a 2.5
-    Hz force the floor is within 1e-4 of its peak of the built-in CR's (9e-6 measured; with
-    the force held over the step instead of taken at its alpha point, 0.78 %)."""
+    force_delay_steps 1, by KRAlphaExplicit's first step to 1e-12 (with the force held
+    over the step instead of taken at its alpha point, the open loop was 0.78 % off CR's,
+    not 9e-6)."""
     quiet = GroundInput.from_acceleration(np.zeros(5), DT)
     step = {'opensees': OpenSeesSubstructure(MODEL, ['actuator_1'], DT, quiet),
             **{d: NumericalSubstructure(two_story_frame(), 'cr', DT, quiet, force_delay_steps=d)
@@ -180,7 +192,7 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     # alpha_1 a_1 (0.96 times CR's x_2)
     mass, stiffness = 600.0, 2.13e5
     damping = 2 * 0.02 * np.sqrt(stiffness * mass)
-    rho = INTEGRATORS['KRAlphaExplicit'][0]
+    rho, = build_model(MODEL, ['actuator_1']).integrator.arguments
     alpha_m, alpha_f = (2 - rho) / (1 + rho), 1 / (1 + rho)
     gamma, beta = 0.5 * (3 - rho) / (1 + rho), 1 / (1 + rho) ** 2
     a = mass + gamma * DT * damping + beta * DT ** 2 * stiffness
@@ -189,24 +201,87 @@ def test_the_engine_steps_as_the_built_in_one_with_the_force_in_the_same_step():
     a_1 = -alpha_f * 400.0 / (mass * (1 - alpha_3))
     assert moved['opensees'][1] == pytest.approx((0.5 + gamma) * DT ** 2 * mass / a * a_1,
                                                  rel=1e-12)
+
+
+def model_with(integrator: object, tmp_path: Path, model: Path = MODEL) -> Path:
+    """``model`` with a line naming ``integrator``."""
+    path = tmp_path / f'{model.stem}_{abs(hash(repr(integrator)))}.py'
+    path.write_text(f'{model.read_text()}\nintegrator = {integrator!r}\n')
+    return path
+
+
+@pytest.mark.parametrize('integrator, tolerance', [
+    # measured off CR: 9e-6, 1.1e-4, 5.2e-4, 5.4e-3 (alpha's dissipation), 5.2e-4, 5.2e-4
+    ('KRAlphaExplicit', 1e-4), (('KRAlphaExplicit', 0.6), 5e-4),
+    (('NewmarkExplicit', 0.5), 2e-3), (('HHTExplicit', 0.9, 0.65), 1e-2),
+    (('HHTExplicit', 1.0), 2e-3), ('CentralDifference', 2e-3)])
+def test_each_integrator_commits_the_displacement_commanded(tmp_path, integrator, tolerance):
+    """Under El Centro and a 2.5 Hz force, open loop, the displacement OpenSees commits is
+    the one rths predicted and commanded (to 1e-15: the predictor is the integrator's own
+    newStep; central difference's step is the equilibrium at t_n, committed as sent), and
+    the floor is within ``tolerance`` of its peak of the built-in CR's."""
     n = 6144
     ag = ground_acceleration({**NS_DEFAULTS, 'ground_motion.source': 'el_centro',
                               'ground_motion.scale': 0.2, 'ground_motion.highpass': 0.3}, DT, n)
     ground = GroundInput.from_acceleration(ag, DT)
-    ours = OpenSeesSubstructure(MODEL, ['actuator_1'], DT, ground)
+    ours = OpenSeesSubstructure(model_with(integrator, tmp_path), ['actuator_1'], DT, ground)
     theirs = NumericalSubstructure(two_story_frame(), 'cr', DT, ground)
     ours.start()
     theirs.start()
     ops = openseespy()
+    behind = ours.model.integrator.steps_behind
+    assert behind == (0 if integrator == 'CentralDifference' else 1)
     for k in range(n):
         force = np.array([300.0 * np.sin(2 * np.pi * 2.5 * k * DT)])
         commanded = ours.advance(force).position[0] - ground.displacement[k + 1]
         theirs.advance(force)
-        if k:   # OpenSees has taken step k: its committed x_k is the one commanded before
-            assert ops.nodeDisp(2, 1) == pytest.approx(ours.displacement[k, 0], abs=1e-15)
+        committed = k + 1 - behind   # the step OpenSees has taken: its x was commanded before
+        if committed:
+            assert ops.nodeDisp(2, 1) == pytest.approx(ours.displacement[committed, 0],
+                                                       abs=1e-15)
         assert commanded == pytest.approx(ours.displacement[k + 1, 0], abs=1e-15)
     floor, twin = ours.displacement[:, 0], theirs.displacement[:, 0]
-    assert np.max(np.abs(floor - twin)) < 1e-4 * np.max(np.abs(twin))
+    assert np.max(np.abs(floor - twin)) < tolerance * np.max(np.abs(twin))
+
+
+@pytest.mark.parametrize('integrator', [('NewmarkExplicit', 0.6), ('HHTExplicit', 0.9, 0.65),
+                                        'CentralDifference'])
+def test_the_stability_limit_is_opensees_s(integrator):
+    """The limit rths checks a conditionally stable integrator against is where OpenSees's
+    own analysis of one undamped mode starts to grow: from a displaced start, 2 % below it
+    the last 1000 of 2000 steps do not swing wider than the first 1000 (central
+    difference, undamped, to 1e-3), 2 % above it they swing 10 times wider (sqrt(2 /
+    gamma) for NewmarkExplicit)."""
+    spec = integrator_from(integrator, 'test')
+    limit = spec.stability_limit()
+    if spec.name == 'NewmarkExplicit':
+        assert limit == pytest.approx(np.sqrt(2 / 0.6), rel=1e-8)
+    ops = openseespy()
+    peaks = []
+    for factor in (0.98, 1.02):
+        ops.wipe()
+        ops.model('basic', '-ndm', 1, '-ndf', 1)
+        ops.node(1, 0.0)
+        ops.node(2, 0.0)
+        ops.fix(1, 1)
+        ops.mass(2, 1.0)
+        ops.uniaxialMaterial('Elastic', 1, (factor * limit / DT) ** 2)
+        ops.element('zeroLength', 1, 1, 2, '-mat', 1, '-dir', 1)
+        ops.setNodeDisp(2, 1, 1e-3, '-commit')
+        ops.constraints('Plain')
+        ops.numberer('Plain')
+        ops.system('FullGeneral')
+        ops.algorithm('Linear')
+        ops.integrator(*spec.command)
+        ops.analysis('Transient')
+        swing = np.zeros(2000)
+        for k in range(2000):
+            assert ops.analyze(1, DT) == 0
+            swing[k] = abs(ops.nodeDisp(2, 1))
+        swing = np.nan_to_num(swing, nan=np.inf)   # overflowed
+        peaks.append(swing[1000:].max() / swing[:1000].max())
+    ops.wipe()
+    assert peaks[0] <= 1.001 and peaks[1] > 10, peaks
 
 
 def test_one_model_per_process():
@@ -269,20 +344,7 @@ def test_over_dds_an_opensees_run_equals_offline(tmp_path, domain_id):
                                atol=1e-9 * np.abs(offline.structure_position).max())
 
 
-def test_every_integrator_offered_runs(tmp_path):
-    """Each of the explicit integrators a model may name steps the example's story (pushed
-    by the measured force's -r), and a model file that does not exist is named."""
-    text = MODEL.read_text()
-    ground = GroundInput.from_acceleration(np.zeros(21), DT)
-    for name in INTEGRATORS:
-        path = tmp_path / f'{name}.py'
-        path.write_text(f'{text}\nintegrator = {name!r}\n')
-        ns = OpenSeesSubstructure(path, ['actuator_1'], DT, ground)
-        assert ns.model.integrator == name
-        ns.start()
-        for _ in range(20):
-            motion = ns.advance(np.array([100.0]))
-        assert motion.position[0] < 0, name
+def test_a_model_file_that_does_not_exist_is_named():
     with pytest.raises(OpenSeesModelError, match="numerical.model '/nonexistent/model.py' is "
                                                  'not a file'):
         build_model(Path('/nonexistent/model.py'), ['actuator_1'])

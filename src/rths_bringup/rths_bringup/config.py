@@ -422,15 +422,15 @@ def _check_ground_motion(cfg: RunConfig, source: str) -> None:
 
 def _check_structure(cfg: RunConfig, source: str) -> None:
     """The structure loads and has one interface DOF per actuator; an OpenSees model
-    builds and names an existing interface DOF per actuator."""
+    builds, names an existing interface DOF per actuator and has an integrator stable at
+    the loop's step."""
     if cfg['numerical.engine'] == 'opensees':
         if not cfg['numerical.model']:
             raise ConfigError(f'{source}: numerical.engine opensees needs numerical.model, the '
                               'OpenSees model file (Python)')
-        from rths_numerical.opensees import OpenSeesModelError, build_model, openseespy
+        from rths_numerical.opensees import OpenSeesModelError, check_model
         try:
-            build_model(cfg['numerical.model'], list(cfg['actuators']))
-            openseespy().wipe()
+            check_model(cfg['numerical.model'], list(cfg['actuators']), cfg['dt'])
         except OpenSeesModelError as exc:
             missing = not Path(cfg['numerical.model']).is_file()
             raise ConfigError(f'{source}: numerical.model: {exc}'

@@ -119,14 +119,22 @@ def reference_responses(cfg: RunConfig,
     out = []
     for b, ref in enumerate(refs):
         disp = history.displacement[b]
-        interface = disp[:, list(ns.interface_dofs)]
-        if ns.interface_motion == 'absolute':
-            interface = interface + ground.displacement[:, None]
         force = ref.part_forces(disp, history.velocity[b], history.acceleration[b],
                                 history.law_forces[b])
-        out.append(ReferenceResponse(ref.dof_names, disp, np.max(np.abs(interface), axis=0),
-                                     interface, force))
+        out.append(_response(ref.dof_names, disp, disp[:, list(ns.interface_dofs)], force,
+                             ns.interface_motion, ground))
     return out
+
+
+def _response(dof_names: Sequence[str], displacement: np.ndarray, interface: np.ndarray,
+              force: np.ndarray, interface_motion: str,
+              ground: GroundInput) -> ReferenceResponse:
+    """The reference response from the interface's motion relative to the ground, made
+    the actuator's (plus the ground's where the rig imposes absolute motion)."""
+    if interface_motion == 'absolute':
+        interface = interface + ground.displacement[:, None]
+    return ReferenceResponse(tuple(dof_names), displacement, np.max(np.abs(interface), axis=0),
+                             interface, force)
 
 
 def _physical_parts(cfg: RunConfig, params: dict, seed: int | None,
@@ -155,11 +163,8 @@ def _opensees_reference(cfg: RunConfig, model, parts: list[PhysicalPart],
           f'analyses at dt/{REFERENCE_SUBSTEPS} and dt/{2 * REFERENCE_SUBSTEPS} '
           f'({cfg.n_steps * 3 * REFERENCE_SUBSTEPS} steps)', file=sys.stderr, flush=True)
     ref = coupled_reference(model, parts, ground.acceleration, cfg['dt'])
-    interface = ref.interface
-    if model.interface_motion == 'absolute':
-        interface = interface + ground.displacement[:, None]
-    return ReferenceResponse(ref.dof_names, ref.displacement,
-                             np.max(np.abs(interface), axis=0), interface, ref.force)
+    return _response(ref.dof_names, ref.displacement, ref.interface, ref.force,
+                     model.interface_motion, ground)
 
 
 def _structure_pairs(rec: Recording, reference: ReferenceResponse | None

@@ -281,3 +281,24 @@ def mr_damper_rates(x: float, v: float, y: float, z: float, u: float,
     lower = size if p[10] == 2.0 else size ** (p[10] - 1.0)  # as in bouc_wen_rate
     dz = -p[7] * abs(rel) * z * lower - p[8] * rel * lower * size + p[9] * rel
     return dy, dz, -p[11] * (u - p[MR_COMMAND]), c1 * dy
+
+
+@kernel
+def law_rates(kind: int, deformation: float, rate: float, z: np.ndarray, first: int,
+              p: np.ndarray, out: np.ndarray) -> float:
+    """One law of ``kind`` in an ODE whose states are ``z`` (its own from ``first``, as
+    :data:`LAW_STATES` counts them): its states' rates into ``out`` at the same places, at
+    its deformation (m) and that's rate (m/s); returns its force in its own unit: zeta for
+    the yielding springs (the force is that times their ``hysteretic_force``), N for the MR
+    damper (less its accumulator's k1 x, which the structure's K holds). ``p`` the law's
+    ``parameters()``, an MR damper's with its command (V) at :data:`MR_COMMAND`."""
+    if kind == BOUC_WEN:
+        out[first] = bouc_wen_rate(z[first], rate, p[0], p[1], p[2], p[3], p[4])
+        return z[first]
+    if kind == BILINEAR:
+        out[first] = bilinear_rate(z[first], rate, p[4])
+        return z[first]
+    dy, dz, du, force = mr_damper_rates(deformation, rate, z[first], z[first + 1],
+                                        z[first + 2], p)
+    out[first], out[first + 1], out[first + 2] = dy, dz, du
+    return force

@@ -10,7 +10,8 @@ constraints), which also names the interface of each actuator:
     ground_direction = 1                 # optional: the DOF the ground acceleration drives
     interface_motion = 'relative'        # optional: 'absolute' for a PS standing on the
                                          # interface (the actuator adds the ground's motion)
-    integrator = 'KRAlphaExplicit'       # optional: one of INTEGRATORS
+    integrator = ('KRAlphaExplicit', 0.9)  # optional: as ops.integrator takes it, one of
+                                         # rths_numerical.opensees_integrators's
 
 rths adds the rest, the same for every model: the ground motion (a ``UniformExcitation``
 pattern of the record, a ``Path`` series at the loop's dt: relative coordinates, M iota a_g
@@ -43,32 +44,14 @@ import numpy as np
 from rths_msgs_py.signals import InterfaceMotion
 
 from rths_numerical.integrators import State
+from rths_numerical.opensees_integrators import DEFAULT_ARGUMENTS, ExplicitIntegrator, \
+    IntegratorError, integrator_from
 from rths_numerical.reference import PhysicalPart, PrescribedPart
 from rths_numerical.structure import Substructure
 from rths_numerical.substructure import GroundInput
 
-#: the integrators a hybrid test may step with (OpenSees's arguments after the name), explicit
-#: in displacement: x_{n+1} from the state of step n, so a step costs one linear solve and no
-#: Newton iterations of unbounded count, and a nonlinear element's force is evaluated once per
-#: step at a known displacement. KRAlphaExplicit (Kolay and Ricles 2014) is model-based and
-#: unconditionally stable on the linear part, of the built-in CR's family; at rho_inf 0.9:
-#: at 1 (no dissipation) its acceleration alternates from step to step under a changing
-#: force, which the compensator reads (the loop diverged).
-INTEGRATORS: dict[str, tuple[float, ...]] = {'KRAlphaExplicit': (0.9,)}
-#: why OpenSees's other integrators are not stepped (a model file naming one is refused so)
-REFUSED_INTEGRATORS = {
-    **{name: 'an implicit integrator iterates (Newton) an unbounded number of times within '
-       'a real-time step' for name in ('Newmark', 'HHT', 'GeneralizedAlpha', 'TRBDF2',
-                                       'Collocation', 'BackwardEuler')},
-    **{name: 'operator splitting corrects the restoring force with the physical part\'s '
-       'initial stiffness, which rths does not ask of a specimen' for name in
-       ('AlphaOS', 'AlphaOSGeneralized', 'HHTHSIncrReduct')},
-    **{name: 'explicit, but stable only below dt = 2 / omega_max (a frame\'s rotations at '
-       'kHz) and not yet given its predictor here (rths computes the next displacement one '
-       'step ahead of the model)' for name in ('ExplicitDifference', 'CentralDifference',
-                                               'NewmarkExplicit')},
-}
-DEFAULT_INTEGRATOR = 'KRAlphaExplicit'
+DEFAULT_INTEGRATOR = ExplicitIntegrator('KRAlphaExplicit',
+                                        DEFAULT_ARGUMENTS['KRAlphaExplicit'])
 INTERFACE_MOTIONS = ('relative', 'absolute')
 #: the libraries the openseespylinux wheel ships in its lib/, in dependency order
 _BUNDLED = ('libquadmath.so.0', 'libgfortran.so.4', 'libblas.so.3', 'liblapack.so.3',
@@ -113,7 +96,7 @@ class ModelFile:
     outputs: dict[str, tuple[int, int]]
     ground_direction: int = 1
     interface_motion: str = 'relative'
-    integrator: str = DEFAULT_INTEGRATOR
+    integrator: ExplicitIntegrator = DEFAULT_INTEGRATOR
 
     @property
     def name(self) -> str:
@@ -179,13 +162,28 @@ def build_model(path: Path | str, actuators: list[str] | tuple[str, ...]) -> Mod
     if motion not in INTERFACE_MOTIONS:
         raise OpenSeesModelError(f'{path}: interface_motion must be one of {INTERFACE_MOTIONS}, '
                                  f'got {motion!r}')
-    integrator = names.get('integrator', DEFAULT_INTEGRATOR)
-    if integrator not in INTEGRATORS:
-        why = REFUSED_INTEGRATORS.get(integrator, 'not an integrator rths knows')
-        raise OpenSeesModelError(
-            f'{path}: integrator {integrator!r} is not one rths steps ({why}); use '
-            f'{" or ".join(INTEGRATORS)}')
+    try:
+        integrator = integrator_from(names.get('integrator', DEFAULT_INTEGRATOR.command),
+                                     str(path))
+    except IntegratorError as exc:
+        raise OpenSeesModelError(str(exc)) from None
     return ModelFile(path, interface, outputs, direction, motion, integrator)
+
+
+def check_model(path: Path | str, actuators: list[str] | tuple[str, ...],
+                dt: float) -> ModelFile:
+    """:func:`build_model`, and its integrator's stability at the loop's step ``dt`` (s) on
+    the model's highest mode; the domain is wiped after."""
+    model = build_model(path, actuators)
+    ops = openseespy()
+    try:
+        matrices = model_matrices(ops, model.ground_direction)
+        model.integrator.check_stable(dt, matrices['M'], matrices['K'], str(model.path))
+    except IntegratorError as exc:
+        raise OpenSeesModelError(str(exc)) from None
+    finally:
+        ops.wipe()
+    return model
 
 
 #: the element and material types whose force is linear in the displacement and velocity
@@ -285,14 +283,13 @@ class OpenSeesSubstructure:
     equilibrium of the step that computed x_n, as in the built-in CR (and in OpenFresco's
     experimental elements): :meth:`advance` with r_n takes OpenSees's step n-1 -> n (its
     own prediction of x_n, the one commanded, then the equilibrium at t_{n-1} + alpha_F dt
-    with the force there, (1 - alpha_F) r_{n-1} + alpha_F r_n) and returns
-    x_{n+1} as OpenSees will predict it from the committed state n: KRAlphaExplicit's
-    x_{n+1} = x_n + dt v_n + (1/2 + gamma) dt^2 alpha_1 a_n, v_{n+1} = v_n + dt alpha_1 a_n,
-    alpha_1 = (M + gamma dt C + beta dt^2 K_0)^-1 M (its rows for the interface and the
-    recorded DOFs, computed once). The acceleration sent with x_{n+1}, whose own force is
-    not measured yet, is the equilibrium's with r_n held, as the built-in's: a_n plus
-    M^-1 of the increment of the ground's load, C v and K_0 x (exact for a linear model; the
-    initial stiffness for a nonlinear one)."""
+    with the force there, (1 - alpha_F) r_{n-1} + alpha_F r_n) and returns x_{n+1} as
+    OpenSees will predict it from the committed state n, by the integrator's predictor
+    (:meth:`~rths_numerical.opensees_integrators.ExplicitIntegrator.predictor`, its rows
+    for the interface and the recorded DOFs, computed once). The acceleration sent with
+    x_{n+1}, whose own force is not measured yet, is the equilibrium's with r_n held, as the
+    built-in's. Central difference steps n -> n+1 with r_n itself (its equilibrium is at
+    t_n): the state it commits is the one sent."""
 
     def __init__(self, model_path: Path | str, actuators: list[str] | tuple[str, ...],
                  dt: float, ground, force_delay_steps: int = 0,
@@ -380,41 +377,31 @@ class OpenSeesSubstructure:
             tag = _FORCE_TAG + 1 + i
             ops.parameter(tag, 'loadPattern', _FORCE_TAG, 'loadAtNode', node, dof)
             self._parameters.append(tag)
-        rho, = INTEGRATORS[self.model.integrator]
-        _analysis(ops, self.model.integrator, rho)
-        self._force_weight = 1.0 / (1.0 + rho)   # OpenSees's alpha_F
-        # KRAlphaExplicit's predictor, and the incremental equilibrium that gives the
-        # acceleration of the step predicted (on the equations with mass), as matrices from
-        # the committed v and a of every equation to the rows' (interface DOFs, outputs)
-        gamma, beta = 0.5 * (3.0 - rho) / (1.0 + rho), 1.0 / (1.0 + rho) ** 2
-        m, c, k = matrices['M'], matrices['C'], matrices['K']
-        alpha1 = np.linalg.solve(m + gamma * self.dt * c + beta * self.dt ** 2 * k, m)
-        c_x, c_v = (0.5 + gamma) * self.dt ** 2, self.dt
-        massive = np.flatnonzero(np.diag(m) > 0.0)
-        m_inverse = np.zeros_like(m)   # M^-1 on the equations with mass, 0 elsewhere
-        m_inverse[np.ix_(massive, massive)] = np.linalg.inv(m[np.ix_(massive, massive)])
-        where = {(node, dof): eq for node, dof, eq in matrices['equations']}
-        rows = [where[key] for key in
-                list(self.model.interface.values()) + list(self.model.outputs.values())]
-        # dx = c_v v + c_x alpha_1 a, dv = c_v alpha_1 a, da = M^-1 (-M iota da_g - C dv - K dx):
-        # the rows' [dx, dv, da] = one matrix times [v, a, da_g] of the nodes' DOFs
-        # read each step (every node's v and a, in the nodes' order; the rows' x)
+        integrator = self.model.integrator
+        try:
+            integrator.check_stable(self.dt, matrices['M'], matrices['K'], str(self.model.path))
+        except IntegratorError as exc:
+            ops.wipe()
+            raise OpenSeesModelError(str(exc)) from None
+        _analysis(ops, *integrator.command)
+        self._force_weight = integrator.force_weight
+        self._last_force = np.zeros(len(self._parameters))
+        # the integrator's predictor as one matrix from the committed v and a of every node
+        # DOF (and the ground's increment) to the rows' [dx, dv, da] (interface DOFs, outputs)
+        moves = integrator.predictor(self.dt, matrices['M'], matrices['C'], matrices['K'])
         self._nodes = sorted({node for node, _, _ in matrices['equations']})
         gather, size = self._gather_index(matrices['equations'])   # equation -> nodes' order
-        self._gather_size, n = size, len(m)
-        blocks = np.zeros((3 * len(rows), 2 * n + 1))
+        self._gather_size, n = size, len(matrices['M'])
+        rows = [{(node, dof): eq for node, dof, eq in matrices['equations']}[key] for key in
+                list(self.model.interface.values()) + list(self.model.outputs.values())]
         r = len(rows)
-        blocks[:r, :n] = c_v * np.eye(n)[rows]
-        blocks[:r, n:2 * n] = c_x * alpha1[rows]
-        blocks[r:2 * r, n:2 * n] = c_v * alpha1[rows]
-        blocks[2 * r:, :n] = -c_v * (m_inverse @ k)[rows]
-        blocks[2 * r:, n:2 * n] = -(m_inverse @ (c_v * c + c_x * k) @ alpha1)[rows]
-        blocks[2 * r:, -1] = -(m_inverse @ m @ matrices['iota'])[rows]
-        # over the nodes' DOFs (a fixed DOF's column zero)
-        self._step_matrix = np.zeros((3 * r, 2 * size + 1))
-        self._step_matrix[:, gather] = blocks[:, :n]
-        self._step_matrix[:, size + gather] = blocks[:, n:2 * n]
-        self._step_matrix[:, -1] = blocks[:, -1]
+        self._step_matrix = np.zeros((3 * r, 2 * size + 1))   # a fixed DOF's column zero
+        for i, move in enumerate(moves):
+            block = self._step_matrix[i * r:(i + 1) * r]
+            block[:, gather] = move[rows, :n]
+            block[:, size + gather] = move[rows, n:2 * n]
+            if move.shape[1] > 2 * n:
+                block[:, -1] = move[rows, -1]
         self._state = np.zeros(2 * size + 1)
         self._row_index = gather[rows]
         self._rows = list(self.model.interface.values()) + list(self.model.outputs.values())
@@ -441,9 +428,9 @@ class OpenSeesSubstructure:
 
     def _predict(self, step: int) -> None:
         """The motion of step + 1 from the committed state of ``step``, into ``_next`` (the
-        rows) and the recorded arrays: displacement and velocity as KRAlphaExplicit will
+        rows) and the recorded arrays: displacement and velocity as the integrator will
         predict them, the acceleration from the equilibrium's increment with the force held
-        and the initial stiffness (exact for a linear model)."""
+        and the initial stiffness (central difference: the committed state itself)."""
         ops = openseespy()
         size = self._gather_size
         v = np.fromiter(chain.from_iterable(map(ops.nodeVel, self._nodes)), float, size)
@@ -488,9 +475,11 @@ class OpenSeesSubstructure:
         if self.force_delay_steps:
             self._ring.append(now.copy())
             now = self._ring.popleft()
-        if self._step > 0:   # OpenSees's step n-1 -> n with the force measured at x_n
-            # its equilibrium is at t_{n-1} + alpha_F dt, where the load is held: the force
-            # there, linear between the measurements (held at r_n: first order in dt)
+        if self._step >= self.model.integrator.steps_behind:
+            # OpenSees's step n-1 -> n with the force measured at x_n (central difference:
+            # n -> n+1, its equilibrium at t_n). The equilibrium is at t_{n-1} + alpha_F dt,
+            # where the load is held: the force there, linear between the measurements
+            # (held at r_n: first order in dt)
             at = self._force_weight * now + (1.0 - self._force_weight) * self._last_force
             for tag, value in zip(self._parameters, at):
                 ops.updateParameter(tag, -float(value))   # the PS's restoring force on the NS

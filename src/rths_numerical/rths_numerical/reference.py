@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 from rths_msgs_py.compiled import copy_into, kernel, kernel_array
-from rths_msgs_py.hysteresis import (BILINEAR, BOUC_WEN, LAW_STATES, MR_COMMAND, MR_DAMPER,
-                                     Bilinear, BoucWen, MRDamper, bilinear_rate, bouc_wen_rate,
-                                     mr_damper_rates, padded_schedules, scheduled_voltage)
+from rths_msgs_py.hysteresis import (BILINEAR, LAW_STATES, MR_COMMAND, MR_DAMPER, Bilinear,
+                                     BoucWen, MRDamper, law_rates, padded_schedules,
+                                     scheduled_voltage)
 
 from rths_numerical.structure import Substructure
 
@@ -287,17 +287,8 @@ def _hysteretic_rate(stiffness: np.ndarray, damping: np.ndarray, pushes: np.ndar
         for i in range(n):
             deformation += directions[j, i] * z[i]
             rate += directions[j, i] * z[n + i]
-        if kinds[j] == BOUC_WEN:
-            force = z[first]  # zeta: the push holds (1 - alpha) k x_y
-            out[first] = bouc_wen_rate(z[first], rate, law[0], law[1], law[2], law[3],
-                                       law[4])
-        elif kinds[j] == BILINEAR:
-            force = z[first]
-            out[first] = bilinear_rate(z[first], rate, law[4])
-        else:
-            dy, dz, du, force = mr_damper_rates(deformation, rate, z[first], z[first + 1],
-                                                z[first + 2], law)
-            out[first], out[first + 1], out[first + 2] = dy, dz, du
+        # zeta for a yielding spring (the push holds (1 - alpha) k x_y), N for a damper
+        force = law_rates(kinds[j], deformation, rate, z, first, law, out)
         forces[j] = scales[b, j] * force
         for i in range(n):
             out[n + i] -= pushes[b, j, i] * force
@@ -396,27 +387,25 @@ class PrescribedPart:
         self._c, self._k = C[1:], K[1:]
         self._law = part.hysteresis
         self._kind = 0 if self._law is None else self._law.kind
-        self._parameters = np.zeros(0) if self._law is None else self._law.parameters()
+        self._parameters = np.zeros(0) if self._law is None else \
+            kernel_array(self._law.parameters())
+        self._scale = 1.0 if self._kind in (0, MR_DAMPER) else self._law.hysteretic_force
         self._schedule = self._law.schedule() if self._kind == MR_DAMPER else None
         states = LAW_STATES.get(self._kind, 0)
         self.state = np.zeros(2 * self._n + states)   # [x_i, v_i, the law's states]
         if self._kind == MR_DAMPER:   # the coil energized before the test
             self.state[2 * self._n + 2] = self._law.voltage
 
-    def _law_force(self, s: np.ndarray, x0: float, v0: float, t: float) -> tuple[float, ...]:
-        """The law's force (N) and its states' rates at state ``s``."""
-        first = 2 * self._n
-        p = self._parameters
+    def _law_force(self, s: np.ndarray, x0: float, v0: float, t: float,
+                   out: np.ndarray) -> float:
+        """The law's force (N) at state ``s`` and the interface's x_0, x_0'; its states'
+        rates into ``out``."""
+        if self._law is None:
+            return 0.0
         if self._kind == MR_DAMPER:
-            p[MR_COMMAND] = scheduled_voltage(self._schedule, t)
-            dy, dz, du, force = mr_damper_rates(x0, v0, s[first], s[first + 1], s[first + 2], p)
-            return force, dy, dz, du
-        if self._kind == BOUC_WEN:
-            return (self._law.hysteretic_force * s[first],
-                    bouc_wen_rate(s[first], v0, p[0], p[1], p[2], p[3], p[4]))
-        if self._kind == BILINEAR:
-            return self._law.hysteretic_force * s[first], bilinear_rate(s[first], v0, p[4])
-        return (0.0,)
+            self._parameters[MR_COMMAND] = scheduled_voltage(self._schedule, t)
+        return self._scale * law_rates(self._kind, x0, v0, s, 2 * self._n, self._parameters,
+                                       out)
 
     def _rate(self, s: np.ndarray, x0: float, v0: float, ag: float, t: float) -> np.ndarray:
         n = self._n
@@ -425,7 +414,7 @@ class PrescribedPart:
         v = np.concatenate(([v0], s[n:2 * n]))
         out[:n] = s[n:2 * n]
         out[n:2 * n] = self._m_inverse @ (-self._c @ v - self._k @ x) - ag
-        out[2 * n:] = self._law_force(s, x0, v0, t)[1:]
+        self._law_force(s, x0, v0, t, out)
         return out
 
     def force(self, x0: float, v0: float, t: float) -> float:
@@ -434,7 +423,8 @@ class PrescribedPart:
         n, s = self._n, self.state
         x = np.concatenate(([x0], s[:n]))
         v = np.concatenate(([v0], s[n:2 * n]))
-        return float(self._row_c @ v + self._row_k @ x + self._law_force(s, x0, v0, t)[0])
+        return float(self._row_c @ v + self._row_k @ x
+                     + self._law_force(s, x0, v0, t, np.empty_like(s)))
 
     def advance(self, t: float, h: float, start: tuple[float, float, float],
                 end: tuple[float, float, float]) -> None:
