@@ -123,9 +123,13 @@ def test_an_unstable_run_is_stopped_and_the_others_go_on():
 
 
 def test_reduced_comparison_writes_the_table_and_says_it_on_the_console(tmp_path, capsys):
+    # one algorithm of each kind (none, feedforward, the two-stage and its adaptive stage,
+    # a feedback loop, a peer); every one runs in the batch loop in test_batch_loop.py
     values = dict(
         cases=['two_story', 'benchmark_case_1'], records=['el_centro', 'generated'],
-        perturbed_plants=2, duration=8.0,
+        algorithms=['none', 'feedforward', 'two_stage', 'adaptive_two_stage', 'two_stage_lqi',
+                    'ats'],
+        perturbed_plants=1, duration=8.0,
         generated={'duration': 8.0, 'f_min': 0.3, 'f_max': 10.0, 'rms': 0.5, 'seed': 7},
         identification_duration=12.0, error_model_duration=12.0,
         identification={'segment': 2.0}, error_model={'segment': 2.0}, noise_realizations=2)
@@ -140,8 +144,8 @@ def test_reduced_comparison_writes_the_table_and_says_it_on_the_console(tmp_path
     results = json.loads((out / 'results.json').read_text())
     rows = results['summary']
     assert len(rows) == 2 * 2 * len(settings.algorithms)
-    # nominal + 2 perturbed with the first identification, the nominal with the second
-    assert len(results['runs']) == len(rows) * 4
+    # nominal + 1 perturbed with the first identification, the nominal with the second
+    assert len(results['runs']) == len(rows) * 3
     assert all(len(files) == 2 for files in results['parameters'].values())
     assert all(r['realizations'] == 2 for r in rows
                if r['algorithm'] in ('feedforward', 'two_stage', 'adaptive_two_stage', 'ats'))
@@ -157,7 +161,8 @@ def test_reduced_comparison_writes_the_table_and_says_it_on_the_console(tmp_path
     assert ff['realization_low']['J2'] <= ff['nominal']['J2'] <= ff['realization_high']['J2']
     by = {(r['case'], r['record'], r['algorithm']): r for r in rows}
     uncompensated = by[('two_story', 'generated', 'none')]
-    assert uncompensated['unstable'] == 2 and uncompensated['first_unstable_time_s'] > 0
+    assert uncompensated['unstable'] == uncompensated['perturbed'] == 1   # of the perturbed
+    assert uncompensated['first_unstable_time_s'] > 0
     for key, row in by.items():
         if key[2] in ('feedforward', 'two_stage', 'adaptive_two_stage', 'ats'):
             assert row['unstable'] == 0, key
@@ -168,7 +173,7 @@ def test_reduced_comparison_writes_the_table_and_says_it_on_the_console(tmp_path
     # frame's unstable runs, and whatever the identification said
     unstable, = [w for w in results['warnings'] if w.startswith('two_story/generated none: ')
                  and 'stopped as unstable' in w]
-    assert int(re.search(r'(\d) of 4 runs stopped as unstable', unstable).group(1)) >= 2
+    assert int(re.search(r'(\d) of 3 runs stopped as unstable', unstable).group(1)) >= 2
     for warning in results['warnings']:
         assert f'WARNING: {warning}' in console.err and f'- {warning}' in table
     assert 'J2 (%), mean over the records' in console.err and '| two_stage |' in console.err

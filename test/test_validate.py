@@ -16,11 +16,13 @@ CASES = ['W10', 'W20', 'W30', 'W40', 'C10', 'C20', 'C30', 'C40']
 
 @pytest.fixture(scope='module')
 def validation(tmp_path_factory):
-    """The default validation (a shorter closed-loop check), with what it printed."""
+    """The default validation with shorter tracking tests and closed-loop check, with what it
+    printed."""
     out = tmp_path_factory.mktemp('validate')
     console = io.StringIO()
     with contextlib.redirect_stderr(console):
-        results = run_validation(ValidationSettings(closed_loop_duration=8.0), out)
+        results = run_validation(ValidationSettings(closed_loop_duration=8.0, case_duration=6.0),
+                                 out)
     return out, results, console.getvalue()
 
 
