@@ -1,6 +1,7 @@
 # make setup : create .venv/ and build the workspace into install/ (idempotent)
 # make demo  : set up if needed, run the default virtual RTHS, print where its report is
-# make test  : set up if needed, run the whole test suite
+# make test  : set up if needed, run the whole test suite (two pytest-xdist workers, a file
+#              each at a time: module fixtures are built once)
 # make bench : lock-step loop rate against a bare rclpy ring; the OpenSees NS's cost per step
 # make bench-sweep : wall time of the rths compare defaults, the engine against the one before
 # make bench-realtime : ten real-time runs of the default frame at 1024 Hz, each checked
@@ -19,7 +20,7 @@ demo: setup
 	source env.sh && rths run two_story_el_centro
 
 test: setup
-	source env.sh && python -m pytest -q --durations=30 test
+	source env.sh && python -m pytest -q -n 2 --dist loadfile --durations=30 test
 
 bench: setup
 	source env.sh && python benchmarks/loop_rate.py
