@@ -397,3 +397,25 @@ def test_compare_accepts_an_opensees_case(tmp_path):
             assert ours[key] == pytest.approx(theirs[key], rel=0.01), (seed, key)   # 0.3 %
     assert '| compensator | two_story | opensees_two_story |' in \
         (tmp_path / 'study' / 'results.md').read_text()
+
+
+@pytest.mark.parametrize('integrator', ['KRAlphaExplicit', ('NewmarkExplicit', 0.6),
+                                        ('HHTExplicit', 0.9, 0.65), 'CentralDifference'])
+def test_the_acceleration_sent_takes_the_ground_s_increment(integrator):
+    """The predictor's acceleration of the next step, on two floors (600 and 400 kg, the
+    ground driving both) at rest: a ground increment da_g gives da = -(M + gamma dt
+    C)^-1 M iota da_g (-iota da_g where the velocity is explicit), the force held; central
+    difference predicts nothing (its committed state is the one sent)."""
+    spec = integrator_from(integrator, 'test')
+    m, c = np.diag([600.0, 400.0]), np.array([[900.0, -300.0], [-300.0, 300.0]])
+    k = np.array([[4.0e5, -1.5e5], [-1.5e5, 1.5e5]])
+    iota = np.ones(2)
+    x, v, a = spec.predictor(DT, m, c, k, iota)
+    if spec.steps_behind == 0:
+        assert not (x.any() or v.any() or a.any())
+        return
+    expected = -np.linalg.solve(m + spec.velocity_gamma * DT * c, m @ iota)
+    np.testing.assert_allclose(a[:, -1], expected, rtol=1e-12)
+    np.testing.assert_allclose(v[:, -1], spec.velocity_gamma * DT * expected, rtol=1e-12)
+    if spec.velocity_gamma == 0.0:
+        np.testing.assert_allclose(a[:, -1], -iota, rtol=1e-12)

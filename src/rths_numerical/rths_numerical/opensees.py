@@ -388,7 +388,8 @@ class OpenSeesSubstructure:
         self._last_force = np.zeros(len(self._parameters))
         # the integrator's predictor as one matrix from the committed v and a of every node
         # DOF (and the ground's increment) to the rows' [dx, dv, da] (interface DOFs, outputs)
-        moves = integrator.predictor(self.dt, matrices['M'], matrices['C'], matrices['K'])
+        moves = integrator.predictor(self.dt, matrices['M'], matrices['C'], matrices['K'],
+                                     matrices['iota'])
         self._nodes = sorted({node for node, _, _ in matrices['equations']})
         gather, size = self._gather_index(matrices['equations'])   # equation -> nodes' order
         self._gather_size, n = size, len(matrices['M'])

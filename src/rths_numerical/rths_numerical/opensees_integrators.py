@@ -142,8 +142,8 @@ class ExplicitIntegrator:
             low, high = (middle, high) if radius(middle) <= 1.0 + 1e-12 else (low, middle)
         return low
 
-    def predictor(self, dt: float, m: np.ndarray, c: np.ndarray,
-                  k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predictor(self, dt: float, m: np.ndarray, c: np.ndarray, k: np.ndarray,
+                  iota: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The increments from the state committed at n (over the model's equations) to
         the one of step n+1 the loop commands: dx = X [v; a], dv = V [v; a; da_g] and
         da = A [v; a; da_g] (da_g the ground acceleration's increment, the force held;
@@ -152,11 +152,11 @@ class ExplicitIntegrator:
         dx and the explicit part of dv are the integrator's newStep: KRAlphaExplicit's
         dx = dt v + (1/2 + gamma) dt^2 alpha_1 a, dv = dt alpha_1 a, with alpha_1 =
         (M + gamma dt C + beta dt^2 K_0)^-1 M; the Newmark family's dx = dt v + dt^2 / 2 a,
-        dv = dt a + gamma dt da. da is the equilibrium's increment with the force held and
-        the initial stiffness K_0 (exact on a linear model for the displacement and
-        KRAlphaExplicit's velocity; a prediction of what the next force will change
-        otherwise): (M + gamma_v dt C) da = -M iota da_g - C dv_explicit - K_0 dx, solved
-        on the equations with mass (or damping) and zero elsewhere."""
+        dv = dt a + gamma dt da (dx exact, and KRAlphaExplicit's dv). da is the
+        equilibrium's increment at t_{n+1} with the force held and the initial stiffness K_0
+        (a prediction: the next force is not measured yet), iota the ground's influence
+        vector: (M + gamma_v dt C) da = -M iota da_g - C dv_explicit - K_0 dx, solved on
+        the equations with mass (or damping) and zero elsewhere."""
         n = len(m)
         if self.steps_behind == 0:
             return np.zeros((n, 2 * n)), np.zeros((n, 2 * n + 1)), np.zeros((n, 2 * n + 1))
@@ -174,7 +174,7 @@ class ExplicitIntegrator:
         held = np.flatnonzero(np.abs(np.diag(effective)) > 0.0)
         inverse = np.zeros_like(m)
         inverse[np.ix_(held, held)] = np.linalg.inv(effective[np.ix_(held, held)])
-        a = np.hstack((-inverse @ (c @ v_explicit + k @ x), np.zeros((n, 1))))
+        a = np.hstack((-inverse @ (c @ v_explicit + k @ x), -(inverse @ m @ iota)[:, None]))
         return x, np.hstack((v_explicit, np.zeros((n, 1)))) + g * dt * a, a
 
     def check_stable(self, dt: float, m: np.ndarray, k: np.ndarray, where: str) -> None:
