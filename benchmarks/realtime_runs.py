@@ -9,7 +9,8 @@ Per run: missed periods (< 0.1 %), steps missing from the recording (none), meas
 mean (<= 0.1 step) and p99 (<= 1), J2 and J4 within 10 % of lock step's, and what the
 machine took meanwhile (``MachineLoad``: the hypervisor's steal, and the missed periods in
 seconds with steal). The loop processes' resident memory is sampled every second; from the
-NS's 10 % progress line to its last it must stay within 5 % (a soak's memory is flat).
+NS's 10 % progress line to its last each process's must stay within 5 % of its first sample
+(a soak's memory is flat).
 Run it with nothing else running.
 """
 from __future__ import annotations
@@ -23,9 +24,9 @@ from pathlib import Path
 MEMORY_TOLERANCE = 0.05
 
 
-def loop_memory() -> int:
-    """Bytes resident in the RTHS processes but the recorder (its bag is on disk)."""
-    total = 0
+def loop_memory() -> dict[int, int]:
+    """Bytes resident in each RTHS process but the recorder (its bag is on disk), by pid."""
+    resident = {}
     for pid in os.listdir('/proc'):
         if not pid.isdigit():
             continue
@@ -35,10 +36,24 @@ def loop_memory() -> int:
                 continue
             for line in open(f'/proc/{pid}/status'):
                 if line.startswith('VmRSS:'):
-                    total += int(line.split()[1]) * 1024
+                    resident[int(pid)] = int(line.split()[1]) * 1024
         except (FileNotFoundError, ProcessLookupError):
             continue
-    return total
+    return resident
+
+
+def memory_growth(samples: list[dict[int, int]]) -> tuple[float, int, int]:
+    """The largest change of one process's resident memory from its first sample to its
+    last (a share), and the total at the first and the last sample (bytes). Per process:
+    a loop node that ends before the others (separate processes) leaves the total, which
+    is not its growth (the first version compared totals: 738 -> 242 MiB read as a leak)."""
+    first, last = {}, {}
+    for sample in samples:
+        for pid, size in sample.items():
+            first.setdefault(pid, size)
+            last[pid] = size
+    change = max(abs(last[pid] - first[pid]) / first[pid] for pid in first)
+    return change, sum(samples[0].values()), sum(samples[-1].values())
 
 
 def criteria(rec, reference) -> tuple[float, float]:
@@ -105,8 +120,10 @@ def main() -> None:
             during = [v for t, v in memory.samples if t0 <= t <= t1 + 1.0 and v]
             mem = ''
             if len(during) >= 2:
-                checks['memory'] = abs(during[-1] - during[0]) <= MEMORY_TOLERANCE * during[0]
-                mem = f', loop memory {during[0] / 2**20:.0f} -> {during[-1] / 2**20:.0f} MiB'
+                change, start, end = memory_growth(during)
+                checks['memory'] = change <= MEMORY_TOLERANCE
+                mem = (f', loop memory {start / 2**20:.0f} -> {end / 2**20:.0f} MiB (a process '
+                       f'at most {100 * change:.1f} % off its first)')
             ok = all(checks.values())
             passed += ok
             print(f'run {i + 1}/{args.runs}: missed {misses} of {ticks + misses} '
