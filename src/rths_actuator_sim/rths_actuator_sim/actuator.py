@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from rths_msgs_py.compiled import ENABLED, flags, kernel, kernel_array
-from rths_msgs_py.hysteresis import BOUC_WEN, MR_COMMAND, MR_DAMPER, bouc_wen_rate, \
-    mr_damper_rates, padded_schedules, scheduled_voltage
+from rths_msgs_py.hysteresis import MR_COMMAND, MR_DAMPER, law_rates, padded_schedules, \
+    scheduled_voltage
 from rths_msgs_py.limits import ActuatorLimits, CommandLimiter, LimiterState, limit
 from rths_actuator_sim.plant import ServoHydraulicParameters, ServoHydraulicPlant
 from rths_actuator_sim.sensors import Converter, SensorNoise
@@ -153,12 +153,8 @@ def _valve_derivative(bank: BankState, z: np.ndarray, u: np.ndarray, out: np.nda
     for c in range(channels):
         h = bank.hysteresis[c]
         first, x, v = int(h[0]), int(h[1]), int(h[2])
-        if law == BOUC_WEN:  # its force is A's, linear in zeta
-            out[c, first] = bouc_wen_rate(z[c, first], z[c, v], h[4], h[5], h[6], h[7], h[8])
-        else:  # MR damper: y, z, u, and its force on the rod
-            dy, dz, du, force = mr_damper_rates(z[c, x], z[c, v], z[c, first],
-                                                z[c, first + 1], z[c, first + 2], h[4:])
-            out[c, first], out[c, first + 1], out[c, first + 2] = dy, dz, du
+        force = law_rates(law, z[c, x], z[c, v], z[c], first, h[4:], out[c])
+        if law == MR_DAMPER:  # its force on the rod (a Bouc-Wen's is A's, linear in zeta)
             out[c, v] -= h[3] * force
 
 

@@ -393,6 +393,7 @@ class PrescribedPart:
         self._schedule = self._law.schedule() if self._kind == MR_DAMPER else None
         states = LAW_STATES.get(self._kind, 0)
         self.state = np.zeros(2 * self._n + states)   # [x_i, v_i, the law's states]
+        self._rates = np.empty_like(self.state)   # what force() computes and does not keep
         if self._kind == MR_DAMPER:   # the coil energized before the test
             self.state[2 * self._n + 2] = self._law.voltage
 
@@ -424,7 +425,7 @@ class PrescribedPart:
         x = np.concatenate(([x0], s[:n]))
         v = np.concatenate(([v0], s[n:2 * n]))
         return float(self._row_c @ v + self._row_k @ x
-                     + self._law_force(s, x0, v0, t, np.empty_like(s)))
+                     + self._law_force(s, x0, v0, t, self._rates))
 
     def advance(self, t: float, h: float, start: tuple[float, float, float],
                 end: tuple[float, float, float]) -> None:
